@@ -1,0 +1,209 @@
+//! Integer codes that travel on the wire, and their checked conversions.
+//!
+//! A code is read with `TryFrom<u8>`/`TryFrom<u16>`: an unknown value is an error the receiver
+//! counts, never undefined behaviour.
+
+/// An unknown code arrived: the raw value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnknownCode(pub u16);
+
+impl core::fmt::Display for UnknownCode {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "unknown code {}", self.0)
+    }
+}
+
+macro_rules! code_enum {
+    ($(#[$m:meta])* $name:ident : $repr:ty { $($(#[$vm:meta])* $v:ident = $n:expr),* $(,)? }) => {
+        $(#[$m])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        #[repr($repr)]
+        pub enum $name { $($(#[$vm])* $v = $n),* }
+        impl $name {
+            /// Every value, in code order.
+            pub const ALL: &'static [$name] = &[$($name::$v),*];
+            /// Lower-case name, as used in logs, reports and command lines.
+            pub fn name(self) -> &'static str {
+                match self { $($name::$v => stringify!($v)),* }
+            }
+        }
+        impl TryFrom<$repr> for $name {
+            type Error = UnknownCode;
+            fn try_from(v: $repr) -> Result<Self, UnknownCode> {
+                match v { $(x if x == $n => Ok($name::$v),)* other => Err(UnknownCode(other as u16)) }
+            }
+        }
+    };
+}
+
+code_enum! {
+    /// The processes of the chain (and the supervisor), as header `source` codes.
+    Stage: u16 {
+        /// The simulated exoskeleton and patient (or the drive side on hardware).
+        Plant = 1,
+        /// Sensor acquisition.
+        Acquisition = 2,
+        /// Sensor fusion and state estimation.
+        Fusion = 3,
+        /// EMG, synergies and patient intent.
+        Synergy = 4,
+        /// Outer Cartesian loop.
+        Cartesian = 5,
+        /// Inner joint loop.
+        Joint = 6,
+        /// The `exo run` supervisor.
+        Supervisor = 7,
+    }
+}
+
+impl Stage {
+    /// The six processes of the chain, in launch order (plant last, so its drives see the joint).
+    pub const PROCESSES: [Stage; 6] = [
+        Stage::Joint,
+        Stage::Cartesian,
+        Stage::Synergy,
+        Stage::Fusion,
+        Stage::Acquisition,
+        Stage::Plant,
+    ];
+
+    /// The lower-case stage name.
+    pub fn lower(self) -> &'static str {
+        match self {
+            Stage::Plant => "plant",
+            Stage::Acquisition => "acquisition",
+            Stage::Fusion => "fusion",
+            Stage::Synergy => "synergy",
+            Stage::Cartesian => "cartesian",
+            Stage::Joint => "joint",
+            Stage::Supervisor => "supervisor",
+        }
+    }
+
+    /// Parses a lower-case stage name.
+    pub fn from_lower(s: &str) -> Option<Stage> {
+        Stage::ALL.iter().copied().find(|st| st.lower() == s)
+    }
+}
+
+code_enum! {
+    /// Mode of the joint loop; travels in every [`crate::JointCommand`] and gates the torque.
+    JointMode: u8 {
+        /// No valid joint state yet: no torque.
+        Inactive = 0,
+        /// Position mode to the start posture (the thesis's first second).
+        Hold = 1,
+        /// Velocity mode, tracking the outer loop's references.
+        Track = 2,
+        /// A reference went stale: hold the posture measured at entry; outer loop ignored until
+        /// an explicit re-enable.
+        SafeHold = 3,
+        /// Joint state invalid or stale: no torque; the drives disable.
+        Fault = 4,
+    }
+}
+
+code_enum! {
+    /// Why an input was rejected; indexes [`crate::ProcessStatus::rejections`].
+    Reject: u8 {
+        /// A NaN or infinite value.
+        NonFinite = 0,
+        /// A value outside its plausible range.
+        OutOfRange = 1,
+        /// A count field (joints, channels, samples, stations) out of bounds or unexpected.
+        BadCount = 2,
+        /// The sequence number skipped forward: messages were lost (counted, data still used).
+        SeqGap = 3,
+        /// An origin or publish time later than the receiver's clock.
+        FromFuture = 4,
+        /// A device reported saturation.
+        Saturated = 5,
+        /// A sequence number repeated or went backwards.
+        Duplicate = 6,
+        /// An unknown code in a code field.
+        BadCode = 7,
+    }
+}
+
+code_enum! {
+    /// Commands on the control topic.
+    Command: u16 {
+        /// No-op (also the value of a zeroed message).
+        None = 0,
+        /// Leave `SafeHold` and track the outer loop again (joint), once references are fresh.
+        Reenable = 1,
+        /// Stop in order (every stage).
+        Shutdown = 2,
+    }
+}
+
+code_enum! {
+    /// Sit-to-stand phase from the trunk motion.
+    StsPhase: u8 {
+        /// Not yet determined.
+        Unknown = 0,
+        /// Standing still.
+        Standing = 1,
+        /// Stand-to-sit in progress.
+        StandToSit = 2,
+        /// Seated.
+        Seated = 3,
+        /// Sit-to-stand in progress.
+        SitToStand = 4,
+    }
+}
+
+/// Header validity flag bits.
+pub mod flags {
+    /// The payload is valid.
+    pub const VALID: u16 = 1 << 0;
+    /// At least one input of the producing stage was stale; the payload is degraded.
+    pub const STALE_INPUT: u16 = 1 << 1;
+    /// Produced by the simulated plant, not by hardware.
+    pub const SIMULATED: u16 = 1 << 2;
+    /// The producer fell back (e.g. a sensor dropped out) and says so.
+    pub const DEGRADED: u16 = 1 << 3;
+}
+
+/// Drive flag bits in [`crate::JointState::drive_flags`].
+pub mod drive {
+    /// The drives are enabled and applying the commanded torque.
+    pub const ENABLED: u32 = 1 << 0;
+    /// The drives disabled themselves: torque commands stopped arriving.
+    pub const COMMAND_TIMEOUT: u32 = 1 << 1;
+    /// The fail-safe brakes are engaged.
+    pub const BRAKE: u32 = 1 << 2;
+}
+
+/// Real-time setting bits in [`crate::ProcessStatus::rt_applied`].
+pub mod rt {
+    /// SCHED_FIFO was applied.
+    pub const SCHED_FIFO: u16 = 1 << 0;
+    /// mlockall succeeded.
+    pub const MLOCKALL: u16 = 1 << 1;
+    /// The CPU affinity was applied.
+    pub const AFFINITY: u16 = 1 << 2;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_code_round_trips_and_unknown_codes_are_errors() {
+        for s in Stage::ALL {
+            assert_eq!(Stage::try_from(*s as u16), Ok(*s));
+            assert_eq!(Stage::from_lower(s.lower()), Some(*s));
+        }
+        for m in JointMode::ALL {
+            assert_eq!(JointMode::try_from(*m as u8), Ok(*m));
+        }
+        for r in Reject::ALL {
+            assert_eq!(Reject::try_from(*r as u8), Ok(*r));
+        }
+        assert_eq!(Reject::ALL.len(), crate::REJECT_REASONS);
+        assert_eq!(JointMode::try_from(9), Err(UnknownCode(9)));
+        assert_eq!(Stage::try_from(0), Err(UnknownCode(0)));
+        assert_eq!(Command::try_from(77), Err(UnknownCode(77)));
+    }
+}

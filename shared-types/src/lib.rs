@@ -1,0 +1,581 @@
+//! # exo-types: every message on the exo-pipeline wire
+//!
+//! Every type here is `#[repr(C)]`, `Copy`, fixed-size, pointer-free and free of `bool`, `enum`,
+//! `Option` and `char`: any bit pattern another process writes is a valid value, so one bad byte
+//! can never be undefined behaviour. Codes travel as integers and are converted with `TryFrom` on
+//! receipt. Each type derives iceoryx2's `ZeroCopySend` with an explicit, versioned type name
+//! (iceoryx2 checks only name, size and alignment); the [`wire!`] macro that declares them also
+//! asserts at compile time that the layout has no implicit padding, and a test pins each size, so
+//! a layout change cannot slip through without a version bump.
+//!
+//! Units are SI (m, s, rad, N, N·m, V, T) except where a field says it carries raw device counts;
+//! device units are converted only in the acquisition stage. Every field names its unit and frame.
+//!
+//! Frames used throughout (sagittal lower-limb profile, digest 003 §2.5):
+//! - **world**: origin on the ground below the ankle axis, `x` forward, `y` left, `z` up.
+//! - **joint angles**: ankle positive = dorsiflexion (shank tilts forward), knee negative =
+//!   flexion, hip positive = flexion; the absolute segment angles from vertical are
+//!   `φ_shank = θa`, `φ_thigh = θa + θk`, `φ_trunk = θa + θk + θh`.
+//! - **IMU sensor frame**: fixed to the trunk, `x` forward, `y` left, `z` up along the trunk
+//!   when upright.
+#![deny(missing_docs)]
+
+pub mod codes;
+pub mod topics;
+
+pub use codes::*;
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+/// Largest joint-space vector on the wire (the 7-DoF arm profile).
+pub const MAX_JOINTS: usize = 7;
+/// Joints of the sagittal lower-limb profile: ankle, knee, hip.
+pub const LOWER_LIMB_JOINTS: usize = 3;
+/// Largest number of FASTRAK stations in one frame.
+pub const MAX_STATIONS: usize = 4;
+/// Largest number of EMG channels in one frame.
+pub const MAX_EMG_CHANNELS: usize = 16;
+/// Largest number of EMG samples per channel in one frame.
+pub const MAX_EMG_BATCH: usize = 16;
+/// Number of foot load cells: four per foot, two feet.
+pub const LOAD_CELLS: usize = 8;
+/// Number of per-hop latency stamps a header can carry.
+pub const MAX_HOPS: usize = 8;
+/// Number of rejection counters in [`ProcessStatus`] (one per [`Reject`] reason).
+pub const REJECT_REASONS: usize = 8;
+/// Number of synergy activations a [`PatientIntent`] can carry.
+pub const MAX_SYNERGIES: usize = 8;
+
+/// Declares a wire type: `#[repr(C)]`, `Clone, Copy, Debug, ZeroCopySend`, and a compile-time
+/// assertion that the size equals the sum of the field sizes (no implicit padding anywhere).
+/// Padding, where alignment needs it, must be an explicit `_reserved` field.
+#[macro_export]
+macro_rules! wire {
+    (
+        $(#[$meta:meta])*
+        pub struct $name:ident {
+            $( $(#[$fmeta:meta])* pub $field:ident : $fty:ty ),* $(,)?
+        }
+    ) => {
+        #[repr(C)]
+        #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+        $(#[$meta])*
+        pub struct $name {
+            $( $(#[$fmeta])* pub $field: $fty ),*
+        }
+        const _: () = assert!(
+            core::mem::size_of::<$name>() == 0 $(+ core::mem::size_of::<$fty>())*,
+            concat!(stringify!($name), " has implicit padding")
+        );
+        impl $name {
+            /// A value with every field zero: a valid, empty message.
+            pub const fn zeroed() -> Self {
+                // SAFETY: every field is an integer, a float or an array of them; all-zero bytes
+                // are a valid value of each (the `wire!` macro admits no other field types).
+                unsafe { core::mem::zeroed() }
+            }
+        }
+        impl Default for $name {
+            fn default() -> Self {
+                Self::zeroed()
+            }
+        }
+    };
+}
+
+wire! {
+    /// Header that starts every message.
+    ///
+    /// The latency harness reads the `trace`: each stage that handles the data appends
+    /// `(stage code, monotonic ns)` when it publishes, so every hop's latency is a difference of
+    /// two stamps taken on the same clock (CLOCK_MONOTONIC).
+    pub struct Header {
+        /// Sequence number of this message on its topic, from 1, +1 per message (no unit).
+        pub seq: u64,
+        /// Monotonic time the underlying sensor sample was taken, ns (CLOCK_MONOTONIC).
+        pub origin_ns: u64,
+        /// Monotonic time this message was published, ns (CLOCK_MONOTONIC).
+        pub publish_ns: u64,
+        /// Per-hop publish stamps, ns (CLOCK_MONOTONIC); the first `trace_len` are valid.
+        pub trace_ns: [u64; MAX_HOPS],
+        /// Stage code ([`Stage`]) of each entry of `trace_ns`.
+        pub trace_stage: [u8; MAX_HOPS],
+        /// Stage code ([`Stage`]) of the publisher.
+        pub source: u16,
+        /// Validity flag bits ([`flags`]).
+        pub flags: u16,
+        /// Number of valid entries in `trace_ns` / `trace_stage` (≤ [`MAX_HOPS`]).
+        pub trace_len: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 3],
+    }
+}
+
+impl Header {
+    /// A header for a message that starts a chain: its trace is empty.
+    pub const fn new(source: Stage, seq: u64, origin_ns: u64) -> Self {
+        let mut h = Self::zeroed();
+        h.seq = seq;
+        h.origin_ns = origin_ns;
+        h.source = source as u16;
+        h.flags = flags::VALID;
+        h
+    }
+
+    /// A header for a message derived from `input`: keeps its origin and trace, so the latency
+    /// of every earlier hop stays readable downstream.
+    pub fn derived(input: &Header, source: Stage, seq: u64) -> Self {
+        let mut h = *input;
+        h.seq = seq;
+        h.source = source as u16;
+        h.flags = flags::VALID;
+        h.publish_ns = 0;
+        h
+    }
+
+    /// Stamps the publish time and appends it to the trace (ignored once the trace is full).
+    pub fn stamp_publish(&mut self, now_ns: u64) {
+        self.publish_ns = now_ns;
+        let i = usize::from(self.trace_len);
+        if let (Some(ns), Some(st)) = (self.trace_ns.get_mut(i), self.trace_stage.get_mut(i)) {
+            *ns = now_ns;
+            *st = self.source as u8;
+            self.trace_len += 1;
+        }
+    }
+
+    /// The valid part of the trace as `(stage code, ns)` pairs; empty if `trace_len` is corrupt.
+    pub fn trace(&self) -> impl Iterator<Item = (u8, u64)> + '_ {
+        let n = usize::from(self.trace_len);
+        let n = if n <= MAX_HOPS { n } else { 0 };
+        self.trace_stage[..n]
+            .iter()
+            .copied()
+            .zip(self.trace_ns[..n].iter().copied())
+    }
+
+    /// Whether `flag` (a bit of [`flags`]) is set.
+    pub const fn has(&self, flag: u16) -> bool {
+        self.flags & flag != 0
+    }
+}
+
+wire! {
+    /// Raw IMU sample as the device reports it, in device counts (acquisition converts to SI).
+    #[type_name("exo.RawImu.v1")]
+    pub struct RawImu {
+        /// Common header; `origin_ns` is the sample instant.
+        pub header: Header,
+        /// Accelerometer, counts, sensor frame (x, y, z); scale in acquisition's config.
+        pub accel_counts: [i16; 3],
+        /// Gyroscope, counts, sensor frame (x, y, z).
+        pub gyro_counts: [i16; 3],
+        /// Magnetometer, counts, sensor frame (x, y, z).
+        pub mag_counts: [i16; 3],
+        /// Device status word (bit 0: accel saturated, bit 1: gyro saturated).
+        pub status: u16,
+        /// Sensor identifier (0: lumbar).
+        pub sensor_id: u32,
+    }
+}
+
+wire! {
+    /// IMU sample in SI units, validated by acquisition.
+    #[type_name("exo.ImuSample.v1")]
+    pub struct ImuSample {
+        /// Common header; `origin_ns` is the sample instant.
+        pub header: Header,
+        /// Specific force (acceleration minus gravity), m/s², sensor frame (x, y, z).
+        pub accel_mps2: [f64; 3],
+        /// Angular velocity, rad/s, sensor frame (x, y, z).
+        pub gyro_radps: [f64; 3],
+        /// Magnetic flux density, T, sensor frame (x, y, z).
+        pub mag_t: [f64; 3],
+        /// Sensor identifier (0: lumbar).
+        pub sensor_id: u32,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 4],
+    }
+}
+
+wire! {
+    /// One FASTRAK frame: position and orientation of up to four stations (receivers).
+    #[type_name("exo.TrackerFrame.v1")]
+    pub struct TrackerFrame {
+        /// Common header; `origin_ns` is the arrival time of the first station's record.
+        pub header: Header,
+        /// Receiver position, m, transmitter frame (x, y, z), per station.
+        pub position_m: [[f64; 3]; MAX_STATIONS],
+        /// Receiver orientation as a unit quaternion (w, x, y, z), receiver to transmitter frame.
+        pub orientation_wxyz: [[f64; 4]; MAX_STATIONS],
+        /// Station number (1..=4) of each slot.
+        pub station_id: [u8; MAX_STATIONS],
+        /// Number of valid stations (≤ [`MAX_STATIONS`]).
+        pub count: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 3],
+    }
+}
+
+wire! {
+    /// Raw EMG batch in ADC counts, `counts[sample][channel]` (acquisition converts to volts).
+    #[type_name("exo.RawEmg.v1")]
+    pub struct RawEmg {
+        /// Common header; `origin_ns` is the instant of the first sample.
+        pub header: Header,
+        /// Sample period, ns (1 000 000 at 1 kHz).
+        pub sample_period_ns: u64,
+        /// ADC counts, `[sample][channel]`.
+        pub counts: [[i16; MAX_EMG_CHANNELS]; MAX_EMG_BATCH],
+        /// Number of valid channels (≤ [`MAX_EMG_CHANNELS`]).
+        pub channels: u8,
+        /// Number of valid samples per channel (≤ [`MAX_EMG_BATCH`]).
+        pub samples: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 6],
+    }
+}
+
+wire! {
+    /// EMG batch in volts at the electrode, validated by acquisition.
+    #[type_name("exo.EmgFrame.v1")]
+    pub struct EmgFrame {
+        /// Common header; `origin_ns` is the instant of the first sample.
+        pub header: Header,
+        /// Sample period, ns.
+        pub sample_period_ns: u64,
+        /// Electrode voltage, V, `[sample][channel]`.
+        pub volts: [[f64; MAX_EMG_CHANNELS]; MAX_EMG_BATCH],
+        /// Per-channel flag bits: bit c set = channel c saturated in this batch.
+        pub saturated_mask: u16,
+        /// Number of valid channels (≤ [`MAX_EMG_CHANNELS`]).
+        pub channels: u8,
+        /// Number of valid samples per channel (≤ [`MAX_EMG_BATCH`]).
+        pub samples: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 4],
+    }
+}
+
+wire! {
+    /// Raw foot load-cell readings in ADC counts (acquisition converts to newtons).
+    #[type_name("exo.RawFootLoad.v1")]
+    pub struct RawFootLoad {
+        /// Common header; `origin_ns` is the sample instant.
+        pub header: Header,
+        /// ADC counts per cell; cells 0–3 right foot, 4–7 left (heel-out, heel-in, toe-out, toe-in).
+        pub counts: [i32; LOAD_CELLS],
+    }
+}
+
+wire! {
+    /// Foot load-cell forces in newtons, validated by acquisition.
+    #[type_name("exo.FootLoad.v1")]
+    pub struct FootLoad {
+        /// Common header; `origin_ns` is the sample instant.
+        pub header: Header,
+        /// Vertical force per cell, N, positive in compression; cell layout as in [`RawFootLoad`].
+        pub force_n: [f64; LOAD_CELLS],
+    }
+}
+
+wire! {
+    /// Measured joint state (encoders and drive), published by the plant or the drive side.
+    #[type_name("exo.JointState.v1")]
+    pub struct JointState {
+        /// Common header; `origin_ns` is the encoder sample instant.
+        pub header: Header,
+        /// Joint angles, rad (lower limb: ankle, knee, hip; conventions in the crate docs).
+        pub angle_rad: [f64; MAX_JOINTS],
+        /// Joint velocities, rad/s.
+        pub velocity_radps: [f64; MAX_JOINTS],
+        /// Motor torque actually applied per joint (per leg), N·m.
+        pub torque_nm: [f64; MAX_JOINTS],
+        /// Drive flag bits ([`drive`]).
+        pub drive_flags: u32,
+        /// Number of valid joints (≤ [`MAX_JOINTS`]).
+        pub count: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 3],
+    }
+}
+
+wire! {
+    /// Estimated body state, published by fusion at the sensor rate.
+    #[type_name("exo.BodyState.v1")]
+    pub struct BodyState {
+        /// Common header; `origin_ns` is the IMU sample instant that triggered this estimate.
+        pub header: Header,
+        /// Trunk orientation, unit quaternion (w, x, y, z), IMU sensor frame to world.
+        pub trunk_quat_wxyz: [f64; 4],
+        /// Centre of gravity, m, world frame (x, y, z), from the joint angles.
+        pub cog_m: [f64; 3],
+        /// Centre-of-gravity velocity, m/s, world frame, `J(θ)·θ̇`.
+        pub cog_vel_mps: [f64; 3],
+        /// Centre of pressure of the load cells (taken as the ZMP), m, world frame (x, y).
+        pub zmp_m: [f64; 2],
+        /// Trunk pitch from vertical, rad, positive forward, from the IMU filter.
+        pub trunk_pitch_imu_rad: f64,
+        /// Trunk pitch from vertical, rad, positive forward, from the joint angles.
+        pub trunk_pitch_rad: f64,
+        /// Trunk pitch rate, rad/s, from the joint velocities.
+        pub trunk_rate_radps: f64,
+        /// Total vertical load on the cells, N.
+        pub vertical_load_n: f64,
+        /// Joint angles, rad, copied from the joint state the estimate used.
+        pub angle_rad: [f64; MAX_JOINTS],
+        /// Joint velocities, rad/s, copied from the joint state the estimate used.
+        pub velocity_radps: [f64; MAX_JOINTS],
+        /// Age of the joint state used, ns, at the IMU sample instant.
+        pub joint_age_ns: u64,
+        /// Sit-to-stand phase code ([`StsPhase`]).
+        pub phase: u8,
+        /// Number of valid joints.
+        pub count: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 6],
+    }
+}
+
+wire! {
+    /// Patient intent, estimated from EMG by the synergy stage at the outer-loop rate.
+    #[type_name("exo.PatientIntent.v1")]
+    pub struct PatientIntent {
+        /// Common header; `origin_ns` is the instant of the newest EMG sample used.
+        pub header: Header,
+        /// Normalised linear envelope per channel, fraction of MVC (dimensionless, ≥ 0).
+        pub envelope: [f64; MAX_EMG_CHANNELS],
+        /// Synergy activations (dimensionless); the first `synergies` are valid.
+        pub activation: [f64; MAX_SYNERGIES],
+        /// Estimated patient joint torque `K_f·EMG_flx − K_c·EMG_ext`, N·m, per joint.
+        pub torque_nm: [f64; MAX_JOINTS],
+        /// Patient joint velocity from the admittance, rad/s, per joint.
+        pub velocity_radps: [f64; MAX_JOINTS],
+        /// Patient joint angle offset integrated by the admittance, rad, per joint.
+        pub offset_rad: [f64; MAX_JOINTS],
+        /// Bit j set: joint j has a healthy EMG pair and carries patient intent.
+        pub joint_valid_mask: u16,
+        /// Number of valid channels.
+        pub channels: u8,
+        /// Number of valid joints.
+        pub count: u8,
+        /// Number of valid synergy activations.
+        pub synergies: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 3],
+    }
+}
+
+wire! {
+    /// Joint references from the outer (Cartesian) loop to the joint loop.
+    #[type_name("exo.JointReference.v1")]
+    pub struct JointReference {
+        /// Common header; `origin_ns` is the sensor sample the references were computed from.
+        pub header: Header,
+        /// Reference joint angles, rad (used in position mode).
+        pub angle_rad: [f64; MAX_JOINTS],
+        /// Reference joint velocities, rad/s.
+        pub velocity_radps: [f64; MAX_JOINTS],
+        /// Reference joint accelerations, rad/s².
+        pub accel_radps2: [f64; MAX_JOINTS],
+        /// Exercise time at which the references hold, s.
+        pub exercise_time_s: f64,
+        /// Number of valid joints.
+        pub count: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 7],
+    }
+}
+
+wire! {
+    /// Motor torque commands from the joint loop to the drives.
+    #[type_name("exo.JointCommand.v1")]
+    pub struct JointCommand {
+        /// Common header; `origin_ns` is the joint-state sample this command answers.
+        pub header: Header,
+        /// Motor torque per joint (per leg), N·m, after limits.
+        pub torque_nm: [f64; MAX_JOINTS],
+        /// Bit j set: joint j's command was changed by a limiter this cycle.
+        pub limited_mask: u16,
+        /// Joint mode code ([`JointMode`]); drives apply torque only in `Hold`, `Track`, `SafeHold`.
+        pub mode: u8,
+        /// Number of valid joints.
+        pub count: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 4],
+    }
+}
+
+wire! {
+    /// The Cartesian loop's tasks: references, estimates and the solver's health, per outer cycle.
+    #[type_name("exo.TaskState.v1")]
+    pub struct TaskState {
+        /// Common header; `origin_ns` is the sensor sample the cycle used.
+        pub header: Header,
+        /// Exercise time, s.
+        pub exercise_time_s: f64,
+        /// Reference COG (x, z), m, world frame.
+        pub cog_ref_m: [f64; 2],
+        /// Estimated COG (x, z), m, world frame.
+        pub cog_est_m: [f64; 2],
+        /// Reference ZMP x from the linear inverted pendulum, m, world frame.
+        pub zmp_ref_x_m: f64,
+        /// Estimated ZMP x (centre of pressure), m, world frame.
+        pub zmp_est_x_m: f64,
+        /// Reference trunk pitch, rad.
+        pub trunk_ref_rad: f64,
+        /// Estimated trunk pitch, rad.
+        pub trunk_est_rad: f64,
+        /// Knee set-point, rad.
+        pub knee_set_rad: f64,
+        /// Estimated knee angle, rad.
+        pub knee_est_rad: f64,
+        /// Task velocities `[u_COG_x (m/s), u_COG_z (m/s), u_trunk (rad/s), λ·u_knee (rad/s)]`.
+        pub task_velocity: [f64; 4],
+        /// Condition number of the solved Jacobian (dimensionless).
+        pub condition_number: f64,
+        /// Smallest singular value of the solved Jacobian.
+        pub min_singular_value: f64,
+        /// 1 when the damped least-squares damping acted this cycle, else 0.
+        pub damping_active: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 7],
+    }
+}
+
+wire! {
+    /// Supervisor and therapist commands to the stages.
+    #[type_name("exo.ControlCommand.v1")]
+    pub struct ControlCommand {
+        /// Common header.
+        pub header: Header,
+        /// Argument of the command (meaning per command).
+        pub argument: f64,
+        /// Command code ([`Command`]).
+        pub command: u16,
+        /// Stage code ([`Stage`]) the command is for; 0 = every stage.
+        pub target: u16,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 4],
+    }
+}
+
+wire! {
+    /// Heartbeat and counters of one process, published at the heartbeat rate and on exit.
+    #[type_name("exo.ProcessStatus.v1")]
+    pub struct ProcessStatus {
+        /// Common header; `origin_ns` = `publish_ns` = the heartbeat instant.
+        pub header: Header,
+        /// Cycles (stage steps that produced output) since start.
+        pub cycles: u64,
+        /// Monotonic time of the first cycle, ns.
+        pub first_cycle_ns: u64,
+        /// Monotonic time of the latest cycle, ns.
+        pub last_cycle_ns: u64,
+        /// Periodic loop: wake-ups later than the lateness tolerance.
+        pub late_wakeups: u64,
+        /// Cycles whose work overran their deadline (periodic: the period; event: the budget).
+        pub overruns: u64,
+        /// Times an input was found stale (older than its freshness deadline).
+        pub stale_inputs: u64,
+        /// Rejected inputs per reason, indexed by [`Reject`] code.
+        pub rejections: [u64; REJECT_REASONS],
+        /// Times a limiter changed a command (joint) or a solver damped (cartesian).
+        pub limited: u64,
+        /// Largest cycle work time seen, ns.
+        pub max_work_ns: u64,
+        /// Operating-system process id.
+        pub pid: u32,
+        /// Real-time settings bits ([`rt`]) that were applied.
+        pub rt_applied: u16,
+        /// Stage mode code (joint: [`JointMode`]; others 0).
+        pub mode: u8,
+        /// 1 in the last status a process publishes before it exits, else 0.
+        pub exiting: u8,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, size_of};
+
+    #[test]
+    fn wire_sizes_are_pinned_so_a_layout_change_needs_a_version_bump() {
+        // If one of these changes, bump the `.vN` of that type's name.
+        assert_eq!(size_of::<Header>(), 104);
+        assert_eq!(size_of::<RawImu>(), 128);
+        assert_eq!(size_of::<ImuSample>(), 184);
+        assert_eq!(size_of::<TrackerFrame>(), 336);
+        assert_eq!(size_of::<RawEmg>(), 632);
+        assert_eq!(size_of::<EmgFrame>(), 2168);
+        assert_eq!(size_of::<RawFootLoad>(), 136);
+        assert_eq!(size_of::<FootLoad>(), 168);
+        assert_eq!(size_of::<JointState>(), 280);
+        assert_eq!(size_of::<BodyState>(), 360);
+        assert_eq!(size_of::<PatientIntent>(), 472);
+        assert_eq!(size_of::<JointReference>(), 288);
+        assert_eq!(size_of::<JointCommand>(), 168);
+        assert_eq!(size_of::<TaskState>(), 248);
+        assert_eq!(size_of::<ControlCommand>(), 120);
+        assert_eq!(size_of::<ProcessStatus>(), 240);
+        assert_eq!(align_of::<JointState>(), 8);
+    }
+
+    #[test]
+    fn type_names_are_versioned_and_unique() {
+        // SAFETY: `type_name` is unsafe only because iceoryx2 trusts it for layout matching.
+        let names = unsafe {
+            [
+                RawImu::type_name(),
+                ImuSample::type_name(),
+                TrackerFrame::type_name(),
+                RawEmg::type_name(),
+                EmgFrame::type_name(),
+                RawFootLoad::type_name(),
+                FootLoad::type_name(),
+                JointState::type_name(),
+                BodyState::type_name(),
+                PatientIntent::type_name(),
+                JointReference::type_name(),
+                JointCommand::type_name(),
+                TaskState::type_name(),
+                ControlCommand::type_name(),
+                ProcessStatus::type_name(),
+            ]
+        };
+        for (i, n) in names.iter().enumerate() {
+            assert!(n.starts_with("exo.") && n.contains(".v"), "{n}");
+            assert!(!names[..i].contains(n), "duplicate {n}");
+        }
+    }
+
+    #[test]
+    fn publish_stamps_append_to_the_trace_and_stop_when_full() {
+        let mut h = Header::new(Stage::Plant, 1, 100);
+        h.stamp_publish(110);
+        let mut d = Header::derived(&h, Stage::Acquisition, 7);
+        d.stamp_publish(130);
+        assert_eq!(d.origin_ns, 100);
+        assert_eq!(d.seq, 7);
+        let t: Vec<_> = d.trace().collect();
+        assert_eq!(
+            t,
+            vec![(Stage::Plant as u8, 110), (Stage::Acquisition as u8, 130)]
+        );
+        for k in 0..20 {
+            d.stamp_publish(200 + k);
+        }
+        assert_eq!(usize::from(d.trace_len), MAX_HOPS);
+    }
+
+    #[test]
+    fn a_corrupt_trace_length_yields_an_empty_trace_not_a_panic() {
+        let mut h = Header::zeroed();
+        h.trace_len = 200;
+        assert_eq!(h.trace().count(), 0);
+        h.stamp_publish(5);
+        assert_eq!(h.trace_len, 200);
+    }
+}

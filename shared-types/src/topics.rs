@@ -1,0 +1,37 @@
+//! Service names of the chain. The runtime prefixes each with the run's domain, so two pipelines
+//! on one machine never share a service. Each data topic is paired with an event service named
+//! `<topic>/event` that its publisher notifies, so consumers sleep until data arrives.
+
+/// Raw IMU samples from the device (or the plant) to acquisition.
+pub const RAW_IMU: &str = "device/imu";
+/// Raw foot load cells from the device (or the plant) to acquisition.
+pub const RAW_FOOT: &str = "device/foot";
+/// Raw EMG batches from the ADC (or the plant) to acquisition.
+pub const RAW_EMG: &str = "device/emg";
+/// Validated IMU samples, acquisition to fusion.
+pub const IMU: &str = "acq/imu";
+/// Validated foot loads, acquisition to fusion.
+pub const FOOT: &str = "acq/foot";
+/// Validated EMG, acquisition to synergy.
+pub const EMG: &str = "acq/emg";
+/// Validated FASTRAK frames, acquisition to fusion.
+pub const TRACKER: &str = "acq/tracker";
+/// Joint encoder states, plant/drives to joint, fusion and cartesian.
+pub const JOINT_STATE: &str = "drive/joint_state";
+/// Body state, fusion to cartesian.
+pub const BODY_STATE: &str = "fusion/body_state";
+/// Patient intent, synergy to cartesian.
+pub const INTENT: &str = "synergy/intent";
+/// Joint references, cartesian to joint.
+pub const JOINT_REFERENCE: &str = "cartesian/joint_reference";
+/// Task references and estimates, cartesian to the recorder.
+pub const TASK_STATE: &str = "cartesian/task_state";
+/// Torque commands, joint to plant/drives.
+pub const JOINT_COMMAND: &str = "joint/command";
+/// Supervisor and therapist commands.
+pub const CONTROL: &str = "supervisor/control";
+
+/// The heartbeat topic of a stage: `status/<stage>`.
+pub fn status(stage: crate::Stage) -> String {
+    format!("status/{}", stage.lower())
+}
