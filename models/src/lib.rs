@@ -1,1 +1,22 @@
-//! placeholder
+//! # exo-models: body and signal models shared by several processes
+//!
+//! Pure numerics: no I/O, no clock, no allocation in anything a stage calls per cycle.
+//!
+//! - [`sagittal`]: the planar sagittal model of the lower-limb exoskeleton with its patient
+//!   (digest 003 §2.4–2.5): COG kinematics and Jacobian, nonlinear rigid-body dynamics, the ZMP of
+//!   the moving chain and the kinematics of a trunk-mounted IMU.
+//! - [`reference`]: the thesis's arctan transition primitive with analytic derivatives.
+//! - [`lsq`]: damped least squares with a singular-value floor, reporting what it did.
+//! - [`filters`]: Butterworth biquads, first-order low-pass, the complementary pitch filter.
+//! - [`support`]: centre of pressure from load cells and the support polygon.
+#![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+pub mod filters;
+pub mod lsq;
+pub mod reference;
+pub mod sagittal;
+pub mod support;
+
+/// Standard gravity, m/s².
+pub const G: f64 = 9.81;

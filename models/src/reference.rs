@@ -1,0 +1,141 @@
+//! Reference trajectories of the outer loop (digest 003 §5.2).
+
+use core::f64::consts::PI;
+
+/// `tan(0.49π)`, printed as 31.82052 in eqs 2.40 and 3.17.
+pub const ARCTAN_SLOPE: f64 = 31.82052;
+
+/// The thesis's transition primitive (eq. 2.40):
+/// `ref(T) = ½x_i + ½x_f − (1/π)(x_i − x_f)·atan(a (t_i + t_f − 2T)/(t_i − t_f))`.
+///
+/// An unclamped arctan sigmoid centred at `(t_i + t_f)/2`: 1 % of the step is done at `t_i`,
+/// 99 % at `t_f`. Value, first and second derivative are analytic.
+///
+/// ```
+/// use exo_models::reference::Arctan;
+/// let r = Arctan::new(0.907, 0.8, 0.0, 13.0).unwrap();
+/// assert!((r.value(0.0) - (0.99 * 0.907 + 0.01 * 0.8)).abs() < 1e-5);
+/// assert!((r.rate(6.5) + 0.1667).abs() < 1e-3); // digest 003 §6.4
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Arctan {
+    x_i: f64,
+    x_f: f64,
+    t_i: f64,
+    t_f: f64,
+}
+
+/// Why a reference primitive could not be built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReferenceError {
+    /// A value or time is NaN or infinite.
+    NonFinite,
+    /// The transition ends before it starts (`t_f ≤ t_i`).
+    EmptyWindow,
+}
+
+impl Arctan {
+    /// A transition from `x_i` to `x_f` between `t_i` and `t_f` (s); `t_f > t_i`.
+    pub fn new(x_i: f64, x_f: f64, t_i: f64, t_f: f64) -> Result<Self, ReferenceError> {
+        if ![x_i, x_f, t_i, t_f].iter().all(|v| v.is_finite()) {
+            return Err(ReferenceError::NonFinite);
+        }
+        if t_f <= t_i {
+            return Err(ReferenceError::EmptyWindow);
+        }
+        Ok(Self { x_i, x_f, t_i, t_f })
+    }
+
+    /// A constant: the value `x` at all times.
+    pub fn constant(x: f64) -> Self {
+        Self {
+            x_i: x,
+            x_f: x,
+            t_i: 0.0,
+            t_f: 1.0,
+        }
+    }
+
+    fn s(&self, t: f64) -> f64 {
+        (self.t_i + self.t_f - 2.0 * t) / (self.t_i - self.t_f)
+    }
+
+    /// The reference at time `t` (s).
+    pub fn value(&self, t: f64) -> f64 {
+        0.5 * self.x_i + 0.5 * self.x_f
+            - (self.x_i - self.x_f) / PI * (ARCTAN_SLOPE * self.s(t)).atan()
+    }
+
+    /// First derivative at `t`, unit/s.
+    pub fn rate(&self, t: f64) -> f64 {
+        let a = ARCTAN_SLOPE;
+        let s = self.s(t);
+        let d = self.t_i - self.t_f;
+        2.0 * a / PI * (self.x_i - self.x_f) / (d * (1.0 + a * a * s * s))
+    }
+
+    /// Second derivative at `t`, unit/s².
+    pub fn accel(&self, t: f64) -> f64 {
+        let a = ARCTAN_SLOPE;
+        let s = self.s(t);
+        let d = self.t_i - self.t_f;
+        let q = 1.0 + a * a * s * s;
+        8.0 * a * a * a * (self.x_i - self.x_f) * s / (PI * d * d * q * q)
+    }
+}
+
+/// ZMP reference from the linear inverted pendulum (eqs 2.5, 2.6):
+/// `ref_ZMP = ref_COG − (COG_z/g)·ref_COG_ddot`.
+pub fn lipm_zmp(cog: f64, cog_accel: f64, cog_height: f64) -> f64 {
+    cog - cog_height / crate::G * cog_accel
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        let r = Arctan::new(0.0, 0.15, 3.0, 12.0).unwrap();
+        let h = 1e-5;
+        for &t in &[0.0, 3.0, 7.0, 7.4, 7.5, 7.6, 9.0, 14.0] {
+            let fd = (r.value(t + h) - r.value(t - h)) / (2.0 * h);
+            assert_relative_eq!(r.rate(t), fd, epsilon = 1e-6, max_relative = 1e-6);
+            let fd2 = (r.rate(t + h) - r.rate(t - h)) / (2.0 * h);
+            assert_relative_eq!(r.accel(t), fd2, epsilon = 1e-5, max_relative = 1e-5);
+        }
+    }
+
+    #[test]
+    fn peaks_match_the_digest_table() {
+        // Digest 003 §6.4: stand-to-sit COG_z 0.907→0.8 over 0–13 s.
+        let r = Arctan::new(0.907, 0.8, 0.0, 13.0).unwrap();
+        assert_relative_eq!(r.rate(6.5), -0.1667, epsilon = 2e-4);
+        let a = ARCTAN_SLOPE;
+        let s_peak = 1.0 / (3f64.sqrt() * a);
+        let t_peak = 6.5 + s_peak * 13.0 / 2.0;
+        assert_relative_eq!(r.accel(t_peak).abs(), 0.530, epsilon = 2e-3);
+        // A2 COG_x 0→0.15 over 3–12 s: ZMP deviation 0.143 m at COG_z 0.907.
+        let r = Arctan::new(0.0, 0.15, 3.0, 12.0).unwrap();
+        let t_peak = 7.5 - s_peak * 9.0 / 2.0;
+        let dev = (lipm_zmp(0.0, r.accel(t_peak), 0.907)).abs();
+        assert_relative_eq!(dev, 0.143, epsilon = 2e-3);
+    }
+
+    #[test]
+    fn endpoints_are_one_percent_short_and_the_midpoint_is_halfway() {
+        let r = Arctan::new(1.0, 3.0, 2.0, 6.0).unwrap();
+        assert_relative_eq!(r.value(2.0), 0.99 * 1.0 + 0.01 * 3.0, epsilon = 1e-5);
+        assert_relative_eq!(r.value(6.0), 0.01 * 1.0 + 0.99 * 3.0, epsilon = 1e-5);
+        assert_relative_eq!(r.value(4.0), 2.0, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn bad_windows_are_refused() {
+        assert_eq!(Arctan::new(0.0, 1.0, 2.0, 2.0), Err(ReferenceError::EmptyWindow));
+        assert_eq!(Arctan::new(f64::NAN, 1.0, 0.0, 2.0), Err(ReferenceError::NonFinite));
+        let c = Arctan::constant(0.3);
+        assert_eq!((c.value(5.0), c.rate(5.0), c.accel(5.0)), (0.3, 0.0, 0.0));
+    }
+}
