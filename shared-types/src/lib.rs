@@ -20,10 +20,13 @@
 //!   when upright.
 #![deny(missing_docs)]
 
+pub mod alloc_count;
 pub mod codes;
 pub mod topics;
+pub mod validate;
 
 pub use codes::*;
+pub use validate::{MonoTime, StageCounters, Telemetry};
 
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;

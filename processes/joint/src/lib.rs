@@ -1,1 +1,652 @@
-//! placeholder
+//! # joint: the 1 kHz inner loop
+//!
+//! **Job.** Turns the outer loop's joint references into motor torque commands, and is the only
+//! stage that writes torque (digest 003 §4).
+//!
+//! - **Inputs**: [`JointState`] (encoders, 1 kHz, triggers each step), [`JointReference`]
+//!   (outer loop, 120 Hz, latest value), [`ControlCommand`] (supervisor: re-enable).
+//! - **Output**: [`JointCommand`] every step, carrying the mode code that gates the drives.
+//! - **Rate**: one step per joint state, 1 kHz.
+//! - **Law**: the thesis's start-up runs position mode `T = kP(θref − θ) + kD(θ̇ref − θ̇)` toward
+//!   the start posture for the first second (eq. 2.2), then velocity mode
+//!   `T = kP(θ̇ref − θ̇) + kD(θ̈ref − θ̈)` (eq. 2.1), with an optional gravity feed-forward. The
+//!   120 Hz velocity reference is first-order-held (linear interpolation over one outer period),
+//!   so `θ̈ref` has no spikes (digest 003 §10.2); `θ̈` comes from a filtered differentiator.
+//! - **Stale inputs**: a reference older than `reference_timeout_ms` in `Track` moves the stage
+//!   to `SafeHold` (hold the posture measured at entry); the outer loop is then ignored until a
+//!   `Reenable` command arrives *and* references are fresh. A joint state that is invalid or older
+//!   than `state_timeout_ms` moves it to `Fault`: zero torque (the drives disable on their own).
+//! - **Limits**: one function, [`enforce`], clamps velocity references at the joint-angle limits
+//!   and torques at the actuator limit, and reports what it changed.
+//!
+//! Source: digest 003 §4 (inner PD, k_P = 1000, k_D = 500), §1.3 (start-up), §10.2–10.3.
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+#[cfg(feature = "process")]
+pub mod process;
+
+use exo_models::sagittal::{SagittalModel, SagittalParams};
+use exo_types::validate::{JointStateLimits, SeqTracker, ValidJointState, validate_joint_state};
+use exo_types::{
+    Command, ControlCommand, Header, JointCommand, JointMode, JointReference, JointState,
+    LOWER_LIMB_JOINTS, MAX_JOINTS, MonoTime, Reject, Stage, StageCounters, Telemetry,
+};
+use nalgebra::Vector3;
+use serde::Deserialize;
+
+/// Joint-stage configuration (`[joint]` in the run's TOML file).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Nominal loop rate, Hz (the joint-state rate).
+    pub rate_hz: f64,
+    /// Position-mode proportional gain, N·m/rad (thesis: 1000).
+    pub position_kp: f64,
+    /// Position-mode derivative gain, N·m·s/rad (thesis: 500).
+    pub position_kd: f64,
+    /// Velocity-mode proportional gain, N·m·s/rad (thesis: 1000).
+    pub velocity_kp: f64,
+    /// Velocity-mode derivative gain on the acceleration error, N·m·s²/rad.
+    pub velocity_kd: f64,
+    /// Duration of the start-up position mode, s (thesis: 1).
+    pub hold_duration_s: f64,
+    /// Start posture held in position mode, rad (ankle, knee, hip).
+    pub start_posture_rad: [f64; LOWER_LIMB_JOINTS],
+    /// Actuator torque limit per motor, N·m (gearbox maximum 500).
+    pub torque_limit_nm: f64,
+    /// Velocity-reference limit, rad/s.
+    pub velocity_limit_radps: f64,
+    /// Lower joint-angle limits, rad.
+    pub angle_min_rad: [f64; LOWER_LIMB_JOINTS],
+    /// Upper joint-angle limits, rad.
+    pub angle_max_rad: [f64; LOWER_LIMB_JOINTS],
+    /// A reference older than this in `Track` enters `SafeHold`, ms.
+    pub reference_timeout_ms: f64,
+    /// A joint state older than this enters `Fault`, ms.
+    pub state_timeout_ms: f64,
+    /// Cut-off of the filtered differentiator for θ̈, Hz.
+    pub accel_filter_hz: f64,
+    /// Add the model's gravity torque (per leg) as feed-forward.
+    pub gravity_feedforward: bool,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000.0,
+            position_kp: 1000.0,
+            position_kd: 500.0,
+            velocity_kp: 1000.0,
+            velocity_kd: 500.0,
+            hold_duration_s: 1.0,
+            start_posture_rad: [0.0; 3],
+            torque_limit_nm: 500.0,
+            velocity_limit_radps: 2.0,
+            angle_min_rad: [-0.6, -2.3, -0.4],
+            angle_max_rad: [0.7, 0.1, 2.3],
+            reference_timeout_ms: 20.0,
+            state_timeout_ms: 5.0,
+            accel_filter_hz: 40.0,
+            gravity_feedforward: true,
+        }
+    }
+}
+
+/// A configuration value outside its allowed range.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("joint.{field} = {value} ({expected})")]
+pub struct ConfigError {
+    /// The field's name.
+    pub field: &'static str,
+    /// The offending value, as written.
+    pub value: String,
+    /// What is allowed.
+    pub expected: &'static str,
+}
+
+fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            field,
+            value: v.to_string(),
+            expected: "must be finite and > 0",
+        })
+    }
+}
+
+fn non_negative(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            field,
+            value: v.to_string(),
+            expected: "must be finite and >= 0",
+        })
+    }
+}
+
+impl Config {
+    /// Checks every field; NaN fails every check.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("rate_hz", self.rate_hz)?;
+        positive("position_kp", self.position_kp)?;
+        non_negative("position_kd", self.position_kd)?;
+        positive("velocity_kp", self.velocity_kp)?;
+        non_negative("velocity_kd", self.velocity_kd)?;
+        non_negative("hold_duration_s", self.hold_duration_s)?;
+        positive("torque_limit_nm", self.torque_limit_nm)?;
+        positive("velocity_limit_radps", self.velocity_limit_radps)?;
+        positive("reference_timeout_ms", self.reference_timeout_ms)?;
+        positive("state_timeout_ms", self.state_timeout_ms)?;
+        positive("accel_filter_hz", self.accel_filter_hz)?;
+        if self.accel_filter_hz >= self.rate_hz / 2.0 {
+            return Err(ConfigError {
+                field: "accel_filter_hz",
+                value: self.accel_filter_hz.to_string(),
+                expected: "must be below half of rate_hz",
+            });
+        }
+        for j in 0..LOWER_LIMB_JOINTS {
+            let (lo, hi, s) = (
+                self.angle_min_rad[j],
+                self.angle_max_rad[j],
+                self.start_posture_rad[j],
+            );
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(ConfigError {
+                    field: "angle_min_rad",
+                    value: format!("{lo} .. {hi}"),
+                    expected: "each minimum must be below its maximum",
+                });
+            }
+            if !(lo..=hi).contains(&s) {
+                return Err(ConfigError {
+                    field: "start_posture_rad",
+                    value: s.to_string(),
+                    expected: "must lie inside the joint-angle limits",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Inputs of one step. `None` means "nothing new this cycle".
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Inputs<'a> {
+    /// A new joint state, if one arrived.
+    pub state: Option<&'a JointState>,
+    /// A new joint reference, if one arrived.
+    pub reference: Option<&'a JointReference>,
+    /// A new control command, if one arrived.
+    pub control: Option<&'a ControlCommand>,
+}
+
+/// Outputs of one step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Outputs {
+    /// The torque command (every step).
+    pub command: Option<JointCommand>,
+}
+
+/// What [`enforce`] changed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LimitReport {
+    /// Bit j: joint j's torque was clamped.
+    pub torque_mask: u16,
+    /// Bit j: joint j's velocity reference was zeroed at an angle limit or clamped.
+    pub velocity_mask: u16,
+}
+
+impl LimitReport {
+    /// Whether any limiter acted.
+    pub fn acted(&self) -> bool {
+        self.torque_mask != 0 || self.velocity_mask != 0
+    }
+}
+
+/// Limits of the joint loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// Torque limit per motor, N·m.
+    pub torque_nm: f64,
+    /// Velocity-reference limit, rad/s.
+    pub velocity_radps: f64,
+    /// Lower angle limits, rad.
+    pub angle_min: Vector3<f64>,
+    /// Upper angle limits, rad.
+    pub angle_max: Vector3<f64>,
+}
+
+/// The one limiter: clamps the velocity reference (magnitude, and toward a violated angle
+/// limit) and the torque, in place; NaN torques become 0. Reports what it changed.
+pub fn enforce(
+    angle: &Vector3<f64>,
+    velocity_ref: &mut Vector3<f64>,
+    torque: &mut Vector3<f64>,
+    lim: &Limits,
+) -> LimitReport {
+    let mut rep = LimitReport::default();
+    for j in 0..3 {
+        let v0 = velocity_ref[j];
+        let mut v = v0.clamp(-lim.velocity_radps, lim.velocity_radps);
+        if (angle[j] >= lim.angle_max[j] && v > 0.0) || (angle[j] <= lim.angle_min[j] && v < 0.0) {
+            v = 0.0;
+        }
+        if !v.is_finite() {
+            v = 0.0;
+        }
+        if v != v0 {
+            rep.velocity_mask |= 1 << j;
+        }
+        velocity_ref[j] = v;
+        let t0 = torque[j];
+        let t = if t0.is_finite() {
+            t0.clamp(-lim.torque_nm, lim.torque_nm)
+        } else {
+            0.0
+        };
+        if t != t0 {
+            rep.torque_mask |= 1 << j;
+        }
+        torque[j] = t;
+    }
+    rep
+}
+
+/// First-order hold of the 120 Hz velocity reference: ramps from the previous to the newest
+/// value over one outer period, so the acceleration reference is a step, not a spike train.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct ReferenceHold {
+    from: Vector3<f64>,
+    to: Vector3<f64>,
+    start: MonoTime,
+    period_s: f64,
+    valid: bool,
+}
+
+impl ReferenceHold {
+    fn reset(&mut self, v: Vector3<f64>, now: MonoTime) {
+        *self = Self {
+            from: v,
+            to: v,
+            start: now,
+            period_s: 1.0 / 120.0,
+            valid: true,
+        };
+    }
+
+    fn push(&mut self, v: Vector3<f64>, now: MonoTime) {
+        if !self.valid {
+            self.reset(v, now);
+            return;
+        }
+        let (current, _) = self.sample(now);
+        let dt = now.secs_since(self.start);
+        // Keep the ramp length near the observed reference period, within sane bounds.
+        if (0.002..=0.05).contains(&dt) {
+            self.period_s = 0.8 * self.period_s + 0.2 * dt;
+        }
+        self.from = current;
+        self.to = v;
+        self.start = now;
+    }
+
+    /// Velocity and acceleration reference at `now`.
+    fn sample(&self, now: MonoTime) -> (Vector3<f64>, Vector3<f64>) {
+        let t = now.secs_since(self.start);
+        if t >= self.period_s || self.period_s <= 0.0 {
+            return (self.to, Vector3::zeros());
+        }
+        let r = (t / self.period_s).max(0.0);
+        let slope = (self.to - self.from) / self.period_s;
+        (self.from + (self.to - self.from) * r, slope)
+    }
+}
+
+/// The joint stage.
+#[derive(Clone, Debug)]
+pub struct JointStage {
+    cfg: Config,
+    lim: Limits,
+    state_limits: JointStateLimits,
+    model: SagittalModel,
+    mode: JointMode,
+    mode_since: MonoTime,
+    hold_target: Vector3<f64>,
+    last_state: Option<ValidJointState>,
+    last_state_at: MonoTime,
+    state_seq: SeqTracker,
+    reference: Option<JointReference>,
+    reference_at: MonoTime,
+    reference_seq: SeqTracker,
+    hold: ReferenceHold,
+    reenable_pending: bool,
+    accel_est: Vector3<f64>,
+    prev_velocity: Option<(Vector3<f64>, MonoTime)>,
+    accel_alpha_per_s: f64,
+    seq: u64,
+    counters: StageCounters,
+    last_limit: LimitReport,
+    transitions: u64,
+}
+
+impl JointStage {
+    /// Builds the stage; every allocation happens here.
+    pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        Ok(Self {
+            lim: Limits {
+                torque_nm: cfg.torque_limit_nm,
+                velocity_radps: cfg.velocity_limit_radps,
+                angle_min: Vector3::from(cfg.angle_min_rad),
+                angle_max: Vector3::from(cfg.angle_max_rad),
+            },
+            state_limits: JointStateLimits {
+                joints: LOWER_LIMB_JOINTS,
+                max_abs_angle_rad: 3.5,
+                max_abs_velocity_radps: 30.0,
+                clock_tolerance_s: 1e-3,
+            },
+            model: SagittalModel::new(SagittalParams::thesis()),
+            mode: JointMode::Inactive,
+            mode_since: MonoTime(0),
+            hold_target: Vector3::from(cfg.start_posture_rad),
+            last_state: None,
+            last_state_at: MonoTime(0),
+            state_seq: SeqTracker::default(),
+            reference: None,
+            reference_at: MonoTime(0),
+            reference_seq: SeqTracker::default(),
+            hold: ReferenceHold::default(),
+            reenable_pending: false,
+            accel_est: Vector3::zeros(),
+            prev_velocity: None,
+            accel_alpha_per_s: 2.0 * core::f64::consts::PI * cfg.accel_filter_hz,
+            seq: 0,
+            counters: StageCounters::default(),
+            last_limit: LimitReport::default(),
+            transitions: 0,
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> JointMode {
+        self.mode
+    }
+
+    /// Number of mode transitions so far.
+    pub fn transitions(&self) -> u64 {
+        self.transitions
+    }
+
+    /// What the limiter did in the last step.
+    pub fn last_limit(&self) -> LimitReport {
+        self.last_limit
+    }
+
+    fn enter(&mut self, mode: JointMode, now: MonoTime) {
+        if self.mode != mode {
+            self.mode = mode;
+            self.mode_since = now;
+            self.transitions += 1;
+        }
+    }
+
+    /// Step 1 of 3: validate and age the inputs, run the mode machine.
+    fn take_inputs(&mut self, inputs: &Inputs<'_>, now: MonoTime) {
+        if let Some(s) = inputs.state {
+            match self.state_seq.check(s.header.seq) {
+                Err(r) => self.counters.reject(r),
+                Ok(seq) => {
+                    if matches!(seq, exo_types::validate::SeqCheck::Gap(_)) {
+                        self.counters.reject(Reject::SeqGap);
+                    }
+                    match validate_joint_state(s, &self.state_limits, now) {
+                        Ok(v) => {
+                            self.update_accel(&v, now);
+                            self.last_state = Some(v);
+                            self.last_state_at = now;
+                        }
+                        Err(r) => self.counters.reject(r),
+                    }
+                }
+            }
+        }
+        if let Some(r) = inputs.reference {
+            if let Some(v) = self.check_reference(r, now) {
+                self.reference = Some(*r);
+                self.reference_at = now;
+                if self.mode == JointMode::Track {
+                    self.hold.push(v, now);
+                }
+            }
+        }
+        if let Some(c) = inputs.control {
+            match Command::try_from(c.command) {
+                Ok(Command::Reenable) => self.reenable_pending = true,
+                Ok(_) => {}
+                Err(_) => self.counters.reject(Reject::BadCode),
+            }
+        }
+
+        let state_fresh = self.last_state.is_some()
+            && now.secs_since(self.last_state_at) * 1e3 <= self.cfg.state_timeout_ms;
+        let ref_fresh = self.reference.is_some()
+            && now.secs_since(self.reference_at) * 1e3 <= self.cfg.reference_timeout_ms;
+        let measured = self.measured_angle();
+
+        match self.mode {
+            JointMode::Inactive => {
+                if state_fresh {
+                    self.hold_target = Vector3::from(self.cfg.start_posture_rad);
+                    self.enter(JointMode::Hold, now);
+                }
+            }
+            JointMode::Hold => {
+                if !state_fresh {
+                    self.counters.stale_inputs += 1;
+                    self.enter(JointMode::Fault, now);
+                } else if now.secs_since(self.mode_since) >= self.cfg.hold_duration_s && ref_fresh {
+                    self.start_tracking(now);
+                }
+            }
+            JointMode::Track => {
+                if !state_fresh {
+                    self.counters.stale_inputs += 1;
+                    self.enter(JointMode::Fault, now);
+                } else if !ref_fresh {
+                    self.counters.stale_inputs += 1;
+                    self.hold_target = measured;
+                    self.reenable_pending = false;
+                    self.enter(JointMode::SafeHold, now);
+                }
+            }
+            JointMode::SafeHold => {
+                if !state_fresh {
+                    self.counters.stale_inputs += 1;
+                    self.enter(JointMode::Fault, now);
+                } else if self.reenable_pending && ref_fresh {
+                    self.reenable_pending = false;
+                    self.start_tracking(now);
+                }
+            }
+            JointMode::Fault => {
+                if state_fresh {
+                    // Never straight back to tracking: hold where the joints are, and wait for
+                    // an explicit re-enable.
+                    self.hold_target = measured;
+                    self.reenable_pending = false;
+                    self.enter(JointMode::SafeHold, now);
+                }
+            }
+        }
+    }
+
+    fn start_tracking(&mut self, now: MonoTime) {
+        let v = self.reference_velocity().unwrap_or_else(Vector3::zeros);
+        self.hold.reset(v, now);
+        self.enter(JointMode::Track, now);
+    }
+
+    fn check_reference(&mut self, r: &JointReference, now: MonoTime) -> Option<Vector3<f64>> {
+        if usize::from(r.count) != LOWER_LIMB_JOINTS {
+            self.counters.reject(Reject::BadCount);
+            return None;
+        }
+        match self.reference_seq.check(r.header.seq) {
+            Err(e) => {
+                self.counters.reject(e);
+                return None;
+            }
+            Ok(exo_types::validate::SeqCheck::Gap(_)) => self.counters.reject(Reject::SeqGap),
+            Ok(_) => {}
+        }
+        let v = Vector3::new(r.velocity_radps[0], r.velocity_radps[1], r.velocity_radps[2]);
+        if !v.iter().all(|x| x.is_finite()) || !r.angle_rad[..3].iter().all(|x| x.is_finite()) {
+            self.counters.reject(Reject::NonFinite);
+            return None;
+        }
+        if v.iter().any(|x| x.abs() > 20.0) {
+            self.counters.reject(Reject::OutOfRange);
+            return None;
+        }
+        if let Err(e) = exo_types::validate::check_times(&r.header, now, 1e-3) {
+            self.counters.reject(e);
+            return None;
+        }
+        Some(v)
+    }
+
+    fn reference_velocity(&self) -> Option<Vector3<f64>> {
+        self.reference
+            .map(|r| Vector3::new(r.velocity_radps[0], r.velocity_radps[1], r.velocity_radps[2]))
+    }
+
+    fn measured_angle(&self) -> Vector3<f64> {
+        self.last_state
+            .map(|s| Vector3::from_fn(|i, _| s.angles().get(i).copied().unwrap_or(0.0)))
+            .unwrap_or_else(Vector3::zeros)
+    }
+
+    fn measured_velocity(&self) -> Vector3<f64> {
+        self.last_state
+            .map(|s| Vector3::from_fn(|i, _| s.velocities().get(i).copied().unwrap_or(0.0)))
+            .unwrap_or_else(Vector3::zeros)
+    }
+
+    /// Filtered differentiator of the measured velocity (first-order low-pass of the backward
+    /// difference); a non-positive or implausible `dt` skips the update.
+    fn update_accel(&mut self, s: &ValidJointState, now: MonoTime) {
+        let v = Vector3::from_fn(|i, _| s.velocities().get(i).copied().unwrap_or(0.0));
+        if let Some((pv, pt)) = self.prev_velocity {
+            let dt = now.secs_since(pt);
+            if dt > 0.0 && dt < 0.05 {
+                let raw = (v - pv) / dt;
+                let k = (self.accel_alpha_per_s * dt) / (1.0 + self.accel_alpha_per_s * dt);
+                self.accel_est += (raw - self.accel_est) * k;
+            }
+        }
+        self.prev_velocity = Some((v, now));
+    }
+
+    /// Step 2 of 3: the control law of the current mode (per-leg motor torque, N·m).
+    fn compute(&mut self, now: MonoTime) -> (Vector3<f64>, Vector3<f64>) {
+        let q = self.measured_angle();
+        let w = self.measured_velocity();
+        let gravity = if self.cfg.gravity_feedforward {
+            // The lumped joint carries both legs' motors: half the gravity torque per motor.
+            self.model.gravity_torque(&q) * 0.5
+        } else {
+            Vector3::zeros()
+        };
+        match self.mode {
+            JointMode::Inactive | JointMode::Fault => (Vector3::zeros(), Vector3::zeros()),
+            JointMode::Hold | JointMode::SafeHold => {
+                let t = (self.hold_target - q) * self.cfg.position_kp
+                    - w * self.cfg.position_kd
+                    + gravity;
+                (t, Vector3::zeros())
+            }
+            JointMode::Track => {
+                let (v_ref, a_ref) = self.hold.sample(now);
+                let mut v_ref = v_ref;
+                let mut scratch = Vector3::zeros();
+                let rep = enforce(&q, &mut v_ref, &mut scratch, &self.lim);
+                let a_ref = Vector3::from_fn(|i, _| {
+                    if rep.velocity_mask & (1 << i) != 0 {
+                        0.0
+                    } else {
+                        a_ref[i]
+                    }
+                });
+                self.last_limit.velocity_mask = rep.velocity_mask;
+                let t = (v_ref - w) * self.cfg.velocity_kp
+                    + (a_ref - self.accel_est) * self.cfg.velocity_kd
+                    + gravity;
+                (t, v_ref)
+            }
+        }
+    }
+
+    /// Step 3 of 3: limit the torque and emit the command.
+    fn limit_and_emit(&mut self, torque: Vector3<f64>, now: MonoTime) -> JointCommand {
+        let q = self.measured_angle();
+        let mut t = torque;
+        let mut v = Vector3::zeros();
+        let rep = enforce(&q, &mut v, &mut t, &self.lim);
+        let limited = LimitReport {
+            torque_mask: rep.torque_mask,
+            velocity_mask: self.last_limit.velocity_mask,
+        };
+        if limited.acted() {
+            self.counters.limited += 1;
+        }
+        self.last_limit = limited;
+        let mut cmd = JointCommand::zeroed();
+        self.seq += 1;
+        cmd.header = match self.last_state {
+            Some(s) => Header::derived(&s.get().header, Stage::Joint, self.seq),
+            None => Header::new(Stage::Joint, self.seq, now.0),
+        };
+        cmd.count = LOWER_LIMB_JOINTS as u8;
+        cmd.mode = self.mode as u8;
+        cmd.limited_mask = limited.torque_mask | limited.velocity_mask;
+        if matches!(
+            self.mode,
+            JointMode::Hold | JointMode::Track | JointMode::SafeHold
+        ) {
+            cmd.torque_nm[..3].copy_from_slice(t.as_slice());
+        }
+        self.counters.outputs += 1;
+        cmd
+    }
+
+    /// One cycle: take inputs, compute, limit and emit. Infallible and allocation-free.
+    pub fn step(&mut self, inputs: &Inputs<'_>, now: MonoTime) -> Outputs {
+        self.last_limit = LimitReport::default();
+        self.take_inputs(inputs, now);
+        let (torque, _v) = self.compute(now);
+        Outputs {
+            command: Some(self.limit_and_emit(torque, now)),
+        }
+    }
+}
+
+impl Telemetry for JointStage {
+    fn counters(&self) -> &StageCounters {
+        &self.counters
+    }
+    fn mode_code(&self) -> u8 {
+        self.mode as u8
+    }
+}
+
+const _: () = assert!(LOWER_LIMB_JOINTS <= MAX_JOINTS);
+
+#[cfg(test)]
+mod tests;
