@@ -3,6 +3,20 @@
 /// A load cell's position on the platform, m, world frame (x, y).
 pub type CellPosition = [f64; 2];
 
+/// Default load-cell layout, m, world frame (x, y): four per foot at the corners of the
+/// thesis's support polygon in x (heel −0.05, toe +0.15), feet centred at y = ±0.10 m; order
+/// right foot heel-out, heel-in, toe-out, toe-in, then the left foot likewise.
+pub const LOAD_CELL_POSITIONS: [CellPosition; 8] = [
+    [-0.05, -0.13],
+    [-0.05, -0.07],
+    [0.15, -0.13],
+    [0.15, -0.07],
+    [-0.05, 0.13],
+    [-0.05, 0.07],
+    [0.15, 0.13],
+    [0.15, 0.07],
+];
+
 /// Centre of pressure `Σ p_i F_i / Σ F_i` (eq. 1.39), m, and the total vertical force, N.
 /// `None` when the total load is below `min_load_n` (a foot lifted, a sensor lost): the CoP is
 /// undefined there and the caller must hold its last value and say so.

@@ -22,6 +22,7 @@
 
 pub mod alloc_count;
 pub mod codes;
+pub mod device;
 pub mod topics;
 pub mod validate;
 

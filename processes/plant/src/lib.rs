@@ -1,1 +1,642 @@
-//! placeholder
+//! # plant: the simulated exoskeleton and patient
+//!
+//! **Job.** Stands in for the hardware: integrates the nonlinear sagittal dynamics of
+//! exoskeleton + patient at 1 kHz from the torque commands, and produces every sensor stream the
+//! real devices would, in device units, with seeded noise.
+//!
+//! - **Input**: [`JointCommand`] (latest value, from the joint stage).
+//! - **Outputs**: [`JointState`] every step (1 kHz); [`RawImu`] (lumbar IMU) and
+//!   [`RawFootLoad`] (four load cells per foot) at the sensor rate (120 Hz); [`RawEmg`] batches
+//!   of the 1 kHz EMG of the six muscles of digest 003 §7.2, one batch per sensor tick.
+//! - **Rate**: one step per millisecond of simulated time (the process sleeps to absolute
+//!   deadlines; `exo simulate` calls it in lock-step).
+//! - **Drive side (safety layer 2)**: torque is applied only while commands keep arriving and
+//!   say `Hold`, `Track` or `SafeHold`. When the newest command is older than
+//!   `drive_timeout_ms`, the drives disable (zero motor torque) and the fail-safe brakes engage
+//!   (a strong viscous brake), as a real drive's watchdog would.
+//! - **Model**: [`exo_models::sagittal`] with the thesis's tables 2.1/2.2 (per-leg masses,
+//!   calibrated trunk COG, uniform-rod inertias; see that module), viscous joint friction, hard
+//!   end stops, and each lumped joint driven by two motors (one per leg).
+//! - **Patient**: muscle activations (baseline tone per muscle, first-order activation
+//!   dynamics) produce both the EMG and a patient joint torque `τ_max·(a_flx − a_ext)`.
+//!
+//! Source: digest 003 §2 (model), §3 (ZMP), §7.2 (muscle pairs); sensor models are project
+//! choices stated in [`Config`].
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+#[cfg(feature = "process")]
+pub mod process;
+
+mod noise;
+
+pub use noise::Noise;
+
+use exo_models::G;
+use exo_models::support::LOAD_CELL_POSITIONS;
+use exo_types::device;
+use exo_models::filters::Biquad;
+use exo_models::sagittal::{SagittalModel, SagittalParams};
+use exo_types::{
+    Header, JointCommand, JointMode, JointState, LOWER_LIMB_JOINTS, MAX_EMG_BATCH,
+    MAX_EMG_CHANNELS, MonoTime, RawEmg, RawFootLoad, RawImu, Reject, Stage, StageCounters,
+    Telemetry, drive, flags,
+};
+use nalgebra::Vector3;
+use serde::Deserialize;
+
+/// EMG channels the plant simulates: (joint, flexor?) per channel, digest 003 §7.2 —
+/// 0 tibialis anterior (ankle dorsiflexor), 1 soleus (ankle plantarflexor), 2 biceps femoris
+/// (knee flexor), 3 rectus femoris (knee extensor), 4 external oblique (hip/trunk flexor),
+/// 5 longissimus dorsi (hip/trunk extensor).
+pub const EMG_MUSCLES: [(usize, bool); 6] = [
+    (0, true),
+    (0, false),
+    (1, true),
+    (1, false),
+    (2, true),
+    (2, false),
+];
+
+/// Sensor noise levels (one standard deviation each).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseConfig {
+    /// Seed of the noise generator.
+    pub seed: u64,
+    /// Encoder angle noise, rad.
+    pub encoder_angle_rad: f64,
+    /// Encoder velocity noise, rad/s.
+    pub encoder_velocity_radps: f64,
+    /// Gyroscope white noise, rad/s.
+    pub gyro_radps: f64,
+    /// Gyroscope constant bias about the sensor y axis, rad/s.
+    pub gyro_bias_radps: f64,
+    /// Accelerometer white noise, m/s².
+    pub accel_mps2: f64,
+    /// Load-cell noise per cell, N.
+    pub load_cell_n: f64,
+    /// EMG electrode noise, V.
+    pub emg_v: f64,
+}
+
+/// The patient's muscles.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PatientConfig {
+    /// Baseline activation of each of the six muscles, fraction of MVC (0..1).
+    pub baseline_activation: [f64; 6],
+    /// EMG RMS amplitude at maximum voluntary contraction, V.
+    pub mvc_emg_v: f64,
+    /// Joint torque at full activation difference, lumped over both legs, N·m (ankle, knee, hip).
+    pub max_torque_nm: [f64; LOWER_LIMB_JOINTS],
+    /// Activation time constant, s.
+    pub activation_tau_s: f64,
+}
+
+/// Plant configuration (`[plant]` in the run's TOML file).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Physics and joint-state rate, Hz.
+    pub rate_hz: f64,
+    /// RK4 sub-steps per physics step.
+    pub substeps: u32,
+    /// IMU and load-cell rate, Hz.
+    pub sensor_rate_hz: f64,
+    /// Initial joint angles, rad (ankle, knee, hip).
+    pub initial_angle_rad: [f64; LOWER_LIMB_JOINTS],
+    /// Viscous joint friction, lumped, N·m·s/rad.
+    pub friction_nms: [f64; LOWER_LIMB_JOINTS],
+    /// The drives disable when the newest command is older than this, ms.
+    pub drive_timeout_ms: f64,
+    /// Fail-safe brake, viscous, lumped, N·m·s/rad.
+    pub brake_nms: f64,
+    /// Largest torque a drive accepts per motor, N·m; larger commands are rejected.
+    pub drive_torque_limit_nm: f64,
+    /// Hard end stops, lower, rad.
+    pub stop_min_rad: [f64; LOWER_LIMB_JOINTS],
+    /// Hard end stops, upper, rad.
+    pub stop_max_rad: [f64; LOWER_LIMB_JOINTS],
+    /// IMU distance above the hip along the trunk, m.
+    pub imu_offset_m: f64,
+    /// Sensor noise.
+    pub noise: NoiseConfig,
+    /// Patient muscles.
+    pub patient: PatientConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000.0,
+            substeps: 2,
+            sensor_rate_hz: 120.0,
+            initial_angle_rad: [0.0; 3],
+            friction_nms: [5.0; 3],
+            drive_timeout_ms: 5.0,
+            brake_nms: 3000.0,
+            drive_torque_limit_nm: 500.0,
+            stop_min_rad: [-0.8, -2.4, -0.5],
+            stop_max_rad: [0.8, 0.05, 2.5],
+            imu_offset_m: 0.1,
+            noise: NoiseConfig {
+                seed: 1,
+                encoder_angle_rad: 2e-5,
+                encoder_velocity_radps: 1e-3,
+                gyro_radps: 0.005,
+                gyro_bias_radps: 0.002,
+                accel_mps2: 0.03,
+                load_cell_n: 1.0,
+                emg_v: 5e-6,
+            },
+            patient: PatientConfig {
+                baseline_activation: [0.05; 6],
+                mvc_emg_v: 1e-3,
+                max_torque_nm: [120.0, 150.0, 150.0],
+                activation_tau_s: 0.05,
+            },
+        }
+    }
+}
+
+/// A configuration value outside its allowed range.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("plant.{field} = {value} ({expected})")]
+pub struct ConfigError {
+    /// The field's name.
+    pub field: &'static str,
+    /// The offending value.
+    pub value: String,
+    /// What is allowed.
+    pub expected: &'static str,
+}
+
+fn check(ok: bool, field: &'static str, value: impl ToString, expected: &'static str) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            field,
+            value: value.to_string(),
+            expected,
+        })
+    }
+}
+
+impl Config {
+    /// Checks every field; NaN fails every check.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(self.rate_hz >= 100.0 && self.rate_hz <= 20_000.0, "rate_hz", self.rate_hz, "must be in 100..=20000")?;
+        check((1..=100).contains(&self.substeps), "substeps", self.substeps, "must be in 1..=100")?;
+        check(
+            self.sensor_rate_hz > 0.0 && self.sensor_rate_hz <= self.rate_hz,
+            "sensor_rate_hz",
+            self.sensor_rate_hz,
+            "must be > 0 and <= rate_hz",
+        )?;
+        check(
+            self.rate_hz / self.sensor_rate_hz <= MAX_EMG_BATCH as f64 - 1.0,
+            "sensor_rate_hz",
+            self.sensor_rate_hz,
+            "rate_hz / sensor_rate_hz must leave an EMG batch within 15 samples",
+        )?;
+        check(self.drive_timeout_ms > 0.0, "drive_timeout_ms", self.drive_timeout_ms, "must be > 0")?;
+        check(self.brake_nms >= 0.0, "brake_nms", self.brake_nms, "must be >= 0")?;
+        check(self.drive_torque_limit_nm > 0.0, "drive_torque_limit_nm", self.drive_torque_limit_nm, "must be > 0")?;
+        check(self.imu_offset_m.is_finite(), "imu_offset_m", self.imu_offset_m, "must be finite")?;
+        for j in 0..LOWER_LIMB_JOINTS {
+            check(self.friction_nms[j] >= 0.0, "friction_nms", self.friction_nms[j], "must be >= 0")?;
+            let (lo, hi, a) = (self.stop_min_rad[j], self.stop_max_rad[j], self.initial_angle_rad[j]);
+            check(lo < hi, "stop_min_rad", lo, "each lower stop must be below its upper stop")?;
+            check((lo..=hi).contains(&a), "initial_angle_rad", a, "must lie between the end stops")?;
+            check(self.patient.max_torque_nm[j] >= 0.0, "patient.max_torque_nm", self.patient.max_torque_nm[j], "must be >= 0")?;
+        }
+        let n = &self.noise;
+        for (v, f) in [
+            (n.encoder_angle_rad, "noise.encoder_angle_rad"),
+            (n.encoder_velocity_radps, "noise.encoder_velocity_radps"),
+            (n.gyro_radps, "noise.gyro_radps"),
+            (n.accel_mps2, "noise.accel_mps2"),
+            (n.load_cell_n, "noise.load_cell_n"),
+            (n.emg_v, "noise.emg_v"),
+        ] {
+            check(v >= 0.0 && v.is_finite(), f, v, "must be finite and >= 0")?;
+        }
+        check(n.gyro_bias_radps.is_finite(), "noise.gyro_bias_radps", n.gyro_bias_radps, "must be finite")?;
+        for a in self.patient.baseline_activation {
+            check((0.0..=1.0).contains(&a), "patient.baseline_activation", a, "must be in 0..=1")?;
+        }
+        check(self.patient.mvc_emg_v > 0.0 && self.patient.mvc_emg_v < 5e-3, "patient.mvc_emg_v", self.patient.mvc_emg_v, "must be in (0, 5 mV)")?;
+        check(self.patient.activation_tau_s > 0.0, "patient.activation_tau_s", self.patient.activation_tau_s, "must be > 0")?;
+        Ok(())
+    }
+}
+
+/// Inputs of one step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Inputs<'a> {
+    /// A new torque command, if one arrived.
+    pub command: Option<&'a JointCommand>,
+}
+
+/// Outputs of one step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Outputs {
+    /// Joint state (every step).
+    pub joint_state: Option<JointState>,
+    /// IMU sample (sensor ticks).
+    pub imu: Option<RawImu>,
+    /// Load cells (sensor ticks).
+    pub foot: Option<RawFootLoad>,
+    /// EMG batch since the previous sensor tick (sensor ticks).
+    pub emg: Option<RawEmg>,
+}
+
+/// Ground truth the plant knows and the chain must estimate (for tests and reports).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Truth {
+    /// Joint angles, rad.
+    pub angle: Vector3<f64>,
+    /// Joint velocities, rad/s.
+    pub velocity: Vector3<f64>,
+    /// COG (x, z), m.
+    pub cog: [f64; 2],
+    /// ZMP x, m.
+    pub zmp_x: f64,
+    /// Motor torque applied per leg, N·m.
+    pub motor_torque: Vector3<f64>,
+    /// Whether the drives are applying torque.
+    pub drive_enabled: bool,
+}
+
+/// The plant.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    cfg: Config,
+    model: SagittalModel,
+    dt: f64,
+    tick: u64,
+    q: Vector3<f64>,
+    w: Vector3<f64>,
+    acc: Vector3<f64>,
+    command: Option<(Vector3<f64>, JointMode, MonoTime)>,
+    applied: Vector3<f64>,
+    enabled: bool,
+    activation: [f64; 6],
+    emg_filters: [(Biquad, Biquad); 6],
+    emg_gain: f64,
+    emg_buffer: [[i16; MAX_EMG_CHANNELS]; MAX_EMG_BATCH],
+    emg_count: usize,
+    emg_first_ns: u64,
+    noise: Noise,
+    seq: [u64; 4],
+    counters: StageCounters,
+    disable_events: u64,
+}
+
+impl Plant {
+    /// Builds the plant at its initial posture, at rest.
+    pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let params = SagittalParams::thesis();
+        let lp = Biquad::butter_lowpass(150.0, cfg.rate_hz).map_err(|_| ConfigError {
+            field: "rate_hz",
+            value: cfg.rate_hz.to_string(),
+            expected: "must exceed 300 Hz for the EMG band",
+        })?;
+        let hp = Biquad::butter_highpass(20.0, cfg.rate_hz).map_err(|_| ConfigError {
+            field: "rate_hz",
+            value: cfg.rate_hz.to_string(),
+            expected: "must exceed 40 Hz",
+        })?;
+        // Normalise band-limited noise to unit RMS with a seeded calibration run.
+        let mut cal = Noise::new(cfg.noise.seed ^ 0xE3C0);
+        let (mut l, mut h) = (lp, hp);
+        let mut ss = 0.0;
+        let n = 20_000;
+        for i in 0..n + 1000 {
+            let y = l.step(h.step(cal.gaussian()));
+            if i >= 1000 {
+                ss += y * y;
+            }
+        }
+        let emg_gain = 1.0 / (ss / n as f64).sqrt().max(1e-12);
+        let q = Vector3::from(cfg.initial_angle_rad);
+        Ok(Self {
+            model: SagittalModel::new(params),
+            dt: 1.0 / cfg.rate_hz,
+            tick: 0,
+            q,
+            w: Vector3::zeros(),
+            acc: Vector3::zeros(),
+            command: None,
+            applied: Vector3::zeros(),
+            enabled: false,
+            activation: cfg.patient.baseline_activation,
+            emg_filters: [(lp, hp); 6],
+            emg_gain,
+            emg_buffer: [[0; MAX_EMG_CHANNELS]; MAX_EMG_BATCH],
+            emg_count: 0,
+            emg_first_ns: 0,
+            noise: Noise::new(cfg.noise.seed),
+            seq: [0; 4],
+            counters: StageCounters::default(),
+            disable_events: 0,
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// Ground truth now.
+    pub fn truth(&self) -> Truth {
+        let m = self.model.motion(&self.q, &self.w, &self.acc);
+        Truth {
+            angle: self.q,
+            velocity: self.w,
+            cog: [m.cog.x, m.cog.y],
+            zmp_x: m.zmp_x,
+            motor_torque: self.applied,
+            drive_enabled: self.enabled,
+        }
+    }
+
+    /// Times the drives disabled themselves after having been enabled.
+    pub fn disable_events(&self) -> u64 {
+        self.disable_events
+    }
+
+    fn take_command(&mut self, cmd: &JointCommand, now: MonoTime) {
+        let n = usize::from(cmd.count);
+        if n != LOWER_LIMB_JOINTS {
+            self.counters.reject(Reject::BadCount);
+            return;
+        }
+        let t = Vector3::new(cmd.torque_nm[0], cmd.torque_nm[1], cmd.torque_nm[2]);
+        if !t.iter().all(|x| x.is_finite()) {
+            self.counters.reject(Reject::NonFinite);
+            return;
+        }
+        if t.iter().any(|x| x.abs() > self.cfg.drive_torque_limit_nm) {
+            self.counters.reject(Reject::OutOfRange);
+            return;
+        }
+        let Ok(mode) = JointMode::try_from(cmd.mode) else {
+            self.counters.reject(Reject::BadCode);
+            return;
+        };
+        self.command = Some((t, mode, now));
+    }
+
+    /// Motor torque per leg the drives apply now, and whether they are enabled.
+    fn drive(&mut self, now: MonoTime) -> (Vector3<f64>, bool) {
+        let Some((t, mode, at)) = self.command else {
+            return (Vector3::zeros(), false);
+        };
+        let fresh = now.secs_since(at) * 1e3 <= self.cfg.drive_timeout_ms;
+        let torque_mode = matches!(mode, JointMode::Hold | JointMode::Track | JointMode::SafeHold);
+        if fresh && torque_mode {
+            (t, true)
+        } else {
+            (Vector3::zeros(), false)
+        }
+    }
+
+    fn lumped_torque(&self, q: &Vector3<f64>, w: &Vector3<f64>, motor: &Vector3<f64>) -> Vector3<f64> {
+        let mut tau = motor * 2.0;
+        for j in 0..3 {
+            let (a_f, a_e) = (self.activation[2 * j], self.activation[2 * j + 1]);
+            tau[j] += self.cfg.patient.max_torque_nm[j] * (a_f - a_e) * joint_flexion_sign(j);
+            tau[j] -= self.cfg.friction_nms[j] * w[j];
+            // Hard end stops: stiff spring-damper beyond the stop.
+            let (lo, hi) = (self.cfg.stop_min_rad[j], self.cfg.stop_max_rad[j]);
+            if q[j] > hi {
+                tau[j] -= 2e4 * (q[j] - hi) + 500.0 * w[j].max(0.0);
+            } else if q[j] < lo {
+                tau[j] -= 2e4 * (q[j] - lo) + 500.0 * w[j].min(0.0);
+            }
+        }
+        tau
+    }
+
+    fn integrate(&mut self, motor: Vector3<f64>, brake: bool) {
+        let n = self.cfg.substeps.max(1);
+        let h = self.dt / f64::from(n);
+        for _ in 0..n {
+            let f = |s: &Self, q: &Vector3<f64>, w: &Vector3<f64>| {
+                let tau = s.lumped_torque(q, w, &motor);
+                s.model.forward_dynamics(q, w, &tau).unwrap_or_else(Vector3::zeros)
+            };
+            let (q, w) = (self.q, self.w);
+            let k1v = f(self, &q, &w);
+            let k1x = w;
+            let k2v = f(self, &(q + 0.5 * h * k1x), &(w + 0.5 * h * k1v));
+            let k2x = w + 0.5 * h * k1v;
+            let k3v = f(self, &(q + 0.5 * h * k2x), &(w + 0.5 * h * k2v));
+            let k3x = w + 0.5 * h * k2v;
+            let k4v = f(self, &(q + h * k3x), &(w + h * k3v));
+            let k4x = w + h * k3v;
+            self.q = q + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+            self.w = w + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+            if brake {
+                // The brake is far stiffer than the step allows explicitly: implicit Euler,
+                // w ← (M + h·B)⁻¹·M·w, which is unconditionally stable.
+                let m = self.model.mass_matrix(&self.q);
+                let lhs = m + nalgebra::Matrix3::identity() * (h * self.cfg.brake_nms);
+                if let Some(c) = lhs.cholesky() {
+                    self.w = c.solve(&(m * self.w));
+                }
+            }
+        }
+        let mut tau = self.lumped_torque(&self.q, &self.w, &motor);
+        if brake {
+            tau -= self.w * self.cfg.brake_nms;
+        }
+        if let Some(a) = self.model.forward_dynamics(&self.q, &self.w, &tau) {
+            self.acc = a;
+        }
+    }
+
+    fn next_seq(&mut self, i: usize) -> u64 {
+        match self.seq.get_mut(i) {
+            Some(s) => {
+                *s += 1;
+                *s
+            }
+            None => 0,
+        }
+    }
+
+    fn joint_state(&mut self, now: MonoTime) -> JointState {
+        let mut s = JointState::zeroed();
+        let seq = self.next_seq(0);
+        s.header = Header::new(Stage::Plant, seq, now.0);
+        s.header.flags |= flags::SIMULATED;
+        s.count = LOWER_LIMB_JOINTS as u8;
+        for j in 0..3 {
+            s.angle_rad[j] = self.q[j] + self.noise.gaussian() * self.cfg.noise.encoder_angle_rad;
+            s.velocity_radps[j] = self.w[j] + self.noise.gaussian() * self.cfg.noise.encoder_velocity_radps;
+            s.torque_nm[j] = self.applied[j];
+        }
+        s.drive_flags = if self.enabled {
+            drive::ENABLED
+        } else if self.command.is_some() {
+            drive::COMMAND_TIMEOUT | drive::BRAKE
+        } else {
+            drive::BRAKE
+        };
+        s
+    }
+
+    fn imu(&mut self, now: MonoTime) -> RawImu {
+        let (_, a) = self.model.point_motion(2, self.cfg.imu_offset_m, &self.q, &self.w, &self.acc);
+        let phi = self.q.x + self.q.y + self.q.z;
+        let rate = self.w.x + self.w.y + self.w.z;
+        let (s, c) = phi.sin_cos();
+        let (fx, fz) = (a.x, a.y + G);
+        let n = &self.cfg.noise;
+        let f_s = [
+            c * fx - s * fz + self.noise.gaussian() * n.accel_mps2,
+            self.noise.gaussian() * n.accel_mps2,
+            s * fx + c * fz + self.noise.gaussian() * n.accel_mps2,
+        ];
+        let g_s = [
+            self.noise.gaussian() * n.gyro_radps,
+            rate + n.gyro_bias_radps + self.noise.gaussian() * n.gyro_radps,
+            self.noise.gaussian() * n.gyro_radps,
+        ];
+        // Earth field: 20 µT north (+x), 45 µT down.
+        let (bx, bz) = (20e-6, -45e-6);
+        let b_s = [c * bx - s * bz, 0.0, s * bx + c * bz];
+        let mut m = RawImu::zeroed();
+        let seq = self.next_seq(1);
+        m.header = Header::new(Stage::Plant, seq, now.0);
+        m.header.flags |= flags::SIMULATED;
+        let accel_scale = device::ACCEL_COUNTS_PER_G / device::STANDARD_G;
+        let gyro_scale = device::GYRO_COUNTS_PER_DPS * 180.0 / core::f64::consts::PI;
+        for i in 0..3 {
+            let (ac, asat) = to_counts(f_s[i] * accel_scale);
+            let (gc, gsat) = to_counts(g_s[i] * gyro_scale);
+            m.accel_counts[i] = ac;
+            m.gyro_counts[i] = gc;
+            m.mag_counts[i] = to_counts(b_s[i] / device::MAG_TESLA_PER_COUNT).0;
+            if asat {
+                m.status |= device::IMU_ACCEL_SATURATED;
+            }
+            if gsat {
+                m.status |= device::IMU_GYRO_SATURATED;
+            }
+        }
+        m
+    }
+
+    fn foot(&mut self, now: MonoTime) -> RawFootLoad {
+        let mo = self.model.motion(&self.q, &self.w, &self.acc);
+        let (xh, xt) = (LOAD_CELL_POSITIONS[0][0], LOAD_CELL_POSITIONS[2][0]);
+        let front = (mo.zmp_x - xh) / (xt - xh);
+        let per_foot = mo.vertical_force / 2.0;
+        let mut f = RawFootLoad::zeroed();
+        let seq = self.next_seq(2);
+        f.header = Header::new(Stage::Plant, seq, now.0);
+        f.header.flags |= flags::SIMULATED;
+        for (i, c) in f.counts.iter_mut().enumerate() {
+            let toe = (i % 4) >= 2;
+            let share = if toe { front } else { 1.0 - front };
+            let force = per_foot * share / 2.0 + self.noise.gaussian() * self.cfg.noise.load_cell_n;
+            *c = (force / device::LOAD_NEWTONS_PER_COUNT).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32;
+        }
+        f
+    }
+
+    fn emg_sample(&mut self, now: MonoTime) {
+        if self.emg_count == 0 {
+            self.emg_first_ns = now.0;
+        }
+        let alpha = self.dt / (self.cfg.patient.activation_tau_s + self.dt);
+        let Some(row) = self.emg_buffer.get_mut(self.emg_count) else {
+            return;
+        };
+        for (m, (lp, hp)) in self.emg_filters.iter_mut().enumerate() {
+            let target = self.cfg.patient.baseline_activation[m];
+            self.activation[m] += alpha * (target - self.activation[m]);
+            let band = lp.step(hp.step(self.noise.gaussian())) * self.emg_gain;
+            let v = self.activation[m] * self.cfg.patient.mvc_emg_v * band
+                + self.noise.gaussian() * self.cfg.noise.emg_v;
+            row[m] = to_counts(v / device::EMG_VOLTS_PER_COUNT).0;
+        }
+        self.emg_count += 1;
+    }
+
+    fn emg_batch(&mut self) -> RawEmg {
+        let mut e = RawEmg::zeroed();
+        let seq = self.next_seq(3);
+        e.header = Header::new(Stage::Plant, seq, self.emg_first_ns);
+        e.header.flags |= flags::SIMULATED;
+        e.sample_period_ns = (self.dt * 1e9).round() as u64;
+        e.channels = EMG_MUSCLES.len() as u8;
+        e.samples = self.emg_count as u8;
+        e.counts = self.emg_buffer;
+        self.emg_count = 0;
+        e
+    }
+
+    /// One millisecond (one `1/rate_hz`) of simulated time: take the command, integrate, and
+    /// emit the sensor streams due at this tick.
+    pub fn step(&mut self, inputs: &Inputs<'_>, now: MonoTime) -> Outputs {
+        if let Some(c) = inputs.command {
+            self.take_command(c, now);
+        }
+        let (motor, enabled) = self.drive(now);
+        if self.enabled && !enabled {
+            self.disable_events += 1;
+        }
+        self.enabled = enabled;
+        self.applied = motor;
+        self.integrate(motor, !enabled);
+        self.emg_sample(now);
+        let k = self.tick;
+        self.tick += 1;
+        let ratio = self.cfg.sensor_rate_hz / self.cfg.rate_hz;
+        let sensor_tick = k == 0 || ((k as f64 * ratio).floor() != ((k - 1) as f64 * ratio).floor());
+        let mut out = Outputs {
+            joint_state: Some(self.joint_state(now)),
+            ..Outputs::default()
+        };
+        if sensor_tick {
+            out.imu = Some(self.imu(now));
+            out.foot = Some(self.foot(now));
+            out.emg = Some(self.emg_batch());
+        }
+        self.counters.outputs += 1;
+        out
+    }
+}
+
+/// The sign that maps "flexor minus extensor" to the joint's angle convention: ankle
+/// dorsiflexion is positive, knee flexion negative, hip flexion positive.
+pub fn joint_flexion_sign(joint: usize) -> f64 {
+    if joint == 1 { -1.0 } else { 1.0 }
+}
+
+fn to_counts(x: f64) -> (i16, bool) {
+    let r = x.round();
+    if r >= i16::MAX as f64 {
+        (i16::MAX, true)
+    } else if r <= i16::MIN as f64 {
+        (i16::MIN, true)
+    } else if r.is_finite() {
+        (r as i16, false)
+    } else {
+        (0, true)
+    }
+}
+
+impl Telemetry for Plant {
+    fn counters(&self) -> &StageCounters {
+        &self.counters
+    }
+    fn mode_code(&self) -> u8 {
+        u8::from(self.enabled)
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,217 @@
+use super::*;
+
+const MS: u64 = 1_000_000;
+
+fn quiet() -> Config {
+    let mut c = Config::default();
+    c.noise.encoder_angle_rad = 0.0;
+    c.noise.encoder_velocity_radps = 0.0;
+    c.noise.gyro_radps = 0.0;
+    c.noise.gyro_bias_radps = 0.0;
+    c.noise.accel_mps2 = 0.0;
+    c.noise.load_cell_n = 0.0;
+    c
+}
+
+fn hold_command(p: &Plant, seq: u64) -> JointCommand {
+    // Per-leg gravity torque plus damping: keeps the chain still where it is.
+    let t = p.truth();
+    let g = p.model.gravity_torque(&t.angle) * 0.5;
+    let mut c = JointCommand::zeroed();
+    c.header = Header::new(Stage::Joint, seq, 0);
+    c.count = 3;
+    c.mode = JointMode::Hold as u8;
+    for j in 0..3 {
+        c.torque_nm[j] = g[j] - 300.0 * t.velocity[j];
+    }
+    c
+}
+
+#[test]
+fn default_config_is_valid_and_errors_name_the_field() {
+    assert!(Config::default().validate().is_ok());
+    let mut c = Config::default();
+    c.sensor_rate_hz = 50.0;
+    assert_eq!(c.validate().unwrap_err().field, "sensor_rate_hz");
+    let mut c = Config::default();
+    c.patient.baseline_activation[2] = 1.5;
+    assert_eq!(c.validate().unwrap_err().field, "patient.baseline_activation");
+    let mut c = Config::default();
+    c.initial_angle_rad[1] = 0.5;
+    assert_eq!(c.validate().unwrap_err().field, "initial_angle_rad");
+}
+
+#[test]
+fn sensors_come_at_120_hz_and_emg_loses_no_sample() {
+    let mut p = Plant::new(&Config::default()).unwrap();
+    let (mut imu, mut foot, mut emg_samples, mut states) = (0, 0, 0usize, 0);
+    for k in 0..3000 {
+        let o = p.step(&Inputs::default(), MonoTime(k * MS));
+        states += usize::from(o.joint_state.is_some());
+        imu += usize::from(o.imu.is_some());
+        foot += usize::from(o.foot.is_some());
+        if let Some(e) = o.emg {
+            assert_eq!(e.channels, 6);
+            assert!(e.samples <= 9);
+            emg_samples += usize::from(e.samples);
+        }
+    }
+    assert_eq!(states, 3000);
+    assert_eq!((imu, foot), (360, 360));
+    // Every EMG sample up to the last sensor tick was delivered.
+    assert_eq!(emg_samples + p.emg_count, 3000);
+}
+
+#[test]
+fn load_cells_carry_the_weight_and_their_cop_is_the_static_cog() {
+    let mut c = quiet();
+    c.initial_angle_rad = [0.05, -0.2, 0.1];
+    let mut p = Plant::new(&c).unwrap();
+    let mut last = None;
+    for k in 0..20 {
+        let cmd = hold_command(&p, k + 1);
+        let o = p.step(&Inputs { command: Some(&cmd) }, MonoTime(k * MS));
+        if o.foot.is_some() {
+            last = o.foot;
+        }
+    }
+    let f = last.unwrap();
+    let forces: Vec<f64> = f.counts.iter().map(|c| *c as f64 * device::LOAD_NEWTONS_PER_COUNT).collect();
+    let total: f64 = forces.iter().sum();
+    let w = p.model.params().total_kg() * G;
+    assert!((total - w).abs() < 0.5, "{total} vs {w}");
+    let cop: f64 = forces.iter().zip(LOAD_CELL_POSITIONS).map(|(f, p)| f * p[0]).sum::<f64>() / total;
+    let cog = p.truth().cog[0];
+    assert!((cop - cog).abs() < 1e-3, "cop {cop} cog {cog}");
+}
+
+#[test]
+fn imu_at_rest_reads_gravity_in_the_tilted_trunk_frame() {
+    let mut c = quiet();
+    c.initial_angle_rad = [0.1, -0.3, 0.5];
+    let mut p = Plant::new(&c).unwrap();
+    let cmd = hold_command(&p, 1);
+    let o = p.step(&Inputs { command: Some(&cmd) }, MonoTime(0));
+    let imu = o.imu.unwrap();
+    let scale = device::STANDARD_G / device::ACCEL_COUNTS_PER_G;
+    let ax = imu.accel_counts[0] as f64 * scale;
+    let az = imu.accel_counts[2] as f64 * scale;
+    let pitch = (-ax).atan2(az);
+    assert!((pitch - 0.3).abs() < 0.01, "{pitch}");
+    assert!(((ax * ax + az * az).sqrt() - G).abs() < 0.05);
+}
+
+#[test]
+fn drives_disable_within_the_timeout_when_commands_stop() {
+    let mut p = Plant::new(&quiet()).unwrap();
+    for k in 0..100 {
+        let cmd = hold_command(&p, k + 1);
+        p.step(&Inputs { command: Some(&cmd) }, MonoTime(k * MS));
+        assert!(p.truth().drive_enabled);
+    }
+    // Commands stop after t = 99 ms; the drives must be off by 99 + 5 ms.
+    let mut off_at = None;
+    for k in 100..120 {
+        p.step(&Inputs::default(), MonoTime(k * MS));
+        if !p.truth().drive_enabled && off_at.is_none() {
+            off_at = Some(k);
+        }
+    }
+    let k = off_at.unwrap();
+    assert!(k - 99 <= 6, "disabled after {} ms", k - 99);
+    assert_eq!(p.truth().motor_torque, Vector3::zeros());
+    assert_eq!(p.disable_events(), 1);
+}
+
+#[test]
+fn inactive_or_fault_commands_apply_no_torque() {
+    let mut p = Plant::new(&quiet()).unwrap();
+    let mut cmd = hold_command(&p, 1);
+    cmd.mode = JointMode::Fault as u8;
+    cmd.torque_nm[0] = 100.0;
+    p.step(&Inputs { command: Some(&cmd) }, MonoTime(0));
+    assert!(!p.truth().drive_enabled);
+    assert_eq!(p.truth().motor_torque, Vector3::zeros());
+}
+
+#[test]
+fn bad_commands_are_rejected_by_reason_and_not_applied() {
+    let mut p = Plant::new(&quiet()).unwrap();
+    let good = hold_command(&p, 1);
+    let mut nan = good;
+    nan.torque_nm[1] = f64::NAN;
+    let mut count = good;
+    count.count = 7;
+    let mut big = good;
+    big.torque_nm[2] = 1e4;
+    let mut code = good;
+    code.mode = 42;
+    for c in [nan, count, big, code] {
+        p.step(&Inputs { command: Some(&c) }, MonoTime(0));
+        assert!(!p.truth().drive_enabled);
+    }
+    let r = p.counters().rejections;
+    assert_eq!(r[Reject::NonFinite as usize], 1);
+    assert_eq!(r[Reject::BadCount as usize], 1);
+    assert_eq!(r[Reject::OutOfRange as usize], 1);
+    assert_eq!(r[Reject::BadCode as usize], 1);
+}
+
+#[test]
+fn emg_rms_follows_the_baseline_activation() {
+    let mut c = Config::default();
+    c.noise.emg_v = 0.0;
+    c.patient.baseline_activation = [0.1, 0.2, 0.3, 0.05, 0.0, 0.4];
+    let mut p = Plant::new(&c).unwrap();
+    let mut ss = [0.0f64; 6];
+    let mut n = 0usize;
+    for k in 0..12_000u64 {
+        if let Some(e) = p.step(&Inputs::default(), MonoTime(k * MS)).emg {
+            if k > 2000 {
+                for s in 0..usize::from(e.samples) {
+                    for (m, acc) in ss.iter_mut().enumerate() {
+                        let v = e.counts[s][m] as f64 * device::EMG_VOLTS_PER_COUNT;
+                        *acc += v * v;
+                    }
+                    n += 1;
+                }
+            }
+        }
+    }
+    for m in 0..6 {
+        let rms = (ss[m] / n as f64).sqrt();
+        let want = c.patient.baseline_activation[m] * c.patient.mvc_emg_v;
+        assert!((rms - want).abs() < 0.05 * want + 1e-6, "muscle {m}: {rms} vs {want}");
+    }
+}
+
+#[test]
+fn same_seed_gives_bit_identical_streams() {
+    let run = || {
+        let mut p = Plant::new(&Config::default()).unwrap();
+        let mut h = 0u64;
+        for k in 0..500u64 {
+            let o = p.step(&Inputs::default(), MonoTime(k * MS));
+            let s = o.joint_state.unwrap();
+            h = h.wrapping_mul(31).wrapping_add(s.angle_rad[0].to_bits());
+            if let Some(i) = o.imu {
+                h = h.wrapping_mul(31).wrapping_add(i.gyro_counts[1] as u64);
+            }
+        }
+        h
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn braked_chain_without_commands_sinks_slowly_not_freely() {
+    let mut c = quiet();
+    c.initial_angle_rad = [0.05, -0.1, 0.05];
+    let mut p = Plant::new(&c).unwrap();
+    for k in 0..500 {
+        p.step(&Inputs::default(), MonoTime(k * MS));
+    }
+    // Half a second with brakes only: the joints move, but far less than a free fall would.
+    let t = p.truth();
+    assert!(t.velocity.norm() < 0.5, "{}", t.velocity);
+}
