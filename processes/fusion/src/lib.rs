@@ -1,1 +1,472 @@
-//! placeholder
+//! # fusion: sensor fusion and the body-state estimate
+//!
+//! **Job.** Turns validated samples into the body state the outer loop controls: trunk
+//! orientation from the lumbar IMU, the kinematic COG and its velocity from the joint angles and
+//! the segment masses, and the ZMP as the centre of pressure of the foot load cells.
+//!
+//! - **Inputs**: [`ImuSample`] (120 Hz, triggers each estimate), [`JointState`] (1 kHz, newest
+//!   kept), [`FootLoad`] (120 Hz, newest kept).
+//! - **Output**: [`BodyState`], one per IMU sample.
+//! - **Algorithms**: trunk pitch by a complementary filter (gyro integration corrected toward
+//!   the accelerometer's gravity direction; the Madgwick filter replaces it in the fusion
+//!   issue); `COG = f(θ)` and `COĠ = J(θ)·θ̇` from [`exo_models::sagittal`]; CoP by eq. 1.39 over
+//!   the eight cells. Trunk pitch for control comes from kinematics, as in the thesis (digest 003
+//!   §1.3 "trunk values come straight from kinematics"); the IMU pitch is published beside it.
+//! - **Stale inputs**: a joint state older than `joint_timeout_ms` at the IMU instant, or none,
+//!   means no body state (the outer loop then goes stale and the joint loop holds safely). A
+//!   missing, stale or unloaded foot reading holds the last CoP and flags the state `DEGRADED`.
+//!
+//! Source: digest 003 §2.5, §3.5, §5.3; digest 004 (IMU).
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+#[cfg(feature = "process")]
+pub mod process;
+
+use exo_models::filters::{ComplementaryPitch, PitchUpdate};
+use exo_models::sagittal::{SagittalModel, SagittalParams};
+use exo_models::support::{LOAD_CELL_POSITIONS, centre_of_pressure};
+use exo_types::validate::{
+    JointStateLimits, SeqCheck, SeqTracker, ValidJointState, all_finite, check_times,
+    validate_joint_state,
+};
+use exo_types::{
+    BodyState, FootLoad, Header, ImuSample, JointState, LOAD_CELLS, LOWER_LIMB_JOINTS, MonoTime,
+    Reject, Stage, StageCounters, StsPhase, Telemetry, flags,
+};
+use nalgebra::Vector3;
+use serde::Deserialize;
+
+/// Fusion configuration (`[fusion]` in the run's TOML file).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Complementary-filter correction time constant, s.
+    pub pitch_tau_s: f64,
+    /// Largest plausible IMU sample interval, s; longer gaps skip the integration.
+    pub imu_max_dt_s: f64,
+    /// A joint state older than this at the IMU instant is stale, ms.
+    pub joint_timeout_ms: f64,
+    /// A foot reading older than this is stale, ms.
+    pub foot_timeout_ms: f64,
+    /// Below this total load the CoP is undefined, N.
+    pub min_load_n: f64,
+    /// Load-cell positions, m, world frame (x, y).
+    pub cell_positions_m: [[f64; 2]; LOAD_CELLS],
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            pitch_tau_s: 0.5,
+            imu_max_dt_s: 0.1,
+            joint_timeout_ms: 10.0,
+            foot_timeout_ms: 50.0,
+            min_load_n: 50.0,
+            cell_positions_m: LOAD_CELL_POSITIONS,
+        }
+    }
+}
+
+/// A configuration value outside its allowed range.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("fusion.{field} = {value} ({expected})")]
+pub struct ConfigError {
+    /// The field's name.
+    pub field: &'static str,
+    /// The offending value.
+    pub value: String,
+    /// What is allowed.
+    pub expected: &'static str,
+}
+
+impl Config {
+    /// Checks every field; NaN fails every check.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        for (v, field) in [
+            (self.pitch_tau_s, "pitch_tau_s"),
+            (self.imu_max_dt_s, "imu_max_dt_s"),
+            (self.joint_timeout_ms, "joint_timeout_ms"),
+            (self.foot_timeout_ms, "foot_timeout_ms"),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ConfigError {
+                    field,
+                    value: v.to_string(),
+                    expected: "must be finite and > 0",
+                });
+            }
+        }
+        if !(self.min_load_n.is_finite() && self.min_load_n >= 0.0) {
+            return Err(ConfigError {
+                field: "min_load_n",
+                value: self.min_load_n.to_string(),
+                expected: "must be finite and >= 0",
+            });
+        }
+        if !self.cell_positions_m.iter().all(|p| all_finite(p)) {
+            return Err(ConfigError {
+                field: "cell_positions_m",
+                value: format!("{:?}", self.cell_positions_m),
+                expected: "must be finite",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Inputs of one step; `None` = nothing new.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Inputs<'a> {
+    /// A new IMU sample (triggers the estimate).
+    pub imu: Option<&'a ImuSample>,
+    /// The newest joint state, if a new one arrived.
+    pub joint_state: Option<&'a JointState>,
+    /// The newest foot load, if a new one arrived.
+    pub foot: Option<&'a FootLoad>,
+}
+
+/// Outputs of one step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Outputs {
+    /// The body state, when an IMU sample arrived and a fresh joint state was at hand.
+    pub body: Option<BodyState>,
+}
+
+/// The fusion stage.
+#[derive(Clone, Debug)]
+pub struct Fusion {
+    cfg: Config,
+    model: SagittalModel,
+    pitch: ComplementaryPitch,
+    last_imu_ns: Option<u64>,
+    joint: Option<ValidJointState>,
+    joint_seq: SeqTracker,
+    imu_seq: SeqTracker,
+    foot_seq: SeqTracker,
+    state_limits: JointStateLimits,
+    cop: Option<([f64; 2], f64, u64)>,
+    seq: u64,
+    counters: StageCounters,
+    degraded: u64,
+}
+
+impl Fusion {
+    /// Builds the stage.
+    pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        Ok(Self {
+            model: SagittalModel::new(SagittalParams::thesis()),
+            pitch: ComplementaryPitch::new(cfg.pitch_tau_s),
+            last_imu_ns: None,
+            joint: None,
+            joint_seq: SeqTracker::default(),
+            imu_seq: SeqTracker::default(),
+            foot_seq: SeqTracker::default(),
+            state_limits: JointStateLimits {
+                joints: LOWER_LIMB_JOINTS,
+                max_abs_angle_rad: 3.5,
+                max_abs_velocity_radps: 30.0,
+                clock_tolerance_s: 1e-3,
+            },
+            cop: None,
+            seq: 0,
+            counters: StageCounters::default(),
+            degraded: 0,
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// Body states published with a held (degraded) CoP.
+    pub fn degraded(&self) -> u64 {
+        self.degraded
+    }
+
+    fn seq_ok(counters: &mut StageCounters, t: &mut SeqTracker, seq: u64) -> bool {
+        match t.check(seq) {
+            Err(r) => {
+                counters.reject(r);
+                false
+            }
+            Ok(SeqCheck::Gap(_)) => {
+                counters.reject(Reject::SeqGap);
+                true
+            }
+            Ok(_) => true,
+        }
+    }
+
+    fn take_joint(&mut self, s: &JointState, now: MonoTime) {
+        if !Self::seq_ok(&mut self.counters, &mut self.joint_seq, s.header.seq) {
+            return;
+        }
+        match validate_joint_state(s, &self.state_limits, now) {
+            Ok(v) => self.joint = Some(v),
+            Err(r) => self.counters.reject(r),
+        }
+    }
+
+    fn take_foot(&mut self, f: &FootLoad, now: MonoTime) {
+        if !Self::seq_ok(&mut self.counters, &mut self.foot_seq, f.header.seq) {
+            return;
+        }
+        if !all_finite(&f.force_n) {
+            self.counters.reject(Reject::NonFinite);
+            return;
+        }
+        if let Err(r) = check_times(&f.header, now, 1e-3) {
+            self.counters.reject(r);
+            return;
+        }
+        if let Some((cop, fz)) =
+            centre_of_pressure(&self.cfg.cell_positions_m, &f.force_n, self.cfg.min_load_n)
+        {
+            self.cop = Some((cop, fz, f.header.origin_ns));
+        }
+    }
+
+    fn estimate(&mut self, imu: &ImuSample, now: MonoTime) -> Option<BodyState> {
+        if !Self::seq_ok(&mut self.counters, &mut self.imu_seq, imu.header.seq) {
+            return None;
+        }
+        if !(all_finite(&imu.accel_mps2) && all_finite(&imu.gyro_radps)) {
+            self.counters.reject(Reject::NonFinite);
+            return None;
+        }
+        if let Err(r) = check_times(&imu.header, now, 1e-3) {
+            self.counters.reject(r);
+            return None;
+        }
+        let t = imu.header.origin_ns;
+        let dt = self
+            .last_imu_ns
+            .map(|p| MonoTime(t).secs_since(MonoTime(p)))
+            .unwrap_or(0.0);
+        self.last_imu_ns = Some(t);
+        if self.pitch.update(imu.gyro_radps[1], imu.accel_mps2, dt, self.cfg.imu_max_dt_s)
+            == PitchUpdate::BadDt
+            && dt != 0.0
+        {
+            self.counters.reject(Reject::OutOfRange);
+        }
+
+        let Some(joint) = self.joint else {
+            self.counters.stale_inputs += 1;
+            return None;
+        };
+        let joint_age_s = MonoTime(t).age_of_ns(joint.get().header.origin_ns).max(0.0);
+        if joint_age_s * 1e3 > self.cfg.joint_timeout_ms {
+            self.counters.stale_inputs += 1;
+            return None;
+        }
+        let a = joint.angles();
+        let v = joint.velocities();
+        let q = Vector3::from_fn(|i, _| a.get(i).copied().unwrap_or(0.0));
+        let w = Vector3::from_fn(|i, _| v.get(i).copied().unwrap_or(0.0));
+        let cog = self.model.cog(&q);
+        let cog_vel = self.model.cog_jacobian(&q) * w;
+
+        let mut b = BodyState::zeroed();
+        self.seq += 1;
+        b.header = Header::derived(&imu.header, Stage::Fusion, self.seq);
+        b.header.flags |= imu.header.flags & flags::SIMULATED;
+        let fresh_cop = self.cop.filter(|(_, _, at)| {
+            MonoTime(t).age_of_ns(*at).abs() * 1e3 <= self.cfg.foot_timeout_ms
+        });
+        match (fresh_cop, self.cop) {
+            (Some((cop, fz, _)), _) => {
+                b.zmp_m = cop;
+                b.vertical_load_n = fz;
+            }
+            (None, held) => {
+                // Hold the last CoP (or the COG projection if there never was one) and say so.
+                b.zmp_m = held.map(|(c, _, _)| c).unwrap_or([cog.x, 0.0]);
+                b.header.flags |= flags::DEGRADED;
+                self.degraded += 1;
+            }
+        }
+        let p = self.pitch.pitch();
+        b.trunk_quat_wxyz = [(p / 2.0).cos(), 0.0, (p / 2.0).sin(), 0.0];
+        b.trunk_pitch_imu_rad = p;
+        b.trunk_pitch_rad = q.sum();
+        b.trunk_rate_radps = w.sum();
+        b.cog_m = [cog.x, 0.0, cog.y];
+        b.cog_vel_mps = [cog_vel.x, 0.0, cog_vel.y];
+        b.angle_rad[..3].copy_from_slice(q.as_slice());
+        b.velocity_radps[..3].copy_from_slice(w.as_slice());
+        b.joint_age_ns = (joint_age_s * 1e9) as u64;
+        b.count = LOWER_LIMB_JOINTS as u8;
+        b.phase = StsPhase::Unknown as u8;
+        Some(b)
+    }
+
+    /// One step: absorb new joint and foot data, then estimate if an IMU sample arrived.
+    pub fn step(&mut self, inputs: &Inputs<'_>, now: MonoTime) -> Outputs {
+        if let Some(s) = inputs.joint_state {
+            self.take_joint(s, now);
+        }
+        if let Some(f) = inputs.foot {
+            self.take_foot(f, now);
+        }
+        let body = inputs.imu.and_then(|i| self.estimate(i, now));
+        if body.is_some() {
+            self.counters.outputs += 1;
+        }
+        Outputs { body }
+    }
+}
+
+impl Telemetry for Fusion {
+    fn counters(&self) -> &StageCounters {
+        &self.counters
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use exo_models::G;
+
+    const MS: u64 = 1_000_000;
+
+    fn imu(seq: u64, t: u64, pitch: f64) -> ImuSample {
+        let mut s = ImuSample::zeroed();
+        s.header = Header::new(Stage::Acquisition, seq, t);
+        s.accel_mps2 = [-G * pitch.sin(), 0.0, G * pitch.cos()];
+        s
+    }
+
+    fn joint(seq: u64, t: u64, q: [f64; 3], w: [f64; 3]) -> JointState {
+        let mut s = JointState::zeroed();
+        s.header = Header::new(Stage::Plant, seq, t);
+        s.count = 3;
+        s.angle_rad[..3].copy_from_slice(&q);
+        s.velocity_radps[..3].copy_from_slice(&w);
+        s
+    }
+
+    fn foot(seq: u64, t: u64, cop_x: f64, total: f64) -> FootLoad {
+        let mut f = FootLoad::zeroed();
+        f.header = Header::new(Stage::Acquisition, seq, t);
+        let front = (cop_x + 0.05) / 0.2;
+        for i in 0..8 {
+            let toe = i % 4 >= 2;
+            f.force_n[i] = total / 4.0 * if toe { front } else { 1.0 - front } / 2.0 * 2.0;
+        }
+        f
+    }
+
+    #[test]
+    fn body_state_has_the_model_cog_its_jacobian_velocity_and_the_cop() {
+        let mut fu = Fusion::new(&Config::default()).unwrap();
+        let q = [0.1, -0.5, 0.3];
+        let w = [0.05, -0.1, 0.02];
+        let now = MonoTime(20 * MS);
+        let out = fu.step(
+            &Inputs {
+                imu: Some(&imu(1, 20 * MS, 0.0)),
+                joint_state: Some(&joint(1, 19 * MS, q, w)),
+                foot: Some(&foot(1, 19 * MS, 0.04, 1200.0)),
+            },
+            now,
+        );
+        let b = out.body.unwrap();
+        let m = SagittalModel::new(SagittalParams::thesis());
+        let qv = Vector3::from(q);
+        let cog = m.cog(&qv);
+        let v = m.cog_jacobian(&qv) * Vector3::from(w);
+        assert!((b.cog_m[0] - cog.x).abs() < 1e-12 && (b.cog_m[2] - cog.y).abs() < 1e-12);
+        assert!((b.cog_vel_mps[0] - v.x).abs() < 1e-12 && (b.cog_vel_mps[2] - v.y).abs() < 1e-12);
+        assert!((b.zmp_m[0] - 0.04).abs() < 1e-9, "{:?}", b.zmp_m);
+        assert!((b.vertical_load_n - 1200.0).abs() < 1e-9);
+        assert!((b.trunk_pitch_rad + 0.1).abs() < 1e-12);
+        assert_eq!(b.header.origin_ns, 20 * MS);
+        assert_eq!(b.joint_age_ns, MS);
+        assert!(!b.header.has(flags::DEGRADED));
+    }
+
+    #[test]
+    fn imu_pitch_converges_to_the_tilt() {
+        let mut fu = Fusion::new(&Config::default()).unwrap();
+        let mut last = None;
+        for k in 0..600u64 {
+            let t = k * 8_333_333;
+            let out = fu.step(
+                &Inputs {
+                    imu: Some(&imu(k + 1, t, 0.25)),
+                    joint_state: Some(&joint(k + 1, t, [0.0; 3], [0.0; 3])),
+                    foot: None,
+                },
+                MonoTime(t),
+            );
+            last = out.body;
+        }
+        let b = last.unwrap();
+        assert!((b.trunk_pitch_imu_rad - 0.25).abs() < 1e-6);
+        let qw = b.trunk_quat_wxyz;
+        assert!(((qw[0] * qw[0] + qw[2] * qw[2]) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn no_body_state_from_a_stale_joint_state() {
+        let mut fu = Fusion::new(&Config::default()).unwrap();
+        let out = fu.step(
+            &Inputs {
+                imu: Some(&imu(1, 50 * MS, 0.0)),
+                joint_state: Some(&joint(1, 20 * MS, [0.0; 3], [0.0; 3])),
+                foot: None,
+            },
+            MonoTime(50 * MS),
+        );
+        assert!(out.body.is_none());
+        assert_eq!(fu.counters().stale_inputs, 1);
+        let out = fu.step(&Inputs { imu: Some(&imu(2, 60 * MS, 0.0)), ..Inputs::default() }, MonoTime(60 * MS));
+        assert!(out.body.is_none());
+    }
+
+    #[test]
+    fn unloaded_or_missing_feet_hold_the_last_cop_and_flag_degraded() {
+        let mut fu = Fusion::new(&Config::default()).unwrap();
+        let j = joint(1, 10 * MS, [0.0; 3], [0.0; 3]);
+        fu.step(
+            &Inputs { imu: Some(&imu(1, 10 * MS, 0.0)), joint_state: Some(&j), foot: Some(&foot(1, 10 * MS, 0.1, 1000.0)) },
+            MonoTime(10 * MS),
+        );
+        let j = joint(2, 18 * MS, [0.0; 3], [0.0; 3]);
+        let b = fu
+            .step(
+                &Inputs { imu: Some(&imu(2, 18 * MS, 0.0)), joint_state: Some(&j), foot: Some(&foot(2, 18 * MS, 0.0, 5.0)) },
+                MonoTime(18 * MS),
+            )
+            .body
+            .unwrap();
+        // Unloaded: the CoP of the old reading, still fresh, is kept (not flagged yet).
+        assert!((b.zmp_m[0] - 0.1).abs() < 1e-9);
+        let j = joint(3, 100 * MS, [0.0; 3], [0.0; 3]);
+        let b = fu
+            .step(&Inputs { imu: Some(&imu(3, 100 * MS, 0.0)), joint_state: Some(&j), foot: None }, MonoTime(100 * MS))
+            .body
+            .unwrap();
+        assert!((b.zmp_m[0] - 0.1).abs() < 1e-9);
+        assert!(b.header.has(flags::DEGRADED));
+        assert_eq!(fu.degraded(), 1);
+    }
+
+    #[test]
+    fn bad_inputs_are_rejected_by_reason() {
+        let mut fu = Fusion::new(&Config::default()).unwrap();
+        let mut bad_imu = imu(1, 10 * MS, 0.0);
+        bad_imu.gyro_radps[0] = f64::NAN;
+        let mut bad_joint = joint(1, 10 * MS, [0.0; 3], [0.0; 3]);
+        bad_joint.count = 5;
+        let mut bad_foot = foot(1, 10 * MS, 0.0, 1000.0);
+        bad_foot.force_n[3] = f64::INFINITY;
+        let out = fu.step(
+            &Inputs { imu: Some(&bad_imu), joint_state: Some(&bad_joint), foot: Some(&bad_foot) },
+            MonoTime(10 * MS),
+        );
+        assert!(out.body.is_none());
+        let r = fu.counters().rejections;
+        assert_eq!(r[Reject::NonFinite as usize], 2);
+        assert_eq!(r[Reject::BadCount as usize], 1);
+    }
+}

@@ -1,1 +1,4 @@
-fn main() {}
+//! The fusion process: `exo-fusion --domain NAME [--config FILE]`.
+fn main() -> std::process::ExitCode {
+    exo_fusion::process::main()
+}

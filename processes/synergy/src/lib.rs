@@ -1,1 +1,420 @@
-//! placeholder
+//! # synergy: EMG → patient intent
+//!
+//! **Job.** Estimates what the patient is trying to do from surface EMG: per channel a linear
+//! envelope normalised to MVC; per joint the patient torque `τ = K_f·EMG_flx − K_c·EMG_ext`
+//! (eq. 3.3, Lee & Sankai), with a dead-band; and the admittance that turns it into a patient
+//! joint velocity (digest 003 §5.1, reading B: `β θ̇_p + k θ_p = τ`, so `θ̇_p = (τ − k θ_p)/β`).
+//!
+//! - **Input**: [`EmgFrame`] (a batch of 1 kHz samples per sensor tick, triggers each step).
+//! - **Output**: [`PatientIntent`], one per frame (120 Hz).
+//! - **Envelope**: 2nd-order Butterworth high-pass (motion artefacts, default 20 Hz), full-wave
+//!   rectification, 2nd-order Butterworth low-pass (default 6 Hz), divided by the channel's MVC
+//!   envelope. At 1 kHz the thesis's 10–500 Hz band would sit exactly at Nyquist (digest 003
+//!   §7.4), so the band's upper edge is left to the ADC's anti-alias filter.
+//! - **Stale or bad input**: a frame with a wrong channel count, an implausible sample period or
+//!   a sequence step backwards is rejected and counted; a saturated channel's joint carries no
+//!   intent for that frame (its bit in `joint_valid_mask` is cleared, its admittance relaxes).
+//!   When frames stop, nothing is published and the outer loop treats intent as stale (`θ̇_p = 0`).
+//!
+//! Source: digest 003 §5.1, §7; the synergy and network parts come with the EMG issue.
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+#[cfg(feature = "process")]
+pub mod process;
+
+use exo_models::filters::Biquad;
+use exo_types::validate::{SeqCheck, SeqTracker, check_times};
+use exo_types::{
+    EmgFrame, Header, LOWER_LIMB_JOINTS, MAX_EMG_CHANNELS, MonoTime, PatientIntent, Reject, Stage,
+    StageCounters, Telemetry, flags,
+};
+use serde::Deserialize;
+
+/// Synergy-stage configuration (`[synergy]` in the run's TOML file).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// EMG sample rate the frames must have, Hz.
+    pub sample_rate_hz: f64,
+    /// Number of channels.
+    pub channels: u8,
+    /// High-pass cut-off before rectification, Hz.
+    pub highpass_hz: f64,
+    /// Envelope low-pass cut-off, Hz.
+    pub envelope_hz: f64,
+    /// Envelope at maximum voluntary contraction per channel, V (from a calibration recording).
+    pub mvc_envelope_v: [f64; 6],
+    /// (flexor channel, extensor channel) per joint: ankle, knee, hip.
+    pub pairs: [[u8; 2]; LOWER_LIMB_JOINTS],
+    /// Flexor gain `K_f` per joint, N·m per unit normalised envelope.
+    pub k_flexor_nm: [f64; LOWER_LIMB_JOINTS],
+    /// Extensor gain `K_c` per joint, N·m per unit normalised envelope.
+    pub k_extensor_nm: [f64; LOWER_LIMB_JOINTS],
+    /// Sign that maps flexion torque to the joint-angle convention (ankle +, knee −, hip +).
+    pub flexion_sign: [f64; LOWER_LIMB_JOINTS],
+    /// Dead-band on |τ|, N·m.
+    pub deadband_nm: [f64; LOWER_LIMB_JOINTS],
+    /// Admittance damping β per joint, N·m·s/rad.
+    pub admittance_damping_nms: [f64; LOWER_LIMB_JOINTS],
+    /// Admittance stiffness k per joint, N·m/rad.
+    pub admittance_stiffness_nm: [f64; LOWER_LIMB_JOINTS],
+    /// Patient-velocity limit, rad/s.
+    pub velocity_limit_radps: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            sample_rate_hz: 1000.0,
+            channels: 6,
+            highpass_hz: 20.0,
+            envelope_hz: 6.0,
+            // Rectified Gaussian EMG of RMS σ has mean σ·√(2/π): 1 mV RMS at MVC → 0.798 mV.
+            mvc_envelope_v: [0.798e-3; 6],
+            pairs: [[0, 1], [2, 3], [4, 5]],
+            k_flexor_nm: [60.0, 75.0, 75.0],
+            k_extensor_nm: [60.0, 75.0, 75.0],
+            flexion_sign: [1.0, -1.0, 1.0],
+            deadband_nm: [3.0; 3],
+            admittance_damping_nms: [150.0; 3],
+            admittance_stiffness_nm: [100.0; 3],
+            velocity_limit_radps: 1.0,
+        }
+    }
+}
+
+/// A configuration value outside its allowed range.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("synergy.{field} = {value} ({expected})")]
+pub struct ConfigError {
+    /// The field's name.
+    pub field: &'static str,
+    /// The offending value.
+    pub value: String,
+    /// What is allowed.
+    pub expected: &'static str,
+}
+
+fn err(field: &'static str, value: impl ToString, expected: &'static str) -> ConfigError {
+    ConfigError {
+        field,
+        value: value.to_string(),
+        expected,
+    }
+}
+
+impl Config {
+    /// Checks every field; NaN fails every check.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.sample_rate_hz >= 100.0 && self.sample_rate_hz <= 20_000.0) {
+            return Err(err("sample_rate_hz", self.sample_rate_hz, "must be in 100..=20000"));
+        }
+        if usize::from(self.channels) != self.mvc_envelope_v.len() {
+            return Err(err("channels", self.channels, "must equal the number of MVC values (6)"));
+        }
+        if !(self.highpass_hz > 0.0 && self.highpass_hz < self.sample_rate_hz / 2.0) {
+            return Err(err("highpass_hz", self.highpass_hz, "must be in (0, sample_rate_hz/2)"));
+        }
+        if !(self.envelope_hz > 0.0 && self.envelope_hz < self.sample_rate_hz / 2.0) {
+            return Err(err("envelope_hz", self.envelope_hz, "must be in (0, sample_rate_hz/2)"));
+        }
+        for m in self.mvc_envelope_v {
+            if !(m.is_finite() && m > 0.0) {
+                return Err(err("mvc_envelope_v", m, "must be finite and > 0"));
+            }
+        }
+        for pair in self.pairs {
+            if pair.iter().any(|c| *c >= self.channels) || pair[0] == pair[1] {
+                return Err(err("pairs", format!("{pair:?}"), "channels must exist and differ"));
+            }
+        }
+        for j in 0..LOWER_LIMB_JOINTS {
+            let checks = [
+                (self.k_flexor_nm[j], "k_flexor_nm"),
+                (self.k_extensor_nm[j], "k_extensor_nm"),
+                (self.deadband_nm[j], "deadband_nm"),
+                (self.admittance_stiffness_nm[j], "admittance_stiffness_nm"),
+            ];
+            for (v, field) in checks {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(err(field, v, "must be finite and >= 0"));
+                }
+            }
+            if !(self.admittance_damping_nms[j].is_finite() && self.admittance_damping_nms[j] > 0.0) {
+                return Err(err("admittance_damping_nms", self.admittance_damping_nms[j], "must be finite and > 0"));
+            }
+            if self.flexion_sign[j].abs() != 1.0 {
+                return Err(err("flexion_sign", self.flexion_sign[j], "must be +1 or -1"));
+            }
+        }
+        if !(self.velocity_limit_radps.is_finite() && self.velocity_limit_radps > 0.0) {
+            return Err(err("velocity_limit_radps", self.velocity_limit_radps, "must be finite and > 0"));
+        }
+        Ok(())
+    }
+}
+
+/// Inputs of one step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Inputs<'a> {
+    /// A new EMG frame.
+    pub emg: Option<&'a EmgFrame>,
+}
+
+/// Outputs of one step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Outputs {
+    /// Patient intent for the frame, if it was accepted.
+    pub intent: Option<PatientIntent>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Channel {
+    hp: Biquad,
+    lp: Biquad,
+    envelope_v: f64,
+}
+
+/// The synergy stage.
+#[derive(Clone, Debug)]
+pub struct Synergy {
+    cfg: Config,
+    channels: [Channel; 6],
+    offset: [f64; LOWER_LIMB_JOINTS],
+    last_frame_ns: Option<u64>,
+    seq_in: SeqTracker,
+    seq: u64,
+    counters: StageCounters,
+}
+
+impl Synergy {
+    /// Builds the stage; filters are designed here.
+    pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let hp = Biquad::butter_highpass(cfg.highpass_hz, cfg.sample_rate_hz)
+            .map_err(|_| err("highpass_hz", cfg.highpass_hz, "must be in (0, sample_rate_hz/2)"))?;
+        let lp = Biquad::butter_lowpass(cfg.envelope_hz, cfg.sample_rate_hz)
+            .map_err(|_| err("envelope_hz", cfg.envelope_hz, "must be in (0, sample_rate_hz/2)"))?;
+        Ok(Self {
+            channels: [Channel { hp, lp, envelope_v: 0.0 }; 6],
+            offset: [0.0; LOWER_LIMB_JOINTS],
+            last_frame_ns: None,
+            seq_in: SeqTracker::default(),
+            seq: 0,
+            counters: StageCounters::default(),
+            cfg: cfg.clone(),
+        })
+    }
+
+    fn accept(&mut self, f: &EmgFrame, now: MonoTime) -> bool {
+        let period_ok = {
+            let expected = 1e9 / self.cfg.sample_rate_hz;
+            (f.sample_period_ns as f64 - expected).abs() <= 0.01 * expected
+        };
+        if f.channels != self.cfg.channels || f.samples == 0 || usize::from(f.samples) > f.volts.len() {
+            self.counters.reject(Reject::BadCount);
+            return false;
+        }
+        if !period_ok {
+            self.counters.reject(Reject::OutOfRange);
+            return false;
+        }
+        match self.seq_in.check(f.header.seq) {
+            Err(r) => {
+                self.counters.reject(r);
+                return false;
+            }
+            Ok(SeqCheck::Gap(_)) => self.counters.reject(Reject::SeqGap),
+            Ok(_) => {}
+        }
+        if let Err(r) = check_times(&f.header, now, 1e-3) {
+            self.counters.reject(r);
+            return false;
+        }
+        if !f.volts.iter().take(usize::from(f.samples)).all(|r| r.iter().all(|v| v.is_finite())) {
+            self.counters.reject(Reject::NonFinite);
+            return false;
+        }
+        true
+    }
+
+    /// One step per EMG frame: filter every sample, then compute torque and admittance once.
+    pub fn step(&mut self, inputs: &Inputs<'_>, now: MonoTime) -> Outputs {
+        let Some(f) = inputs.emg else {
+            return Outputs::default();
+        };
+        if !self.accept(f, now) {
+            return Outputs::default();
+        }
+        for row in f.volts.iter().take(usize::from(f.samples)) {
+            for (c, ch) in self.channels.iter_mut().enumerate() {
+                let x = row.get(c).copied().unwrap_or(0.0);
+                ch.envelope_v = ch.lp.step(ch.hp.step(x).abs());
+            }
+        }
+        let frame_end_ns = f.header.origin_ns + f.sample_period_ns * u64::from(f.samples);
+        let dt = self
+            .last_frame_ns
+            .map(|p| frame_end_ns.saturating_sub(p) as f64 * 1e-9)
+            .unwrap_or(0.0);
+        self.last_frame_ns = Some(frame_end_ns);
+
+        let mut out = PatientIntent::zeroed();
+        self.seq += 1;
+        out.header = Header::derived(&f.header, Stage::Synergy, self.seq);
+        out.header.flags |= f.header.flags & flags::SIMULATED;
+        out.channels = self.cfg.channels;
+        out.count = LOWER_LIMB_JOINTS as u8;
+        for (c, ch) in self.channels.iter().enumerate() {
+            if let (Some(o), Some(m)) = (out.envelope.get_mut(c), self.cfg.mvc_envelope_v.get(c)) {
+                *o = (ch.envelope_v / m).max(0.0);
+            }
+        }
+        for j in 0..LOWER_LIMB_JOINTS {
+            let [fl, ex] = self.cfg.pairs[j];
+            let healthy = f.saturated_mask & ((1 << fl) | (1 << ex)) == 0;
+            let e = |c: u8| out.envelope.get(usize::from(c)).copied().unwrap_or(0.0);
+            let raw = self.cfg.k_flexor_nm[j] * e(fl) - self.cfg.k_extensor_nm[j] * e(ex);
+            let db = self.cfg.deadband_nm[j];
+            let tau = if !healthy {
+                0.0
+            } else if raw > db {
+                raw - db
+            } else if raw < -db {
+                raw + db
+            } else {
+                0.0
+            } * self.cfg.flexion_sign[j];
+            // Admittance, reading B: β θ̇_p + k θ_p = τ.
+            let beta = self.cfg.admittance_damping_nms[j];
+            let k = self.cfg.admittance_stiffness_nm[j];
+            let lim = self.cfg.velocity_limit_radps;
+            let vel = ((tau - k * self.offset[j]) / beta).clamp(-lim, lim);
+            if dt > 0.0 && dt < 0.1 {
+                self.offset[j] += vel * dt;
+            }
+            out.torque_nm[j] = tau;
+            out.velocity_radps[j] = vel;
+            out.offset_rad[j] = self.offset[j];
+            if healthy {
+                out.joint_valid_mask |= 1 << j;
+            } else {
+                out.header.flags |= flags::DEGRADED;
+            }
+        }
+        self.counters.outputs += 1;
+        Outputs { intent: Some(out) }
+    }
+}
+
+impl Telemetry for Synergy {
+    fn counters(&self) -> &StageCounters {
+        &self.counters
+    }
+}
+
+const _: () = assert!(6 <= MAX_EMG_CHANNELS);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A frame of `n` samples: channel c is a sine of amplitude amp[c] at 80 Hz.
+    fn frame(seq: u64, k0: u64, n: usize, amp: [f64; 6]) -> EmgFrame {
+        let mut f = EmgFrame::zeroed();
+        f.header = Header::new(Stage::Acquisition, seq, k0 * 1_000_000);
+        f.sample_period_ns = 1_000_000;
+        f.channels = 6;
+        f.samples = n as u8;
+        for s in 0..n {
+            let t = (k0 + s as u64) as f64 * 1e-3;
+            for c in 0..6 {
+                f.volts[s][c] = amp[c] * (2.0 * core::f64::consts::PI * 80.0 * t).sin();
+            }
+        }
+        f
+    }
+
+    fn run(sy: &mut Synergy, amp: [f64; 6], frames: u64) -> PatientIntent {
+        let mut last = None;
+        for i in 0..frames {
+            let f = frame(i + 1, i * 8, 8, amp);
+            last = sy.step(&Inputs { emg: Some(&f) }, MonoTime((i * 8 + 8) * 1_000_000)).intent.or(last);
+        }
+        last.unwrap()
+    }
+
+    #[test]
+    fn envelope_of_a_sine_is_its_mean_absolute_value_over_mvc() {
+        let mut sy = Synergy::new(&Config::default()).unwrap();
+        let a = 0.5e-3;
+        let p = run(&mut sy, [a; 6], 400);
+        // Mean of |A sin| is 2A/π; the 80 Hz sine passes the 20 Hz high-pass almost unchanged.
+        let expected = 2.0 * a / core::f64::consts::PI / 0.798e-3;
+        for c in 0..6 {
+            assert!((p.envelope[c] - expected).abs() < 0.03 * expected, "{} vs {expected}", p.envelope[c]);
+        }
+    }
+
+    #[test]
+    fn balanced_co_contraction_gives_no_intent() {
+        let mut sy = Synergy::new(&Config::default()).unwrap();
+        let p = run(&mut sy, [0.05e-3; 6], 300);
+        assert!(p.torque_nm[..3].iter().all(|t| *t == 0.0));
+        assert!(p.velocity_radps[..3].iter().all(|v| *v == 0.0));
+        assert_eq!(p.joint_valid_mask, 0b111);
+    }
+
+    #[test]
+    fn knee_flexor_activity_gives_negative_knee_torque_and_velocity() {
+        let mut sy = Synergy::new(&Config::default()).unwrap();
+        let p = run(&mut sy, [0.0, 0.0, 0.5e-3, 0.0, 0.0, 0.0], 60);
+        assert!(p.torque_nm[1] < -10.0, "{}", p.torque_nm[1]);
+        assert!(p.velocity_radps[1] < 0.0);
+        assert_eq!(p.torque_nm[0], 0.0);
+    }
+
+    #[test]
+    fn admittance_settles_at_torque_over_stiffness() {
+        let mut cfg = Config::default();
+        cfg.deadband_nm = [0.0; 3];
+        let mut sy = Synergy::new(&cfg).unwrap();
+        let p = run(&mut sy, [0.3e-3, 0.0, 0.0, 0.0, 0.0, 0.0], 2000);
+        // β θ̇ + k θ = τ settles at θ = τ/k with θ̇ → 0.
+        assert!((p.offset_rad[0] - p.torque_nm[0] / 100.0).abs() < 1e-3, "{} {}", p.offset_rad[0], p.torque_nm[0]);
+        assert!(p.velocity_radps[0].abs() < 1e-3);
+    }
+
+    #[test]
+    fn saturated_channel_drops_its_joint_and_bad_frames_are_rejected() {
+        let mut sy = Synergy::new(&Config::default()).unwrap();
+        let mut f = frame(1, 0, 8, [0.5e-3; 6]);
+        f.saturated_mask = 1 << 3;
+        let p = sy.step(&Inputs { emg: Some(&f) }, MonoTime(8_000_000)).intent.unwrap();
+        assert_eq!(p.joint_valid_mask, 0b101);
+        assert!(p.header.has(flags::DEGRADED));
+        let mut bad = frame(2, 8, 8, [0.0; 6]);
+        bad.channels = 3;
+        let mut slow = frame(3, 16, 8, [0.0; 6]);
+        slow.sample_period_ns = 2_000_000;
+        let mut nan = frame(4, 24, 8, [0.0; 6]);
+        nan.volts[2][1] = f64::NAN;
+        for x in [bad, slow, nan] {
+            assert!(sy.step(&Inputs { emg: Some(&x) }, MonoTime(40_000_000)).intent.is_none());
+        }
+        let r = sy.counters().rejections;
+        assert_eq!(r[Reject::BadCount as usize], 1);
+        assert_eq!(r[Reject::OutOfRange as usize], 1);
+        assert_eq!(r[Reject::NonFinite as usize], 1);
+    }
+
+    #[test]
+    fn config_errors_name_the_field() {
+        let mut c = Config::default();
+        c.pairs[1] = [2, 2];
+        assert_eq!(c.validate().unwrap_err().field, "pairs");
+        let mut c = Config::default();
+        c.admittance_damping_nms[0] = 0.0;
+        assert_eq!(c.validate().unwrap_err().field, "admittance_damping_nms");
+    }
+}
