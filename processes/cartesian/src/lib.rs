@@ -1,1 +1,563 @@
-//! placeholder
+//! # cartesian: the 120 Hz outer loop
+//!
+//! **Job.** Keeps postural balance while running the exercise: from the body state and the
+//! exercise's references it computes the Cartesian task velocities and maps them to joint
+//! velocity references (digest 003 §5.2–§5.5, §8).
+//!
+//! - **Inputs**: [`BodyState`] (fusion, 120 Hz, triggers each step), [`PatientIntent`]
+//!   (synergy, 120 Hz, newest kept).
+//! - **Outputs**: [`JointReference`] (to joint) and [`TaskState`] (references, estimates and
+//!   solver health, for the recorder and the summary), one each per body state.
+//! - **Law**: the arctan reference generator with analytic derivatives; `ref_ZMP` from the
+//!   linear inverted pendulum (eq. 2.6); the Cartesian PD with feed-forward (eqs 2.19–2.21) and
+//!   the knee task (eq. 2.33); `J_ext = [J_COGx; J_COGz; 1 1 1; λ·[0 1 0]]` with λ on both sides
+//!   as eq. 2.34 writes it (the 4th slot carries `λ·u_knee`, not the listings' bare `u_knee`);
+//!   mixed control (eqs 3.14, 3.15) with `R_u`, `R_p` and β; the solve is damped least squares
+//!   with a singular-value floor, because the start pose is the upright singularity.
+//! - **Exercise clock**: starts at the origin time of the first body state.
+//! - **Stale inputs**: a body state older than `body_timeout_ms` is not used (no reference is
+//!   published, so the joint loop's watchdog takes over); a patient intent older than
+//!   `intent_timeout_ms`, or missing, counts as `θ̇_p = 0` (tutoring).
+//!
+//! Source: digest 003 §5, §6.1 (stand-to-sit gains and references), §8.
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+#[cfg(feature = "process")]
+pub mod process;
+
+mod score;
+
+pub use score::{ExerciseScore, ScoreSummary};
+
+use exo_models::lsq::Dls;
+use exo_models::reference::{Arctan, lipm_zmp};
+use exo_models::sagittal::{SagittalModel, SagittalParams};
+use exo_models::support::SupportBox;
+use exo_types::validate::{SeqCheck, SeqTracker, all_finite, check_times};
+use exo_types::{
+    BodyState, Header, JointReference, LOWER_LIMB_JOINTS, MonoTime, PatientIntent, Reject, Stage,
+    StageCounters, TaskState, Telemetry, flags,
+};
+use nalgebra::{Matrix3, Matrix4x3, Vector3, Vector4};
+use serde::Deserialize;
+
+/// One reference transition: the arctan primitive from `from` to `to` between `start_s` and
+/// `end_s` (eq. 2.40). `from == to` is a constant.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Transition {
+    /// Start value (m for COG, rad for angles).
+    pub from: f64,
+    /// End value.
+    pub to: f64,
+    /// Nominal start of the transition, s of exercise time.
+    pub start_s: f64,
+    /// Nominal end of the transition, s of exercise time.
+    pub end_s: f64,
+}
+
+impl Transition {
+    /// A constant reference.
+    pub const fn constant(x: f64) -> Self {
+        Self {
+            from: x,
+            to: x,
+            start_s: 0.0,
+            end_s: 1.0,
+        }
+    }
+
+    fn primitive(&self) -> Option<Arctan> {
+        Arctan::new(self.from, self.to, self.start_s, self.end_s).ok()
+    }
+}
+
+/// Outer-loop gains, named as in the thesis's code (digest 003 §5.4).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// COG_x position gain, 1/s.
+    pub kp1: f64,
+    /// COG_x velocity gain (dimensionless).
+    pub kv1: f64,
+    /// ZMP gain, 1/s.
+    pub kz1: f64,
+    /// COG_z position gain, 1/s.
+    pub kp2: f64,
+    /// COG_z velocity gain.
+    pub kv2: f64,
+    /// Trunk position gain, 1/s.
+    pub kp3: f64,
+    /// Trunk velocity gain.
+    pub kv3: f64,
+    /// Knee position gain, 1/s.
+    pub kp4: f64,
+    /// Knee velocity gain.
+    pub kv4: f64,
+}
+
+/// The exercise: references for COG, trunk and knee.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Exercise {
+    /// Duration, s (thesis: 15).
+    pub duration_s: f64,
+    /// COG_x reference, m.
+    pub cog_x: Transition,
+    /// COG_z reference, m.
+    pub cog_z: Transition,
+    /// Trunk pitch reference, rad.
+    pub trunk: Transition,
+    /// Knee set-point, rad.
+    pub knee: Transition,
+}
+
+impl Exercise {
+    /// Stand-to-sit (digest 003 §6.1): COG_z 0.907 → 0.8 m over 0–13 s, COG_x 0, trunk 0°,
+    /// knee set −90°.
+    pub fn stand_to_sit() -> Self {
+        Self {
+            duration_s: 15.0,
+            cog_x: Transition::constant(0.0),
+            cog_z: Transition {
+                from: 0.907,
+                to: 0.8,
+                start_s: 0.0,
+                end_s: 13.0,
+            },
+            trunk: Transition::constant(0.0),
+            knee: Transition::constant(-90f64.to_radians()),
+        }
+    }
+}
+
+/// Cartesian configuration (`[cartesian]` in the run's TOML file).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// The exercise.
+    pub exercise: Exercise,
+    /// The gains.
+    pub gains: Gains,
+    /// Knee-task weight λ (thesis: 0.2, range 0.2–0.5); 0 removes the knee task (square J).
+    pub lambda: f64,
+    /// Damped least squares: singular-value floor below which damping acts.
+    pub sigma_floor: f64,
+    /// Damped least squares: damping at σ = 0.
+    pub max_damping: f64,
+    /// Cartesian tasks kept by the automatic loop, `R_u` diagonal: COG_x, COG_z, trunk.
+    pub automatic_tasks: [bool; 3],
+    /// Joints the patient drives, `R_p` diagonal: ankle, knee, hip.
+    pub patient_joints: [bool; 3],
+    /// Patient involvement β ∈ [0, 1] (0 tutoring, 1 coordination).
+    pub beta: f64,
+    /// A body state older than this is not used, ms.
+    pub body_timeout_ms: f64,
+    /// A patient intent older than this counts as none, ms.
+    pub intent_timeout_ms: f64,
+    /// Joint-velocity reference limit, rad/s.
+    pub velocity_limit_radps: f64,
+    /// Support polygon (sagittal box), m.
+    pub support_x_m: [f64; 2],
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            exercise: Exercise::stand_to_sit(),
+            gains: Gains {
+                kp1: 4.0,
+                kv1: 0.001,
+                kz1: 0.1,
+                kp2: 25.0,
+                kv2: 0.5,
+                kp3: 12.0,
+                kv3: 0.001,
+                kp4: 0.001,
+                kv4: 0.0001,
+            },
+            lambda: 0.2,
+            sigma_floor: 0.02,
+            max_damping: 0.02,
+            automatic_tasks: [true; 3],
+            patient_joints: [false; 3],
+            beta: 0.0,
+            body_timeout_ms: 25.0,
+            intent_timeout_ms: 50.0,
+            velocity_limit_radps: 2.0,
+            support_x_m: [SupportBox::THESIS.x_min, SupportBox::THESIS.x_max],
+        }
+    }
+}
+
+/// A configuration value outside its allowed range.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("cartesian.{field} = {value} ({expected})")]
+pub struct ConfigError {
+    /// The field's name.
+    pub field: &'static str,
+    /// The offending value.
+    pub value: String,
+    /// What is allowed.
+    pub expected: &'static str,
+}
+
+fn err(field: &'static str, value: impl ToString, expected: &'static str) -> ConfigError {
+    ConfigError {
+        field,
+        value: value.to_string(),
+        expected,
+    }
+}
+
+impl Config {
+    /// Checks every field and the consistency of `R_u`, `R_p` and β (digest 003 §10.3).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let ex = &self.exercise;
+        if !(ex.duration_s.is_finite() && ex.duration_s > 0.0) {
+            return Err(err("exercise.duration_s", ex.duration_s, "must be finite and > 0"));
+        }
+        for (t, name) in [
+            (ex.cog_x, "exercise.cog_x"),
+            (ex.cog_z, "exercise.cog_z"),
+            (ex.trunk, "exercise.trunk"),
+            (ex.knee, "exercise.knee"),
+        ] {
+            if t.primitive().is_none() {
+                return Err(err(name, format!("{t:?}"), "values finite and end_s > start_s"));
+            }
+        }
+        if !(ex.cog_z.from > 0.2 && ex.cog_z.to > 0.2) {
+            return Err(err("exercise.cog_z", format!("{:?}", ex.cog_z), "COG heights must be > 0.2 m"));
+        }
+        let g = &self.gains;
+        for (v, name) in [
+            (g.kp1, "gains.kp1"),
+            (g.kv1, "gains.kv1"),
+            (g.kz1, "gains.kz1"),
+            (g.kp2, "gains.kp2"),
+            (g.kv2, "gains.kv2"),
+            (g.kp3, "gains.kp3"),
+            (g.kv3, "gains.kv3"),
+            (g.kp4, "gains.kp4"),
+            (g.kv4, "gains.kv4"),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(err(name, v, "must be finite and >= 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.lambda) {
+            return Err(err("lambda", self.lambda, "must be in [0, 1] (thesis 0.2–0.5)"));
+        }
+        if !(self.sigma_floor.is_finite() && self.sigma_floor >= 0.0) {
+            return Err(err("sigma_floor", self.sigma_floor, "must be finite and >= 0"));
+        }
+        if !(self.max_damping.is_finite() && self.max_damping >= 0.0) {
+            return Err(err("max_damping", self.max_damping, "must be finite and >= 0"));
+        }
+        if !(0.0..=1.0).contains(&self.beta) {
+            return Err(err("beta", self.beta, "must be in [0, 1]"));
+        }
+        if self.beta > 0.0 && !self.patient_joints.iter().any(|p| *p) {
+            return Err(err("patient_joints", format!("{:?}", self.patient_joints), "beta > 0 needs at least one patient joint"));
+        }
+        for (v, name) in [
+            (self.body_timeout_ms, "body_timeout_ms"),
+            (self.intent_timeout_ms, "intent_timeout_ms"),
+            (self.velocity_limit_radps, "velocity_limit_radps"),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(err(name, v, "must be finite and > 0"));
+            }
+        }
+        let [lo, hi] = self.support_x_m;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(err("support_x_m", format!("[{lo}, {hi}]"), "must be [heel, toe] with heel < toe"));
+        }
+        Ok(())
+    }
+}
+
+/// Inputs of one step; `None` = nothing new.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Inputs<'a> {
+    /// A new body state (triggers the step).
+    pub body: Option<&'a BodyState>,
+    /// A new patient intent.
+    pub intent: Option<&'a PatientIntent>,
+}
+
+/// Outputs of one step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Outputs {
+    /// Joint references.
+    pub reference: Option<JointReference>,
+    /// Task state.
+    pub task: Option<TaskState>,
+}
+
+struct References {
+    cog_x: Arctan,
+    cog_z: Arctan,
+    trunk: Arctan,
+    knee: Arctan,
+}
+
+/// The Cartesian stage.
+pub struct Cartesian {
+    cfg: Config,
+    refs: References,
+    model: SagittalModel,
+    dls: Dls,
+    r_u: Matrix3<f64>,
+    n_u: Matrix3<f64>,
+    r_p: Matrix3<f64>,
+    start_ns: Option<u64>,
+    intent: Option<PatientIntent>,
+    body_seq: SeqTracker,
+    intent_seq: SeqTracker,
+    seq: u64,
+    counters: StageCounters,
+}
+
+fn diag(b: [bool; 3]) -> Matrix3<f64> {
+    Matrix3::from_diagonal(&Vector3::new(
+        f64::from(u8::from(b[0])),
+        f64::from(u8::from(b[1])),
+        f64::from(u8::from(b[2])),
+    ))
+}
+
+impl Cartesian {
+    /// Builds the stage.
+    pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let ex = &cfg.exercise;
+        let p = |t: Transition, n: &'static str| t.primitive().ok_or_else(|| err(n, format!("{t:?}"), "invalid transition"));
+        let refs = References {
+            cog_x: p(ex.cog_x, "exercise.cog_x")?,
+            cog_z: p(ex.cog_z, "exercise.cog_z")?,
+            trunk: p(ex.trunk, "exercise.trunk")?,
+            knee: p(ex.knee, "exercise.knee")?,
+        };
+        let r_u = diag(cfg.automatic_tasks);
+        Ok(Self {
+            refs,
+            model: SagittalModel::new(SagittalParams::thesis()),
+            dls: Dls {
+                sigma_floor: cfg.sigma_floor,
+                max_damping: cfg.max_damping,
+            },
+            n_u: Matrix3::identity() - r_u,
+            r_u,
+            r_p: diag(cfg.patient_joints),
+            start_ns: None,
+            intent: None,
+            body_seq: SeqTracker::default(),
+            intent_seq: SeqTracker::default(),
+            seq: 0,
+            counters: StageCounters::default(),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    fn take_intent(&mut self, i: &PatientIntent, now: MonoTime) {
+        match self.intent_seq.check(i.header.seq) {
+            Err(r) => {
+                self.counters.reject(r);
+                return;
+            }
+            Ok(SeqCheck::Gap(_)) => self.counters.reject(Reject::SeqGap),
+            Ok(_) => {}
+        }
+        if usize::from(i.count) != LOWER_LIMB_JOINTS {
+            self.counters.reject(Reject::BadCount);
+            return;
+        }
+        if !(all_finite(&i.velocity_radps) && all_finite(&i.torque_nm)) {
+            self.counters.reject(Reject::NonFinite);
+            return;
+        }
+        if let Err(r) = check_times(&i.header, now, 1e-3) {
+            self.counters.reject(r);
+            return;
+        }
+        self.intent = Some(*i);
+    }
+
+    fn check_body(&mut self, b: &BodyState, now: MonoTime) -> bool {
+        match self.body_seq.check(b.header.seq) {
+            Err(r) => {
+                self.counters.reject(r);
+                return false;
+            }
+            Ok(SeqCheck::Gap(_)) => self.counters.reject(Reject::SeqGap),
+            Ok(_) => {}
+        }
+        if usize::from(b.count) != LOWER_LIMB_JOINTS {
+            self.counters.reject(Reject::BadCount);
+            return false;
+        }
+        let finite = all_finite(&b.cog_m)
+            && all_finite(&b.cog_vel_mps)
+            && all_finite(&b.zmp_m)
+            && all_finite(&b.angle_rad)
+            && all_finite(&b.velocity_radps);
+        if !finite {
+            self.counters.reject(Reject::NonFinite);
+            return false;
+        }
+        if !(0.2..=2.5).contains(&b.cog_m[2]) || b.angle_rad[..3].iter().any(|a| a.abs() > 3.5) {
+            self.counters.reject(Reject::OutOfRange);
+            return false;
+        }
+        if let Err(r) = check_times(&b.header, now, 1e-3) {
+            self.counters.reject(r);
+            return false;
+        }
+        if now.age_of_ns(b.header.origin_ns) * 1e3 > self.cfg.body_timeout_ms {
+            self.counters.stale_inputs += 1;
+            return false;
+        }
+        true
+    }
+
+    /// Patient joint velocities θ̇_p (rad/s) from a fresh, valid intent; zero otherwise.
+    fn patient_velocity(&mut self, now: MonoTime) -> Vector3<f64> {
+        let Some(i) = self.intent else {
+            return Vector3::zeros();
+        };
+        if now.age_of_ns(i.header.origin_ns) * 1e3 > self.cfg.intent_timeout_ms {
+            self.counters.stale_inputs += 1;
+            self.intent = None;
+            return Vector3::zeros();
+        }
+        Vector3::from_fn(|j, _| {
+            if i.joint_valid_mask & (1 << j) != 0 {
+                i.velocity_radps[j]
+            } else {
+                0.0
+            }
+        })
+    }
+
+    /// One outer cycle per body state.
+    pub fn step(&mut self, inputs: &Inputs<'_>, now: MonoTime) -> Outputs {
+        if let Some(i) = inputs.intent {
+            self.take_intent(i, now);
+        }
+        let Some(b) = inputs.body else {
+            return Outputs::default();
+        };
+        if !self.check_body(b, now) {
+            return Outputs::default();
+        }
+        let start = *self.start_ns.get_or_insert(b.header.origin_ns);
+        let t = MonoTime(b.header.origin_ns).secs_since(MonoTime(start));
+        let g = self.cfg.gains;
+        let q = Vector3::new(b.angle_rad[0], b.angle_rad[1], b.angle_rad[2]);
+        let w = Vector3::new(b.velocity_radps[0], b.velocity_radps[1], b.velocity_radps[2]);
+        let (cx, cz) = (b.cog_m[0], b.cog_m[2]);
+        let (vx, vz) = (b.cog_vel_mps[0], b.cog_vel_mps[2]);
+        let trunk = b.trunk_pitch_rad;
+        let trunk_rate = b.trunk_rate_radps;
+
+        let r = &self.refs;
+        let (rx, rx_d, rx_dd) = (r.cog_x.value(t), r.cog_x.rate(t), r.cog_x.accel(t));
+        let (rz, rz_d) = (r.cog_z.value(t), r.cog_z.rate(t));
+        let (rt, rt_d) = (r.trunk.value(t), r.trunk.rate(t));
+        let (rk, rk_d) = (r.knee.value(t), r.knee.rate(t));
+        let zmp_ref = lipm_zmp(rx, rx_dd, cz);
+        let zmp = b.zmp_m[0];
+
+        // Eqs 2.19, 2.21, 2.20, 2.33 (feed-forward + PD; eq. 2.21's printed "i" is z).
+        let u = Vector3::new(
+            rx_d + g.kp1 * (rx - cx) - g.kz1 * (zmp_ref - zmp) + g.kv1 * (rx_d - vx),
+            rz_d + g.kp2 * (rz - cz) + g.kv2 * (rz_d - vz),
+            rt_d + g.kp3 * (rt - trunk) + g.kv3 * (rt_d - trunk_rate),
+        );
+        let u_knee = rk_d + g.kp4 * (rk - q.y) + g.kv4 * (rk_d - w.y);
+
+        // The 3×3 task Jacobian: COG rows from the model, trunk row [1 1 1].
+        let jc = self.model.cog_jacobian(&q);
+        let j3 = Matrix3::new(
+            jc[(0, 0)], jc[(0, 1)], jc[(0, 2)],
+            jc[(1, 0)], jc[(1, 1)], jc[(1, 2)],
+            1.0, 1.0, 1.0,
+        );
+        // Mixed control, eqs 3.15 and 3.14 (F = R_u J, eq. 3.10).
+        let beta = self.cfg.beta;
+        let theta_p = self.r_p * self.patient_velocity(now);
+        let u_p = (self.r_u + self.n_u * (1.0 - beta)) * u - self.r_u * j3 * theta_p * beta;
+        let lambda = self.cfg.lambda;
+        let solved = if lambda > 0.0 {
+            let j_ext = Matrix4x3::new(
+                j3[(0, 0)], j3[(0, 1)], j3[(0, 2)],
+                j3[(1, 0)], j3[(1, 1)], j3[(1, 2)],
+                1.0, 1.0, 1.0,
+                0.0, lambda, 0.0,
+            );
+            // Eq. 2.34: λ on both sides of the knee row.
+            let rhs = Vector4::new(u_p.x, u_p.y, u_p.z, lambda * u_knee);
+            self.dls.solve(&j_ext, &rhs)
+        } else {
+            self.dls.solve(&j3, &u_p)
+        };
+        let Some((v_auto, report)) = solved else {
+            self.counters.reject(Reject::NonFinite);
+            return Outputs::default();
+        };
+        if report.damped() {
+            self.counters.limited += 1;
+        }
+        let mut v = v_auto + theta_p * beta;
+        let lim = self.cfg.velocity_limit_radps;
+        for x in v.iter_mut() {
+            *x = x.clamp(-lim, lim);
+        }
+
+        self.seq += 1;
+        let mut out = JointReference::zeroed();
+        out.header = Header::derived(&b.header, Stage::Cartesian, self.seq);
+        out.header.flags |= b.header.flags & (flags::SIMULATED | flags::DEGRADED);
+        out.count = LOWER_LIMB_JOINTS as u8;
+        out.angle_rad[..3].copy_from_slice(q.as_slice());
+        out.velocity_radps[..3].copy_from_slice(v.as_slice());
+        out.exercise_time_s = t;
+
+        let mut task = TaskState::zeroed();
+        task.header = out.header;
+        task.exercise_time_s = t;
+        task.cog_ref_m = [rx, rz];
+        task.cog_est_m = [cx, cz];
+        task.zmp_ref_x_m = zmp_ref;
+        task.zmp_est_x_m = zmp;
+        task.trunk_ref_rad = rt;
+        task.trunk_est_rad = trunk;
+        task.knee_set_rad = rk;
+        task.knee_est_rad = q.y;
+        task.task_velocity = [u_p.x, u_p.y, u_p.z, lambda * u_knee];
+        task.condition_number = report.condition;
+        task.min_singular_value = report.min_singular;
+        task.damping_active = u8::from(report.damped());
+        self.counters.outputs += 1;
+        Outputs {
+            reference: Some(out),
+            task: Some(task),
+        }
+    }
+}
+
+impl Telemetry for Cartesian {
+    fn counters(&self) -> &StageCounters {
+        &self.counters
+    }
+}
+
+#[cfg(test)]
+mod tests;
