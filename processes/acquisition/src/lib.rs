@@ -27,11 +27,11 @@ use exo_types::{
     EmgFrame, FootLoad, Header, ImuSample, LOAD_CELLS, MAX_EMG_BATCH, MAX_EMG_CHANNELS, MonoTime,
     RawEmg, RawFootLoad, RawImu, Reject, Stage, StageCounters, Telemetry, device, flags,
 };
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Acquisition configuration (`[acquisition]` in the run's TOML file).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Accelerometer scale, counts per g.
     pub accel_counts_per_g: f64,

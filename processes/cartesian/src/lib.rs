@@ -39,11 +39,11 @@ use exo_types::{
     StageCounters, TaskState, Telemetry, flags,
 };
 use nalgebra::{Matrix3, Matrix4x3, Vector3, Vector4};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// One reference transition: the arctan primitive from `from` to `to` between `start_s` and
 /// `end_s` (eq. 2.40). `from == to` is a constant.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Transition {
     /// Start value (m for COG, rad for angles).
@@ -73,7 +73,7 @@ impl Transition {
 }
 
 /// Outer-loop gains, named as in the thesis's code (digest 003 §5.4).
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Gains {
     /// COG_x position gain, 1/s.
@@ -97,7 +97,7 @@ pub struct Gains {
 }
 
 /// The exercise: references for COG, trunk and knee.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Exercise {
     /// Duration, s (thesis: 15).
@@ -132,8 +132,8 @@ impl Exercise {
 }
 
 /// Cartesian configuration (`[cartesian]` in the run's TOML file).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// The exercise.
     pub exercise: Exercise,

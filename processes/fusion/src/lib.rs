@@ -34,11 +34,11 @@ use exo_types::{
     Reject, Stage, StageCounters, StsPhase, Telemetry, flags,
 };
 use nalgebra::Vector3;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Fusion configuration (`[fusion]` in the run's TOML file).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Complementary-filter correction time constant, s.
     pub pitch_tau_s: f64,

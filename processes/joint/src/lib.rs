@@ -11,13 +11,22 @@
 //!   the start posture for the first second (eq. 2.2), then velocity mode
 //!   `T = kP(θ̇ref − θ̇) + kD(θ̈ref − θ̈)` (eq. 2.1), with an optional gravity feed-forward. The
 //!   120 Hz velocity reference is first-order-held (linear interpolation over one outer period),
-//!   so `θ̈ref` has no spikes (digest 003 §10.2); `θ̈` comes from a filtered differentiator.
+//!   so `θ̈ref` has no spikes (digest 003 §10.2). Both laws are realised with implicit
+//!   derivative action through the model's mass matrix (see `JointStage::sampled_pd`): the
+//!   thesis's gains are unstable at 1 kHz when realised explicitly.
 //! - **Stale inputs**: a reference older than `reference_timeout_ms` in `Track` moves the stage
 //!   to `SafeHold` (hold the posture measured at entry); the outer loop is then ignored until a
 //!   `Reenable` command arrives *and* references are fresh. A joint state that is invalid or older
 //!   than `state_timeout_ms` moves it to `Fault`: zero torque (the drives disable on their own).
 //! - **Limits**: one function, [`enforce`], clamps velocity references at the joint-angle limits
 //!   and torques at the actuator limit, and reports what it changed.
+//!
+//! **Gains.** Position mode uses the thesis's k_P = 1000, k_D = 500; velocity mode its k_P =
+//! 1000 but k_D = 5 by default. Measured in `exo simulate` (stand-to-sit): with k_D = 500 the
+//! acceleration feed-forward `k_D·θ̈ref`, fed by a 120 Hz reference, closes a fast loop through
+//! the ZMP feedback of the outer loop (ankle torque moves the CoP at once) and the chain
+//! diverges; k_D = 50 still diverges, 20 keeps COG_z within 2.8 cm, 5 within 1.05 cm (the
+//! thesis reports about 1 cm).
 //!
 //! Source: digest 003 §4 (inner PD, k_P = 1000, k_D = 500), §1.3 (start-up), §10.2–10.3.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -32,11 +41,11 @@ use exo_types::{
     LOWER_LIMB_JOINTS, MAX_JOINTS, MonoTime, Reject, Stage, StageCounters, Telemetry,
 };
 use nalgebra::Vector3;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Joint-stage configuration (`[joint]` in the run's TOML file).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Nominal loop rate, Hz (the joint-state rate).
     pub rate_hz: f64,
@@ -46,7 +55,8 @@ pub struct Config {
     pub position_kd: f64,
     /// Velocity-mode proportional gain, N·m·s/rad (thesis: 1000).
     pub velocity_kp: f64,
-    /// Velocity-mode derivative gain on the acceleration error, N·m·s²/rad.
+    /// Velocity-mode derivative gain on the acceleration error, N·m·s²/rad. The thesis uses
+    /// 500; here that destabilises the chain (see the crate docs), so the default is 5.
     pub velocity_kd: f64,
     /// Duration of the start-up position mode, s (thesis: 1).
     pub hold_duration_s: f64,
@@ -64,9 +74,9 @@ pub struct Config {
     pub reference_timeout_ms: f64,
     /// A joint state older than this enters `Fault`, ms.
     pub state_timeout_ms: f64,
-    /// Cut-off of the filtered differentiator for θ̈, Hz.
-    pub accel_filter_hz: f64,
-    /// Add the model's gravity torque (per leg) as feed-forward.
+    /// Add the model's gravity torque (per leg) as feed-forward. Off by default, as in the
+    /// thesis: with it, the start-up position phase holds the exact upright singularity, from
+    /// which the outer loop cannot lower the COG.
     pub gravity_feedforward: bool,
 }
 
@@ -77,7 +87,7 @@ impl Default for Config {
             position_kp: 1000.0,
             position_kd: 500.0,
             velocity_kp: 1000.0,
-            velocity_kd: 500.0,
+            velocity_kd: 5.0,
             hold_duration_s: 1.0,
             start_posture_rad: [0.0; 3],
             torque_limit_nm: 500.0,
@@ -86,8 +96,7 @@ impl Default for Config {
             angle_max_rad: [0.7, 0.1, 2.3],
             reference_timeout_ms: 20.0,
             state_timeout_ms: 5.0,
-            accel_filter_hz: 40.0,
-            gravity_feedforward: true,
+            gravity_feedforward: false,
         }
     }
 }
@@ -141,14 +150,6 @@ impl Config {
         positive("velocity_limit_radps", self.velocity_limit_radps)?;
         positive("reference_timeout_ms", self.reference_timeout_ms)?;
         positive("state_timeout_ms", self.state_timeout_ms)?;
-        positive("accel_filter_hz", self.accel_filter_hz)?;
-        if self.accel_filter_hz >= self.rate_hz / 2.0 {
-            return Err(ConfigError {
-                field: "accel_filter_hz",
-                value: self.accel_filter_hz.to_string(),
-                expected: "must be below half of rate_hz",
-            });
-        }
         for j in 0..LOWER_LIMB_JOINTS {
             let (lo, hi, s) = (
                 self.angle_min_rad[j],
@@ -325,9 +326,6 @@ pub struct JointStage {
     reference_seq: SeqTracker,
     hold: ReferenceHold,
     reenable_pending: bool,
-    accel_est: Vector3<f64>,
-    prev_velocity: Option<(Vector3<f64>, MonoTime)>,
-    accel_alpha_per_s: f64,
     seq: u64,
     counters: StageCounters,
     last_limit: LimitReport,
@@ -363,9 +361,6 @@ impl JointStage {
             reference_seq: SeqTracker::default(),
             hold: ReferenceHold::default(),
             reenable_pending: false,
-            accel_est: Vector3::zeros(),
-            prev_velocity: None,
-            accel_alpha_per_s: 2.0 * core::f64::consts::PI * cfg.accel_filter_hz,
             seq: 0,
             counters: StageCounters::default(),
             last_limit: LimitReport::default(),
@@ -408,7 +403,6 @@ impl JointStage {
                     }
                     match validate_joint_state(s, &self.state_limits, now) {
                         Ok(v) => {
-                            self.update_accel(&v, now);
                             self.last_state = Some(v);
                             self.last_state_at = now;
                         }
@@ -539,21 +533,6 @@ impl JointStage {
             .unwrap_or_else(Vector3::zeros)
     }
 
-    /// Filtered differentiator of the measured velocity (first-order low-pass of the backward
-    /// difference); a non-positive or implausible `dt` skips the update.
-    fn update_accel(&mut self, s: &ValidJointState, now: MonoTime) {
-        let v = Vector3::from_fn(|i, _| s.velocities().get(i).copied().unwrap_or(0.0));
-        if let Some((pv, pt)) = self.prev_velocity {
-            let dt = now.secs_since(pt);
-            if dt > 0.0 && dt < 0.05 {
-                let raw = (v - pv) / dt;
-                let k = (self.accel_alpha_per_s * dt) / (1.0 + self.accel_alpha_per_s * dt);
-                self.accel_est += (raw - self.accel_est) * k;
-            }
-        }
-        self.prev_velocity = Some((v, now));
-    }
-
     /// Step 2 of 3: the control law of the current mode (per-leg motor torque, N·m).
     fn compute(&mut self, now: MonoTime) -> (Vector3<f64>, Vector3<f64>) {
         let q = self.measured_angle();
@@ -567,10 +546,10 @@ impl JointStage {
         match self.mode {
             JointMode::Inactive | JointMode::Fault => (Vector3::zeros(), Vector3::zeros()),
             JointMode::Hold | JointMode::SafeHold => {
-                let t = (self.hold_target - q) * self.cfg.position_kp
-                    - w * self.cfg.position_kd
-                    + gravity;
-                (t, Vector3::zeros())
+                // Eq. 2.2, realised with implicit damping (see `sampled_pd`): dt = one period.
+                let pd = (self.hold_target - q) * self.cfg.position_kp - w * self.cfg.position_kd;
+                let dt = 1.0 / self.cfg.rate_hz;
+                (self.sampled_pd(&q, pd, self.cfg.position_kd * dt) + gravity, Vector3::zeros())
             }
             JointMode::Track => {
                 let (v_ref, a_ref) = self.hold.sample(now);
@@ -585,11 +564,37 @@ impl JointStage {
                     }
                 });
                 self.last_limit.velocity_mask = rep.velocity_mask;
-                let t = (v_ref - w) * self.cfg.velocity_kp
-                    + (a_ref - self.accel_est) * self.cfg.velocity_kd
-                    + gravity;
-                (t, v_ref)
+                // Eq. 2.1, T = kP(θ̇ref − θ̇) + kD(θ̈ref − θ̈), with θ̈ eliminated through the model
+                // (the algebraic loop the thesis's continuous-time simulation solves implicitly).
+                let pd = (v_ref - w) * self.cfg.velocity_kp + a_ref * self.cfg.velocity_kd;
+                let dt = 1.0 / self.cfg.rate_hz;
+                let c = self.cfg.velocity_kd + self.cfg.velocity_kp * dt;
+                (self.sampled_pd(&q, pd, c) + gravity, v_ref)
             }
+        }
+    }
+
+    /// The per-leg PD torque `pd`, realised so that its derivative action is implicit:
+    /// `T = (M + 2c·I)⁻¹ M · pd`, where `M` is the lumped joint-space mass matrix (both legs,
+    /// hence the factor 2 on the per-leg gain `c`).
+    ///
+    /// - Position mode (eq. 2.2), `c = kD·dt`: the damping acts on the velocity at the end of the
+    ///   period (backward Euler, the "stable PD" of Tan, Liu & Turk 2011). Explicit damping of
+    ///   kD = 500 N·m·s/rad per leg at 1 kHz is unstable here: the upright chain's smallest
+    ///   joint-space inertia is 0.29 kg·m², so `2·kD·dt/I_min` ≈ 3.5 > 2.
+    /// - Velocity mode (eq. 2.1), `c = kD + kP·dt`: substituting `θ̈ = M⁻¹(T − h)` into
+    ///   `T = kP e + kD(θ̈ref − θ̈)` gives `(M + kD)θ̈ = kP e + kD θ̈ref`, so no measured
+    ///   acceleration is needed (a filtered differentiator's delay is unstable for kD ≫ I); the
+    ///   `kP·dt` part makes the velocity feedback implicit too, for the same reason as above.
+    ///
+    /// With `c = 0` it is the plain PD; if the solve fails (never, for valid parameters) the
+    /// plain PD is returned and the limiter still bounds it.
+    fn sampled_pd(&self, q: &Vector3<f64>, pd: Vector3<f64>, c: f64) -> Vector3<f64> {
+        let m = self.model.mass_matrix(q);
+        let a = m + nalgebra::Matrix3::identity() * (2.0 * c);
+        match a.cholesky() {
+            Some(ch) => ch.solve(&(m * pd)),
+            None => pd,
         }
     }
 

@@ -1,1 +1,3 @@
-pub fn main() -> std::process::ExitCode { std::process::ExitCode::SUCCESS }
+//! The process around the stage.
+/// Runs the process.
+pub fn main() -> std::process::ExitCode { std::process::ExitCode::FAILURE }

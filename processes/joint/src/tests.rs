@@ -89,11 +89,11 @@ fn default_config_is_valid_and_bad_values_name_their_field() {
     c.start_posture_rad = [0.0, 1.0, 0.0];
     assert_eq!(c.validate().unwrap_err().field, "start_posture_rad");
     let e = JointStage::new(&Config {
-        accel_filter_hz: 600.0,
+        reference_timeout_ms: -1.0,
         ..Config::default()
     })
     .unwrap_err();
-    assert!(e.to_string().contains("joint.accel_filter_hz = 600"), "{e}");
+    assert_eq!(e.to_string(), "joint.reference_timeout_ms = -1 (must be finite and > 0)");
 }
 
 #[test]
@@ -164,9 +164,19 @@ fn safe_hold_holds_the_posture_measured_at_entry() {
         MonoTime(1600 * MS),
     );
     let cmd = out.command.unwrap();
-    let gravity = rig.stage.model.gravity_torque(&Vector3::new(0.11, -0.02, 0.01)) * 0.5;
-    let p = cmd.torque_nm[0] - gravity.x;
-    assert!((p + 1000.0 * 0.1).abs() < 1e-6, "{p}");
+    let q = Vector3::new(0.11, -0.02, 0.01);
+    // Gravity feed-forward is off by default.
+    let gravity = Vector3::<f64>::zeros();
+    let pd = Vector3::new(-1000.0 * 0.1, 0.0, 0.0);
+    // Independent expectation: the implicit-damping PD (M + 2·kD·dt)⁻¹·M·pd.
+    let m = rig.stage.model.mass_matrix(&q);
+    let expected = (m + nalgebra::Matrix3::identity() * (2.0 * 500.0 * 1e-3)).try_inverse().unwrap() * m * pd;
+    for j in 0..3 {
+        let p = cmd.torque_nm[j] - gravity[j];
+        assert!((p - expected[j]).abs() < 1e-6, "{p} vs {}", expected[j]);
+    }
+    // It pushes the ankle back toward the hold posture.
+    assert!(cmd.torque_nm[0] - gravity.x < 0.0);
 }
 
 #[test]

@@ -42,7 +42,7 @@ use exo_types::{
     Telemetry, drive, flags,
 };
 use nalgebra::Vector3;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// EMG channels the plant simulates: (joint, flexor?) per channel, digest 003 §7.2 —
 /// 0 tibialis anterior (ankle dorsiflexor), 1 soleus (ankle plantarflexor), 2 biceps femoris
@@ -58,8 +58,8 @@ pub const EMG_MUSCLES: [(usize, bool); 6] = [
 ];
 
 /// Sensor noise levels (one standard deviation each).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
 pub struct NoiseConfig {
     /// Seed of the noise generator.
     pub seed: u64,
@@ -80,8 +80,8 @@ pub struct NoiseConfig {
 }
 
 /// The patient's muscles.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
 pub struct PatientConfig {
     /// Baseline activation of each of the six muscles, fraction of MVC (0..1).
     pub baseline_activation: [f64; 6],
@@ -94,8 +94,8 @@ pub struct PatientConfig {
 }
 
 /// Plant configuration (`[plant]` in the run's TOML file).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Physics and joint-state rate, Hz.
     pub rate_hz: f64,
@@ -156,6 +156,18 @@ impl Default for Config {
                 activation_tau_s: 0.05,
             },
         }
+    }
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        Config::default().noise
+    }
+}
+
+impl Default for PatientConfig {
+    fn default() -> Self {
+        Config::default().patient
     }
 }
 

@@ -1,1 +1,26 @@
-//! placeholder
+//! # exo-runtime: the harness every exo-pipeline process uses
+//!
+//! - [`domain`]: an iceoryx2 node whose root path and service prefix come from the run's
+//!   domain, so two pipelines on one machine never see each other; dead nodes cleaned at start.
+//! - [`topic`]: typed publishers and subscribers, each topic paired with an event service so
+//!   consumers sleep until data; latest-value topics have buffer 1 and safe overflow.
+//! - [`event_loop`]: the event-driven loop (WaitSet over the inputs' events, bounded waits, a
+//!   freshness deadline per input).
+//! - [`clock`]: the monotonic clock, absolute-deadline sleeps and the periodic loop.
+//! - [`signals`]: SIGINT/SIGTERM end a process cleanly within 100 ms.
+//! - [`status`]: heartbeats ([`exo_types::ProcessStatus`]) and latency stamps.
+//! - [`rt`]: SCHED_FIFO, mlockall and CPU affinity, applied when permitted, reported when not.
+//! - [`config`]: `[runtime]` and loading a stage's section; [`args`]: the stage command line.
+#![deny(missing_docs)]
+
+pub mod args;
+pub mod clock;
+pub mod config;
+pub mod domain;
+pub mod event_loop;
+pub mod rt;
+pub mod signals;
+pub mod status;
+pub mod topic;
+
+pub use config::{RuntimeConfig, load_section};

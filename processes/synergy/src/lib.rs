@@ -28,11 +28,11 @@ use exo_types::{
     EmgFrame, Header, LOWER_LIMB_JOINTS, MAX_EMG_CHANNELS, MonoTime, PatientIntent, Reject, Stage,
     StageCounters, Telemetry, flags,
 };
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Synergy-stage configuration (`[synergy]` in the run's TOML file).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// EMG sample rate the frames must have, Hz.
     pub sample_rate_hz: f64,

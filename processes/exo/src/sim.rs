@@ -1,0 +1,197 @@
+//! Lock-step simulation: every stage's `step`, in chain order, on a virtual 1 kHz clock, in
+//! one process. The same stage code the processes run; deterministic for a given config and
+//! seed, and far faster than real time. Most tests drive the chain through this.
+
+use crate::config::ExoConfig;
+use crate::report::SignalRow;
+use exo_cartesian::{Cartesian, ExerciseScore, ScoreSummary};
+use exo_models::support::SupportBox;
+use exo_types::{JointCommand, JointMode, MonoTime, Stage, StageCounters, Telemetry};
+
+/// Per-stage counters at the end of a simulation.
+#[derive(Clone, Debug)]
+pub struct StageReport {
+    /// The stage.
+    pub stage: Stage,
+    /// Its counters.
+    pub counters: StageCounters,
+}
+
+/// What a lock-step simulation produced.
+#[derive(Clone, Debug)]
+pub struct SimResult {
+    /// The exercise outcome.
+    pub score: ScoreSummary,
+    /// One row per outer-loop cycle.
+    pub rows: Vec<SignalRow>,
+    /// Per-stage counters.
+    pub stages: Vec<StageReport>,
+    /// Largest |motor torque| commanded, N·m.
+    pub peak_torque_nm: f64,
+    /// Joint-loop mode at the end.
+    pub final_mode: JointMode,
+    /// Ticks simulated.
+    pub ticks: u64,
+}
+
+/// The chain of stages, stepped together.
+pub struct Chain {
+    /// Simulated plant.
+    pub plant: exo_plant::Plant,
+    /// Acquisition.
+    pub acquisition: exo_acquisition::Acquisition,
+    /// Fusion.
+    pub fusion: exo_fusion::Fusion,
+    /// Synergy.
+    pub synergy: exo_synergy::Synergy,
+    /// Outer loop.
+    pub cartesian: Cartesian,
+    /// Inner loop.
+    pub joint: exo_joint::JointStage,
+    command: Option<JointCommand>,
+    tick: u64,
+    period_ns: u64,
+}
+
+/// What one tick produced that a caller may want to see.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TickOutput {
+    /// The task state, on outer-loop ticks.
+    pub task: Option<exo_types::TaskState>,
+    /// The joint reference, on outer-loop ticks.
+    pub reference: Option<exo_types::JointReference>,
+    /// The torque command of this tick.
+    pub command: Option<JointCommand>,
+}
+
+impl Chain {
+    /// Builds every stage from the configuration.
+    pub fn new(cfg: &ExoConfig) -> anyhow::Result<Self> {
+        Ok(Self {
+            plant: exo_plant::Plant::new(&cfg.plant)?,
+            acquisition: exo_acquisition::Acquisition::new(&cfg.acquisition)?,
+            fusion: exo_fusion::Fusion::new(&cfg.fusion)?,
+            synergy: exo_synergy::Synergy::new(&cfg.synergy)?,
+            cartesian: Cartesian::new(&cfg.cartesian)?,
+            joint: exo_joint::JointStage::new(&cfg.joint)?,
+            command: None,
+            tick: 0,
+            period_ns: (1e9 / cfg.plant.rate_hz).round() as u64,
+        })
+    }
+
+    /// Virtual time of the next tick.
+    pub fn now(&self) -> MonoTime {
+        // Start at 1 s so that no stamp is ever 0 ("never set").
+        MonoTime(1_000_000_000 + self.tick * self.period_ns)
+    }
+
+    /// One plant period through the whole chain, in chain order.
+    pub fn tick(&mut self) -> TickOutput {
+        let now = self.now();
+        self.tick += 1;
+        let p = self.plant.step(
+            &exo_plant::Inputs {
+                command: self.command.as_ref(),
+            },
+            now,
+        );
+        let a = self.acquisition.step(
+            &exo_acquisition::Inputs {
+                imu: p.imu.as_ref(),
+                foot: p.foot.as_ref(),
+                emg: p.emg.as_ref(),
+            },
+            now,
+        );
+        let f = self.fusion.step(
+            &exo_fusion::Inputs {
+                imu: a.imu.as_ref(),
+                joint_state: p.joint_state.as_ref(),
+                foot: a.foot.as_ref(),
+            },
+            now,
+        );
+        let s = self.synergy.step(&exo_synergy::Inputs { emg: a.emg.as_ref() }, now);
+        let c = self.cartesian.step(
+            &exo_cartesian::Inputs {
+                body: f.body.as_ref(),
+                intent: s.intent.as_ref(),
+            },
+            now,
+        );
+        let j = self.joint.step(
+            &exo_joint::Inputs {
+                state: p.joint_state.as_ref(),
+                reference: c.reference.as_ref(),
+                control: None,
+            },
+            now,
+        );
+        self.command = j.command;
+        TickOutput {
+            task: c.task,
+            reference: c.reference,
+            command: j.command,
+        }
+    }
+
+    /// Per-stage counters.
+    pub fn stage_reports(&self) -> Vec<StageReport> {
+        vec![
+            StageReport { stage: Stage::Plant, counters: *self.plant.counters() },
+            StageReport { stage: Stage::Acquisition, counters: *self.acquisition.counters() },
+            StageReport { stage: Stage::Fusion, counters: *self.fusion.counters() },
+            StageReport { stage: Stage::Synergy, counters: *self.synergy.counters() },
+            StageReport { stage: Stage::Cartesian, counters: *self.cartesian.counters() },
+            StageReport { stage: Stage::Joint, counters: *self.joint.counters() },
+        ]
+    }
+}
+
+/// Runs the configured exercise for `duration_s` of simulated time (the exercise's own
+/// duration when `None`).
+pub fn simulate(cfg: &ExoConfig, duration_s: Option<f64>) -> anyhow::Result<SimResult> {
+    let mut chain = Chain::new(cfg)?;
+    let duration = duration_s.unwrap_or(cfg.cartesian.exercise.duration_s);
+    let ticks = (duration * cfg.plant.rate_hz).round() as u64;
+    let [x_min, x_max] = cfg.cartesian.support_x_m;
+    let mut score = ExerciseScore::new(
+        SupportBox { x_min, x_max, ..SupportBox::THESIS },
+        cfg.joint.hold_duration_s,
+        cfg.cartesian.exercise.duration_s,
+    );
+    let mut rows = Vec::with_capacity((duration * 130.0) as usize);
+    let mut peak: f64 = 0.0;
+    let mut last_ref = None;
+    for _ in 0..ticks {
+        let out = chain.tick();
+        if let Some(c) = out.command {
+            for t in &c.torque_nm[..3] {
+                peak = peak.max(t.abs());
+            }
+        }
+        if out.reference.is_some() {
+            last_ref = out.reference;
+        }
+        if let Some(task) = out.task {
+            score.add(&task);
+            let truth = chain.plant.truth();
+            rows.push(SignalRow::new(
+                &task,
+                last_ref.as_ref(),
+                out.command.as_ref(),
+                truth.angle.into(),
+                truth.velocity.into(),
+            ));
+        }
+    }
+    Ok(SimResult {
+        score: score.summary(),
+        rows,
+        stages: chain.stage_reports(),
+        peak_torque_nm: peak,
+        final_mode: chain.joint.mode(),
+        ticks,
+    })
+}
