@@ -583,3 +583,38 @@ mod tests {
         assert_eq!(h.trace_len, 200);
     }
 }
+
+/// A wire message: starts with a [`Header`], can cross processes through iceoryx2.
+pub trait Message: Copy + core::fmt::Debug + ZeroCopySend + Send + 'static {
+    /// The header.
+    fn header(&self) -> &Header;
+    /// The header, to stamp.
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+macro_rules! impl_message {
+    ($($t:ty),* $(,)?) => {
+        $(impl Message for $t {
+            fn header(&self) -> &Header { &self.header }
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+        })*
+    };
+}
+
+impl_message!(
+    RawImu,
+    ImuSample,
+    TrackerFrame,
+    RawEmg,
+    EmgFrame,
+    RawFootLoad,
+    FootLoad,
+    JointState,
+    BodyState,
+    PatientIntent,
+    JointReference,
+    JointCommand,
+    TaskState,
+    ControlCommand,
+    ProcessStatus,
+);

@@ -367,13 +367,10 @@ impl Cartesian {
     }
 
     fn take_intent(&mut self, i: &PatientIntent, now: MonoTime) {
-        match self.intent_seq.check(i.header.seq) {
-            Err(r) => {
-                self.counters.reject(r);
-                return;
-            }
-            Ok(SeqCheck::Gap(_)) => self.counters.reject(Reject::SeqGap),
-            Ok(_) => {}
+        // A latest-value input: skipped intents are expected, repeats are not.
+        if let Err(r) = self.intent_seq.check(i.header.seq) {
+            self.counters.reject(r);
+            return;
         }
         if usize::from(i.count) != LOWER_LIMB_JOINTS {
             self.counters.reject(Reject::BadCount);

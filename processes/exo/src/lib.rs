@@ -2,8 +2,36 @@
 //!
 //! `exo run` launches the six processes and supervises them; `exo simulate` runs the same
 //! stages in lock-step in one process; `exo config` shows and checks configurations;
-//! `exo stage NAME` is how `exo run` starts each child (one binary, six processes).
+//! `exo stage NAME` is how `exo run` starts each child (one binary, six processes, each named
+//! on its command line).
 
+pub mod cli;
+pub mod command;
 pub mod config;
 pub mod report;
 pub mod sim;
+pub mod summary;
+
+use exo_runtime::process::exit;
+use std::process::ExitCode;
+
+/// Runs a parsed command line; returns the documented exit status.
+pub fn run_cli(cli: cli::Cli) -> ExitCode {
+    use cli::Command;
+    if !matches!(cli.command, Command::Stage(_)) {
+        exo_runtime::args::init_logging(cli.verbose);
+    }
+    let result = match &cli.command {
+        Command::Run(a) => return command::run::execute(&cli, a),
+        Command::Stage(s) => return command::stage::execute(&cli, s),
+        Command::Simulate(a) => command::simulate::execute(&cli, a),
+        Command::Config(c) => command::config::execute(&cli, c),
+    };
+    match result {
+        Ok(()) => ExitCode::from(exit::OK),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::CONFIG)
+        }
+    }
+}

@@ -181,14 +181,18 @@ impl Fusion {
         self.degraded
     }
 
-    fn seq_ok(counters: &mut StageCounters, t: &mut SeqTracker, seq: u64) -> bool {
+    /// Sequence check; `count_gaps` is false for latest-value inputs, where skipping samples is
+    /// the point (the 1 kHz joint state read at 120 Hz).
+    fn seq_ok(counters: &mut StageCounters, t: &mut SeqTracker, seq: u64, count_gaps: bool) -> bool {
         match t.check(seq) {
             Err(r) => {
                 counters.reject(r);
                 false
             }
             Ok(SeqCheck::Gap(_)) => {
-                counters.reject(Reject::SeqGap);
+                if count_gaps {
+                    counters.reject(Reject::SeqGap);
+                }
                 true
             }
             Ok(_) => true,
@@ -196,7 +200,7 @@ impl Fusion {
     }
 
     fn take_joint(&mut self, s: &JointState, now: MonoTime) {
-        if !Self::seq_ok(&mut self.counters, &mut self.joint_seq, s.header.seq) {
+        if !Self::seq_ok(&mut self.counters, &mut self.joint_seq, s.header.seq, false) {
             return;
         }
         match validate_joint_state(s, &self.state_limits, now) {
@@ -206,7 +210,7 @@ impl Fusion {
     }
 
     fn take_foot(&mut self, f: &FootLoad, now: MonoTime) {
-        if !Self::seq_ok(&mut self.counters, &mut self.foot_seq, f.header.seq) {
+        if !Self::seq_ok(&mut self.counters, &mut self.foot_seq, f.header.seq, false) {
             return;
         }
         if !all_finite(&f.force_n) {
@@ -225,7 +229,7 @@ impl Fusion {
     }
 
     fn estimate(&mut self, imu: &ImuSample, now: MonoTime) -> Option<BodyState> {
-        if !Self::seq_ok(&mut self.counters, &mut self.imu_seq, imu.header.seq) {
+        if !Self::seq_ok(&mut self.counters, &mut self.imu_seq, imu.header.seq, true) {
             return None;
         }
         if !(all_finite(&imu.accel_mps2) && all_finite(&imu.gyro_radps)) {

@@ -102,35 +102,59 @@ impl RuntimeConfig {
     }
 }
 
-/// Reads `path` (or nothing: all defaults) and returns its `[runtime]` and `[section]`
-/// tables, deserialised and validated by `check`.
-pub fn load_section<T: DeserializeOwned + Default>(
-    path: Option<&Path>,
-    section: &str,
-    check: impl FnOnce(&T) -> Result<(), String>,
-) -> Result<(RuntimeConfig, T), ConfigError> {
-    let Some(path) = path else {
-        return Ok((RuntimeConfig::default(), T::default()));
-    };
+fn read_table(path: &Path) -> Result<toml::Table, ConfigError> {
     let name = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
         path: name.clone(),
         source,
     })?;
-    let mut table: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse {
-        path: name.clone(),
+    toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        path: name,
         message: e.to_string(),
+    })
+}
+
+fn section<T: DeserializeOwned + Default>(path: &Path, table: &mut toml::Table, key: &str) -> Result<T, ConfigError> {
+    match table.remove(key) {
+        None => Ok(T::default()),
+        Some(v) => v.try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
+            path: path.display().to_string(),
+            message: format!("[{key}]: {}", e.message()),
+        }),
+    }
+}
+
+/// Reads `[runtime]` from `path` (defaults without a file) and validates it.
+pub fn load_runtime(path: Option<&Path>) -> Result<RuntimeConfig, ConfigError> {
+    let Some(path) = path else {
+        return Ok(RuntimeConfig::default());
+    };
+    let mut table = read_table(path)?;
+    let rt: RuntimeConfig = section(path, &mut table, "runtime")?;
+    rt.validate().map_err(|message| ConfigError::Invalid {
+        path: path.display().to_string(),
+        message,
     })?;
-    let take = |table: &mut toml::Table, key: &str| table.remove(key).unwrap_or(toml::Value::Table(Default::default()));
-    let rt: RuntimeConfig = take(&mut table, "runtime").try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
-        path: name.clone(),
-        message: format!("[runtime]: {e}"),
+    Ok(rt)
+}
+
+/// Reads the `[name]` section of `path` (defaults without a file or section) and validates it
+/// with `check`, whose message names the field.
+pub fn load_section<T: DeserializeOwned + Default>(
+    path: Option<&Path>,
+    name: &str,
+    check: impl FnOnce(&T) -> Result<(), String>,
+) -> Result<T, ConfigError> {
+    let t: T = match path {
+        None => T::default(),
+        Some(p) => {
+            let mut table = read_table(p)?;
+            section(p, &mut table, name)?
+        }
+    };
+    check(&t).map_err(|message| ConfigError::Invalid {
+        path: path.map(|p| p.display().to_string()).unwrap_or_else(|| "defaults".into()),
+        message,
     })?;
-    rt.validate().map_err(|message| ConfigError::Invalid { path: name.clone(), message })?;
-    let t: T = take(&mut table, section).try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
-        path: name.clone(),
-        message: format!("[{section}]: {e}"),
-    })?;
-    check(&t).map_err(|message| ConfigError::Invalid { path: name, message })?;
-    Ok((rt, t))
+    Ok(t)
 }

@@ -1,1 +1,96 @@
-//! event_loop
+//! The event-driven loop: sleep on the inputs' events (an iceoryx2 WaitSet), never busy-poll.
+//!
+//! Every wait is bounded by the input deadline and the shutdown poll interval, so a missing
+//! input is reported to the stage (it steps with nothing new and degrades by its own rules)
+//! and a stop request ends the loop within one poll interval.
+
+use crate::clock;
+use crate::signals;
+use exo_types::MonoTime;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder, ipc};
+use core::time::Duration;
+
+/// Why the loop woke.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wake {
+    /// At least one input's event fired; bit i = listener i.
+    Events(u32),
+    /// No event within the deadline: an input is missing.
+    Deadline,
+}
+
+/// What the loop body asks for next.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flow {
+    /// Keep going.
+    Continue,
+    /// Stop the loop.
+    Stop,
+}
+
+/// The loop could not run.
+#[derive(Debug, thiserror::Error)]
+#[error("event loop: {0}")]
+pub struct LoopError(pub String);
+
+/// Runs `body` on every wake-up until a stop signal or `Flow::Stop`. `deadline` is how long
+/// the inputs may stay silent before the body is called with [`Wake::Deadline`]; waits are
+/// also cut at `poll` to check for signals.
+pub fn run(
+    listeners: &[&Listener<ipc::Service>],
+    deadline: Duration,
+    poll: Duration,
+    mut body: impl FnMut(MonoTime, Wake) -> Flow,
+) -> Result<(), LoopError> {
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| LoopError(format!("cannot create the WaitSet: {e:?}")))?;
+    let mut guards = Vec::with_capacity(listeners.len());
+    for l in listeners {
+        guards.push(
+            waitset
+                .attach_notification(*l)
+                .map_err(|e| LoopError(format!("cannot attach a listener: {e:?}")))?,
+        );
+    }
+    let timeout = deadline.min(poll).max(Duration::from_micros(100));
+    let mut last_event = clock::now();
+    while !signals::requested() {
+        let mut fired = 0u32;
+        let res = waitset.wait_and_process_once_with_timeout(
+            |id| {
+                for (i, g) in guards.iter().enumerate() {
+                    if id.has_event_from(g) {
+                        fired |= 1 << i;
+                    }
+                }
+                CallbackProgression::Continue
+            },
+            timeout,
+        );
+        if let Err(e) = res {
+            return Err(LoopError(format!("wait failed: {e:?}")));
+        }
+        for (i, l) in listeners.iter().enumerate() {
+            if fired & (1 << i) != 0 {
+                let _ = l.try_wait(|_| {});
+            }
+        }
+        let now = clock::now();
+        let wake = if fired != 0 {
+            last_event = now;
+            Wake::Events(fired)
+        } else if now.secs_since(last_event) >= deadline.as_secs_f64() {
+            last_event = now;
+            Wake::Deadline
+        } else {
+            continue;
+        };
+        if body(now, wake) == Flow::Stop {
+            break;
+        }
+    }
+    Ok(())
+}

@@ -17,10 +17,13 @@ pub mod args;
 pub mod clock;
 pub mod config;
 pub mod domain;
+pub mod process;
 pub mod event_loop;
 pub mod rt;
+pub use exo_types::MonoTime;
 pub mod signals;
 pub mod status;
 pub mod topic;
 
-pub use config::{RuntimeConfig, load_section};
+pub use config::{RuntimeConfig, load_runtime, load_section};
+pub use process::{StageContext, StageError, run_stage};

@@ -1,1 +1,225 @@
-//! topic
+//! Typed topics: a publish-subscribe service paired with an event service (`<topic>/event`)
+//! that the publisher notifies, so subscribers sleep until data arrives.
+//!
+//! Every topic is created with the same service settings (so any process may create or open
+//! it): safe overflow, no history, at most [`MAX_BUFFER`] samples buffered per subscriber.
+//! A subscriber chooses its own buffer: 1 for latest-value topics (a new sample replaces the
+//! old), more for streams that must not lose a sample.
+
+use exo_types::{Message, MonoTime};
+use iceoryx2::node::Node;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{ServiceName, ipc};
+
+/// Largest subscriber buffer any topic allows (the recorder's).
+pub const MAX_BUFFER: usize = 128;
+const MAX_SUBSCRIBERS: usize = 6;
+const MAX_PUBLISHERS: usize = 2;
+const MAX_NODES: usize = 12;
+
+/// Opening a topic or one of its ports failed.
+#[derive(Debug, thiserror::Error)]
+#[error("topic {topic}: {what}: {detail}")]
+pub struct TopicError {
+    /// The topic.
+    pub topic: String,
+    /// What failed.
+    pub what: &'static str,
+    /// iceoryx2's error.
+    pub detail: String,
+}
+
+fn err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicError {
+    TopicError {
+        topic: topic.to_string(),
+        what,
+        detail: format!("{e:?}"),
+    }
+}
+
+fn service_names(topic: &str) -> Result<(ServiceName, ServiceName), TopicError> {
+    let data = ServiceName::new(topic).map_err(|e| err(topic, "bad service name", e))?;
+    let event = ServiceName::new(&format!("{topic}/event")).map_err(|e| err(topic, "bad service name", e))?;
+    Ok((data, event))
+}
+
+/// How a subscriber buffers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Qos {
+    /// Buffer 1 with safe overflow: the newest sample replaces the old.
+    Latest,
+    /// Buffer `n` (≤ [`MAX_BUFFER`]): every sample is kept until read, unless more than `n`
+    /// arrive between reads (then the oldest are overwritten; [`SubscriberPort::drain`] counts
+    /// the loss through sequence numbers).
+    Queue(usize),
+}
+
+/// A publisher and its notifier; stamps the header's publish time and trace on every send.
+pub struct PublisherPort<T: Message> {
+    topic: String,
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    sent: u64,
+    failed: u64,
+}
+
+impl<T: Message> PublisherPort<T> {
+    /// Opens (or creates) `topic` and its event, and a publisher on them.
+    pub fn new(node: &Node<ipc::Service>, topic: &str) -> Result<Self, TopicError> {
+        let (data, event) = service_names(topic)?;
+        let service = node
+            .service_builder(&data)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(true)
+            .history_size(0)
+            .subscriber_max_buffer_size(MAX_BUFFER)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(topic, "open or create the service", e))?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(|e| err(topic, "create the publisher", e))?;
+        let ev = node
+            .service_builder(&event)
+            .event()
+            .max_notifiers(MAX_PUBLISHERS * 4)
+            .max_listeners(MAX_SUBSCRIBERS * 2)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(topic, "open or create the event service", e))?;
+        let notifier = ev
+            .notifier_builder()
+            .create()
+            .map_err(|e| err(topic, "create the notifier", e))?;
+        Ok(Self {
+            topic: topic.to_string(),
+            publisher,
+            notifier,
+            sent: 0,
+            failed: 0,
+        })
+    }
+
+    /// Stamps `msg`'s publish time (and appends it to the trace), sends it and wakes the
+    /// subscribers. A failed send is counted, never fatal.
+    pub fn publish(&mut self, mut msg: T, now: MonoTime) -> bool {
+        msg.header_mut().stamp_publish(now.0);
+        match self.publisher.send_copy(msg) {
+            Ok(_) => {
+                self.sent += 1;
+                let _ = self.notifier.notify();
+                true
+            }
+            Err(e) => {
+                self.failed += 1;
+                if self.failed.is_power_of_two() {
+                    tracing::warn!(topic = %self.topic, failures = self.failed, "send failed: {e:?}");
+                }
+                false
+            }
+        }
+    }
+
+    /// Messages sent.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+}
+
+/// A subscriber and the listener of its topic's event.
+pub struct SubscriberPort<T: Message> {
+    topic: String,
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    errors: core::cell::Cell<u64>,
+}
+
+impl<T: Message> SubscriberPort<T> {
+    /// Opens (or creates) `topic` and its event, and a subscriber with the given buffering.
+    pub fn new(node: &Node<ipc::Service>, topic: &str, qos: Qos) -> Result<Self, TopicError> {
+        let (data, event) = service_names(topic)?;
+        let service = node
+            .service_builder(&data)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(true)
+            .history_size(0)
+            .subscriber_max_buffer_size(MAX_BUFFER)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(topic, "open or create the service", e))?;
+        let buffer = match qos {
+            Qos::Latest => 1,
+            Qos::Queue(n) => n.clamp(1, MAX_BUFFER),
+        };
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(|e| err(topic, "create the subscriber", e))?;
+        let ev = node
+            .service_builder(&event)
+            .event()
+            .max_notifiers(MAX_PUBLISHERS * 4)
+            .max_listeners(MAX_SUBSCRIBERS * 2)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(topic, "open or create the event service", e))?;
+        let listener = ev
+            .listener_builder()
+            .create()
+            .map_err(|e| err(topic, "create the listener", e))?;
+        Ok(Self {
+            topic: topic.to_string(),
+            subscriber,
+            listener,
+            errors: core::cell::Cell::new(0),
+        })
+    }
+
+    /// The listener to wait on.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Clears pending wake-ups of this topic's event.
+    pub fn clear_events(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+
+    /// The newest sample, if any arrived since the last call (older ones are dropped).
+    pub fn latest(&self) -> Option<T> {
+        let mut last = None;
+        self.drain(|m| last = Some(*m));
+        last
+    }
+
+    /// Calls `f` for every buffered sample, oldest first; returns how many.
+    pub fn drain(&self, mut f: impl FnMut(&T)) -> usize {
+        let mut n = 0;
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    f(sample.payload());
+                    n += 1;
+                }
+                Ok(None) => return n,
+                Err(e) => {
+                    let errors = self.errors.get() + 1;
+                    self.errors.set(errors);
+                    if errors.is_power_of_two() {
+                        tracing::warn!(topic = %self.topic, errors, "receive failed: {e:?}");
+                    }
+                    return n;
+                }
+            }
+        }
+    }
+}

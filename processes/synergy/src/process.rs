@@ -1,3 +1,40 @@
-//! The process around the stage.
-/// Runs the process.
-pub fn main() -> std::process::ExitCode { std::process::ExitCode::FAILURE }
+//! The synergy process: woken by each EMG frame.
+
+use crate::{Config, Inputs, Synergy};
+use exo_runtime::args::StageArgs;
+use exo_runtime::event_loop::{self, Flow};
+use exo_runtime::topic::Qos;
+use exo_runtime::{StageError, clock, run_stage};
+use exo_types::{EmgFrame, PatientIntent, Stage, topics};
+use std::process::ExitCode;
+
+/// The stand-alone binary's entry point.
+pub fn main() -> ExitCode {
+    run(exo_runtime::args::parse())
+}
+
+/// Runs the synergy process.
+pub fn run(args: StageArgs) -> ExitCode {
+    run_stage(Stage::Synergy, args, |ctx| {
+        let cfg: Config = ctx.section(|c: &Config| c.validate().map_err(|e| e.to_string()))?;
+        let mut stage = Synergy::new(&cfg).map_err(|e| StageError::Invalid(e.to_string()))?;
+        // Every frame carries samples the filters need: queue them.
+        let emg = ctx.subscriber::<EmgFrame>(topics::EMG, Qos::Queue(16))?;
+        let mut intent = ctx.publisher::<PatientIntent>(topics::INTENT)?;
+        let mut status = ctx.status()?;
+        event_loop::run(&[emg.listener()], ctx.poll(), ctx.poll(), |now, _| {
+            emg.drain(|f| {
+                if let Some(i) = stage.step(&Inputs { emg: Some(f) }, now).intent {
+                    intent.publish(i, clock::now());
+                    let done = clock::now();
+                    status.cycle(now, done.0.saturating_sub(now.0));
+                }
+            });
+            status.tick(clock::now(), &stage);
+            Flow::Continue
+        })
+        .map_err(|e| StageError::Runtime(e.to_string()))?;
+        status.finish(clock::now(), &stage);
+        Ok(())
+    })
+}

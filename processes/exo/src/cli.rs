@@ -1,0 +1,102 @@
+//! The command line's types. Doc comments are the help text.
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// exo-pipeline: a real-time controller for rehabilitation exoskeletons.
+///
+/// Exit status: 0 success; 1 a stage failed and was not recovered; 2 usage or configuration
+/// error; 3 IPC or permission setup failed; 130 aborted by a second Ctrl-C.
+#[derive(Debug, Parser)]
+#[command(name = "exo", version, about, long_about = None)]
+pub struct Cli {
+    /// The run's domain: its shared memory is invisible to other domains
+    /// [default for `run`: a fresh one per run].
+    #[arg(long, global = true, env = "EXO_DOMAIN")]
+    pub domain: Option<String>,
+    /// The run's configuration file (TOML); every key is optional (see config/default.toml).
+    #[arg(long, global = true, env = "EXO_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// More log output (-v debug, -vv trace).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    /// The subcommand.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Launch the six processes, supervise them, print a summary.
+    #[command(display_order = 1)]
+    Run(RunArgs),
+    /// Run every stage in one process, lock-step on a virtual clock (deterministic, fast).
+    #[command(display_order = 2)]
+    Simulate(SimulateArgs),
+    /// Show the effective configuration, or check a file.
+    #[command(display_order = 3, subcommand)]
+    Config(ConfigCommand),
+    /// Run one stage as a process (how `exo run` starts its children).
+    #[command(display_order = 9)]
+    Stage(StageCommand),
+}
+
+/// `exo run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Stop after this many seconds [default: the exercise's duration, then stop].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write summary.json, signals.csv and the configuration used into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Print the summary as JSON instead of a table.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+}
+
+/// `exo simulate`.
+#[derive(Debug, clap::Args)]
+pub struct SimulateArgs {
+    /// Simulated seconds [default: the exercise's duration].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write summary.json and signals.csv into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Noise seed (overrides plant.noise.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Print the summary as JSON instead of a table.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+}
+
+/// Output format of a summary.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    /// A table for people.
+    Table,
+    /// JSON for machines.
+    Json,
+}
+
+/// `exo config ...`.
+#[derive(Debug, Subcommand)]
+pub enum ConfigCommand {
+    /// Print the effective configuration (defaults overlaid with --config).
+    Show,
+    /// Check a configuration file; exit 2 with the reason if it is wrong.
+    Check {
+        /// The file.
+        file: PathBuf,
+    },
+}
+
+/// `exo stage NAME`.
+#[derive(Debug, clap::Args)]
+pub struct StageCommand {
+    /// acquisition, fusion, synergy, cartesian, joint or plant.
+    pub name: String,
+}

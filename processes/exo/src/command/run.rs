@@ -1,0 +1,508 @@
+//! `exo run`: launch the six stage processes, supervise them, stop them in order, summarise.
+//!
+//! - Children are `exo stage NAME --domain D [--config F]`, each in its own process group so a
+//!   Ctrl-C reaches only the supervisor, which then stops the chain in order (outer loop first,
+//!   the joint loop and the plant last).
+//! - A crashed or frozen stage is reported and restarted (up to `runtime.max_restarts`); the
+//!   joint stage is never restarted: its drives have already disabled torque, and the run ends
+//!   with exit status 1.
+//! - After a restart, once every stage's heartbeat is fresh, the supervisor sends the joint
+//!   stage the explicit `Reenable` it needs to leave its safe hold.
+
+use crate::cli::{Cli, Format, RunArgs};
+use crate::config::ExoConfig;
+use crate::report::{SignalRow, write_csv};
+use crate::summary::{Fault, ProcessSummary, RunSummary, SafetyEvent, rejection_names};
+use anyhow::Context;
+use exo_cartesian::ExerciseScore;
+use exo_models::support::SupportBox;
+use exo_runtime::clock;
+use exo_runtime::domain::Domain;
+use exo_runtime::process::exit;
+use exo_runtime::signals;
+use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
+use exo_types::{
+    BodyState, Command, ControlCommand, Header, JointCommand, JointMode, JointReference,
+    MonoTime, ProcessStatus, Stage, TaskState, rt, topics,
+};
+use std::collections::{BTreeMap, VecDeque};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::PathBuf;
+use std::process::{Child, ExitCode, Stdio};
+
+const TICK_NS: u64 = 20_000_000;
+
+struct Running {
+    child: Child,
+    pid: u32,
+    started: MonoTime,
+}
+
+struct StageSlot {
+    stage: Stage,
+    running: Option<Running>,
+    restarts: u32,
+    pids: Vec<u32>,
+    /// Newest status per pid.
+    status: BTreeMap<u32, ProcessStatus>,
+    status_seen_at: Option<MonoTime>,
+    frozen_reported: bool,
+}
+
+struct Supervisor {
+    exe: PathBuf,
+    domain: String,
+    config: Option<PathBuf>,
+    verbose: u8,
+    slots: Vec<StageSlot>,
+    faults: Vec<Fault>,
+    t0: MonoTime,
+}
+
+impl Supervisor {
+    fn spawn(&mut self, i: usize, now: MonoTime) -> anyhow::Result<()> {
+        let stage = self.slots[i].stage;
+        let mut cmd = std::process::Command::new(&self.exe);
+        cmd.arg("stage").arg(stage.lower()).arg("--domain").arg(&self.domain);
+        if let Some(c) = &self.config {
+            cmd.arg("--config").arg(c);
+        }
+        if self.verbose > 0 {
+            cmd.arg(format!("-{}", "v".repeat(usize::from(self.verbose))));
+        } else if std::env::var_os("RUST_LOG").is_none() {
+            cmd.env("RUST_LOG", "warn");
+        }
+        cmd.stdin(Stdio::null()).process_group(0);
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("cannot start {} {}", self.exe.display(), stage.lower()))?;
+        let pid = child.id();
+        let slot = &mut self.slots[i];
+        slot.pids.push(pid);
+        slot.running = Some(Running { child, pid, started: now });
+        slot.status_seen_at = None;
+        slot.frozen_reported = false;
+        Ok(())
+    }
+
+    fn at_s(&self, t: MonoTime) -> f64 {
+        t.secs_since(self.t0)
+    }
+}
+
+fn signal(pid: u32, sig: i32) {
+    // SAFETY: plain syscall; a stale pid only yields ESRCH.
+    unsafe {
+        libc::kill(pid as i32, sig);
+    }
+}
+
+fn describe(status: std::process::ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exited with status {c}"),
+        (None, Some(s)) => format!("killed by signal {s}"),
+        _ => "ended".to_string(),
+    }
+}
+
+fn nominal_hz(cfg: &ExoConfig, stage: Stage) -> f64 {
+    match stage {
+        Stage::Plant => cfg.plant.rate_hz,
+        Stage::Joint => cfg.joint.rate_hz,
+        _ => cfg.plant.sensor_rate_hz,
+    }
+}
+
+fn process_summary(cfg: &ExoConfig, slot: &StageSlot) -> ProcessSummary {
+    let mut p = ProcessSummary {
+        stage: slot.stage.lower().to_string(),
+        pids: slot.pids.clone(),
+        nominal_hz: nominal_hz(cfg, slot.stage),
+        restarts: slot.restarts,
+        ..ProcessSummary::default()
+    };
+    let mut span = 0.0;
+    let mut counted = 0u64;
+    let mut rej = [0u64; exo_types::REJECT_REASONS];
+    let mut rt_bits = 0u16;
+    for s in slot.status.values() {
+        p.cycles += s.cycles;
+        if s.cycles > 1 {
+            span += MonoTime(s.last_cycle_ns).secs_since(MonoTime(s.first_cycle_ns));
+            counted += s.cycles - 1;
+        }
+        p.late_wakeups += s.late_wakeups;
+        p.deadline_misses += s.overruns;
+        p.stale_inputs += s.stale_inputs;
+        p.limited += s.limited;
+        p.max_work_us = p.max_work_us.max(s.max_work_ns as f64 / 1e3);
+        for (a, b) in rej.iter_mut().zip(s.rejections) {
+            *a += b;
+        }
+        rt_bits |= s.rt_applied;
+    }
+    p.rejections = rejection_names(&rej);
+    p.rate_hz = if span > 0.0 { counted as f64 / span } else { 0.0 };
+    p.rate_within_2_percent = (p.rate_hz - p.nominal_hz).abs() <= 0.02 * p.nominal_hz;
+    for (bit, name) in [(rt::SCHED_FIFO, "SCHED_FIFO"), (rt::MLOCKALL, "mlockall"), (rt::AFFINITY, "affinity")] {
+        if rt_bits & bit != 0 {
+            p.realtime.push(name.to_string());
+        }
+    }
+    p
+}
+
+/// Runs the subcommand; returns the process exit status.
+pub fn execute(cli: &Cli, args: &RunArgs) -> ExitCode {
+    match run(cli, args) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::IPC)
+        }
+    }
+}
+
+fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
+    let cfg = match ExoConfig::load(cli.config.as_deref()) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return Ok(exit::CONFIG);
+        }
+    };
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            eprintln!("error: --duration {d} (must be > 0 seconds)");
+            return Ok(exit::CONFIG);
+        }
+    }
+    signals::install();
+    let domain_name = cli
+        .domain
+        .clone()
+        .unwrap_or_else(|| format!("run{}", std::process::id()));
+    let domain = Domain::new(&domain_name)?;
+    domain.remove_leftovers();
+    let exe = std::env::current_exe().context("cannot locate the exo executable")?;
+
+    let node = domain.node("exo-supervisor")?;
+    let mut status_subs = Vec::new();
+    for st in Stage::PROCESSES {
+        status_subs.push(SubscriberPort::<ProcessStatus>::new(&node, &topics::status(st), Qos::Queue(32))?);
+    }
+    let tasks = SubscriberPort::<TaskState>::new(&node, topics::TASK_STATE, Qos::Queue(64))?;
+    let bodies = SubscriberPort::<BodyState>::new(&node, topics::BODY_STATE, Qos::Queue(64))?;
+    let references = SubscriberPort::<JointReference>::new(&node, topics::JOINT_REFERENCE, Qos::Queue(64))?;
+    let commands = SubscriberPort::<JointCommand>::new(&node, topics::JOINT_COMMAND, Qos::Queue(128))?;
+    let mut control = PublisherPort::<ControlCommand>::new(&node, topics::CONTROL)?;
+
+    let mut sup = Supervisor {
+        exe,
+        domain: domain_name.clone(),
+        config: cli.config.clone(),
+        verbose: cli.verbose,
+        slots: Stage::PROCESSES
+            .iter()
+            .map(|&stage| StageSlot {
+                stage,
+                running: None,
+                restarts: 0,
+                pids: Vec::new(),
+                status: BTreeMap::new(),
+                status_seen_at: None,
+                frozen_reported: false,
+            })
+            .collect(),
+        faults: Vec::new(),
+        t0: clock::now(),
+    };
+    for i in 0..sup.slots.len() {
+        sup.spawn(i, clock::now())?;
+    }
+    eprintln!(
+        "exo run: domain {domain_name}: started {}",
+        sup.slots
+            .iter()
+            .map(|s| format!("{} (pid {})", s.stage.lower(), s.pids.last().copied().unwrap_or(0)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+
+    let mut score = ExerciseScore::new(
+        SupportBox {
+            x_min: cfg.cartesian.support_x_m[0],
+            x_max: cfg.cartesian.support_x_m[1],
+            ..SupportBox::THESIS
+        },
+        cfg.joint.hold_duration_s,
+        cfg.cartesian.exercise.duration_s,
+    );
+    let mut rows: Vec<SignalRow> = Vec::new();
+    let mut recent_bodies: VecDeque<BodyState> = VecDeque::with_capacity(256);
+    let mut last_reference: Option<JointReference> = None;
+    // Publish times of recent references, to age each joint-mode change exactly.
+    let mut reference_times: VecDeque<u64> = VecDeque::with_capacity(64);
+    let mut last_command: Option<JointCommand> = None;
+    let mut mode = JointMode::Inactive;
+    let mut safety: Vec<SafetyEvent> = Vec::new();
+    let mut peak_torque: f64 = 0.0;
+    let mut reenables = 0u32;
+    let mut last_reenable = MonoTime(0);
+    let mut last_restart = MonoTime(0);
+    let heartbeat_timeout_s = cfg.runtime.heartbeat_timeout_ms * 1e-3;
+    let startup_deadline = clock::now().plus_secs(10.0);
+    let mut chain_up: Option<MonoTime> = None;
+    let run_for = args
+        .duration
+        .unwrap_or(cfg.cartesian.exercise.duration_s + cfg.joint.hold_duration_s * 0.0);
+    let mut stop_reason = String::new();
+    let mut failed = false;
+    let mut next = clock::now();
+
+    loop {
+        next = MonoTime(next.0 + TICK_NS);
+        clock::sleep_until(next);
+        let now = clock::now();
+        if signals::count() >= 2 {
+            for s in &sup.slots {
+                if let Some(r) = &s.running {
+                    signal(r.pid, libc::SIGKILL);
+                }
+            }
+            eprintln!("exo run: aborted (second interrupt)");
+            domain.remove_leftovers();
+            return Ok(exit::ABORTED);
+        }
+        if signals::requested() {
+            stop_reason = "interrupted (Ctrl-C or SIGTERM)".into();
+            break;
+        }
+
+        // Heartbeats.
+        for (i, sub) in status_subs.iter().enumerate() {
+            sub.drain(|s| {
+                let slot = &mut sup.slots[i];
+                slot.status.insert(s.pid, *s);
+                if slot.running.as_ref().is_some_and(|r| r.pid == s.pid) {
+                    slot.status_seen_at = Some(now);
+                }
+            });
+        }
+        if chain_up.is_none() {
+            if sup.slots.iter().all(|s| s.status_seen_at.is_some()) {
+                chain_up = Some(now);
+                sup.t0 = now;
+            } else if now > startup_deadline {
+                stop_reason = "the chain did not come up within 10 s".into();
+                failed = true;
+                break;
+            }
+        }
+
+        // Recorder.
+        bodies.drain(|b| {
+            if recent_bodies.len() == recent_bodies.capacity() {
+                recent_bodies.pop_front();
+            }
+            recent_bodies.push_back(*b);
+        });
+        references.drain(|r| {
+            last_reference = Some(*r);
+            if reference_times.len() == reference_times.capacity() {
+                reference_times.pop_front();
+            }
+            reference_times.push_back(r.header.publish_ns);
+        });
+        commands.drain(|c| {
+            for t in &c.torque_nm[..usize::from(c.count).min(3)] {
+                peak_torque = peak_torque.max(t.abs());
+            }
+            if let Ok(m) = JointMode::try_from(c.mode) {
+                let after_start = mode != JointMode::Inactive && mode != JointMode::Hold || m != JointMode::Track;
+                if m != mode && matches!(m, JointMode::SafeHold | JointMode::Fault | JointMode::Track) && after_start {
+                    let at = c.header.publish_ns;
+                    let last_ref = reference_times.iter().rev().find(|t| **t <= at).copied().unwrap_or(0);
+                    safety.push(SafetyEvent {
+                        mode: m.name().to_string(),
+                        at_s: MonoTime(at).secs_since(sup.t0),
+                        after_last_reference_ms: MonoTime(at).secs_since(MonoTime(last_ref)) * 1e3,
+                    });
+                }
+                mode = m;
+            }
+            last_command = Some(*c);
+        });
+        tasks.drain(|t| {
+            score.add(t);
+            let (angle, velocity) = recent_bodies
+                .iter()
+                .rev()
+                .find(|b| b.header.origin_ns == t.header.origin_ns)
+                .map(|b| ([b.angle_rad[0], b.angle_rad[1], b.angle_rad[2]], [b.velocity_radps[0], b.velocity_radps[1], b.velocity_radps[2]]))
+                .unwrap_or_default();
+            rows.push(SignalRow::new(t, last_reference.as_ref(), last_command.as_ref(), angle, velocity));
+        });
+
+        // Children: crashes, freezes, restarts.
+        for i in 0..sup.slots.len() {
+            let stage = sup.slots[i].stage;
+            let exited = match sup.slots[i].running.as_mut() {
+                Some(r) => r.child.try_wait().ok().flatten().map(|st| (r.pid, st)),
+                None => None,
+            };
+            if let Some((pid, st)) = exited {
+                sup.slots[i].running = None;
+                let can_restart = stage != Stage::Joint && sup.slots[i].restarts < cfg.runtime.max_restarts;
+                let at_s = sup.at_s(now);
+                sup.faults.push(Fault {
+                    stage: stage.lower().to_string(),
+                    pid,
+                    what: describe(st),
+                    at_s,
+                    restarted: can_restart,
+                    recovered: false,
+                });
+                eprintln!("exo run: {} (pid {pid}) {} at {at_s:.3} s", stage.lower(), describe(st));
+                if can_restart {
+                    sup.slots[i].restarts += 1;
+                    sup.spawn(i, now)?;
+                    last_restart = now;
+                    eprintln!("exo run: restarted {} (pid {})", stage.lower(), sup.slots[i].pids.last().copied().unwrap_or(0));
+                } else {
+                    stop_reason = if stage == Stage::Joint {
+                        "the joint stage failed; it is never restarted (the drives disabled torque)".into()
+                    } else {
+                        format!("{} failed and its restart budget is spent", stage.lower())
+                    };
+                    failed = true;
+                }
+                continue;
+            }
+            let slot = &mut sup.slots[i];
+            if let (Some(r), Some(seen)) = (&slot.running, slot.status_seen_at) {
+                let age = now.secs_since(seen);
+                if age > heartbeat_timeout_s && !slot.frozen_reported {
+                    slot.frozen_reported = true;
+                    let at_s = now.secs_since(sup.t0);
+                    eprintln!("exo run: {} (pid {}) frozen: no heartbeat for {:.0} ms; killing it", stage.lower(), r.pid, age * 1e3);
+                    sup.faults.push(Fault {
+                        stage: stage.lower().to_string(),
+                        pid: r.pid,
+                        what: format!("frozen (no heartbeat for {:.0} ms)", age * 1e3),
+                        at_s,
+                        restarted: false,
+                        recovered: false,
+                    });
+                    signal(r.pid, libc::SIGKILL);
+                }
+            } else if let Some(r) = &slot.running {
+                // Never seen: a process that does not come up within the timeout is frozen too.
+                if now.secs_since(r.started) > 5.0 && !slot.frozen_reported {
+                    slot.frozen_reported = true;
+                    signal(r.pid, libc::SIGKILL);
+                }
+            }
+        }
+        if failed {
+            break;
+        }
+
+        // Re-arm the joint loop once the whole chain is alive again.
+        if mode == JointMode::SafeHold {
+            let all_fresh = sup.slots.iter().all(|s| {
+                s.running.is_some() && s.status_seen_at.is_some_and(|t| now.secs_since(t) < 0.3)
+            });
+            if all_fresh && now.secs_since(last_restart) > 0.2 && now.secs_since(last_reenable) > 0.5 {
+                let mut c = ControlCommand::zeroed();
+                reenables += 1;
+                c.header = Header::new(Stage::Supervisor, u64::from(reenables), now.0);
+                c.command = Command::Reenable as u16;
+                c.target = Stage::Joint as u16;
+                control.publish(c, now);
+                last_reenable = now;
+            }
+        }
+        if mode == JointMode::Track {
+            for f in sup.faults.iter_mut().filter(|f| f.restarted) {
+                f.recovered = true;
+            }
+        }
+
+        if let Some(up) = chain_up {
+            if now.secs_since(up) >= run_for {
+                stop_reason = if args.duration.is_some() {
+                    format!("--duration {run_for} s reached")
+                } else {
+                    "exercise finished".into()
+                };
+                break;
+            }
+        }
+    }
+    let run_s = chain_up.map(|up| clock::now().secs_since(up)).unwrap_or(0.0);
+
+    // Orderly stop: the outer loop first (the joint loop holds), then the joint loop (the
+    // drives disable), the plant last.
+    let order = [Stage::Cartesian, Stage::Synergy, Stage::Fusion, Stage::Acquisition, Stage::Joint, Stage::Plant];
+    for st in order {
+        if let Some(slot) = sup.slots.iter_mut().find(|s| s.stage == st) {
+            if let Some(mut r) = slot.running.take() {
+                signal(r.pid, libc::SIGTERM);
+                let until = clock::now().plus_secs(1.0);
+                loop {
+                    if let Ok(Some(_)) = r.child.try_wait() {
+                        break;
+                    }
+                    if clock::now() > until {
+                        signal(r.pid, libc::SIGKILL);
+                        let _ = r.child.wait();
+                        break;
+                    }
+                    clock::sleep_until(clock::now().plus_secs(0.005));
+                }
+            }
+        }
+    }
+    // Final heartbeats (each process publishes one as it exits).
+    for (i, sub) in status_subs.iter().enumerate() {
+        sub.drain(|s| {
+            sup.slots[i].status.insert(s.pid, *s);
+        });
+    }
+    let processes: Vec<ProcessSummary> = sup.slots.iter().map(|s| process_summary(&cfg, s)).collect();
+    drop((status_subs, tasks, bodies, references, commands, control));
+    drop(node);
+    let removed = domain.remove_leftovers();
+    let left = domain.leftover_shm_files().len();
+
+    let exit_code = if failed { exit::STAGE_FAILED } else { exit::OK };
+    let summary = RunSummary {
+        domain: domain_name,
+        run_s,
+        stop_reason,
+        exit_code,
+        processes,
+        faults: sup.faults,
+        safety_events: safety,
+        reenables,
+        peak_torque_nm: peak_torque,
+        torque_limit_nm: cfg.joint.torque_limit_nm,
+        exercise: score.summary(),
+        exercise_duration_s: cfg.cartesian.exercise.duration_s,
+        shm_files_removed: removed,
+        shm_files_left: left,
+    };
+    if let Some(dir) = &args.report {
+        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+        let f = std::fs::File::create(dir.join("signals.csv")).context("signals.csv")?;
+        write_csv(std::io::BufWriter::new(f), &rows)?;
+        std::fs::write(dir.join("config.toml"), cfg.to_toml()?)?;
+    }
+    match args.format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&summary)?),
+        Format::Table => summary.print(),
+    }
+    Ok(exit_code)
+}

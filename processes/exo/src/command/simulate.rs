@@ -1,0 +1,52 @@
+//! `exo simulate`: the chain in lock-step, one process, virtual clock.
+
+use crate::cli::{Cli, Format, SimulateArgs};
+use crate::config::ExoConfig;
+use crate::report::write_csv;
+use crate::sim::simulate;
+use crate::summary::print_score;
+use anyhow::Context;
+
+/// Runs the subcommand.
+pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
+    let mut cfg = ExoConfig::load(cli.config.as_deref())?;
+    if let Some(seed) = args.seed {
+        cfg.plant.noise.seed = seed;
+    }
+    let r = simulate(&cfg, args.duration)?;
+    let json = serde_json::json!({
+        "mode": "simulate",
+        "ticks": r.ticks,
+        "simulated_s": r.ticks as f64 / cfg.plant.rate_hz,
+        "peak_torque_nm": r.peak_torque_nm,
+        "final_joint_mode": r.final_mode.name(),
+        "exercise": r.score,
+        "stages": r.stages.iter().map(|s| serde_json::json!({
+            "stage": s.stage.lower(),
+            "outputs": s.counters.outputs,
+            "rejections": s.counters.total_rejections(),
+            "stale_inputs": s.counters.stale_inputs,
+            "limited": s.counters.limited,
+        })).collect::<Vec<_>>(),
+    });
+    if let Some(dir) = &args.report {
+        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        let f = std::fs::File::create(dir.join("signals.csv")).context("signals.csv")?;
+        write_csv(std::io::BufWriter::new(f), &r.rows)?;
+        std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&json)?)?;
+        std::fs::write(dir.join("config.toml"), cfg.to_toml()?)?;
+    }
+    match args.format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&json)?),
+        Format::Table => {
+            println!(
+                "simulated {:.1} s in lock-step; peak torque {:.1} N·m; joint mode at end {}",
+                r.ticks as f64 / cfg.plant.rate_hz,
+                r.peak_torque_nm,
+                r.final_mode.name()
+            );
+            print_score(&r.score, cfg.cartesian.exercise.duration_s);
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,32 @@
+//! `exo stage NAME`: this binary becomes one stage process, so `ps` shows
+//! `exo stage joint --domain D`.
+
+use crate::cli::{Cli, StageCommand};
+use exo_runtime::args::StageArgs;
+use exo_runtime::process::exit;
+use exo_types::Stage;
+use std::process::ExitCode;
+
+/// Runs the named stage.
+pub fn execute(cli: &Cli, cmd: &StageCommand) -> ExitCode {
+    let args = StageArgs {
+        domain: cli.domain.clone().unwrap_or_else(|| "default".into()),
+        config: cli.config.clone(),
+        verbose: cli.verbose,
+    };
+    match Stage::from_lower(&cmd.name) {
+        Some(Stage::Plant) => exo_plant::process::run(args),
+        Some(Stage::Acquisition) => exo_acquisition::process::run(args),
+        Some(Stage::Fusion) => exo_fusion::process::run(args),
+        Some(Stage::Synergy) => exo_synergy::process::run(args),
+        Some(Stage::Cartesian) => exo_cartesian::process::run(args),
+        Some(Stage::Joint) => exo_joint::process::run(args),
+        _ => {
+            eprintln!(
+                "error: unknown stage {:?} (acquisition, fusion, synergy, cartesian, joint, plant)",
+                cmd.name
+            );
+            ExitCode::from(exit::CONFIG)
+        }
+    }
+}

@@ -1,0 +1,186 @@
+//! The run summary: what `exo run` prints and writes as `summary.json`.
+
+use exo_cartesian::ScoreSummary;
+use exo_types::Reject;
+use serde::Serialize;
+
+/// One process of the chain, over the whole run (all its instances).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ProcessSummary {
+    /// Stage name.
+    pub stage: String,
+    /// Operating-system process ids, one per instance (restarts add more).
+    pub pids: Vec<u32>,
+    /// Output cycles over all instances.
+    pub cycles: u64,
+    /// Achieved rate, Hz: cycles over the time between first and last cycle, per instance.
+    pub rate_hz: f64,
+    /// Nominal rate, Hz.
+    pub nominal_hz: f64,
+    /// Whether the achieved rate is within 2 % of nominal.
+    pub rate_within_2_percent: bool,
+    /// Periodic loop: wake-ups later than a quarter period.
+    pub late_wakeups: u64,
+    /// Deadline misses: cycles whose work overran their period.
+    pub deadline_misses: u64,
+    /// Inputs found stale.
+    pub stale_inputs: u64,
+    /// Rejected inputs, by reason (only reasons that occurred).
+    pub rejections: std::collections::BTreeMap<String, u64>,
+    /// Limiter or solver interventions.
+    pub limited: u64,
+    /// Longest cycle work, µs.
+    pub max_work_us: f64,
+    /// Times the supervisor restarted it.
+    pub restarts: u32,
+    /// Real-time settings applied (names).
+    pub realtime: Vec<String>,
+}
+
+/// A fault the supervisor saw.
+#[derive(Clone, Debug, Serialize)]
+pub struct Fault {
+    /// The stage.
+    pub stage: String,
+    /// Its process id.
+    pub pid: u32,
+    /// What happened: `killed by signal N`, `exited with status N`, `frozen (no heartbeat for N ms)`.
+    pub what: String,
+    /// Run time at detection, s.
+    pub at_s: f64,
+    /// Whether the supervisor restarted the stage.
+    pub restarted: bool,
+    /// Whether the chain came back to tracking afterwards.
+    pub recovered: bool,
+}
+
+/// A safety transition of the joint loop.
+#[derive(Clone, Debug, Serialize)]
+pub struct SafetyEvent {
+    /// The joint mode entered (`SafeHold`, `Fault`, `Track`).
+    pub mode: String,
+    /// Run time, s (publish time of the first command in that mode).
+    pub at_s: f64,
+    /// Time since the last joint reference was published, ms (the reference's age when the
+    /// watchdog acted).
+    pub after_last_reference_ms: f64,
+}
+
+/// The whole summary.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunSummary {
+    /// The domain of the run.
+    pub domain: String,
+    /// Run time from the chain being up to the stop, s.
+    pub run_s: f64,
+    /// Why the run stopped.
+    pub stop_reason: String,
+    /// The exit status `exo run` returns.
+    pub exit_code: u8,
+    /// Every process.
+    pub processes: Vec<ProcessSummary>,
+    /// Every fault.
+    pub faults: Vec<Fault>,
+    /// Joint-loop safety transitions after the start-up.
+    pub safety_events: Vec<SafetyEvent>,
+    /// Re-enable commands the supervisor sent.
+    pub reenables: u32,
+    /// Largest |motor torque| commanded, N·m.
+    pub peak_torque_nm: f64,
+    /// The joint loop's torque limit, N·m.
+    pub torque_limit_nm: f64,
+    /// The exercise outcome.
+    pub exercise: ScoreSummary,
+    /// The exercise's configured duration, s.
+    pub exercise_duration_s: f64,
+    /// Shared-memory files of the domain the supervisor had to remove after the run.
+    pub shm_files_removed: Vec<String>,
+    /// Shared-memory files of the domain still present at exit.
+    pub shm_files_left: usize,
+}
+
+/// Names of rejection reasons with non-zero counts.
+pub fn rejection_names(r: &[u64]) -> std::collections::BTreeMap<String, u64> {
+    Reject::ALL
+        .iter()
+        .zip(r)
+        .filter(|(_, n)| **n > 0)
+        .map(|(k, n)| (k.name().to_string(), *n))
+        .collect()
+}
+
+/// Prints the exercise outcome.
+pub fn print_score(s: &ScoreSummary, duration_s: f64) {
+    println!(
+        "exercise: {:.1} of {:.1} s{}",
+        s.exercise_time_s,
+        duration_s,
+        if s.completed { ", completed" } else { ", not completed" }
+    );
+    println!(
+        "  COG_z max error {:.1} mm (after start-up {:.1} mm, RMS {:.1} mm)",
+        s.cog_z_max_error_m * 1e3,
+        s.cog_z_max_error_after_settle_m * 1e3,
+        s.cog_z_rms_error_m * 1e3
+    );
+    println!(
+        "  COG_x max error {:.1} mm, trunk max error {:.2}°",
+        s.cog_x_max_error_m * 1e3,
+        s.trunk_max_error_rad.to_degrees()
+    );
+    println!(
+        "  ZMP x in [{:.3}, {:.3}] m: {} ({:.2} s outside the support polygon)",
+        s.zmp_min_x_m,
+        s.zmp_max_x_m,
+        if s.zmp_inside_polygon { "inside" } else { "LEFT the polygon" },
+        s.time_outside_polygon_s
+    );
+}
+
+impl RunSummary {
+    /// Prints the summary as tables.
+    pub fn print(&self) {
+        println!("exo run: domain {}, {:.1} s, stopped: {}", self.domain, self.run_s, self.stop_reason);
+        println!(
+            "{:<12} {:>8} {:>9} {:>9} {:>8} {:>6} {:>7} {:>6} {:>7} {:>9} {:>8}",
+            "process", "cycles", "rate Hz", "nominal", "rate ok", "late", "misses", "stale", "reject", "max µs", "restarts"
+        );
+        for p in &self.processes {
+            println!(
+                "{:<12} {:>8} {:>9.2} {:>9.1} {:>8} {:>6} {:>7} {:>6} {:>7} {:>9.0} {:>8}",
+                p.stage,
+                p.cycles,
+                p.rate_hz,
+                p.nominal_hz,
+                if p.rate_within_2_percent { "yes" } else { "NO" },
+                p.late_wakeups,
+                p.deadline_misses,
+                p.stale_inputs,
+                p.rejections.values().sum::<u64>(),
+                p.max_work_us,
+                p.restarts
+            );
+        }
+        for f in &self.faults {
+            println!(
+                "fault: {} (pid {}) {} at {:.3} s; restarted: {}; recovered: {}",
+                f.stage, f.pid, f.what, f.at_s, f.restarted, f.recovered
+            );
+        }
+        for e in &self.safety_events {
+            println!(
+                "joint: {} at {:.3} s, {:.1} ms after the last reference",
+                e.mode, e.at_s, e.after_last_reference_ms
+            );
+        }
+        println!(
+            "peak torque {:.1} N·m (limit {:.1}); re-enables sent: {}",
+            self.peak_torque_nm, self.torque_limit_nm, self.reenables
+        );
+        print_score(&self.exercise, self.exercise_duration_s);
+        println!(
+            "shared memory: {} leftover files removed, {} left",
+            self.shm_files_removed.len(), self.shm_files_left
+        );
+    }
+}
