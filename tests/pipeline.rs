@@ -1,0 +1,217 @@
+//! End-to-end tests over real processes: `exo run` with its six children, each test in a
+//! domain of its own. Every wait has a timeout; no test asserts a latency. The tests that
+//! measure rates run one at a time (a lock), since the machine has two cores.
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn exo() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_exo"))
+}
+
+fn domain(tag: &str) -> String {
+    format!("t{}{tag}", std::process::id())
+}
+
+fn report_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("exo-test-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[allow(clippy::disallowed_methods)] // tests may read the clock for their own timeouts
+fn wait_with_timeout(child: &mut Child, limit: Duration) -> ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("exo did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn summary(dir: &std::path::Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).expect("summary.json is valid JSON")
+}
+
+fn shm_files(domain: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&format!("exo_{domain}_")))
+        .collect()
+}
+
+#[test]
+fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = domain("a");
+    let dir = report_dir("a");
+    let mut child = exo()
+        .args(["run", "--duration", "3", "--domain", &d, "--report"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "exit status {st}");
+    let s = summary(&dir);
+    let procs = s["processes"].as_array().unwrap();
+    let names: Vec<&str> = procs.iter().map(|p| p["stage"].as_str().unwrap()).collect();
+    for want in ["plant", "acquisition", "fusion", "synergy", "cartesian", "joint"] {
+        assert!(names.contains(&want), "{names:?}");
+    }
+    for p in procs {
+        assert!(p["rate_within_2_percent"].as_bool().unwrap(), "{p}");
+        assert_eq!(p["pids"].as_array().unwrap().len(), 1, "{p}");
+    }
+    // Six distinct operating-system processes.
+    let mut pids: Vec<u64> = procs.iter().map(|p| p["pids"][0].as_u64().unwrap()).collect();
+    pids.sort_unstable();
+    pids.dedup();
+    assert_eq!(pids.len(), 6);
+    assert!(s["faults"].as_array().unwrap().is_empty(), "{}", s["faults"]);
+    assert!(s["exercise"]["zmp_inside_polygon"].as_bool().unwrap());
+    assert!(s["exercise"]["cog_z_max_error_m"].as_f64().unwrap() < 0.03);
+    assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
+    assert_eq!(s["shm_files_left"].as_u64(), Some(0));
+    assert!(shm_files(&d).is_empty());
+    let csv = std::fs::read_to_string(dir.join("signals.csv")).unwrap();
+    assert!(csv.starts_with("t_s,cog_x_ref_m"));
+    assert!(csv.lines().count() > 300, "{} rows", csv.lines().count());
+}
+
+#[test]
+fn two_runs_in_different_domains_at_the_same_time_both_succeed() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (d1, d2) = (domain("b1"), domain("b2"));
+    let (r1, r2) = (report_dir("b1"), report_dir("b2"));
+    let spawn = |d: &str, r: &PathBuf| {
+        exo()
+            .args(["run", "--duration", "2", "--domain", d, "--report"])
+            .arg(r)
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let (mut a, mut b) = (spawn(&d1, &r1), spawn(&d2, &r2));
+    let (sa, sb) = (
+        wait_with_timeout(&mut a, Duration::from_secs(40)),
+        wait_with_timeout(&mut b, Duration::from_secs(40)),
+    );
+    assert!(sa.success() && sb.success(), "{sa} {sb}");
+    for (d, r) in [(&d1, &r1), (&d2, &r2)] {
+        let s = summary(r);
+        assert_eq!(s["domain"].as_str(), Some(d.as_str()));
+        assert!(s["faults"].as_array().unwrap().is_empty(), "{}", s["faults"]);
+        assert!(shm_files(d).is_empty(), "{:?}", shm_files(d));
+    }
+}
+
+#[test]
+fn killing_fusion_is_reported_the_joint_loop_holds_safely_and_the_chain_resumes() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = domain("c");
+    let dir = report_dir("c");
+    let mut child = exo()
+        .args(["run", "--duration", "6", "--domain", &d, "--report"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let started = rx.recv_timeout(Duration::from_secs(20)).expect("start line");
+    let fusion_pid: i32 = started
+        .split("fusion (pid ")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no fusion pid in {started:?}"));
+    // Let the chain reach tracking (the position phase lasts 1 s), then kill fusion.
+    std::thread::sleep(Duration::from_millis(2500));
+    // SAFETY: plain syscall on a child process of ours.
+    assert_eq!(unsafe { libc::kill(fusion_pid, libc::SIGKILL) }, 0);
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "exit status {st}");
+    let s = summary(&dir);
+    let faults = s["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["stage"].as_str(), Some("fusion"));
+    assert_eq!(faults[0]["what"].as_str(), Some("killed by signal 9"));
+    assert!(faults[0]["restarted"].as_bool().unwrap());
+    assert!(faults[0]["recovered"].as_bool().unwrap(), "{faults:?}");
+    let events = s["safety_events"].as_array().unwrap();
+    let hold = events
+        .iter()
+        .find(|e| e["mode"] == "SafeHold")
+        .unwrap_or_else(|| panic!("no SafeHold in {events:?}"));
+    // Within three outer periods (25 ms) of the last fresh reference.
+    let after = hold["after_last_reference_ms"].as_f64().unwrap();
+    assert!(after <= 25.0, "SafeHold {after} ms after the last reference");
+    let hold_at = hold["at_s"].as_f64().unwrap();
+    assert!(
+        events.iter().any(|e| e["mode"] == "Track" && e["at_s"].as_f64().unwrap() > hold_at),
+        "the chain never resumed tracking: {events:?}"
+    );
+    let fusion = s["processes"].as_array().unwrap().iter().find(|p| p["stage"] == "fusion").unwrap();
+    assert_eq!(fusion["restarts"].as_u64(), Some(1));
+    assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
+    assert!(shm_files(&d).is_empty());
+}
+
+#[test]
+fn sigterm_stops_the_whole_chain_in_order_and_exits_zero() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = domain("e");
+    let dir = report_dir("e");
+    let mut child = exo()
+        .args(["run", "--duration", "30", "--domain", &d, "--report"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2500));
+    // SAFETY: plain syscall on a child process of ours.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let st = wait_with_timeout(&mut child, Duration::from_secs(15));
+    assert!(st.success(), "{st}");
+    let s = summary(&dir);
+    assert!(s["stop_reason"].as_str().unwrap().contains("interrupted"), "{}", s["stop_reason"]);
+    assert!(s["run_s"].as_f64().unwrap() < 10.0);
+    assert!(s["faults"].as_array().unwrap().is_empty(), "{}", s["faults"]);
+    assert!(shm_files(&d).is_empty());
+}
+
+#[test]
+fn a_bad_config_is_refused_with_exit_status_two_and_names_the_field() {
+    let dir = report_dir("f");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("bad.toml");
+    std::fs::write(&cfg, "[joint]\ntorque_limit_nm = -5.0\n").unwrap();
+    let out = exo().arg("--config").arg(&cfg).args(["run", "--duration", "1"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("joint.torque_limit_nm = -5"), "{err}");
+    let out = exo().args(["config", "check"]).arg(&cfg).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
