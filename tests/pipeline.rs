@@ -1,6 +1,7 @@
 //! End-to-end tests over real processes: `exo run` with its six children, each test in a
 //! domain of its own. Every wait has a timeout; no test asserts a latency. The tests that
 //! measure rates run one at a time (a lock), since the machine has two cores.
+#![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
@@ -25,7 +26,6 @@ fn report_dir(tag: &str) -> PathBuf {
     d
 }
 
-#[allow(clippy::disallowed_methods)] // tests may read the clock for their own timeouts
 fn wait_with_timeout(child: &mut Child, limit: Duration) -> ExitStatus {
     let start = Instant::now();
     loop {
@@ -70,7 +70,14 @@ fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
     let s = summary(&dir);
     let procs = s["processes"].as_array().unwrap();
     let names: Vec<&str> = procs.iter().map(|p| p["stage"].as_str().unwrap()).collect();
-    for want in ["plant", "acquisition", "fusion", "synergy", "cartesian", "joint"] {
+    for want in [
+        "plant",
+        "acquisition",
+        "fusion",
+        "synergy",
+        "cartesian",
+        "joint",
+    ] {
         assert!(names.contains(&want), "{names:?}");
     }
     for p in procs {
@@ -78,11 +85,18 @@ fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
         assert_eq!(p["pids"].as_array().unwrap().len(), 1, "{p}");
     }
     // Six distinct operating-system processes.
-    let mut pids: Vec<u64> = procs.iter().map(|p| p["pids"][0].as_u64().unwrap()).collect();
+    let mut pids: Vec<u64> = procs
+        .iter()
+        .map(|p| p["pids"][0].as_u64().unwrap())
+        .collect();
     pids.sort_unstable();
     pids.dedup();
     assert_eq!(pids.len(), 6);
-    assert!(s["faults"].as_array().unwrap().is_empty(), "{}", s["faults"]);
+    assert!(
+        s["faults"].as_array().unwrap().is_empty(),
+        "{}",
+        s["faults"]
+    );
     assert!(s["exercise"]["zmp_inside_polygon"].as_bool().unwrap());
     assert!(s["exercise"]["cog_z_max_error_m"].as_f64().unwrap() < 0.03);
     assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
@@ -115,7 +129,11 @@ fn two_runs_in_different_domains_at_the_same_time_both_succeed() {
     for (d, r) in [(&d1, &r1), (&d2, &r2)] {
         let s = summary(r);
         assert_eq!(s["domain"].as_str(), Some(d.as_str()));
-        assert!(s["faults"].as_array().unwrap().is_empty(), "{}", s["faults"]);
+        assert!(
+            s["faults"].as_array().unwrap().is_empty(),
+            "{}",
+            s["faults"]
+        );
         assert!(shm_files(d).is_empty(), "{:?}", shm_files(d));
     }
 }
@@ -139,7 +157,9 @@ fn killing_fusion_is_reported_the_joint_loop_holds_safely_and_the_chain_resumes(
             let _ = tx.send(line);
         }
     });
-    let started = rx.recv_timeout(Duration::from_secs(20)).expect("start line");
+    let started = rx
+        .recv_timeout(Duration::from_secs(20))
+        .expect("start line");
     let fusion_pid: i32 = started
         .split("fusion (pid ")
         .nth(1)
@@ -166,13 +186,23 @@ fn killing_fusion_is_reported_the_joint_loop_holds_safely_and_the_chain_resumes(
         .unwrap_or_else(|| panic!("no SafeHold in {events:?}"));
     // Within three outer periods (25 ms) of the last fresh reference.
     let after = hold["after_last_reference_ms"].as_f64().unwrap();
-    assert!(after <= 25.0, "SafeHold {after} ms after the last reference");
+    assert!(
+        after <= 25.0,
+        "SafeHold {after} ms after the last reference"
+    );
     let hold_at = hold["at_s"].as_f64().unwrap();
     assert!(
-        events.iter().any(|e| e["mode"] == "Track" && e["at_s"].as_f64().unwrap() > hold_at),
+        events
+            .iter()
+            .any(|e| e["mode"] == "Track" && e["at_s"].as_f64().unwrap() > hold_at),
         "the chain never resumed tracking: {events:?}"
     );
-    let fusion = s["processes"].as_array().unwrap().iter().find(|p| p["stage"] == "fusion").unwrap();
+    let fusion = s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == "fusion")
+        .unwrap();
     assert_eq!(fusion["restarts"].as_u64(), Some(1));
     assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
     assert!(shm_files(&d).is_empty());
@@ -196,9 +226,17 @@ fn sigterm_stops_the_whole_chain_in_order_and_exits_zero() {
     let st = wait_with_timeout(&mut child, Duration::from_secs(15));
     assert!(st.success(), "{st}");
     let s = summary(&dir);
-    assert!(s["stop_reason"].as_str().unwrap().contains("interrupted"), "{}", s["stop_reason"]);
+    assert!(
+        s["stop_reason"].as_str().unwrap().contains("interrupted"),
+        "{}",
+        s["stop_reason"]
+    );
     assert!(s["run_s"].as_f64().unwrap() < 10.0);
-    assert!(s["faults"].as_array().unwrap().is_empty(), "{}", s["faults"]);
+    assert!(
+        s["faults"].as_array().unwrap().is_empty(),
+        "{}",
+        s["faults"]
+    );
     assert!(shm_files(&d).is_empty());
 }
 
@@ -208,7 +246,12 @@ fn a_bad_config_is_refused_with_exit_status_two_and_names_the_field() {
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = dir.join("bad.toml");
     std::fs::write(&cfg, "[joint]\ntorque_limit_nm = -5.0\n").unwrap();
-    let out = exo().arg("--config").arg(&cfg).args(["run", "--duration", "1"]).output().unwrap();
+    let out = exo()
+        .arg("--config")
+        .arg(&cfg)
+        .args(["run", "--duration", "1"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("joint.torque_limit_nm = -5"), "{err}");

@@ -70,8 +70,14 @@ impl Biquad {
         let w = 2.0 * PI * f_hz / fs_hz;
         let (c1, s1) = (w.cos(), -w.sin());
         let (c2, s2) = ((2.0 * w).cos(), -(2.0 * w).sin());
-        let num = (self.b[0] + self.b[1] * c1 + self.b[2] * c2, self.b[1] * s1 + self.b[2] * s2);
-        let den = (1.0 + self.a[0] * c1 + self.a[1] * c2, self.a[0] * s1 + self.a[1] * s2);
+        let num = (
+            self.b[0] + self.b[1] * c1 + self.b[2] * c2,
+            self.b[1] * s1 + self.b[2] * s2,
+        );
+        let den = (
+            1.0 + self.a[0] * c1 + self.a[1] * c2,
+            self.a[0] * s1 + self.a[1] * s2,
+        );
         (num.0.hypot(num.1)) / (den.0.hypot(den.1))
     }
 }
@@ -131,7 +137,7 @@ impl ComplementaryPitch {
             }
             return PitchUpdate::GyroOnly;
         }
-        if !(dt > 0.0 && dt <= max_dt) || !gyro_y.is_finite() {
+        if !(dt > 0.0 && dt <= max_dt && gyro_y.is_finite()) {
             return PitchUpdate::BadDt;
         }
         let predicted = self.pitch + gyro_y * dt;
@@ -161,7 +167,12 @@ mod tests {
         for f_hz in [1.0, 12.0, 60.0, 250.0, 450.0] {
             let r = (PI * f_hz / 1000.0).tan() / (PI * 6.0 / 1000.0).tan();
             let expected = 1.0 / (1.0 + r.powi(4)).sqrt();
-            assert_relative_eq!(f.gain(f_hz, 1000.0), expected, epsilon = 1e-12, max_relative = 1e-9);
+            assert_relative_eq!(
+                f.gain(f_hz, 1000.0),
+                expected,
+                epsilon = 1e-12,
+                max_relative = 1e-9
+            );
         }
     }
 

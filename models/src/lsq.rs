@@ -111,9 +111,14 @@ mod tests {
 
     #[test]
     fn undamped_solve_equals_the_normal_equation_pseudo_inverse() {
-        let j = Matrix4x3::new(0.8, 0.5, 0.25, -0.1, -0.2, -0.05, 1.0, 1.0, 1.0, 0.0, 0.2, 0.0);
+        let j = Matrix4x3::new(
+            0.8, 0.5, 0.25, -0.1, -0.2, -0.05, 1.0, 1.0, 1.0, 0.0, 0.2, 0.0,
+        );
         let b = Vector4::new(0.1, -0.2, 0.05, 0.01);
-        let dls = Dls { sigma_floor: 1e-6, max_damping: 0.1 };
+        let dls = Dls {
+            sigma_floor: 1e-6,
+            max_damping: 0.1,
+        };
         let (x, rep) = dls.solve(&j, &b).unwrap();
         let pinv = (j.transpose() * j).try_inverse().unwrap() * j.transpose();
         assert_relative_eq!(x, pinv * b, epsilon = 1e-12);
@@ -128,7 +133,10 @@ mod tests {
     fn singular_jacobian_is_damped_and_stays_bounded() {
         // Upright pose: COG_z row is zero (digest 003 §2.5).
         let j = Matrix3::new(0.833, 0.483, 0.255, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0);
-        let dls = Dls { sigma_floor: 0.05, max_damping: 0.05 };
+        let dls = Dls {
+            sigma_floor: 0.05,
+            max_damping: 0.05,
+        };
         let (x, rep) = dls.solve(&j, &Vector3::new(0.0, 0.1, 0.0)).unwrap();
         assert!(rep.damped());
         assert!(rep.condition.is_infinite() || rep.condition > 1e6);
@@ -137,7 +145,10 @@ mod tests {
 
     #[test]
     fn non_finite_input_is_refused() {
-        let dls = Dls { sigma_floor: 0.01, max_damping: 0.01 };
+        let dls = Dls {
+            sigma_floor: 0.01,
+            max_damping: 0.01,
+        };
         let j = Matrix3::new(f64::NAN, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
         assert!(dls.solve(&j, &Vector3::zeros()).is_none());
     }

@@ -133,8 +133,14 @@ mod tests {
 
     #[test]
     fn bad_windows_are_refused() {
-        assert_eq!(Arctan::new(0.0, 1.0, 2.0, 2.0), Err(ReferenceError::EmptyWindow));
-        assert_eq!(Arctan::new(f64::NAN, 1.0, 0.0, 2.0), Err(ReferenceError::NonFinite));
+        assert_eq!(
+            Arctan::new(0.0, 1.0, 2.0, 2.0),
+            Err(ReferenceError::EmptyWindow)
+        );
+        assert_eq!(
+            Arctan::new(f64::NAN, 1.0, 0.0, 2.0),
+            Err(ReferenceError::NonFinite)
+        );
         let c = Arctan::constant(0.3);
         assert_eq!((c.value(5.0), c.rate(5.0), c.accel(5.0)), (0.3, 0.0, 0.0));
     }

@@ -92,7 +92,8 @@ impl SagittalParams {
         let m = self.total_kg();
         let feet = 2.0 * self.foot_kg;
         let (b1, b2, _) = self.first_moments_without_trunk_cog();
-        let needed = m * height_m - feet * self.ankle_height_m / 2.0 - (m - feet) * self.ankle_height_m;
+        let needed =
+            m * height_m - feet * self.ankle_height_m / 2.0 - (m - feet) * self.ankle_height_m;
         (needed - b1 - b2) / self.trunk_kg
     }
 
@@ -444,7 +445,8 @@ mod tests {
             let mut tm = th;
             tp[c] += h;
             tm[c] -= h;
-            let dv = (m.energy(&tp, &Vector3::zeros()) - m.energy(&tm, &Vector3::zeros())) / (2.0 * h);
+            let dv =
+                (m.energy(&tp, &Vector3::zeros()) - m.energy(&tm, &Vector3::zeros())) / (2.0 * h);
             assert_relative_eq!(g[c], dv, epsilon = 1e-5);
         }
     }

@@ -141,11 +141,17 @@ impl ValidJointState {
     }
     /// Angles of the valid joints, rad.
     pub fn angles(&self) -> &[f64] {
-        self.0.angle_rad.get(..usize::from(self.0.count)).unwrap_or(&[])
+        self.0
+            .angle_rad
+            .get(..usize::from(self.0.count))
+            .unwrap_or(&[])
     }
     /// Velocities of the valid joints, rad/s.
     pub fn velocities(&self) -> &[f64] {
-        self.0.velocity_radps.get(..usize::from(self.0.count)).unwrap_or(&[])
+        self.0
+            .velocity_radps
+            .get(..usize::from(self.0.count))
+            .unwrap_or(&[])
     }
 }
 
@@ -199,17 +205,35 @@ mod tests {
         clock_tolerance_s: 1e-3,
     };
 
+    type Case = (&'static str, fn(&mut JointState), Option<Reject>);
+
     #[test]
     fn every_reject_reason_of_the_joint_state_validator() {
         let now = MonoTime(2_000);
-        let cases: [(&str, fn(&mut JointState), Option<Reject>); 7] = [
+        let cases: [Case; 7] = [
             ("good", |_| {}, None),
             ("count", |s| s.count = 2, Some(Reject::BadCount)),
             ("huge count", |s| s.count = 200, Some(Reject::BadCount)),
-            ("nan", |s| s.angle_rad[0] = f64::NAN, Some(Reject::NonFinite)),
-            ("inf torque", |s| s.torque_nm[2] = f64::INFINITY, Some(Reject::NonFinite)),
-            ("range", |s| s.velocity_radps[1] = 50.0, Some(Reject::OutOfRange)),
-            ("future", |s| s.header.origin_ns = 10_000_000, Some(Reject::FromFuture)),
+            (
+                "nan",
+                |s| s.angle_rad[0] = f64::NAN,
+                Some(Reject::NonFinite),
+            ),
+            (
+                "inf torque",
+                |s| s.torque_nm[2] = f64::INFINITY,
+                Some(Reject::NonFinite),
+            ),
+            (
+                "range",
+                |s| s.velocity_radps[1] = 50.0,
+                Some(Reject::OutOfRange),
+            ),
+            (
+                "future",
+                |s| s.header.origin_ns = 10_000_000,
+                Some(Reject::FromFuture),
+            ),
         ];
         for (name, f, want) in cases {
             let mut s = state();

@@ -228,8 +228,14 @@ impl Acquisition {
             s.gyro_radps[i] = f64::from(raw.gyro_counts[i]) * self.gyro_scale;
             s.mag_t[i] = f64::from(raw.mag_counts[i]) * self.cfg.mag_tesla_per_count;
         }
-        let acc_ok = s.accel_mps2.iter().all(|a| a.abs() <= self.cfg.max_accel_mps2);
-        let gyro_ok = s.gyro_radps.iter().all(|g| g.abs() <= self.cfg.max_gyro_radps);
+        let acc_ok = s
+            .accel_mps2
+            .iter()
+            .all(|a| a.abs() <= self.cfg.max_accel_mps2);
+        let gyro_ok = s
+            .gyro_radps
+            .iter()
+            .all(|g| g.abs() <= self.cfg.max_gyro_radps);
         if !(acc_ok && gyro_ok) {
             self.counters.reject(Reject::OutOfRange);
             return None;
@@ -245,7 +251,12 @@ impl Acquisition {
         }
         let mut f = FootLoad::zeroed();
         let [lo, hi] = self.cfg.load_range_n;
-        for (i, (c, off)) in raw.counts.iter().zip(self.cfg.load_offset_counts).enumerate() {
+        for (i, (c, off)) in raw
+            .counts
+            .iter()
+            .zip(self.cfg.load_offset_counts)
+            .enumerate()
+        {
             let n = (f64::from(*c) - f64::from(off)) * self.cfg.load_newtons_per_count;
             if !(lo..=hi).contains(&n) {
                 self.counters.reject(Reject::OutOfRange);
@@ -305,8 +316,9 @@ impl Acquisition {
             foot: inputs.foot.and_then(|r| self.foot(r, now)),
             emg: inputs.emg.and_then(|r| self.emg(r, now)),
         };
-        self.counters.outputs +=
-            u64::from(out.imu.is_some()) + u64::from(out.foot.is_some()) + u64::from(out.emg.is_some());
+        self.counters.outputs += u64::from(out.imu.is_some())
+            + u64::from(out.foot.is_some())
+            + u64::from(out.emg.is_some());
         out
     }
 }
@@ -334,7 +346,16 @@ mod tests {
     #[test]
     fn imu_counts_become_si_units() {
         let mut a = Acquisition::new(&Config::default()).unwrap();
-        let s = a.step(&Inputs { imu: Some(&raw_imu(1)), ..Inputs::default() }, NOW).imu.unwrap();
+        let s = a
+            .step(
+                &Inputs {
+                    imu: Some(&raw_imu(1)),
+                    ..Inputs::default()
+                },
+                NOW,
+            )
+            .imu
+            .unwrap();
         assert!((s.accel_mps2[2] - device::STANDARD_G).abs() < 1e-12);
         assert!((s.gyro_radps[1] - 10f64.to_radians()).abs() < 1e-12);
         assert_eq!(s.header.origin_ns, 9_000_000);
@@ -344,7 +365,13 @@ mod tests {
     #[test]
     fn every_reject_reason_is_counted_and_nothing_is_published() {
         let mut a = Acquisition::new(&Config::default()).unwrap();
-        a.step(&Inputs { imu: Some(&raw_imu(1)), ..Inputs::default() }, NOW);
+        a.step(
+            &Inputs {
+                imu: Some(&raw_imu(1)),
+                ..Inputs::default()
+            },
+            NOW,
+        );
         let mut sat = raw_imu(2);
         sat.status = device::IMU_GYRO_SATURATED;
         let dup = raw_imu(2);
@@ -378,8 +405,20 @@ mod tests {
     #[test]
     fn sequence_gaps_are_counted_but_the_sample_is_used() {
         let mut a = Acquisition::new(&Config::default()).unwrap();
-        a.step(&Inputs { imu: Some(&raw_imu(1)), ..Inputs::default() }, NOW);
-        let o = a.step(&Inputs { imu: Some(&raw_imu(5)), ..Inputs::default() }, NOW);
+        a.step(
+            &Inputs {
+                imu: Some(&raw_imu(1)),
+                ..Inputs::default()
+            },
+            NOW,
+        );
+        let o = a.step(
+            &Inputs {
+                imu: Some(&raw_imu(5)),
+                ..Inputs::default()
+            },
+            NOW,
+        );
         assert!(o.imu.is_some());
         assert_eq!(a.counters().rejections[Reject::SeqGap as usize], 1);
     }
@@ -394,7 +433,16 @@ mod tests {
         emg.sample_period_ns = 1_000_000;
         emg.counts[4][2] = i16::MAX;
         emg.counts[0][0] = 3277;
-        let e = a.step(&Inputs { emg: Some(&emg), ..Inputs::default() }, NOW).emg.unwrap();
+        let e = a
+            .step(
+                &Inputs {
+                    emg: Some(&emg),
+                    ..Inputs::default()
+                },
+                NOW,
+            )
+            .emg
+            .unwrap();
         assert_eq!(e.saturated_mask, 1 << 2);
         assert!((e.volts[0][0] - 3277.0 * device::EMG_VOLTS_PER_COUNT).abs() < 1e-15);
         assert_eq!(a.emg_samples(), 9);
@@ -408,7 +456,16 @@ mod tests {
         let mut f = RawFootLoad::zeroed();
         f.header = Header::new(Stage::Plant, 1, 9_000_000);
         f.counts[0] = 1100;
-        let out = a.step(&Inputs { foot: Some(&f), ..Inputs::default() }, NOW).foot.unwrap();
+        let out = a
+            .step(
+                &Inputs {
+                    foot: Some(&f),
+                    ..Inputs::default()
+                },
+                NOW,
+            )
+            .foot
+            .unwrap();
         assert!((out.force_n[0] - 1000.0 * device::LOAD_NEWTONS_PER_COUNT).abs() < 1e-12);
     }
 
@@ -419,6 +476,11 @@ mod tests {
         assert_eq!(c.validate().unwrap_err().field, "gyro_counts_per_dps");
         let mut c = Config::default();
         c.load_range_n = [5.0, 1.0];
-        assert!(c.validate().unwrap_err().to_string().contains("acquisition.load_range_n"));
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("acquisition.load_range_n")
+        );
     }
 }

@@ -30,19 +30,43 @@ pub fn run(args: StageArgs) -> ExitCode {
         event_loop::run(&listeners, ctx.poll(), ctx.poll(), |now, _| {
             let mut produced = false;
             raw_imu.drain(|m| {
-                let out = stage.step(&Inputs { imu: Some(m), ..Inputs::default() }, now);
+                let out = stage.step(
+                    &Inputs {
+                        imu: Some(m),
+                        ..Inputs::default()
+                    },
+                    now,
+                );
                 if let Some(s) = out.imu {
                     imu.publish(s, clock::now());
                     produced = true;
                 }
             });
             raw_foot.drain(|m| {
-                if let Some(s) = stage.step(&Inputs { foot: Some(m), ..Inputs::default() }, now).foot {
+                if let Some(s) = stage
+                    .step(
+                        &Inputs {
+                            foot: Some(m),
+                            ..Inputs::default()
+                        },
+                        now,
+                    )
+                    .foot
+                {
                     foot.publish(s, clock::now());
                 }
             });
             raw_emg.drain(|m| {
-                if let Some(s) = stage.step(&Inputs { emg: Some(m), ..Inputs::default() }, now).emg {
+                if let Some(s) = stage
+                    .step(
+                        &Inputs {
+                            emg: Some(m),
+                            ..Inputs::default()
+                        },
+                        now,
+                    )
+                    .emg
+                {
                     emg.publish(s, clock::now());
                 }
             });

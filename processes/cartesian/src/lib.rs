@@ -215,7 +215,11 @@ impl Config {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let ex = &self.exercise;
         if !(ex.duration_s.is_finite() && ex.duration_s > 0.0) {
-            return Err(err("exercise.duration_s", ex.duration_s, "must be finite and > 0"));
+            return Err(err(
+                "exercise.duration_s",
+                ex.duration_s,
+                "must be finite and > 0",
+            ));
         }
         for (t, name) in [
             (ex.cog_x, "exercise.cog_x"),
@@ -224,11 +228,19 @@ impl Config {
             (ex.knee, "exercise.knee"),
         ] {
             if t.primitive().is_none() {
-                return Err(err(name, format!("{t:?}"), "values finite and end_s > start_s"));
+                return Err(err(
+                    name,
+                    format!("{t:?}"),
+                    "values finite and end_s > start_s",
+                ));
             }
         }
         if !(ex.cog_z.from > 0.2 && ex.cog_z.to > 0.2) {
-            return Err(err("exercise.cog_z", format!("{:?}", ex.cog_z), "COG heights must be > 0.2 m"));
+            return Err(err(
+                "exercise.cog_z",
+                format!("{:?}", ex.cog_z),
+                "COG heights must be > 0.2 m",
+            ));
         }
         let g = &self.gains;
         for (v, name) in [
@@ -247,19 +259,35 @@ impl Config {
             }
         }
         if !(0.0..=1.0).contains(&self.lambda) {
-            return Err(err("lambda", self.lambda, "must be in [0, 1] (thesis 0.2–0.5)"));
+            return Err(err(
+                "lambda",
+                self.lambda,
+                "must be in [0, 1] (thesis 0.2–0.5)",
+            ));
         }
         if !(self.sigma_floor.is_finite() && self.sigma_floor >= 0.0) {
-            return Err(err("sigma_floor", self.sigma_floor, "must be finite and >= 0"));
+            return Err(err(
+                "sigma_floor",
+                self.sigma_floor,
+                "must be finite and >= 0",
+            ));
         }
         if !(self.max_damping.is_finite() && self.max_damping >= 0.0) {
-            return Err(err("max_damping", self.max_damping, "must be finite and >= 0"));
+            return Err(err(
+                "max_damping",
+                self.max_damping,
+                "must be finite and >= 0",
+            ));
         }
         if !(0.0..=1.0).contains(&self.beta) {
             return Err(err("beta", self.beta, "must be in [0, 1]"));
         }
         if self.beta > 0.0 && !self.patient_joints.iter().any(|p| *p) {
-            return Err(err("patient_joints", format!("{:?}", self.patient_joints), "beta > 0 needs at least one patient joint"));
+            return Err(err(
+                "patient_joints",
+                format!("{:?}", self.patient_joints),
+                "beta > 0 needs at least one patient joint",
+            ));
         }
         for (v, name) in [
             (self.body_timeout_ms, "body_timeout_ms"),
@@ -272,7 +300,11 @@ impl Config {
         }
         let [lo, hi] = self.support_x_m;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err(err("support_x_m", format!("[{lo}, {hi}]"), "must be [heel, toe] with heel < toe"));
+            return Err(err(
+                "support_x_m",
+                format!("[{lo}, {hi}]"),
+                "must be [heel, toe] with heel < toe",
+            ));
         }
         Ok(())
     }
@@ -333,7 +365,10 @@ impl Cartesian {
     pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let ex = &cfg.exercise;
-        let p = |t: Transition, n: &'static str| t.primitive().ok_or_else(|| err(n, format!("{t:?}"), "invalid transition"));
+        let p = |t: Transition, n: &'static str| {
+            t.primitive()
+                .ok_or_else(|| err(n, format!("{t:?}"), "invalid transition"))
+        };
         let refs = References {
             cog_x: p(ex.cog_x, "exercise.cog_x")?,
             cog_z: p(ex.cog_z, "exercise.cog_z")?,
@@ -458,7 +493,11 @@ impl Cartesian {
         let t = MonoTime(b.header.origin_ns).secs_since(MonoTime(start));
         let g = self.cfg.gains;
         let q = Vector3::new(b.angle_rad[0], b.angle_rad[1], b.angle_rad[2]);
-        let w = Vector3::new(b.velocity_radps[0], b.velocity_radps[1], b.velocity_radps[2]);
+        let w = Vector3::new(
+            b.velocity_radps[0],
+            b.velocity_radps[1],
+            b.velocity_radps[2],
+        );
         let (cx, cz) = (b.cog_m[0], b.cog_m[2]);
         let (vx, vz) = (b.cog_vel_mps[0], b.cog_vel_mps[2]);
         let trunk = b.trunk_pitch_rad;
@@ -483,9 +522,15 @@ impl Cartesian {
         // The 3×3 task Jacobian: COG rows from the model, trunk row [1 1 1].
         let jc = self.model.cog_jacobian(&q);
         let j3 = Matrix3::new(
-            jc[(0, 0)], jc[(0, 1)], jc[(0, 2)],
-            jc[(1, 0)], jc[(1, 1)], jc[(1, 2)],
-            1.0, 1.0, 1.0,
+            jc[(0, 0)],
+            jc[(0, 1)],
+            jc[(0, 2)],
+            jc[(1, 0)],
+            jc[(1, 1)],
+            jc[(1, 2)],
+            1.0,
+            1.0,
+            1.0,
         );
         // Mixed control, eqs 3.15 and 3.14 (F = R_u J, eq. 3.10).
         let beta = self.cfg.beta;
@@ -494,10 +539,18 @@ impl Cartesian {
         let lambda = self.cfg.lambda;
         let solved = if lambda > 0.0 {
             let j_ext = Matrix4x3::new(
-                j3[(0, 0)], j3[(0, 1)], j3[(0, 2)],
-                j3[(1, 0)], j3[(1, 1)], j3[(1, 2)],
-                1.0, 1.0, 1.0,
-                0.0, lambda, 0.0,
+                j3[(0, 0)],
+                j3[(0, 1)],
+                j3[(0, 2)],
+                j3[(1, 0)],
+                j3[(1, 1)],
+                j3[(1, 2)],
+                1.0,
+                1.0,
+                1.0,
+                0.0,
+                lambda,
+                0.0,
             );
             // Eq. 2.34: λ on both sides of the knee row.
             let rhs = Vector4::new(u_p.x, u_p.y, u_p.z, lambda * u_knee);

@@ -26,7 +26,13 @@ pub fn run(args: StageArgs) -> ExitCode {
         event_loop::run(&[body.listener()], ctx.poll(), ctx.poll(), |now, _| {
             let b = body.latest();
             let i = intent.latest();
-            let out = stage.step(&Inputs { body: b.as_ref(), intent: i.as_ref() }, now);
+            let out = stage.step(
+                &Inputs {
+                    body: b.as_ref(),
+                    intent: i.as_ref(),
+                },
+                now,
+            );
             if let Some(r) = out.reference {
                 reference.publish(r, clock::now());
                 let done = clock::now();

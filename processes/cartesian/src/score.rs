@@ -70,7 +70,10 @@ impl ExerciseScore {
     pub fn add(&mut self, t: &TaskState) {
         let s = &mut self.s;
         let time = t.exercise_time_s;
-        let dt = self.last_t.map(|p| (time - p).clamp(0.0, 0.1)).unwrap_or(0.0);
+        let dt = self
+            .last_t
+            .map(|p| (time - p).clamp(0.0, 0.1))
+            .unwrap_or(0.0);
         self.last_t = Some(time);
         s.cycles += 1;
         s.exercise_time_s = s.exercise_time_s.max(time);
@@ -80,8 +83,12 @@ impl ExerciseScore {
         if time >= self.settle_s {
             s.cog_z_max_error_after_settle_m = s.cog_z_max_error_after_settle_m.max(ez);
             self.sq_cog_z += ez * ez;
-            s.cog_x_max_error_m = s.cog_x_max_error_m.max((t.cog_ref_m[0] - t.cog_est_m[0]).abs());
-            s.trunk_max_error_rad = s.trunk_max_error_rad.max((t.trunk_ref_rad - t.trunk_est_rad).abs());
+            s.cog_x_max_error_m = s
+                .cog_x_max_error_m
+                .max((t.cog_ref_m[0] - t.cog_est_m[0]).abs());
+            s.trunk_max_error_rad = s
+                .trunk_max_error_rad
+                .max((t.trunk_ref_rad - t.trunk_est_rad).abs());
         }
         let z = t.zmp_est_x_m;
         s.zmp_min_x_m = s.zmp_min_x_m.min(z);

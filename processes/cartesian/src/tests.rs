@@ -49,7 +49,13 @@ fn zero_errors_leave_only_the_feed_forward() {
     let mut c = Cartesian::new(&matched(q)).unwrap();
     let m = SagittalModel::new(SagittalParams::thesis());
     let zmp = m.cog(&Vector3::from(q)).x;
-    let out = c.step(&Inputs { body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)), intent: None }, MonoTime(10 * MS));
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)),
+            intent: None,
+        },
+        MonoTime(10 * MS),
+    );
     let task = out.task.unwrap();
     for u in task.task_velocity {
         assert!(u.abs() < 1e-12, "{:?}", task.task_velocity);
@@ -65,13 +71,30 @@ fn solution_satisfies_the_weighted_least_squares_normal_equations() {
     cfg.exercise.cog_z = Transition::constant(0.85);
     cfg.sigma_floor = 0.0;
     let mut c = Cartesian::new(&cfg).unwrap();
-    let out = c.step(&Inputs { body: Some(&body(1, 10 * MS, q, [0.0; 3], 0.0)), intent: None }, MonoTime(10 * MS));
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(1, 10 * MS, q, [0.0; 3], 0.0)),
+            intent: None,
+        },
+        MonoTime(10 * MS),
+    );
     let task = out.task.unwrap();
     let v = Vector3::from_column_slice(&out.reference.unwrap().velocity_radps[..3]);
     let m = SagittalModel::new(SagittalParams::thesis());
     let jc = m.cog_jacobian(&Vector3::from(q));
     let j = Matrix4x3::new(
-        jc[(0, 0)], jc[(0, 1)], jc[(0, 2)], jc[(1, 0)], jc[(1, 1)], jc[(1, 2)], 1.0, 1.0, 1.0, 0.0, 0.2, 0.0,
+        jc[(0, 0)],
+        jc[(0, 1)],
+        jc[(0, 2)],
+        jc[(1, 0)],
+        jc[(1, 1)],
+        jc[(1, 2)],
+        1.0,
+        1.0,
+        1.0,
+        0.0,
+        0.2,
+        0.0,
     );
     let b = Vector4::from(task.task_velocity);
     let residual = j.transpose() * (j * v - b);
@@ -96,10 +119,26 @@ fn coordination_with_a_square_jacobian_keeps_automatic_tasks_exact() {
     let m = SagittalModel::new(SagittalParams::thesis());
     let zmp = m.cog(&Vector3::from(q)).x;
     let i = intent(1, 9 * MS, [0.0, 0.0, 0.3]);
-    let out = c.step(&Inputs { body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)), intent: Some(&i) }, MonoTime(10 * MS));
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)),
+            intent: Some(&i),
+        },
+        MonoTime(10 * MS),
+    );
     let v = Vector3::from_column_slice(&out.reference.unwrap().velocity_radps[..3]);
     let jc = m.cog_jacobian(&Vector3::from(q));
-    let j3 = Matrix3::new(jc[(0, 0)], jc[(0, 1)], jc[(0, 2)], jc[(1, 0)], jc[(1, 1)], jc[(1, 2)], 1.0, 1.0, 1.0);
+    let j3 = Matrix3::new(
+        jc[(0, 0)],
+        jc[(0, 1)],
+        jc[(0, 2)],
+        jc[(1, 0)],
+        jc[(1, 1)],
+        jc[(1, 2)],
+        1.0,
+        1.0,
+        1.0,
+    );
     let task = j3 * v;
     // u for the automatic tasks, recomputed independently from eqs 2.19 and 2.21:
     let cz = m.cog(&Vector3::from(q)).y;
@@ -117,16 +156,42 @@ fn tutoring_ignores_the_patient_and_stale_intent_counts_as_none() {
     let zmp = m.cog(&Vector3::from(q)).x;
     let mut c = Cartesian::new(&matched(q)).unwrap();
     let i = intent(1, 9 * MS, [0.5, 0.5, 0.5]);
-    let out = c.step(&Inputs { body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)), intent: Some(&i) }, MonoTime(10 * MS));
-    assert!(out.reference.unwrap().velocity_radps[..3].iter().all(|v| v.abs() < 1e-12));
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)),
+            intent: Some(&i),
+        },
+        MonoTime(10 * MS),
+    );
+    assert!(
+        out.reference.unwrap().velocity_radps[..3]
+            .iter()
+            .all(|v| v.abs() < 1e-12)
+    );
 
     let mut cfg = matched(q);
     cfg.beta = 1.0;
     cfg.patient_joints = [true, true, true];
     let mut c = Cartesian::new(&cfg).unwrap();
-    c.step(&Inputs { body: None, intent: Some(&intent(1, 0, [0.5, 0.0, 0.0])) }, MonoTime(0));
-    let out = c.step(&Inputs { body: Some(&body(1, 200 * MS, q, [0.0; 3], zmp)), intent: None }, MonoTime(200 * MS));
-    assert!(out.reference.unwrap().velocity_radps[..3].iter().all(|v| v.abs() < 1e-12));
+    c.step(
+        &Inputs {
+            body: None,
+            intent: Some(&intent(1, 0, [0.5, 0.0, 0.0])),
+        },
+        MonoTime(0),
+    );
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(1, 200 * MS, q, [0.0; 3], zmp)),
+            intent: None,
+        },
+        MonoTime(200 * MS),
+    );
+    assert!(
+        out.reference.unwrap().velocity_radps[..3]
+            .iter()
+            .all(|v| v.abs() < 1e-12)
+    );
     assert_eq!(c.counters().stale_inputs, 1);
 }
 
@@ -134,7 +199,17 @@ fn tutoring_ignores_the_patient_and_stale_intent_counts_as_none() {
 fn stale_or_bad_body_states_produce_no_reference() {
     let mut c = Cartesian::new(&Config::default()).unwrap();
     let q = [0.0; 3];
-    assert!(c.step(&Inputs { body: Some(&body(1, 0, q, [0.0; 3], 0.0)), intent: None }, MonoTime(100 * MS)).reference.is_none());
+    assert!(
+        c.step(
+            &Inputs {
+                body: Some(&body(1, 0, q, [0.0; 3], 0.0)),
+                intent: None
+            },
+            MonoTime(100 * MS)
+        )
+        .reference
+        .is_none()
+    );
     assert_eq!(c.counters().stale_inputs, 1);
     let mut nan = body(2, 100 * MS, q, [0.0; 3], 0.0);
     nan.zmp_m[0] = f64::NAN;
@@ -143,21 +218,52 @@ fn stale_or_bad_body_states_produce_no_reference() {
     let mut count = body(4, 100 * MS, q, [0.0; 3], 0.0);
     count.count = 7;
     for b in [nan, low, count] {
-        assert!(c.step(&Inputs { body: Some(&b), intent: None }, MonoTime(100 * MS)).reference.is_none());
+        assert!(
+            c.step(
+                &Inputs {
+                    body: Some(&b),
+                    intent: None
+                },
+                MonoTime(100 * MS)
+            )
+            .reference
+            .is_none()
+        );
     }
     let r = c.counters().rejections;
-    assert_eq!((r[Reject::NonFinite as usize], r[Reject::OutOfRange as usize], r[Reject::BadCount as usize]), (1, 1, 1));
+    assert_eq!(
+        (
+            r[Reject::NonFinite as usize],
+            r[Reject::OutOfRange as usize],
+            r[Reject::BadCount as usize]
+        ),
+        (1, 1, 1)
+    );
 }
 
 #[test]
 fn upright_start_is_singular_and_the_solver_damps_it() {
     let mut c = Cartesian::new(&Config::default()).unwrap();
-    let out = c.step(&Inputs { body: Some(&body(1, 0, [0.0; 3], [0.0; 3], 0.0)), intent: None }, MonoTime(0));
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(1, 0, [0.0; 3], [0.0; 3], 0.0)),
+            intent: None,
+        },
+        MonoTime(0),
+    );
     let task = out.task.unwrap();
     let r = out.reference.unwrap();
-    assert!(r.velocity_radps[..3].iter().all(|v| v.is_finite() && v.abs() <= 2.0));
+    assert!(
+        r.velocity_radps[..3]
+            .iter()
+            .all(|v| v.is_finite() && v.abs() <= 2.0)
+    );
     // With λ = 0.2 the knee row lifts the rank: σ_min is small but non-zero.
-    assert!(task.min_singular_value > 0.0 && task.min_singular_value < 0.25, "{}", task.min_singular_value);
+    assert!(
+        task.min_singular_value > 0.0 && task.min_singular_value < 0.25,
+        "{}",
+        task.min_singular_value
+    );
 }
 
 #[test]
@@ -173,7 +279,12 @@ fn config_checks_beta_and_mixed_control_consistency() {
     assert_eq!(c.validate().unwrap_err().field, "exercise.cog_z");
     let mut c = Config::default();
     c.gains.kp2 = f64::NAN;
-    assert!(c.validate().unwrap_err().to_string().starts_with("cartesian.gains.kp2 = NaN"));
+    assert!(
+        c.validate()
+            .unwrap_err()
+            .to_string()
+            .starts_with("cartesian.gains.kp2 = NaN")
+    );
 }
 
 #[test]

@@ -30,7 +30,8 @@ impl ExoConfig {
     /// Parses and validates a configuration text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> anyhow::Result<Self> {
         let cfg: ExoConfig = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
-        cfg.validate().map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+        cfg.validate()
+            .map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
         Ok(cfg)
     }
 
@@ -77,7 +78,11 @@ mod tests {
              # Regenerate: cargo test -p exo --lib regenerate_default_toml -- --ignored\n\n{}",
             ExoConfig::default().to_toml().unwrap()
         );
-        std::fs::write(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/default.toml"), text).unwrap();
+        std::fs::write(
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/default.toml"),
+            text,
+        )
+        .unwrap();
     }
 
     #[test]
@@ -90,7 +95,10 @@ mod tests {
     #[test]
     fn unknown_keys_and_bad_values_are_named() {
         let e = ExoConfig::parse("[joint]\nrate_hz = 0.0\n", "x.toml").unwrap_err();
-        assert_eq!(e.to_string(), "x.toml: joint.rate_hz = 0 (must be finite and > 0)");
+        assert_eq!(
+            e.to_string(),
+            "x.toml: joint.rate_hz = 0 (must be finite and > 0)"
+        );
         let e = ExoConfig::parse("[joint]\nrate_hzz = 10.0\n", "x.toml").unwrap_err();
         assert!(e.to_string().contains("unknown field `rate_hzz`"), "{e}");
         let e = ExoConfig::parse("[jiont]\n", "x.toml").unwrap_err();

@@ -112,7 +112,12 @@ impl Chain {
             },
             now,
         );
-        let s = self.synergy.step(&exo_synergy::Inputs { emg: a.emg.as_ref() }, now);
+        let s = self.synergy.step(
+            &exo_synergy::Inputs {
+                emg: a.emg.as_ref(),
+            },
+            now,
+        );
         let c = self.cartesian.step(
             &exo_cartesian::Inputs {
                 body: f.body.as_ref(),
@@ -139,12 +144,30 @@ impl Chain {
     /// Per-stage counters.
     pub fn stage_reports(&self) -> Vec<StageReport> {
         vec![
-            StageReport { stage: Stage::Plant, counters: *self.plant.counters() },
-            StageReport { stage: Stage::Acquisition, counters: *self.acquisition.counters() },
-            StageReport { stage: Stage::Fusion, counters: *self.fusion.counters() },
-            StageReport { stage: Stage::Synergy, counters: *self.synergy.counters() },
-            StageReport { stage: Stage::Cartesian, counters: *self.cartesian.counters() },
-            StageReport { stage: Stage::Joint, counters: *self.joint.counters() },
+            StageReport {
+                stage: Stage::Plant,
+                counters: *self.plant.counters(),
+            },
+            StageReport {
+                stage: Stage::Acquisition,
+                counters: *self.acquisition.counters(),
+            },
+            StageReport {
+                stage: Stage::Fusion,
+                counters: *self.fusion.counters(),
+            },
+            StageReport {
+                stage: Stage::Synergy,
+                counters: *self.synergy.counters(),
+            },
+            StageReport {
+                stage: Stage::Cartesian,
+                counters: *self.cartesian.counters(),
+            },
+            StageReport {
+                stage: Stage::Joint,
+                counters: *self.joint.counters(),
+            },
         ]
     }
 }
@@ -157,7 +180,11 @@ pub fn simulate(cfg: &ExoConfig, duration_s: Option<f64>) -> anyhow::Result<SimR
     let ticks = (duration * cfg.plant.rate_hz).round() as u64;
     let [x_min, x_max] = cfg.cartesian.support_x_m;
     let mut score = ExerciseScore::new(
-        SupportBox { x_min, x_max, ..SupportBox::THESIS },
+        SupportBox {
+            x_min,
+            x_max,
+            ..SupportBox::THESIS
+        },
         cfg.joint.hold_duration_s,
         cfg.cartesian.exercise.duration_s,
     );

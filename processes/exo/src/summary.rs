@@ -115,7 +115,11 @@ pub fn print_score(s: &ScoreSummary, duration_s: f64) {
         "exercise: {:.1} of {:.1} s{}",
         s.exercise_time_s,
         duration_s,
-        if s.completed { ", completed" } else { ", not completed" }
+        if s.completed {
+            ", completed"
+        } else {
+            ", not completed"
+        }
     );
     println!(
         "  COG_z max error {:.1} mm (after start-up {:.1} mm, RMS {:.1} mm)",
@@ -132,7 +136,11 @@ pub fn print_score(s: &ScoreSummary, duration_s: f64) {
         "  ZMP x in [{:.3}, {:.3}] m: {} ({:.2} s outside the support polygon)",
         s.zmp_min_x_m,
         s.zmp_max_x_m,
-        if s.zmp_inside_polygon { "inside" } else { "LEFT the polygon" },
+        if s.zmp_inside_polygon {
+            "inside"
+        } else {
+            "LEFT the polygon"
+        },
         s.time_outside_polygon_s
     );
 }
@@ -140,10 +148,23 @@ pub fn print_score(s: &ScoreSummary, duration_s: f64) {
 impl RunSummary {
     /// Prints the summary as tables.
     pub fn print(&self) {
-        println!("exo run: domain {}, {:.1} s, stopped: {}", self.domain, self.run_s, self.stop_reason);
+        println!(
+            "exo run: domain {}, {:.1} s, stopped: {}",
+            self.domain, self.run_s, self.stop_reason
+        );
         println!(
             "{:<12} {:>8} {:>9} {:>9} {:>8} {:>6} {:>7} {:>6} {:>7} {:>9} {:>8}",
-            "process", "cycles", "rate Hz", "nominal", "rate ok", "late", "misses", "stale", "reject", "max µs", "restarts"
+            "process",
+            "cycles",
+            "rate Hz",
+            "nominal",
+            "rate ok",
+            "late",
+            "misses",
+            "stale",
+            "reject",
+            "max µs",
+            "restarts"
         );
         for p in &self.processes {
             println!(
@@ -180,7 +201,8 @@ impl RunSummary {
         print_score(&self.exercise, self.exercise_duration_s);
         println!(
             "shared memory: {} leftover files removed, {} left",
-            self.shm_files_removed.len(), self.shm_files_left
+            self.shm_files_removed.len(),
+            self.shm_files_left
         );
     }
 }

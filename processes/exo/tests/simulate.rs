@@ -10,18 +10,36 @@ fn stand_to_sit_matches_the_thesis_reported_behaviour() {
     let s = r.score;
     assert!(s.completed, "{s:?}");
     // Thesis: COG_z follows its reference with a max error of about 1 cm.
-    assert!(s.cog_z_max_error_m < 0.015, "COG_z error {}", s.cog_z_max_error_m);
+    assert!(
+        s.cog_z_max_error_m < 0.015,
+        "COG_z error {}",
+        s.cog_z_max_error_m
+    );
     // Thesis: the ZMP stays inside [−0.05, 0.15] m.
     assert!(s.zmp_inside_polygon, "{s:?}");
     // Thesis: ankle positive, knee negative, hip positive.
     let last = r.rows.last().unwrap();
-    let (a, k, h) = (last.get("ankle_rad").unwrap(), last.get("knee_rad").unwrap(), last.get("hip_rad").unwrap());
+    let (a, k, h) = (
+        last.get("ankle_rad").unwrap(),
+        last.get("knee_rad").unwrap(),
+        last.get("hip_rad").unwrap(),
+    );
     assert!(a > 0.1 && k < -0.5 && h > 0.3, "{a} {k} {h}");
     // The COG reached the seated height.
     assert!((last.get("cog_z_m").unwrap() - 0.8).abs() < 0.01);
     assert_eq!(r.final_mode, JointMode::Track);
-    assert!(r.peak_torque_nm < 500.0, "torque saturated: {}", r.peak_torque_nm);
-    assert!(r.stages.iter().all(|st| st.counters.total_rejections() == 0), "{:?}", r.stages);
+    assert!(
+        r.peak_torque_nm < 500.0,
+        "torque saturated: {}",
+        r.peak_torque_nm
+    );
+    assert!(
+        r.stages
+            .iter()
+            .all(|st| st.counters.total_rejections() == 0),
+        "{:?}",
+        r.stages
+    );
 }
 
 #[test]

@@ -183,7 +183,12 @@ impl Fusion {
 
     /// Sequence check; `count_gaps` is false for latest-value inputs, where skipping samples is
     /// the point (the 1 kHz joint state read at 120 Hz).
-    fn seq_ok(counters: &mut StageCounters, t: &mut SeqTracker, seq: u64, count_gaps: bool) -> bool {
+    fn seq_ok(
+        counters: &mut StageCounters,
+        t: &mut SeqTracker,
+        seq: u64,
+        count_gaps: bool,
+    ) -> bool {
         match t.check(seq) {
             Err(r) => {
                 counters.reject(r);
@@ -246,7 +251,9 @@ impl Fusion {
             .map(|p| MonoTime(t).secs_since(MonoTime(p)))
             .unwrap_or(0.0);
         self.last_imu_ns = Some(t);
-        if self.pitch.update(imu.gyro_radps[1], imu.accel_mps2, dt, self.cfg.imu_max_dt_s)
+        if self
+            .pitch
+            .update(imu.gyro_radps[1], imu.accel_mps2, dt, self.cfg.imu_max_dt_s)
             == PitchUpdate::BadDt
             && dt != 0.0
         {
@@ -423,7 +430,13 @@ mod tests {
         );
         assert!(out.body.is_none());
         assert_eq!(fu.counters().stale_inputs, 1);
-        let out = fu.step(&Inputs { imu: Some(&imu(2, 60 * MS, 0.0)), ..Inputs::default() }, MonoTime(60 * MS));
+        let out = fu.step(
+            &Inputs {
+                imu: Some(&imu(2, 60 * MS, 0.0)),
+                ..Inputs::default()
+            },
+            MonoTime(60 * MS),
+        );
         assert!(out.body.is_none());
     }
 
@@ -432,13 +445,21 @@ mod tests {
         let mut fu = Fusion::new(&Config::default()).unwrap();
         let j = joint(1, 10 * MS, [0.0; 3], [0.0; 3]);
         fu.step(
-            &Inputs { imu: Some(&imu(1, 10 * MS, 0.0)), joint_state: Some(&j), foot: Some(&foot(1, 10 * MS, 0.1, 1000.0)) },
+            &Inputs {
+                imu: Some(&imu(1, 10 * MS, 0.0)),
+                joint_state: Some(&j),
+                foot: Some(&foot(1, 10 * MS, 0.1, 1000.0)),
+            },
             MonoTime(10 * MS),
         );
         let j = joint(2, 18 * MS, [0.0; 3], [0.0; 3]);
         let b = fu
             .step(
-                &Inputs { imu: Some(&imu(2, 18 * MS, 0.0)), joint_state: Some(&j), foot: Some(&foot(2, 18 * MS, 0.0, 5.0)) },
+                &Inputs {
+                    imu: Some(&imu(2, 18 * MS, 0.0)),
+                    joint_state: Some(&j),
+                    foot: Some(&foot(2, 18 * MS, 0.0, 5.0)),
+                },
                 MonoTime(18 * MS),
             )
             .body
@@ -447,7 +468,14 @@ mod tests {
         assert!((b.zmp_m[0] - 0.1).abs() < 1e-9);
         let j = joint(3, 100 * MS, [0.0; 3], [0.0; 3]);
         let b = fu
-            .step(&Inputs { imu: Some(&imu(3, 100 * MS, 0.0)), joint_state: Some(&j), foot: None }, MonoTime(100 * MS))
+            .step(
+                &Inputs {
+                    imu: Some(&imu(3, 100 * MS, 0.0)),
+                    joint_state: Some(&j),
+                    foot: None,
+                },
+                MonoTime(100 * MS),
+            )
             .body
             .unwrap();
         assert!((b.zmp_m[0] - 0.1).abs() < 1e-9);
@@ -465,7 +493,11 @@ mod tests {
         let mut bad_foot = foot(1, 10 * MS, 0.0, 1000.0);
         bad_foot.force_n[3] = f64::INFINITY;
         let out = fu.step(
-            &Inputs { imu: Some(&bad_imu), joint_state: Some(&bad_joint), foot: Some(&bad_foot) },
+            &Inputs {
+                imu: Some(&bad_imu),
+                joint_state: Some(&bad_joint),
+                foot: Some(&bad_foot),
+            },
             MonoTime(10 * MS),
         );
         assert!(out.body.is_none());

@@ -411,13 +411,13 @@ impl JointStage {
                 }
             }
         }
-        if let Some(r) = inputs.reference {
-            if let Some(v) = self.check_reference(r, now) {
-                self.reference = Some(*r);
-                self.reference_at = now;
-                if self.mode == JointMode::Track {
-                    self.hold.push(v, now);
-                }
+        if let Some(r) = inputs.reference
+            && let Some(v) = self.check_reference(r, now)
+        {
+            self.reference = Some(*r);
+            self.reference_at = now;
+            if self.mode == JointMode::Track {
+                self.hold.push(v, now);
             }
         }
         if let Some(c) = inputs.control {
@@ -500,7 +500,11 @@ impl JointStage {
             Ok(exo_types::validate::SeqCheck::Gap(_)) => self.counters.reject(Reject::SeqGap),
             Ok(_) => {}
         }
-        let v = Vector3::new(r.velocity_radps[0], r.velocity_radps[1], r.velocity_radps[2]);
+        let v = Vector3::new(
+            r.velocity_radps[0],
+            r.velocity_radps[1],
+            r.velocity_radps[2],
+        );
         if !v.iter().all(|x| x.is_finite()) || !r.angle_rad[..3].iter().all(|x| x.is_finite()) {
             self.counters.reject(Reject::NonFinite);
             return None;
@@ -517,8 +521,13 @@ impl JointStage {
     }
 
     fn reference_velocity(&self) -> Option<Vector3<f64>> {
-        self.reference
-            .map(|r| Vector3::new(r.velocity_radps[0], r.velocity_radps[1], r.velocity_radps[2]))
+        self.reference.map(|r| {
+            Vector3::new(
+                r.velocity_radps[0],
+                r.velocity_radps[1],
+                r.velocity_radps[2],
+            )
+        })
     }
 
     fn measured_angle(&self) -> Vector3<f64> {
@@ -549,7 +558,10 @@ impl JointStage {
                 // Eq. 2.2, realised with implicit damping (see `sampled_pd`): dt = one period.
                 let pd = (self.hold_target - q) * self.cfg.position_kp - w * self.cfg.position_kd;
                 let dt = 1.0 / self.cfg.rate_hz;
-                (self.sampled_pd(&q, pd, self.cfg.position_kd * dt) + gravity, Vector3::zeros())
+                (
+                    self.sampled_pd(&q, pd, self.cfg.position_kd * dt) + gravity,
+                    Vector3::zeros(),
+                )
             }
             JointMode::Track => {
                 let (v_ref, a_ref) = self.hold.sample(now);

@@ -93,7 +93,10 @@ fn default_config_is_valid_and_bad_values_name_their_field() {
         ..Config::default()
     })
     .unwrap_err();
-    assert_eq!(e.to_string(), "joint.reference_timeout_ms = -1 (must be finite and > 0)");
+    assert_eq!(
+        e.to_string(),
+        "joint.reference_timeout_ms = -1 (must be finite and > 0)"
+    );
 }
 
 #[test]
@@ -143,7 +146,11 @@ fn safe_hold_ignores_fresh_references_until_an_explicit_reenable() {
     rig.run(1500, 1600, false);
     assert_eq!(rig.stage.mode(), JointMode::SafeHold);
     let c = rig.run(1600, 2000, true);
-    assert_eq!(c.mode, JointMode::SafeHold as u8, "resumed without re-enable");
+    assert_eq!(
+        c.mode,
+        JointMode::SafeHold as u8,
+        "resumed without re-enable"
+    );
     rig.control(2000, Command::Reenable);
     let c = rig.run(2001, 2010, true);
     assert_eq!(c.mode, JointMode::Track as u8);
@@ -170,7 +177,11 @@ fn safe_hold_holds_the_posture_measured_at_entry() {
     let pd = Vector3::new(-1000.0 * 0.1, 0.0, 0.0);
     // Independent expectation: the implicit-damping PD (M + 2·kD·dt)⁻¹·M·pd.
     let m = rig.stage.model.mass_matrix(&q);
-    let expected = (m + nalgebra::Matrix3::identity() * (2.0 * 500.0 * 1e-3)).try_inverse().unwrap() * m * pd;
+    let expected = (m + nalgebra::Matrix3::identity() * (2.0 * 500.0 * 1e-3))
+        .try_inverse()
+        .unwrap()
+        * m
+        * pd;
     for j in 0..3 {
         let p = cmd.torque_nm[j] - gravity[j];
         assert!((p - expected[j]).abs() < 1e-6, "{p} vs {}", expected[j]);
@@ -254,7 +265,11 @@ fn torque_never_exceeds_the_limit_whatever_the_input() {
         (x % 20_000) as f64 / 1000.0 - 10.0
     };
     for k in 1100..3000u64 {
-        let s = rig.state(k * MS, [next() * 0.3, next() * 0.3, next() * 0.3], [next(), next(), next()]);
+        let s = rig.state(
+            k * MS,
+            [next() * 0.3, next() * 0.3, next() * 0.3],
+            [next(), next(), next()],
+        );
         let r = rig.reference(k * MS, [next(), next(), next()]);
         let cmd = rig
             .stage

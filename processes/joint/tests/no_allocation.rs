@@ -19,7 +19,11 @@ fn joint_step_allocates_nothing_over_ten_thousand_steps() {
             r.header = Header::new(Stage::Cartesian, k / 8 + 1, k * 1_000_000);
             let reference = (k % 8 == 0).then_some(&r);
             st.step(
-                &Inputs { state: Some(&s), reference, control: None },
+                &Inputs {
+                    state: Some(&s),
+                    reference,
+                    control: None,
+                },
                 MonoTime(k * 1_000_000),
             );
         }

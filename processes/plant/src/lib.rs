@@ -32,10 +32,10 @@ mod noise;
 pub use noise::Noise;
 
 use exo_models::G;
-use exo_models::support::LOAD_CELL_POSITIONS;
-use exo_types::device;
 use exo_models::filters::Biquad;
 use exo_models::sagittal::{SagittalModel, SagittalParams};
+use exo_models::support::LOAD_CELL_POSITIONS;
+use exo_types::device;
 use exo_types::{
     Header, JointCommand, JointMode, JointState, LOWER_LIMB_JOINTS, MAX_EMG_BATCH,
     MAX_EMG_CHANNELS, MonoTime, RawEmg, RawFootLoad, RawImu, Reject, Stage, StageCounters,
@@ -183,7 +183,12 @@ pub struct ConfigError {
     pub expected: &'static str,
 }
 
-fn check(ok: bool, field: &'static str, value: impl ToString, expected: &'static str) -> Result<(), ConfigError> {
+fn check(
+    ok: bool,
+    field: &'static str,
+    value: impl ToString,
+    expected: &'static str,
+) -> Result<(), ConfigError> {
     if ok {
         Ok(())
     } else {
@@ -198,8 +203,18 @@ fn check(ok: bool, field: &'static str, value: impl ToString, expected: &'static
 impl Config {
     /// Checks every field; NaN fails every check.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        check(self.rate_hz >= 100.0 && self.rate_hz <= 20_000.0, "rate_hz", self.rate_hz, "must be in 100..=20000")?;
-        check((1..=100).contains(&self.substeps), "substeps", self.substeps, "must be in 1..=100")?;
+        check(
+            self.rate_hz >= 100.0 && self.rate_hz <= 20_000.0,
+            "rate_hz",
+            self.rate_hz,
+            "must be in 100..=20000",
+        )?;
+        check(
+            (1..=100).contains(&self.substeps),
+            "substeps",
+            self.substeps,
+            "must be in 1..=100",
+        )?;
         check(
             self.sensor_rate_hz > 0.0 && self.sensor_rate_hz <= self.rate_hz,
             "sensor_rate_hz",
@@ -212,16 +227,60 @@ impl Config {
             self.sensor_rate_hz,
             "rate_hz / sensor_rate_hz must leave an EMG batch within 15 samples",
         )?;
-        check(self.drive_timeout_ms > 0.0, "drive_timeout_ms", self.drive_timeout_ms, "must be > 0")?;
-        check(self.brake_nms >= 0.0, "brake_nms", self.brake_nms, "must be >= 0")?;
-        check(self.drive_torque_limit_nm > 0.0, "drive_torque_limit_nm", self.drive_torque_limit_nm, "must be > 0")?;
-        check(self.imu_offset_m.is_finite(), "imu_offset_m", self.imu_offset_m, "must be finite")?;
+        check(
+            self.drive_timeout_ms > 0.0,
+            "drive_timeout_ms",
+            self.drive_timeout_ms,
+            "must be > 0",
+        )?;
+        check(
+            self.brake_nms >= 0.0,
+            "brake_nms",
+            self.brake_nms,
+            "must be >= 0",
+        )?;
+        check(
+            self.drive_torque_limit_nm > 0.0,
+            "drive_torque_limit_nm",
+            self.drive_torque_limit_nm,
+            "must be > 0",
+        )?;
+        check(
+            self.imu_offset_m.is_finite(),
+            "imu_offset_m",
+            self.imu_offset_m,
+            "must be finite",
+        )?;
         for j in 0..LOWER_LIMB_JOINTS {
-            check(self.friction_nms[j] >= 0.0, "friction_nms", self.friction_nms[j], "must be >= 0")?;
-            let (lo, hi, a) = (self.stop_min_rad[j], self.stop_max_rad[j], self.initial_angle_rad[j]);
-            check(lo < hi, "stop_min_rad", lo, "each lower stop must be below its upper stop")?;
-            check((lo..=hi).contains(&a), "initial_angle_rad", a, "must lie between the end stops")?;
-            check(self.patient.max_torque_nm[j] >= 0.0, "patient.max_torque_nm", self.patient.max_torque_nm[j], "must be >= 0")?;
+            check(
+                self.friction_nms[j] >= 0.0,
+                "friction_nms",
+                self.friction_nms[j],
+                "must be >= 0",
+            )?;
+            let (lo, hi, a) = (
+                self.stop_min_rad[j],
+                self.stop_max_rad[j],
+                self.initial_angle_rad[j],
+            );
+            check(
+                lo < hi,
+                "stop_min_rad",
+                lo,
+                "each lower stop must be below its upper stop",
+            )?;
+            check(
+                (lo..=hi).contains(&a),
+                "initial_angle_rad",
+                a,
+                "must lie between the end stops",
+            )?;
+            check(
+                self.patient.max_torque_nm[j] >= 0.0,
+                "patient.max_torque_nm",
+                self.patient.max_torque_nm[j],
+                "must be >= 0",
+            )?;
         }
         let n = &self.noise;
         for (v, f) in [
@@ -234,12 +293,32 @@ impl Config {
         ] {
             check(v >= 0.0 && v.is_finite(), f, v, "must be finite and >= 0")?;
         }
-        check(n.gyro_bias_radps.is_finite(), "noise.gyro_bias_radps", n.gyro_bias_radps, "must be finite")?;
+        check(
+            n.gyro_bias_radps.is_finite(),
+            "noise.gyro_bias_radps",
+            n.gyro_bias_radps,
+            "must be finite",
+        )?;
         for a in self.patient.baseline_activation {
-            check((0.0..=1.0).contains(&a), "patient.baseline_activation", a, "must be in 0..=1")?;
+            check(
+                (0.0..=1.0).contains(&a),
+                "patient.baseline_activation",
+                a,
+                "must be in 0..=1",
+            )?;
         }
-        check(self.patient.mvc_emg_v > 0.0 && self.patient.mvc_emg_v < 5e-3, "patient.mvc_emg_v", self.patient.mvc_emg_v, "must be in (0, 5 mV)")?;
-        check(self.patient.activation_tau_s > 0.0, "patient.activation_tau_s", self.patient.activation_tau_s, "must be > 0")?;
+        check(
+            self.patient.mvc_emg_v > 0.0 && self.patient.mvc_emg_v < 5e-3,
+            "patient.mvc_emg_v",
+            self.patient.mvc_emg_v,
+            "must be in (0, 5 mV)",
+        )?;
+        check(
+            self.patient.activation_tau_s > 0.0,
+            "patient.activation_tau_s",
+            self.patient.activation_tau_s,
+            "must be > 0",
+        )?;
         Ok(())
     }
 }
@@ -404,7 +483,10 @@ impl Plant {
             return (Vector3::zeros(), false);
         };
         let fresh = now.secs_since(at) * 1e3 <= self.cfg.drive_timeout_ms;
-        let torque_mode = matches!(mode, JointMode::Hold | JointMode::Track | JointMode::SafeHold);
+        let torque_mode = matches!(
+            mode,
+            JointMode::Hold | JointMode::Track | JointMode::SafeHold
+        );
         if fresh && torque_mode {
             (t, true)
         } else {
@@ -412,7 +494,12 @@ impl Plant {
         }
     }
 
-    fn lumped_torque(&self, q: &Vector3<f64>, w: &Vector3<f64>, motor: &Vector3<f64>) -> Vector3<f64> {
+    fn lumped_torque(
+        &self,
+        q: &Vector3<f64>,
+        w: &Vector3<f64>,
+        motor: &Vector3<f64>,
+    ) -> Vector3<f64> {
         let mut tau = motor * 2.0;
         for j in 0..3 {
             let (a_f, a_e) = (self.activation[2 * j], self.activation[2 * j + 1]);
@@ -435,7 +522,9 @@ impl Plant {
         for _ in 0..n {
             let f = |s: &Self, q: &Vector3<f64>, w: &Vector3<f64>| {
                 let tau = s.lumped_torque(q, w, &motor);
-                s.model.forward_dynamics(q, w, &tau).unwrap_or_else(Vector3::zeros)
+                s.model
+                    .forward_dynamics(q, w, &tau)
+                    .unwrap_or_else(Vector3::zeros)
             };
             let (q, w) = (self.q, self.w);
             let k1v = f(self, &q, &w);
@@ -485,7 +574,8 @@ impl Plant {
         s.count = LOWER_LIMB_JOINTS as u8;
         for j in 0..3 {
             s.angle_rad[j] = self.q[j] + self.noise.gaussian() * self.cfg.noise.encoder_angle_rad;
-            s.velocity_radps[j] = self.w[j] + self.noise.gaussian() * self.cfg.noise.encoder_velocity_radps;
+            s.velocity_radps[j] =
+                self.w[j] + self.noise.gaussian() * self.cfg.noise.encoder_velocity_radps;
             s.torque_nm[j] = self.applied[j];
         }
         s.drive_flags = if self.enabled {
@@ -499,7 +589,9 @@ impl Plant {
     }
 
     fn imu(&mut self, now: MonoTime) -> RawImu {
-        let (_, a) = self.model.point_motion(2, self.cfg.imu_offset_m, &self.q, &self.w, &self.acc);
+        let (_, a) = self
+            .model
+            .point_motion(2, self.cfg.imu_offset_m, &self.q, &self.w, &self.acc);
         let phi = self.q.x + self.q.y + self.q.z;
         let rate = self.w.x + self.w.y + self.w.z;
         let (s, c) = phi.sin_cos();
@@ -553,7 +645,9 @@ impl Plant {
             let toe = (i % 4) >= 2;
             let share = if toe { front } else { 1.0 - front };
             let force = per_foot * share / 2.0 + self.noise.gaussian() * self.cfg.noise.load_cell_n;
-            *c = (force / device::LOAD_NEWTONS_PER_COUNT).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32;
+            *c = (force / device::LOAD_NEWTONS_PER_COUNT)
+                .round()
+                .clamp(i32::MIN as f64, i32::MAX as f64) as i32;
         }
         f
     }
@@ -607,7 +701,8 @@ impl Plant {
         let k = self.tick;
         self.tick += 1;
         let ratio = self.cfg.sensor_rate_hz / self.cfg.rate_hz;
-        let sensor_tick = k == 0 || ((k as f64 * ratio).floor() != ((k - 1) as f64 * ratio).floor());
+        let sensor_tick =
+            k == 0 || ((k as f64 * ratio).floor() != ((k - 1) as f64 * ratio).floor());
         let mut out = Outputs {
             joint_state: Some(self.joint_state(now)),
             ..Outputs::default()

@@ -34,7 +34,12 @@ pub fn run(args: StageArgs) -> ExitCode {
             let now = clock::now();
             periodic.woke(now);
             let cmd = command.latest();
-            let out = plant.step(&Inputs { command: cmd.as_ref() }, now);
+            let out = plant.step(
+                &Inputs {
+                    command: cmd.as_ref(),
+                },
+                now,
+            );
             let t = clock::now();
             if let Some(s) = out.joint_state {
                 joint_state.publish(s, t);

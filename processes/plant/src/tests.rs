@@ -30,12 +30,17 @@ fn hold_command(p: &Plant, seq: u64) -> JointCommand {
 #[test]
 fn default_config_is_valid_and_errors_name_the_field() {
     assert!(Config::default().validate().is_ok());
-    let mut c = Config::default();
-    c.sensor_rate_hz = 50.0;
+    let c = Config {
+        sensor_rate_hz: 50.0,
+        ..Config::default()
+    };
     assert_eq!(c.validate().unwrap_err().field, "sensor_rate_hz");
     let mut c = Config::default();
     c.patient.baseline_activation[2] = 1.5;
-    assert_eq!(c.validate().unwrap_err().field, "patient.baseline_activation");
+    assert_eq!(
+        c.validate().unwrap_err().field,
+        "patient.baseline_activation"
+    );
     let mut c = Config::default();
     c.initial_angle_rad[1] = 0.5;
     assert_eq!(c.validate().unwrap_err().field, "initial_angle_rad");
@@ -70,17 +75,31 @@ fn load_cells_carry_the_weight_and_their_cop_is_the_static_cog() {
     let mut last = None;
     for k in 0..20 {
         let cmd = hold_command(&p, k + 1);
-        let o = p.step(&Inputs { command: Some(&cmd) }, MonoTime(k * MS));
+        let o = p.step(
+            &Inputs {
+                command: Some(&cmd),
+            },
+            MonoTime(k * MS),
+        );
         if o.foot.is_some() {
             last = o.foot;
         }
     }
     let f = last.unwrap();
-    let forces: Vec<f64> = f.counts.iter().map(|c| *c as f64 * device::LOAD_NEWTONS_PER_COUNT).collect();
+    let forces: Vec<f64> = f
+        .counts
+        .iter()
+        .map(|c| *c as f64 * device::LOAD_NEWTONS_PER_COUNT)
+        .collect();
     let total: f64 = forces.iter().sum();
     let w = p.model.params().total_kg() * G;
     assert!((total - w).abs() < 0.5, "{total} vs {w}");
-    let cop: f64 = forces.iter().zip(LOAD_CELL_POSITIONS).map(|(f, p)| f * p[0]).sum::<f64>() / total;
+    let cop: f64 = forces
+        .iter()
+        .zip(LOAD_CELL_POSITIONS)
+        .map(|(f, p)| f * p[0])
+        .sum::<f64>()
+        / total;
     let cog = p.truth().cog[0];
     assert!((cop - cog).abs() < 1e-3, "cop {cop} cog {cog}");
 }
@@ -91,7 +110,12 @@ fn imu_at_rest_reads_gravity_in_the_tilted_trunk_frame() {
     c.initial_angle_rad = [0.1, -0.3, 0.5];
     let mut p = Plant::new(&c).unwrap();
     let cmd = hold_command(&p, 1);
-    let o = p.step(&Inputs { command: Some(&cmd) }, MonoTime(0));
+    let o = p.step(
+        &Inputs {
+            command: Some(&cmd),
+        },
+        MonoTime(0),
+    );
     let imu = o.imu.unwrap();
     let scale = device::STANDARD_G / device::ACCEL_COUNTS_PER_G;
     let ax = imu.accel_counts[0] as f64 * scale;
@@ -106,7 +130,12 @@ fn drives_disable_within_the_timeout_when_commands_stop() {
     let mut p = Plant::new(&quiet()).unwrap();
     for k in 0..100 {
         let cmd = hold_command(&p, k + 1);
-        p.step(&Inputs { command: Some(&cmd) }, MonoTime(k * MS));
+        p.step(
+            &Inputs {
+                command: Some(&cmd),
+            },
+            MonoTime(k * MS),
+        );
         assert!(p.truth().drive_enabled);
     }
     // Commands stop after t = 99 ms; the drives must be off by 99 + 5 ms.
@@ -129,7 +158,12 @@ fn inactive_or_fault_commands_apply_no_torque() {
     let mut cmd = hold_command(&p, 1);
     cmd.mode = JointMode::Fault as u8;
     cmd.torque_nm[0] = 100.0;
-    p.step(&Inputs { command: Some(&cmd) }, MonoTime(0));
+    p.step(
+        &Inputs {
+            command: Some(&cmd),
+        },
+        MonoTime(0),
+    );
     assert!(!p.truth().drive_enabled);
     assert_eq!(p.truth().motor_torque, Vector3::zeros());
 }
@@ -166,22 +200,25 @@ fn emg_rms_follows_the_baseline_activation() {
     let mut ss = [0.0f64; 6];
     let mut n = 0usize;
     for k in 0..12_000u64 {
-        if let Some(e) = p.step(&Inputs::default(), MonoTime(k * MS)).emg {
-            if k > 2000 {
-                for s in 0..usize::from(e.samples) {
-                    for (m, acc) in ss.iter_mut().enumerate() {
-                        let v = e.counts[s][m] as f64 * device::EMG_VOLTS_PER_COUNT;
-                        *acc += v * v;
-                    }
-                    n += 1;
+        if let Some(e) = p.step(&Inputs::default(), MonoTime(k * MS)).emg
+            && k > 2000
+        {
+            for row in e.counts.iter().take(usize::from(e.samples)) {
+                for (acc, count) in ss.iter_mut().zip(row) {
+                    let v = f64::from(*count) * device::EMG_VOLTS_PER_COUNT;
+                    *acc += v * v;
                 }
+                n += 1;
             }
         }
     }
-    for m in 0..6 {
-        let rms = (ss[m] / n as f64).sqrt();
+    for (m, sum) in ss.iter().enumerate() {
+        let rms = (sum / n as f64).sqrt();
         let want = c.patient.baseline_activation[m] * c.patient.mvc_emg_v;
-        assert!((rms - want).abs() < 0.05 * want + 1e-6, "muscle {m}: {rms} vs {want}");
+        assert!(
+            (rms - want).abs() < 0.05 * want + 1e-6,
+            "muscle {m}: {rms} vs {want}"
+        );
     }
 }
 

@@ -7,7 +7,10 @@ use exo_types::MonoTime;
 
 /// Now, on CLOCK_MONOTONIC.
 pub fn now() -> MonoTime {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     MonoTime(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
@@ -22,7 +25,12 @@ pub fn sleep_until(t: MonoTime) -> bool {
     };
     // SAFETY: `ts` is a valid timespec and the remainder pointer may be null with TIMER_ABSTIME.
     let rc = unsafe {
-        libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, core::ptr::null_mut())
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            core::ptr::null_mut(),
+        )
     };
     rc == 0
 }

@@ -1,7 +1,7 @@
 //! `[runtime]`: the settings every process shares, and loading one stage's section.
 
-use serde::{Deserialize, Serialize};
 use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -95,7 +95,9 @@ impl RuntimeConfig {
         }
         for (stage, p) in &self.realtime.fifo_priority {
             if !(1..=99).contains(p) {
-                return Err(format!("runtime.realtime.fifo_priority.{stage} = {p} (must be in 1..=99)"));
+                return Err(format!(
+                    "runtime.realtime.fifo_priority.{stage} = {p} (must be in 1..=99)"
+                ));
             }
         }
         Ok(())
@@ -114,13 +116,19 @@ fn read_table(path: &Path) -> Result<toml::Table, ConfigError> {
     })
 }
 
-fn section<T: DeserializeOwned + Default>(path: &Path, table: &mut toml::Table, key: &str) -> Result<T, ConfigError> {
+fn section<T: DeserializeOwned + Default>(
+    path: &Path,
+    table: &mut toml::Table,
+    key: &str,
+) -> Result<T, ConfigError> {
     match table.remove(key) {
         None => Ok(T::default()),
-        Some(v) => v.try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
-            path: path.display().to_string(),
-            message: format!("[{key}]: {}", e.message()),
-        }),
+        Some(v) => v
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Parse {
+                path: path.display().to_string(),
+                message: format!("[{key}]: {}", e.message()),
+            }),
     }
 }
 
@@ -153,7 +161,9 @@ pub fn load_section<T: DeserializeOwned + Default>(
         }
     };
     check(&t).map_err(|message| ConfigError::Invalid {
-        path: path.map(|p| p.display().to_string()).unwrap_or_else(|| "defaults".into()),
+        path: path
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "defaults".into()),
         message,
     })?;
     Ok(t)

@@ -3,8 +3,10 @@
 
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder, NodeState};
-use iceoryx2::prelude::{CallbackProgression, FileName, NodeName, SemanticString, SignalHandlingMode, ipc};
 use iceoryx2::prelude::Path as IoxPath;
+use iceoryx2::prelude::{
+    CallbackProgression, FileName, NodeName, SemanticString, SignalHandlingMode, ipc,
+};
 use std::path::PathBuf;
 
 /// Setting up a domain failed.
@@ -41,7 +43,9 @@ impl Domain {
     pub fn new(name: &str) -> Result<Self, DomainError> {
         let ok = !name.is_empty()
             && name.len() <= 32
-            && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
         if !ok {
             return Err(DomainError::BadName(name.to_string()));
         }
@@ -147,7 +151,10 @@ mod tests {
     fn domain_names_are_checked() {
         assert!(Domain::new("test-1_a").is_ok());
         for bad in ["", "a/b", "with space", &"x".repeat(40)] {
-            assert!(matches!(Domain::new(bad), Err(DomainError::BadName(_))), "{bad}");
+            assert!(
+                matches!(Domain::new(bad), Err(DomainError::BadName(_))),
+                "{bad}"
+            );
         }
         let d = Domain::new("abc").unwrap();
         assert_eq!(d.shm_prefix(), "exo_abc_");

@@ -6,10 +6,10 @@
 
 use crate::clock;
 use crate::signals;
+use core::time::Duration;
 use exo_types::MonoTime;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder, ipc};
-use core::time::Duration;
 
 /// Why the loop woke.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -5,9 +5,9 @@ use crate::args::{StageArgs, init_logging};
 use crate::config::{ConfigError, RuntimeConfig, load_runtime, load_section};
 use crate::domain::Domain;
 use crate::rt::{RtReport, apply};
+use crate::signals;
 use crate::status::StatusReporter;
 use crate::topic::{PublisherPort, Qos, SubscriberPort, TopicError};
-use crate::signals;
 use core::time::Duration;
 use exo_types::{Message, Stage};
 use iceoryx2::node::Node;
@@ -80,7 +80,11 @@ impl StageContext {
         &self,
         check: impl FnOnce(&T) -> Result<(), String>,
     ) -> Result<T, StageError> {
-        Ok(load_section(self.args.config.as_deref(), self.stage.lower(), check)?)
+        Ok(load_section(
+            self.args.config.as_deref(),
+            self.stage.lower(),
+            check,
+        )?)
     }
 
     /// A publisher on `topic`.
@@ -89,13 +93,22 @@ impl StageContext {
     }
 
     /// A subscriber on `topic`.
-    pub fn subscriber<T: Message>(&self, topic: &str, qos: Qos) -> Result<SubscriberPort<T>, StageError> {
+    pub fn subscriber<T: Message>(
+        &self,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<SubscriberPort<T>, StageError> {
         Ok(SubscriberPort::new(&self.node, topic, qos)?)
     }
 
     /// The heartbeat reporter.
     pub fn status(&self) -> Result<StatusReporter, StageError> {
-        Ok(StatusReporter::new(&self.node, self.stage, self.runtime.heartbeat_hz, self.rt.applied)?)
+        Ok(StatusReporter::new(
+            &self.node,
+            self.stage,
+            self.runtime.heartbeat_hz,
+            self.rt.applied,
+        )?)
     }
 
     /// The bound on every wait, so signals are seen in time.

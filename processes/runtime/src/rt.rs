@@ -21,7 +21,8 @@ pub fn apply(cfg: &RealTime, stage: &str) -> RtReport {
         if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
             rep.applied |= rt::MLOCKALL;
         } else {
-            rep.refused.push(format!("mlockall: {}", std::io::Error::last_os_error()));
+            rep.refused
+                .push(format!("mlockall: {}", std::io::Error::last_os_error()));
         }
     }
     if let Some(cpus) = cfg.cpus.get(stage) {
@@ -36,16 +37,24 @@ pub fn apply(cfg: &RealTime, stage: &str) -> RtReport {
         if rc == 0 {
             rep.applied |= rt::AFFINITY;
         } else {
-            rep.refused.push(format!("affinity {cpus:?}: {}", std::io::Error::last_os_error()));
+            rep.refused.push(format!(
+                "affinity {cpus:?}: {}",
+                std::io::Error::last_os_error()
+            ));
         }
     }
     if let Some(&prio) = cfg.fifo_priority.get(stage) {
-        let param = libc::sched_param { sched_priority: prio };
+        let param = libc::sched_param {
+            sched_priority: prio,
+        };
         // SAFETY: valid param pointer for the calling process.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
             rep.applied |= rt::SCHED_FIFO;
         } else {
-            rep.refused.push(format!("SCHED_FIFO {prio}: {}", std::io::Error::last_os_error()));
+            rep.refused.push(format!(
+                "SCHED_FIFO {prio}: {}",
+                std::io::Error::last_os_error()
+            ));
         }
     }
     rep

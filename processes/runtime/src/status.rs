@@ -18,7 +18,12 @@ pub struct StatusReporter {
 
 impl StatusReporter {
     /// A reporter for `stage` publishing on `status/<stage>` at `heartbeat_hz`.
-    pub fn new(node: &Node<ipc::Service>, stage: Stage, heartbeat_hz: f64, rt_applied: u16) -> Result<Self, crate::topic::TopicError> {
+    pub fn new(
+        node: &Node<ipc::Service>,
+        stage: Stage,
+        heartbeat_hz: f64,
+        rt_applied: u16,
+    ) -> Result<Self, crate::topic::TopicError> {
         let port = PublisherPort::new(node, &topics::status(stage))?;
         let mut status = ProcessStatus::zeroed();
         status.pid = std::process::id();

@@ -42,7 +42,8 @@ fn err(topic: &str, what: &'static str, e: impl core::fmt::Debug) -> TopicError 
 
 fn service_names(topic: &str) -> Result<(ServiceName, ServiceName), TopicError> {
     let data = ServiceName::new(topic).map_err(|e| err(topic, "bad service name", e))?;
-    let event = ServiceName::new(&format!("{topic}/event")).map_err(|e| err(topic, "bad service name", e))?;
+    let event = ServiceName::new(&format!("{topic}/event"))
+        .map_err(|e| err(topic, "bad service name", e))?;
     Ok((data, event))
 }
 

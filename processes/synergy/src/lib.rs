@@ -107,16 +107,32 @@ impl Config {
     /// Checks every field; NaN fails every check.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.sample_rate_hz >= 100.0 && self.sample_rate_hz <= 20_000.0) {
-            return Err(err("sample_rate_hz", self.sample_rate_hz, "must be in 100..=20000"));
+            return Err(err(
+                "sample_rate_hz",
+                self.sample_rate_hz,
+                "must be in 100..=20000",
+            ));
         }
         if usize::from(self.channels) != self.mvc_envelope_v.len() {
-            return Err(err("channels", self.channels, "must equal the number of MVC values (6)"));
+            return Err(err(
+                "channels",
+                self.channels,
+                "must equal the number of MVC values (6)",
+            ));
         }
         if !(self.highpass_hz > 0.0 && self.highpass_hz < self.sample_rate_hz / 2.0) {
-            return Err(err("highpass_hz", self.highpass_hz, "must be in (0, sample_rate_hz/2)"));
+            return Err(err(
+                "highpass_hz",
+                self.highpass_hz,
+                "must be in (0, sample_rate_hz/2)",
+            ));
         }
         if !(self.envelope_hz > 0.0 && self.envelope_hz < self.sample_rate_hz / 2.0) {
-            return Err(err("envelope_hz", self.envelope_hz, "must be in (0, sample_rate_hz/2)"));
+            return Err(err(
+                "envelope_hz",
+                self.envelope_hz,
+                "must be in (0, sample_rate_hz/2)",
+            ));
         }
         for m in self.mvc_envelope_v {
             if !(m.is_finite() && m > 0.0) {
@@ -125,7 +141,11 @@ impl Config {
         }
         for pair in self.pairs {
             if pair.iter().any(|c| *c >= self.channels) || pair[0] == pair[1] {
-                return Err(err("pairs", format!("{pair:?}"), "channels must exist and differ"));
+                return Err(err(
+                    "pairs",
+                    format!("{pair:?}"),
+                    "channels must exist and differ",
+                ));
             }
         }
         for j in 0..LOWER_LIMB_JOINTS {
@@ -140,15 +160,28 @@ impl Config {
                     return Err(err(field, v, "must be finite and >= 0"));
                 }
             }
-            if !(self.admittance_damping_nms[j].is_finite() && self.admittance_damping_nms[j] > 0.0) {
-                return Err(err("admittance_damping_nms", self.admittance_damping_nms[j], "must be finite and > 0"));
+            if !(self.admittance_damping_nms[j].is_finite() && self.admittance_damping_nms[j] > 0.0)
+            {
+                return Err(err(
+                    "admittance_damping_nms",
+                    self.admittance_damping_nms[j],
+                    "must be finite and > 0",
+                ));
             }
             if self.flexion_sign[j].abs() != 1.0 {
-                return Err(err("flexion_sign", self.flexion_sign[j], "must be +1 or -1"));
+                return Err(err(
+                    "flexion_sign",
+                    self.flexion_sign[j],
+                    "must be +1 or -1",
+                ));
             }
         }
         if !(self.velocity_limit_radps.is_finite() && self.velocity_limit_radps > 0.0) {
-            return Err(err("velocity_limit_radps", self.velocity_limit_radps, "must be finite and > 0"));
+            return Err(err(
+                "velocity_limit_radps",
+                self.velocity_limit_radps,
+                "must be finite and > 0",
+            ));
         }
         Ok(())
     }
@@ -191,12 +224,26 @@ impl Synergy {
     /// Builds the stage; filters are designed here.
     pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
         cfg.validate()?;
-        let hp = Biquad::butter_highpass(cfg.highpass_hz, cfg.sample_rate_hz)
-            .map_err(|_| err("highpass_hz", cfg.highpass_hz, "must be in (0, sample_rate_hz/2)"))?;
-        let lp = Biquad::butter_lowpass(cfg.envelope_hz, cfg.sample_rate_hz)
-            .map_err(|_| err("envelope_hz", cfg.envelope_hz, "must be in (0, sample_rate_hz/2)"))?;
+        let hp = Biquad::butter_highpass(cfg.highpass_hz, cfg.sample_rate_hz).map_err(|_| {
+            err(
+                "highpass_hz",
+                cfg.highpass_hz,
+                "must be in (0, sample_rate_hz/2)",
+            )
+        })?;
+        let lp = Biquad::butter_lowpass(cfg.envelope_hz, cfg.sample_rate_hz).map_err(|_| {
+            err(
+                "envelope_hz",
+                cfg.envelope_hz,
+                "must be in (0, sample_rate_hz/2)",
+            )
+        })?;
         Ok(Self {
-            channels: [Channel { hp, lp, envelope_v: 0.0 }; 6],
+            channels: [Channel {
+                hp,
+                lp,
+                envelope_v: 0.0,
+            }; 6],
             offset: [0.0; LOWER_LIMB_JOINTS],
             last_frame_ns: None,
             seq_in: SeqTracker::default(),
@@ -211,7 +258,10 @@ impl Synergy {
             let expected = 1e9 / self.cfg.sample_rate_hz;
             (f.sample_period_ns as f64 - expected).abs() <= 0.01 * expected
         };
-        if f.channels != self.cfg.channels || f.samples == 0 || usize::from(f.samples) > f.volts.len() {
+        if f.channels != self.cfg.channels
+            || f.samples == 0
+            || usize::from(f.samples) > f.volts.len()
+        {
             self.counters.reject(Reject::BadCount);
             return false;
         }
@@ -231,7 +281,12 @@ impl Synergy {
             self.counters.reject(r);
             return false;
         }
-        if !f.volts.iter().take(usize::from(f.samples)).all(|r| r.iter().all(|v| v.is_finite())) {
+        if !f
+            .volts
+            .iter()
+            .take(usize::from(f.samples))
+            .all(|r| r.iter().all(|v| v.is_finite()))
+        {
             self.counters.reject(Reject::NonFinite);
             return false;
         }
@@ -326,10 +381,10 @@ mod tests {
         f.sample_period_ns = 1_000_000;
         f.channels = 6;
         f.samples = n as u8;
-        for s in 0..n {
+        for (s, row) in f.volts.iter_mut().take(n).enumerate() {
             let t = (k0 + s as u64) as f64 * 1e-3;
-            for c in 0..6 {
-                f.volts[s][c] = amp[c] * (2.0 * core::f64::consts::PI * 80.0 * t).sin();
+            for (v, a) in row.iter_mut().zip(amp) {
+                *v = a * (2.0 * core::f64::consts::PI * 80.0 * t).sin();
             }
         }
         f
@@ -339,7 +394,10 @@ mod tests {
         let mut last = None;
         for i in 0..frames {
             let f = frame(i + 1, i * 8, 8, amp);
-            last = sy.step(&Inputs { emg: Some(&f) }, MonoTime((i * 8 + 8) * 1_000_000)).intent.or(last);
+            last = sy
+                .step(&Inputs { emg: Some(&f) }, MonoTime((i * 8 + 8) * 1_000_000))
+                .intent
+                .or(last);
         }
         last.unwrap()
     }
@@ -352,7 +410,11 @@ mod tests {
         // Mean of |A sin| is 2A/π; the 80 Hz sine passes the 20 Hz high-pass almost unchanged.
         let expected = 2.0 * a / core::f64::consts::PI / 0.798e-3;
         for c in 0..6 {
-            assert!((p.envelope[c] - expected).abs() < 0.03 * expected, "{} vs {expected}", p.envelope[c]);
+            assert!(
+                (p.envelope[c] - expected).abs() < 0.03 * expected,
+                "{} vs {expected}",
+                p.envelope[c]
+            );
         }
     }
 
@@ -381,7 +443,12 @@ mod tests {
         let mut sy = Synergy::new(&cfg).unwrap();
         let p = run(&mut sy, [0.3e-3, 0.0, 0.0, 0.0, 0.0, 0.0], 2000);
         // β θ̇ + k θ = τ settles at θ = τ/k with θ̇ → 0.
-        assert!((p.offset_rad[0] - p.torque_nm[0] / 100.0).abs() < 1e-3, "{} {}", p.offset_rad[0], p.torque_nm[0]);
+        assert!(
+            (p.offset_rad[0] - p.torque_nm[0] / 100.0).abs() < 1e-3,
+            "{} {}",
+            p.offset_rad[0],
+            p.torque_nm[0]
+        );
         assert!(p.velocity_radps[0].abs() < 1e-3);
     }
 
@@ -390,7 +457,10 @@ mod tests {
         let mut sy = Synergy::new(&Config::default()).unwrap();
         let mut f = frame(1, 0, 8, [0.5e-3; 6]);
         f.saturated_mask = 1 << 3;
-        let p = sy.step(&Inputs { emg: Some(&f) }, MonoTime(8_000_000)).intent.unwrap();
+        let p = sy
+            .step(&Inputs { emg: Some(&f) }, MonoTime(8_000_000))
+            .intent
+            .unwrap();
         assert_eq!(p.joint_valid_mask, 0b101);
         assert!(p.header.has(flags::DEGRADED));
         let mut bad = frame(2, 8, 8, [0.0; 6]);
@@ -400,7 +470,11 @@ mod tests {
         let mut nan = frame(4, 24, 8, [0.0; 6]);
         nan.volts[2][1] = f64::NAN;
         for x in [bad, slow, nan] {
-            assert!(sy.step(&Inputs { emg: Some(&x) }, MonoTime(40_000_000)).intent.is_none());
+            assert!(
+                sy.step(&Inputs { emg: Some(&x) }, MonoTime(40_000_000))
+                    .intent
+                    .is_none()
+            );
         }
         let r = sy.counters().rejections;
         assert_eq!(r[Reject::BadCount as usize], 1);

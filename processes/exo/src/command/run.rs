@@ -22,8 +22,8 @@ use exo_runtime::process::exit;
 use exo_runtime::signals;
 use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
 use exo_types::{
-    BodyState, Command, ControlCommand, Header, JointCommand, JointMode, JointReference,
-    MonoTime, ProcessStatus, Stage, TaskState, rt, topics,
+    BodyState, Command, ControlCommand, Header, JointCommand, JointMode, JointReference, MonoTime,
+    ProcessStatus, Stage, TaskState, rt, topics,
 };
 use std::collections::{BTreeMap, VecDeque};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -63,7 +63,10 @@ impl Supervisor {
     fn spawn(&mut self, i: usize, now: MonoTime) -> anyhow::Result<()> {
         let stage = self.slots[i].stage;
         let mut cmd = std::process::Command::new(&self.exe);
-        cmd.arg("stage").arg(stage.lower()).arg("--domain").arg(&self.domain);
+        cmd.arg("stage")
+            .arg(stage.lower())
+            .arg("--domain")
+            .arg(&self.domain);
         if let Some(c) = &self.config {
             cmd.arg("--config").arg(c);
         }
@@ -79,7 +82,11 @@ impl Supervisor {
         let pid = child.id();
         let slot = &mut self.slots[i];
         slot.pids.push(pid);
-        slot.running = Some(Running { child, pid, started: now });
+        slot.running = Some(Running {
+            child,
+            pid,
+            started: now,
+        });
         slot.status_seen_at = None;
         slot.frozen_reported = false;
         Ok(())
@@ -142,9 +149,17 @@ fn process_summary(cfg: &ExoConfig, slot: &StageSlot) -> ProcessSummary {
         rt_bits |= s.rt_applied;
     }
     p.rejections = rejection_names(&rej);
-    p.rate_hz = if span > 0.0 { counted as f64 / span } else { 0.0 };
+    p.rate_hz = if span > 0.0 {
+        counted as f64 / span
+    } else {
+        0.0
+    };
     p.rate_within_2_percent = (p.rate_hz - p.nominal_hz).abs() <= 0.02 * p.nominal_hz;
-    for (bit, name) in [(rt::SCHED_FIFO, "SCHED_FIFO"), (rt::MLOCKALL, "mlockall"), (rt::AFFINITY, "affinity")] {
+    for (bit, name) in [
+        (rt::SCHED_FIFO, "SCHED_FIFO"),
+        (rt::MLOCKALL, "mlockall"),
+        (rt::AFFINITY, "affinity"),
+    ] {
         if rt_bits & bit != 0 {
             p.realtime.push(name.to_string());
         }
@@ -171,11 +186,11 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             return Ok(exit::CONFIG);
         }
     };
-    if let Some(d) = args.duration {
-        if !(d.is_finite() && d > 0.0) {
-            eprintln!("error: --duration {d} (must be > 0 seconds)");
-            return Ok(exit::CONFIG);
-        }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        eprintln!("error: --duration {d} (must be > 0 seconds)");
+        return Ok(exit::CONFIG);
     }
     signals::install();
     let domain_name = cli
@@ -189,12 +204,18 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     let node = domain.node("exo-supervisor")?;
     let mut status_subs = Vec::new();
     for st in Stage::PROCESSES {
-        status_subs.push(SubscriberPort::<ProcessStatus>::new(&node, &topics::status(st), Qos::Queue(32))?);
+        status_subs.push(SubscriberPort::<ProcessStatus>::new(
+            &node,
+            &topics::status(st),
+            Qos::Queue(32),
+        )?);
     }
     let tasks = SubscriberPort::<TaskState>::new(&node, topics::TASK_STATE, Qos::Queue(64))?;
     let bodies = SubscriberPort::<BodyState>::new(&node, topics::BODY_STATE, Qos::Queue(64))?;
-    let references = SubscriberPort::<JointReference>::new(&node, topics::JOINT_REFERENCE, Qos::Queue(64))?;
-    let commands = SubscriberPort::<JointCommand>::new(&node, topics::JOINT_COMMAND, Qos::Queue(128))?;
+    let references =
+        SubscriberPort::<JointReference>::new(&node, topics::JOINT_REFERENCE, Qos::Queue(64))?;
+    let commands =
+        SubscriberPort::<JointCommand>::new(&node, topics::JOINT_COMMAND, Qos::Queue(128))?;
     let mut control = PublisherPort::<ControlCommand>::new(&node, topics::CONTROL)?;
 
     let mut sup = Supervisor {
@@ -224,7 +245,11 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         "exo run: domain {domain_name}: started {}",
         sup.slots
             .iter()
-            .map(|s| format!("{} (pid {})", s.stage.lower(), s.pids.last().copied().unwrap_or(0)))
+            .map(|s| format!(
+                "{} (pid {})",
+                s.stage.lower(),
+                s.pids.last().copied().unwrap_or(0)
+            ))
             .collect::<Vec<_>>()
             .join(", ")
     );
@@ -253,9 +278,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     let heartbeat_timeout_s = cfg.runtime.heartbeat_timeout_ms * 1e-3;
     let startup_deadline = clock::now().plus_secs(10.0);
     let mut chain_up: Option<MonoTime> = None;
-    let run_for = args
-        .duration
-        .unwrap_or(cfg.cartesian.exercise.duration_s + cfg.joint.hold_duration_s * 0.0);
+    let run_for = args.duration.unwrap_or(cfg.cartesian.exercise.duration_s);
     let mut stop_reason = String::new();
     let mut failed = false;
     let mut next = clock::now();
@@ -319,10 +342,19 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 peak_torque = peak_torque.max(t.abs());
             }
             if let Ok(m) = JointMode::try_from(c.mode) {
-                let after_start = mode != JointMode::Inactive && mode != JointMode::Hold || m != JointMode::Track;
-                if m != mode && matches!(m, JointMode::SafeHold | JointMode::Fault | JointMode::Track) && after_start {
+                let after_start =
+                    mode != JointMode::Inactive && mode != JointMode::Hold || m != JointMode::Track;
+                if m != mode
+                    && matches!(m, JointMode::SafeHold | JointMode::Fault | JointMode::Track)
+                    && after_start
+                {
                     let at = c.header.publish_ns;
-                    let last_ref = reference_times.iter().rev().find(|t| **t <= at).copied().unwrap_or(0);
+                    let last_ref = reference_times
+                        .iter()
+                        .rev()
+                        .find(|t| **t <= at)
+                        .copied()
+                        .unwrap_or(0);
                     safety.push(SafetyEvent {
                         mode: m.name().to_string(),
                         at_s: MonoTime(at).secs_since(sup.t0),
@@ -339,9 +371,24 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 .iter()
                 .rev()
                 .find(|b| b.header.origin_ns == t.header.origin_ns)
-                .map(|b| ([b.angle_rad[0], b.angle_rad[1], b.angle_rad[2]], [b.velocity_radps[0], b.velocity_radps[1], b.velocity_radps[2]]))
+                .map(|b| {
+                    (
+                        [b.angle_rad[0], b.angle_rad[1], b.angle_rad[2]],
+                        [
+                            b.velocity_radps[0],
+                            b.velocity_radps[1],
+                            b.velocity_radps[2],
+                        ],
+                    )
+                })
                 .unwrap_or_default();
-            rows.push(SignalRow::new(t, last_reference.as_ref(), last_command.as_ref(), angle, velocity));
+            rows.push(SignalRow::new(
+                t,
+                last_reference.as_ref(),
+                last_command.as_ref(),
+                angle,
+                velocity,
+            ));
         });
 
         // Children: crashes, freezes, restarts.
@@ -353,7 +400,8 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             };
             if let Some((pid, st)) = exited {
                 sup.slots[i].running = None;
-                let can_restart = stage != Stage::Joint && sup.slots[i].restarts < cfg.runtime.max_restarts;
+                let can_restart =
+                    stage != Stage::Joint && sup.slots[i].restarts < cfg.runtime.max_restarts;
                 let at_s = sup.at_s(now);
                 sup.faults.push(Fault {
                     stage: stage.lower().to_string(),
@@ -363,15 +411,24 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                     restarted: can_restart,
                     recovered: false,
                 });
-                eprintln!("exo run: {} (pid {pid}) {} at {at_s:.3} s", stage.lower(), describe(st));
+                eprintln!(
+                    "exo run: {} (pid {pid}) {} at {at_s:.3} s",
+                    stage.lower(),
+                    describe(st)
+                );
                 if can_restart {
                     sup.slots[i].restarts += 1;
                     sup.spawn(i, now)?;
                     last_restart = now;
-                    eprintln!("exo run: restarted {} (pid {})", stage.lower(), sup.slots[i].pids.last().copied().unwrap_or(0));
+                    eprintln!(
+                        "exo run: restarted {} (pid {})",
+                        stage.lower(),
+                        sup.slots[i].pids.last().copied().unwrap_or(0)
+                    );
                 } else {
                     stop_reason = if stage == Stage::Joint {
-                        "the joint stage failed; it is never restarted (the drives disabled torque)".into()
+                        "the joint stage failed; it is never restarted (the drives disabled torque)"
+                            .into()
                     } else {
                         format!("{} failed and its restart budget is spent", stage.lower())
                     };
@@ -385,7 +442,12 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 if age > heartbeat_timeout_s && !slot.frozen_reported {
                     slot.frozen_reported = true;
                     let at_s = now.secs_since(sup.t0);
-                    eprintln!("exo run: {} (pid {}) frozen: no heartbeat for {:.0} ms; killing it", stage.lower(), r.pid, age * 1e3);
+                    eprintln!(
+                        "exo run: {} (pid {}) frozen: no heartbeat for {:.0} ms; killing it",
+                        stage.lower(),
+                        r.pid,
+                        age * 1e3
+                    );
                     sup.faults.push(Fault {
                         stage: stage.lower().to_string(),
                         pid: r.pid,
@@ -413,7 +475,10 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             let all_fresh = sup.slots.iter().all(|s| {
                 s.running.is_some() && s.status_seen_at.is_some_and(|t| now.secs_since(t) < 0.3)
             });
-            if all_fresh && now.secs_since(last_restart) > 0.2 && now.secs_since(last_reenable) > 0.5 {
+            if all_fresh
+                && now.secs_since(last_restart) > 0.2
+                && now.secs_since(last_reenable) > 0.5
+            {
                 let mut c = ControlCommand::zeroed();
                 reenables += 1;
                 c.header = Header::new(Stage::Supervisor, u64::from(reenables), now.0);
@@ -429,38 +494,47 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             }
         }
 
-        if let Some(up) = chain_up {
-            if now.secs_since(up) >= run_for {
-                stop_reason = if args.duration.is_some() {
-                    format!("--duration {run_for} s reached")
-                } else {
-                    "exercise finished".into()
-                };
-                break;
-            }
+        if let Some(up) = chain_up
+            && now.secs_since(up) >= run_for
+        {
+            stop_reason = if args.duration.is_some() {
+                format!("--duration {run_for} s reached")
+            } else {
+                "exercise finished".into()
+            };
+            break;
         }
     }
-    let run_s = chain_up.map(|up| clock::now().secs_since(up)).unwrap_or(0.0);
+    let run_s = chain_up
+        .map(|up| clock::now().secs_since(up))
+        .unwrap_or(0.0);
 
     // Orderly stop: the outer loop first (the joint loop holds), then the joint loop (the
     // drives disable), the plant last.
-    let order = [Stage::Cartesian, Stage::Synergy, Stage::Fusion, Stage::Acquisition, Stage::Joint, Stage::Plant];
+    let order = [
+        Stage::Cartesian,
+        Stage::Synergy,
+        Stage::Fusion,
+        Stage::Acquisition,
+        Stage::Joint,
+        Stage::Plant,
+    ];
     for st in order {
-        if let Some(slot) = sup.slots.iter_mut().find(|s| s.stage == st) {
-            if let Some(mut r) = slot.running.take() {
-                signal(r.pid, libc::SIGTERM);
-                let until = clock::now().plus_secs(1.0);
-                loop {
-                    if let Ok(Some(_)) = r.child.try_wait() {
-                        break;
-                    }
-                    if clock::now() > until {
-                        signal(r.pid, libc::SIGKILL);
-                        let _ = r.child.wait();
-                        break;
-                    }
-                    clock::sleep_until(clock::now().plus_secs(0.005));
+        if let Some(slot) = sup.slots.iter_mut().find(|s| s.stage == st)
+            && let Some(mut r) = slot.running.take()
+        {
+            signal(r.pid, libc::SIGTERM);
+            let until = clock::now().plus_secs(1.0);
+            loop {
+                if let Ok(Some(_)) = r.child.try_wait() {
+                    break;
                 }
+                if clock::now() > until {
+                    signal(r.pid, libc::SIGKILL);
+                    let _ = r.child.wait();
+                    break;
+                }
+                clock::sleep_until(clock::now().plus_secs(0.005));
             }
         }
     }
@@ -470,7 +544,8 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             sup.slots[i].status.insert(s.pid, *s);
         });
     }
-    let processes: Vec<ProcessSummary> = sup.slots.iter().map(|s| process_summary(&cfg, s)).collect();
+    let processes: Vec<ProcessSummary> =
+        sup.slots.iter().map(|s| process_summary(&cfg, s)).collect();
     drop((status_subs, tasks, bodies, references, commands, control));
     drop(node);
     let removed = domain.remove_leftovers();
@@ -494,8 +569,12 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         shm_files_left: left,
     };
     if let Some(dir) = &args.report {
-        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-        std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        std::fs::write(
+            dir.join("summary.json"),
+            serde_json::to_string_pretty(&summary)?,
+        )?;
         let f = std::fs::File::create(dir.join("signals.csv")).context("signals.csv")?;
         write_csv(std::io::BufWriter::new(f), &rows)?;
         std::fs::write(dir.join("config.toml"), cfg.to_toml()?)?;

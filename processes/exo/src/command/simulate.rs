@@ -30,10 +30,14 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
         })).collect::<Vec<_>>(),
     });
     if let Some(dir) = &args.report {
-        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
         let f = std::fs::File::create(dir.join("signals.csv")).context("signals.csv")?;
         write_csv(std::io::BufWriter::new(f), &r.rows)?;
-        std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&json)?)?;
+        std::fs::write(
+            dir.join("summary.json"),
+            serde_json::to_string_pretty(&json)?,
+        )?;
         std::fs::write(dir.join("config.toml"), cfg.to_toml()?)?;
     }
     match args.format {
