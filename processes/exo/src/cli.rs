@@ -4,11 +4,14 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 /// exo-pipeline: a real-time controller for rehabilitation exoskeletons.
-///
-/// Exit status: 0 success; 1 a stage failed and was not recovered; 2 usage or configuration
-/// error; 3 IPC or permission setup failed; 130 aborted by a second Ctrl-C.
 #[derive(Debug, Parser)]
-#[command(name = "exo", version, about, long_about = None)]
+#[command(
+    name = "exo",
+    version,
+    after_help = "Exit status: 0 success; 1 a stage failed and was not recovered; \
+                  2 usage or configuration error; 3 IPC or permission setup failed; \
+                  130 aborted by a second Ctrl-C."
+)]
 pub struct Cli {
     /// The run's domain: its shared memory is invisible to other domains
     /// [default for `run`: a fresh one per run].
