@@ -258,3 +258,44 @@ fn a_bad_config_is_refused_with_exit_status_two_and_names_the_field() {
     let out = exo().args(["config", "check"]).arg(&cfg).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn killing_the_joint_stage_ends_the_run_with_status_one_and_is_never_restarted() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = domain("g");
+    let dir = report_dir("g");
+    let mut child = exo()
+        .args(["run", "--duration", "20", "--domain", &d, "--report"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let started = rx.recv_timeout(Duration::from_secs(20)).expect("start line");
+    let joint_pid: i32 = started
+        .split("joint (pid ")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no joint pid in {started:?}"));
+    std::thread::sleep(Duration::from_millis(2000));
+    // SAFETY: plain syscall on a child process of ours.
+    assert_eq!(unsafe { libc::kill(joint_pid, libc::SIGKILL) }, 0);
+    let st = wait_with_timeout(&mut child, Duration::from_secs(30));
+    assert_eq!(st.code(), Some(1), "{st}");
+    let s = summary(&dir);
+    let faults = s["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["stage"].as_str(), Some("joint"));
+    assert!(!faults[0]["restarted"].as_bool().unwrap());
+    assert!(s["stop_reason"].as_str().unwrap().contains("joint"), "{}", s["stop_reason"]);
+    assert!(s["run_s"].as_f64().unwrap() < 10.0);
+    assert!(shm_files(&d).is_empty());
+}
