@@ -54,6 +54,36 @@ fn shm_files(domain: &str) -> Vec<String> {
         .collect()
 }
 
+/// Starts `exo run` with stderr piped and returns it with the pid of `stage`, read from the
+/// supervisor's "started ..." line.
+fn run_and_find(args: &[&str], dir: &std::path::Path, stage: &str) -> (Child, i32) {
+    let mut child = exo()
+        .args(args)
+        .arg("--report")
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let started = rx
+        .recv_timeout(Duration::from_secs(20))
+        .expect("start line");
+    let pid = started
+        .split(&format!("{stage} (pid "))
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no {stage} pid in {started:?}"));
+    (child, pid)
+}
+
 #[test]
 fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -143,29 +173,8 @@ fn killing_fusion_is_reported_the_joint_loop_holds_safely_and_the_chain_resumes(
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let d = domain("c");
     let dir = report_dir("c");
-    let mut child = exo()
-        .args(["run", "--duration", "6", "--domain", &d, "--report"])
-        .arg(&dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = BufReader::new(child.stderr.take().unwrap());
-    let (tx, rx) = std::sync::mpsc::channel::<String>();
-    std::thread::spawn(move || {
-        for line in stderr.lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    let started = rx
-        .recv_timeout(Duration::from_secs(20))
-        .expect("start line");
-    let fusion_pid: i32 = started
-        .split("fusion (pid ")
-        .nth(1)
-        .and_then(|s| s.split(')').next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no fusion pid in {started:?}"));
+    let (mut child, fusion_pid) =
+        run_and_find(&["run", "--duration", "6", "--domain", &d], &dir, "fusion");
     // Let the chain reach tracking (the position phase lasts 1 s), then kill fusion.
     std::thread::sleep(Duration::from_millis(2500));
     // SAFETY: plain syscall on a child process of ours.
@@ -264,27 +273,8 @@ fn killing_the_joint_stage_ends_the_run_with_status_one_and_is_never_restarted()
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let d = domain("g");
     let dir = report_dir("g");
-    let mut child = exo()
-        .args(["run", "--duration", "20", "--domain", &d, "--report"])
-        .arg(&dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = BufReader::new(child.stderr.take().unwrap());
-    let (tx, rx) = std::sync::mpsc::channel::<String>();
-    std::thread::spawn(move || {
-        for line in stderr.lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    let started = rx.recv_timeout(Duration::from_secs(20)).expect("start line");
-    let joint_pid: i32 = started
-        .split("joint (pid ")
-        .nth(1)
-        .and_then(|s| s.split(')').next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no joint pid in {started:?}"));
+    let (mut child, joint_pid) =
+        run_and_find(&["run", "--duration", "20", "--domain", &d], &dir, "joint");
     std::thread::sleep(Duration::from_millis(2000));
     // SAFETY: plain syscall on a child process of ours.
     assert_eq!(unsafe { libc::kill(joint_pid, libc::SIGKILL) }, 0);
@@ -295,7 +285,11 @@ fn killing_the_joint_stage_ends_the_run_with_status_one_and_is_never_restarted()
     assert_eq!(faults.len(), 1, "{faults:?}");
     assert_eq!(faults[0]["stage"].as_str(), Some("joint"));
     assert!(!faults[0]["restarted"].as_bool().unwrap());
-    assert!(s["stop_reason"].as_str().unwrap().contains("joint"), "{}", s["stop_reason"]);
+    assert!(
+        s["stop_reason"].as_str().unwrap().contains("joint"),
+        "{}",
+        s["stop_reason"]
+    );
     assert!(s["run_s"].as_f64().unwrap() < 10.0);
     assert!(shm_files(&d).is_empty());
 }

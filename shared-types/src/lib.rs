@@ -27,7 +27,7 @@ pub mod topics;
 pub mod validate;
 
 pub use codes::*;
-pub use validate::{MonoTime, StageCounters, Telemetry};
+pub use validate::{ConfigError, MonoTime, StageCounters, Telemetry};
 
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;

@@ -6,6 +6,49 @@
 
 use crate::{Header, JointState, REJECT_REASONS, Reject};
 
+/// A configuration value outside its allowed range, named as in the TOML file:
+/// `joint.rate_hz = 0 (must be finite and > 0)`. Every stage's `Config::validate` returns it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ConfigError {
+    /// The section (the stage's name).
+    pub section: &'static str,
+    /// The field, with its sub-table if any (`exercise.cog_z`).
+    pub field: &'static str,
+    /// The offending value, as written.
+    pub value: String,
+    /// What is allowed.
+    pub expected: &'static str,
+}
+
+impl ConfigError {
+    /// An error for `section.field = value`.
+    pub fn new(
+        section: &'static str,
+        field: &'static str,
+        value: impl ToString,
+        expected: &'static str,
+    ) -> Self {
+        Self {
+            section,
+            field,
+            value: value.to_string(),
+            expected,
+        }
+    }
+}
+
+impl core::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "{}.{} = {} ({})",
+            self.section, self.field, self.value, self.expected
+        )
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
 /// Monotonic time, ns (CLOCK_MONOTONIC). Stages receive it as `now`; they never read a clock.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct MonoTime(pub u64);

@@ -75,17 +75,9 @@ impl Default for Config {
     }
 }
 
-/// A configuration value outside its allowed range.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("acquisition.{field} = {value} ({expected})")]
-pub struct ConfigError {
-    /// The field's name.
-    pub field: &'static str,
-    /// The offending value.
-    pub value: String,
-    /// What is allowed.
-    pub expected: &'static str,
-}
+pub use exo_types::ConfigError;
+
+const SECTION: &str = "acquisition";
 
 impl Config {
     /// Checks every field; NaN fails every check.
@@ -103,6 +95,7 @@ impl Config {
         for (v, field) in pos {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ConfigError {
+                    section: SECTION,
                     field,
                     value: v.to_string(),
                     expected: "must be finite and > 0",
@@ -111,6 +104,7 @@ impl Config {
         }
         if !(1..=MAX_EMG_CHANNELS as u8).contains(&self.emg_channels) {
             return Err(ConfigError {
+                section: SECTION,
                 field: "emg_channels",
                 value: self.emg_channels.to_string(),
                 expected: "must be in 1..=16",
@@ -119,6 +113,7 @@ impl Config {
         let [lo, hi] = self.load_range_n;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
             return Err(ConfigError {
+                section: SECTION,
                 field: "load_range_n",
                 value: format!("[{lo}, {hi}]"),
                 expected: "must be [lower, upper] with lower < upper",

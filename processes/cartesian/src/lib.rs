@@ -190,20 +190,13 @@ impl Default for Config {
     }
 }
 
-/// A configuration value outside its allowed range.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("cartesian.{field} = {value} ({expected})")]
-pub struct ConfigError {
-    /// The field's name.
-    pub field: &'static str,
-    /// The offending value.
-    pub value: String,
-    /// What is allowed.
-    pub expected: &'static str,
-}
+pub use exo_types::ConfigError;
+
+const SECTION: &str = "cartesian";
 
 fn err(field: &'static str, value: impl ToString, expected: &'static str) -> ConfigError {
     ConfigError {
+        section: SECTION,
         field,
         value: value.to_string(),
         expected,

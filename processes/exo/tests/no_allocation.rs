@@ -12,7 +12,10 @@ static ALLOC: CountingAlloc = CountingAlloc;
 #[test]
 fn every_stage_step_allocates_nothing_over_ten_thousand_ticks() {
     // The counter counts: one allocation is seen as one.
-    assert_eq!(count_allocations(|| drop(std::hint::black_box(Vec::<u8>::with_capacity(8)))), 1);
+    assert_eq!(
+        count_allocations(|| drop(std::hint::black_box(Vec::<u8>::with_capacity(8)))),
+        1
+    );
     let mut chain = Chain::new(&ExoConfig::default()).unwrap();
     for _ in 0..2000 {
         chain.tick();

@@ -67,17 +67,9 @@ impl Default for Config {
     }
 }
 
-/// A configuration value outside its allowed range.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("fusion.{field} = {value} ({expected})")]
-pub struct ConfigError {
-    /// The field's name.
-    pub field: &'static str,
-    /// The offending value.
-    pub value: String,
-    /// What is allowed.
-    pub expected: &'static str,
-}
+pub use exo_types::ConfigError;
+
+const SECTION: &str = "fusion";
 
 impl Config {
     /// Checks every field; NaN fails every check.
@@ -90,6 +82,7 @@ impl Config {
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ConfigError {
+                    section: SECTION,
                     field,
                     value: v.to_string(),
                     expected: "must be finite and > 0",
@@ -98,6 +91,7 @@ impl Config {
         }
         if !(self.min_load_n.is_finite() && self.min_load_n >= 0.0) {
             return Err(ConfigError {
+                section: SECTION,
                 field: "min_load_n",
                 value: self.min_load_n.to_string(),
                 expected: "must be finite and >= 0",
@@ -105,6 +99,7 @@ impl Config {
         }
         if !self.cell_positions_m.iter().all(|p| all_finite(p)) {
             return Err(ConfigError {
+                section: SECTION,
                 field: "cell_positions_m",
                 value: format!("{:?}", self.cell_positions_m),
                 expected: "must be finite",

@@ -101,23 +101,16 @@ impl Default for Config {
     }
 }
 
-/// A configuration value outside its allowed range.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("joint.{field} = {value} ({expected})")]
-pub struct ConfigError {
-    /// The field's name.
-    pub field: &'static str,
-    /// The offending value, as written.
-    pub value: String,
-    /// What is allowed.
-    pub expected: &'static str,
-}
+pub use exo_types::ConfigError;
+
+const SECTION: &str = "joint";
 
 fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
         Err(ConfigError {
+            section: SECTION,
             field,
             value: v.to_string(),
             expected: "must be finite and > 0",
@@ -130,6 +123,7 @@ fn non_negative(field: &'static str, v: f64) -> Result<(), ConfigError> {
         Ok(())
     } else {
         Err(ConfigError {
+            section: SECTION,
             field,
             value: v.to_string(),
             expected: "must be finite and >= 0",
@@ -158,6 +152,7 @@ impl Config {
             );
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
                 return Err(ConfigError {
+                    section: SECTION,
                     field: "angle_min_rad",
                     value: format!("{lo} .. {hi}"),
                     expected: "each minimum must be below its maximum",
@@ -165,6 +160,7 @@ impl Config {
             }
             if !(lo..=hi).contains(&s) {
                 return Err(ConfigError {
+                    section: SECTION,
                     field: "start_posture_rad",
                     value: s.to_string(),
                     expected: "must lie inside the joint-angle limits",

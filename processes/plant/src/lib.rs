@@ -171,17 +171,9 @@ impl Default for PatientConfig {
     }
 }
 
-/// A configuration value outside its allowed range.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("plant.{field} = {value} ({expected})")]
-pub struct ConfigError {
-    /// The field's name.
-    pub field: &'static str,
-    /// The offending value.
-    pub value: String,
-    /// What is allowed.
-    pub expected: &'static str,
-}
+pub use exo_types::ConfigError;
+
+const SECTION: &str = "plant";
 
 fn check(
     ok: bool,
@@ -193,6 +185,7 @@ fn check(
         Ok(())
     } else {
         Err(ConfigError {
+            section: SECTION,
             field,
             value: value.to_string(),
             expected,
@@ -391,11 +384,13 @@ impl Plant {
         cfg.validate()?;
         let params = SagittalParams::thesis();
         let lp = Biquad::butter_lowpass(150.0, cfg.rate_hz).map_err(|_| ConfigError {
+            section: SECTION,
             field: "rate_hz",
             value: cfg.rate_hz.to_string(),
             expected: "must exceed 300 Hz for the EMG band",
         })?;
         let hp = Biquad::butter_highpass(20.0, cfg.rate_hz).map_err(|_| ConfigError {
+            section: SECTION,
             field: "rate_hz",
             value: cfg.rate_hz.to_string(),
             expected: "must exceed 40 Hz",

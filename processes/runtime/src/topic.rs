@@ -47,6 +47,39 @@ fn service_names(topic: &str) -> Result<(ServiceName, ServiceName), TopicError> 
     Ok((data, event))
 }
 
+type PubSub<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+type Event = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// Opens (or creates) a topic's data and event services, with the settings every opener
+/// shares (a mismatch would make `open_or_create` fail in the later process).
+fn open_services<T: Message>(
+    node: &Node<ipc::Service>,
+    topic: &str,
+) -> Result<(PubSub<T>, Event), TopicError> {
+    let (data, event) = service_names(topic)?;
+    let service = node
+        .service_builder(&data)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .history_size(0)
+        .subscriber_max_buffer_size(MAX_BUFFER)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .max_publishers(MAX_PUBLISHERS)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(topic, "open or create the service", e))?;
+    let ev = node
+        .service_builder(&event)
+        .event()
+        .max_notifiers(MAX_PUBLISHERS * 4)
+        .max_listeners(MAX_SUBSCRIBERS * 2)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| err(topic, "open or create the event service", e))?;
+    Ok((service, ev))
+}
+
 /// How a subscriber buffers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Qos {
@@ -70,30 +103,11 @@ pub struct PublisherPort<T: Message> {
 impl<T: Message> PublisherPort<T> {
     /// Opens (or creates) `topic` and its event, and a publisher on them.
     pub fn new(node: &Node<ipc::Service>, topic: &str) -> Result<Self, TopicError> {
-        let (data, event) = service_names(topic)?;
-        let service = node
-            .service_builder(&data)
-            .publish_subscribe::<T>()
-            .enable_safe_overflow(true)
-            .history_size(0)
-            .subscriber_max_buffer_size(MAX_BUFFER)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_publishers(MAX_PUBLISHERS)
-            .max_nodes(MAX_NODES)
-            .open_or_create()
-            .map_err(|e| err(topic, "open or create the service", e))?;
+        let (service, ev) = open_services::<T>(node, topic)?;
         let publisher = service
             .publisher_builder()
             .create()
             .map_err(|e| err(topic, "create the publisher", e))?;
-        let ev = node
-            .service_builder(&event)
-            .event()
-            .max_notifiers(MAX_PUBLISHERS * 4)
-            .max_listeners(MAX_SUBSCRIBERS * 2)
-            .max_nodes(MAX_NODES)
-            .open_or_create()
-            .map_err(|e| err(topic, "open or create the event service", e))?;
         let notifier = ev
             .notifier_builder()
             .create()
@@ -144,18 +158,7 @@ pub struct SubscriberPort<T: Message> {
 impl<T: Message> SubscriberPort<T> {
     /// Opens (or creates) `topic` and its event, and a subscriber with the given buffering.
     pub fn new(node: &Node<ipc::Service>, topic: &str, qos: Qos) -> Result<Self, TopicError> {
-        let (data, event) = service_names(topic)?;
-        let service = node
-            .service_builder(&data)
-            .publish_subscribe::<T>()
-            .enable_safe_overflow(true)
-            .history_size(0)
-            .subscriber_max_buffer_size(MAX_BUFFER)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_publishers(MAX_PUBLISHERS)
-            .max_nodes(MAX_NODES)
-            .open_or_create()
-            .map_err(|e| err(topic, "open or create the service", e))?;
+        let (service, ev) = open_services::<T>(node, topic)?;
         let buffer = match qos {
             Qos::Latest => 1,
             Qos::Queue(n) => n.clamp(1, MAX_BUFFER),
@@ -165,14 +168,6 @@ impl<T: Message> SubscriberPort<T> {
             .buffer_size(buffer)
             .create()
             .map_err(|e| err(topic, "create the subscriber", e))?;
-        let ev = node
-            .service_builder(&event)
-            .event()
-            .max_notifiers(MAX_PUBLISHERS * 4)
-            .max_listeners(MAX_SUBSCRIBERS * 2)
-            .max_nodes(MAX_NODES)
-            .open_or_create()
-            .map_err(|e| err(topic, "open or create the event service", e))?;
         let listener = ev
             .listener_builder()
             .create()
