@@ -293,3 +293,33 @@ fn killing_the_joint_stage_ends_the_run_with_status_one_and_is_never_restarted()
     assert!(s["run_s"].as_f64().unwrap() < 10.0);
     assert!(shm_files(&d).is_empty());
 }
+
+#[test]
+fn a_frozen_stage_is_detected_by_its_heartbeat_killed_restarted_and_the_chain_resumes() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = domain("h");
+    let dir = report_dir("h");
+    let (mut child, pid) =
+        run_and_find(&["run", "--duration", "7", "--domain", &d], &dir, "synergy");
+    std::thread::sleep(Duration::from_millis(2000));
+    // SAFETY: plain syscall on a child process of ours.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGSTOP) }, 0);
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "{st}");
+    let s = summary(&dir);
+    let faults = s["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["stage"].as_str(), Some("synergy"));
+    assert!(
+        faults[0]["what"].as_str().unwrap().starts_with("frozen"),
+        "{faults:?}"
+    );
+    assert!(faults[0]["restarted"].as_bool().unwrap());
+    // Synergy feeds only patient intent; without it the outer loop runs on (tutoring), so the
+    // joint loop need not leave tracking: no SafeHold is required, and none may be stuck.
+    assert!(
+        faults[0]["recovered"].as_bool().unwrap()
+            || s["safety_events"].as_array().unwrap().is_empty()
+    );
+    assert!(shm_files(&d).is_empty());
+}

@@ -46,7 +46,8 @@ struct StageSlot {
     /// Newest status per pid.
     status: BTreeMap<u32, ProcessStatus>,
     status_seen_at: Option<MonoTime>,
-    frozen_reported: bool,
+    /// Index in `faults` of the freeze being handled (the process was killed for it).
+    frozen: Option<usize>,
 }
 
 struct Supervisor {
@@ -88,7 +89,7 @@ impl Supervisor {
             started: now,
         });
         slot.status_seen_at = None;
-        slot.frozen_reported = false;
+        slot.frozen = None;
         Ok(())
     }
 
@@ -232,7 +233,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 pids: Vec::new(),
                 status: BTreeMap::new(),
                 status_seen_at: None,
-                frozen_reported: false,
+                frozen: None,
             })
             .collect(),
         faults: Vec::new(),
@@ -403,19 +404,29 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 let can_restart =
                     stage != Stage::Joint && sup.slots[i].restarts < cfg.runtime.max_restarts;
                 let at_s = sup.at_s(now);
-                sup.faults.push(Fault {
-                    stage: stage.lower().to_string(),
-                    pid,
-                    what: describe(st),
-                    at_s,
-                    restarted: can_restart,
-                    recovered: false,
-                });
-                eprintln!(
-                    "exo run: {} (pid {pid}) {} at {at_s:.3} s",
-                    stage.lower(),
-                    describe(st)
-                );
+                match sup.slots[i]
+                    .frozen
+                    .take()
+                    .and_then(|k| sup.faults.get_mut(k))
+                {
+                    // The supervisor killed it for a freeze: one fault, not two.
+                    Some(f) => f.restarted = can_restart,
+                    None => {
+                        sup.faults.push(Fault {
+                            stage: stage.lower().to_string(),
+                            pid,
+                            what: describe(st),
+                            at_s,
+                            restarted: can_restart,
+                            recovered: false,
+                        });
+                        eprintln!(
+                            "exo run: {} (pid {pid}) {} at {at_s:.3} s",
+                            stage.lower(),
+                            describe(st)
+                        );
+                    }
+                }
                 if can_restart {
                     sup.slots[i].restarts += 1;
                     sup.spawn(i, now)?;
@@ -439,8 +450,8 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             let slot = &mut sup.slots[i];
             if let (Some(r), Some(seen)) = (&slot.running, slot.status_seen_at) {
                 let age = now.secs_since(seen);
-                if age > heartbeat_timeout_s && !slot.frozen_reported {
-                    slot.frozen_reported = true;
+                if age > heartbeat_timeout_s && slot.frozen.is_none() {
+                    slot.frozen = Some(sup.faults.len());
                     let at_s = now.secs_since(sup.t0);
                     eprintln!(
                         "exo run: {} (pid {}) frozen: no heartbeat for {:.0} ms; killing it",
@@ -451,7 +462,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                     sup.faults.push(Fault {
                         stage: stage.lower().to_string(),
                         pid: r.pid,
-                        what: format!("frozen (no heartbeat for {:.0} ms)", age * 1e3),
+                        what: format!("frozen (no heartbeat for {:.0} ms), killed", age * 1e3),
                         at_s,
                         restarted: false,
                         recovered: false,
@@ -460,8 +471,16 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 }
             } else if let Some(r) = &slot.running {
                 // Never seen: a process that does not come up within the timeout is frozen too.
-                if now.secs_since(r.started) > 5.0 && !slot.frozen_reported {
-                    slot.frozen_reported = true;
+                if now.secs_since(r.started) > 5.0 && slot.frozen.is_none() {
+                    slot.frozen = Some(sup.faults.len());
+                    sup.faults.push(Fault {
+                        stage: stage.lower().to_string(),
+                        pid: r.pid,
+                        what: "never came up (no heartbeat within 5 s), killed".into(),
+                        at_s: now.secs_since(sup.t0),
+                        restarted: false,
+                        recovered: false,
+                    });
                     signal(r.pid, libc::SIGKILL);
                 }
             }
