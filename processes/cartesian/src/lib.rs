@@ -131,6 +131,26 @@ impl Exercise {
     }
 }
 
+/// Patient joint motion imposed as the admittance output, as the thesis's mixed-control
+/// simulations do (digest 003 §8.2, eqs 3.18–3.20 reconstructed): for each joint given, `θ̇_p`
+/// is the rate of the arctan transition instead of the synergy stage's estimate. Angles in rad.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PatientMotion {
+    /// Ankle motion.
+    pub ankle: Option<Transition>,
+    /// Knee motion.
+    pub knee: Option<Transition>,
+    /// Hip motion.
+    pub hip: Option<Transition>,
+}
+
+impl PatientMotion {
+    fn joints(&self) -> [Option<Transition>; 3] {
+        [self.ankle, self.knee, self.hip]
+    }
+}
+
 /// Cartesian configuration (`[cartesian]` in the run's TOML file).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -159,6 +179,8 @@ pub struct Config {
     pub velocity_limit_radps: f64,
     /// Support polygon (sagittal box), m.
     pub support_x_m: [f64; 2],
+    /// Imposed patient motion (none by default: θ̇_p comes from the synergy stage).
+    pub patient_motion: PatientMotion,
 }
 
 impl Default for Config {
@@ -186,6 +208,7 @@ impl Default for Config {
             intent_timeout_ms: 50.0,
             velocity_limit_radps: 2.0,
             support_x_m: [SupportBox::THESIS.x_min, SupportBox::THESIS.x_max],
+            patient_motion: PatientMotion::default(),
         }
     }
 }
@@ -289,6 +312,41 @@ impl Config {
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(err(name, v, "must be finite and > 0"));
+            }
+        }
+        // Digest 003 §10.3: a task the automatic loop gives up must be driven by its patient
+        // joint (COG_x by the ankle, COG_z by the knee, trunk by the hip, as in B1–B3).
+        if self.beta > 0.0 {
+            for k in 0..3 {
+                if !self.automatic_tasks[k] && !self.patient_joints[k] {
+                    return Err(err(
+                        "automatic_tasks",
+                        format!(
+                            "{:?} with patient_joints {:?}",
+                            self.automatic_tasks, self.patient_joints
+                        ),
+                        match k {
+                            0 => "COG_x is neither automatic nor driven by the patient's ankle",
+                            1 => "COG_z is neither automatic nor driven by the patient's knee",
+                            _ => "the trunk is neither automatic nor driven by the patient's hip",
+                        },
+                    ));
+                }
+            }
+        }
+        for (t, name) in self.patient_motion.joints().iter().zip([
+            "patient_motion.ankle",
+            "patient_motion.knee",
+            "patient_motion.hip",
+        ]) {
+            if let Some(t) = t
+                && t.primitive().is_none()
+            {
+                return Err(err(
+                    name,
+                    format!("{t:?}"),
+                    "values finite and end_s > start_s",
+                ));
             }
         }
         let [lo, hi] = self.support_x_m;
@@ -452,8 +510,18 @@ impl Cartesian {
         true
     }
 
-    /// Patient joint velocities θ̇_p (rad/s) from a fresh, valid intent; zero otherwise.
-    fn patient_velocity(&mut self, now: MonoTime) -> Vector3<f64> {
+    /// Patient joint velocities θ̇_p (rad/s): the imposed motion where configured, else from a
+    /// fresh, valid intent, else zero.
+    fn patient_velocity(&mut self, now: MonoTime, t: f64) -> Vector3<f64> {
+        let imposed = self.cfg.patient_motion.joints();
+        let from_intent = self.intent_velocity(now);
+        Vector3::from_fn(|j, _| match imposed[j].and_then(|m| m.primitive()) {
+            Some(p) => p.rate(t),
+            None => from_intent[j],
+        })
+    }
+
+    fn intent_velocity(&mut self, now: MonoTime) -> Vector3<f64> {
         let Some(i) = self.intent else {
             return Vector3::zeros();
         };
@@ -527,7 +595,7 @@ impl Cartesian {
         );
         // Mixed control, eqs 3.15 and 3.14 (F = R_u J, eq. 3.10).
         let beta = self.cfg.beta;
-        let theta_p = self.r_p * self.patient_velocity(now);
+        let theta_p = self.r_p * self.patient_velocity(now, t);
         let u_p = (self.r_u + self.n_u * (1.0 - beta)) * u - self.r_u * j3 * theta_p * beta;
         let lambda = self.cfg.lambda;
         let solved = if lambda > 0.0 {

@@ -48,6 +48,10 @@ pub enum Command {
 /// `exo run`.
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
+    /// Run a shipped scenario (stand_to_sit, a1, a2, knees_then_hips, knees_and_hips_together,
+    /// b1, b2, b3) or a scenario file, instead of --config.
+    #[arg(long)]
+    pub scenario: Option<String>,
     /// Stop after this many seconds [default: the exercise's duration, then stop].
     #[arg(long)]
     pub duration: Option<f64>,
@@ -62,6 +66,9 @@ pub struct RunArgs {
 /// `exo simulate`.
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {
+    /// A shipped scenario (stand_to_sit, a1, a2, knees_then_hips, knees_and_hips_together, b1,
+    /// b2, b3) or a scenario file [default: --config, or the defaults (stand-to-sit)].
+    pub scenario: Option<String>,
     /// Simulated seconds [default: the exercise's duration].
     #[arg(long)]
     pub duration: Option<f64>,

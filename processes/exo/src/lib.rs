@@ -9,6 +9,7 @@ pub mod cli;
 pub mod command;
 pub mod config;
 pub mod report;
+pub mod scenario;
 pub mod sim;
 pub mod summary;
 

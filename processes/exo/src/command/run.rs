@@ -180,7 +180,16 @@ pub fn execute(cli: &Cli, args: &RunArgs) -> ExitCode {
 }
 
 fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
-    let cfg = match ExoConfig::load(cli.config.as_deref()) {
+    if args.scenario.is_some() && cli.config.is_some() {
+        eprintln!("error: give either --scenario or --config, not both");
+        return Ok(exit::CONFIG);
+    }
+    let loaded = match &args.scenario {
+        Some(name) => crate::scenario::text(name)
+            .and_then(|(origin, t)| ExoConfig::parse(&t, &origin).map(|c| (c, Some(t)))),
+        None => ExoConfig::load(cli.config.as_deref()).map(|c| (c, None)),
+    };
+    let (cfg, scenario_text) = match loaded {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -201,6 +210,16 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     let domain = Domain::new(&domain_name)?;
     domain.remove_leftovers();
     let exe = std::env::current_exe().context("cannot locate the exo executable")?;
+    // A scenario reaches the children as a config file in the domain's folder.
+    let config_path = match scenario_text {
+        Some(t) => {
+            std::fs::create_dir_all(domain.root()).context("cannot create the domain folder")?;
+            let p = domain.root().join("scenario.toml");
+            std::fs::write(&p, t).with_context(|| format!("{}: cannot write", p.display()))?;
+            Some(p)
+        }
+        None => cli.config.clone(),
+    };
 
     let node = domain.node("exo-supervisor")?;
     let mut status_subs = Vec::new();
@@ -222,7 +241,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     let mut sup = Supervisor {
         exe,
         domain: domain_name.clone(),
-        config: cli.config.clone(),
+        config: config_path,
         verbose: cli.verbose,
         slots: Stage::PROCESSES
             .iter()

@@ -9,7 +9,11 @@ use anyhow::Context;
 
 /// Runs the subcommand.
 pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
-    let mut cfg = ExoConfig::load(cli.config.as_deref())?;
+    let mut cfg = match (&args.scenario, &cli.config) {
+        (Some(_), Some(_)) => anyhow::bail!("give either a scenario or --config, not both"),
+        (Some(name), None) => crate::scenario::load(name)?,
+        (None, c) => ExoConfig::load(c.as_deref())?,
+    };
     if let Some(seed) = args.seed {
         cfg.plant.noise.seed = seed;
     }
