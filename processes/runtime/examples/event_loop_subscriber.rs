@@ -28,7 +28,7 @@ fn main() {
                 Wake::Events(_) => {
                     if let Some(s) = sub.latest() {
                         received += 1;
-                        if received % 100 == 0 {
+                        if received.is_multiple_of(100) {
                             println!(
                                 "{received} samples; ankle {:+.3} rad; age {:.0} µs",
                                 s.angle_rad[0],
