@@ -1,0 +1,149 @@
+//! The runtime's IPC helpers inside one process: each test in a domain of its own.
+
+use core::time::Duration;
+use exo_runtime::domain::Domain;
+use exo_runtime::event_loop::{self, Flow, Wake};
+use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
+use exo_runtime::{clock, load_runtime, load_section};
+use exo_types::{Header, JointState, MonoTime, Stage};
+
+fn domain(tag: &str) -> Domain {
+    Domain::new(&format!("rt{}{tag}", std::process::id())).unwrap()
+}
+
+fn state(seq: u64) -> JointState {
+    let mut s = JointState::zeroed();
+    s.header = Header::new(Stage::Plant, seq, 1000 + seq);
+    s.count = 3;
+    s.angle_rad[0] = seq as f64;
+    s
+}
+
+#[test]
+fn latest_value_subscribers_see_the_newest_and_queues_see_every_sample_in_order() {
+    let d = domain("a");
+    let node = d.node("t").unwrap();
+    let mut p = PublisherPort::<JointState>::new(&node, "test/a").unwrap();
+    let latest = SubscriberPort::<JointState>::new(&node, "test/a", Qos::Latest).unwrap();
+    let queue = SubscriberPort::<JointState>::new(&node, "test/a", Qos::Queue(8)).unwrap();
+    for k in 1..=5 {
+        assert!(p.publish(state(k), MonoTime(5_000 + k)));
+    }
+    let newest = latest.latest().unwrap();
+    assert_eq!(newest.header.seq, 5);
+    // The publish stamp went into the header and its trace.
+    assert_eq!(newest.header.publish_ns, 5_005);
+    assert_eq!(
+        newest.header.trace().collect::<Vec<_>>(),
+        vec![(Stage::Plant as u8, 5_005)]
+    );
+    let mut seen = Vec::new();
+    queue.drain(|s| seen.push(s.header.seq));
+    assert_eq!(seen, vec![1, 2, 3, 4, 5]);
+    assert!(latest.latest().is_none(), "a sample is delivered once");
+    drop((p, latest, queue, node));
+    d.remove_leftovers();
+}
+
+#[test]
+fn two_domains_never_see_each_other() {
+    let (a, b) = (domain("b1"), domain("b2"));
+    let (na, nb) = (a.node("t").unwrap(), b.node("t").unwrap());
+    let mut p = PublisherPort::<JointState>::new(&na, "test/b").unwrap();
+    let sub_b = SubscriberPort::<JointState>::new(&nb, "test/b", Qos::Queue(4)).unwrap();
+    let sub_a = SubscriberPort::<JointState>::new(&na, "test/b", Qos::Queue(4)).unwrap();
+    p.publish(state(1), MonoTime(1));
+    assert_eq!(sub_a.drain(|_| {}), 1);
+    assert_eq!(sub_b.drain(|_| {}), 0);
+    drop((p, sub_a, sub_b, na, nb));
+    a.remove_leftovers();
+    b.remove_leftovers();
+}
+
+#[test]
+fn the_event_loop_wakes_on_data_and_reports_a_missing_input() {
+    let d = domain("c");
+    let node = d.node("t").unwrap();
+    let sub = SubscriberPort::<JointState>::new(&node, "test/c", Qos::Latest).unwrap();
+    let d2 = d.clone();
+    // A second thread publishes three samples 20 ms apart, then goes silent.
+    let publisher = std::thread::spawn(move || {
+        let node = d2.node("p").unwrap();
+        let mut p = PublisherPort::<JointState>::new(&node, "test/c").unwrap();
+        for k in 1..=3 {
+            clock::sleep_until(clock::now().plus_secs(0.02));
+            p.publish(state(k), clock::now());
+        }
+        clock::sleep_until(clock::now().plus_secs(0.3));
+    });
+    let mut events = 0;
+    let mut deadlines = 0;
+    let mut got = Vec::new();
+    let start = clock::now();
+    event_loop::run(
+        &[sub.listener()],
+        Duration::from_millis(60),
+        Duration::from_millis(20),
+        |now, w| {
+            match w {
+                Wake::Events(mask) => {
+                    assert_eq!(mask, 1);
+                    events += 1;
+                    if let Some(s) = sub.latest() {
+                        got.push(s.header.seq);
+                    }
+                }
+                Wake::Deadline => deadlines += 1,
+            }
+            if deadlines >= 1 || now.secs_since(start) > 5.0 {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        },
+    )
+    .unwrap();
+    publisher.join().unwrap();
+    assert_eq!(got, vec![1, 2, 3]);
+    assert!(events >= 3);
+    assert_eq!(deadlines, 1);
+    drop((sub, node));
+    d.remove_leftovers();
+}
+
+#[test]
+fn config_sections_are_checked_and_errors_name_file_section_and_key() {
+    let dir = std::env::temp_dir().join(format!("exo-rt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("c.toml");
+    std::fs::write(&f, "[runtime]\nheartbeat_hz = 20.0\n[joint]\nx = 1\n").unwrap();
+    let rt = load_runtime(Some(&f)).unwrap();
+    assert_eq!(rt.heartbeat_hz, 20.0);
+    #[derive(serde::Deserialize, Default, Debug)]
+    #[serde(deny_unknown_fields)]
+    struct J {
+        #[allow(dead_code)]
+        y: Option<u8>,
+    }
+    let e = load_section::<J>(Some(&f), "joint", |_| Ok(()))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("c.toml") && e.contains("[joint]") && e.contains("unknown field `x`"),
+        "{e}"
+    );
+    std::fs::write(&f, "[runtime]\nshutdown_poll_ms = 500.0\n").unwrap();
+    let e = load_runtime(Some(&f)).unwrap_err().to_string();
+    assert!(e.contains("runtime.shutdown_poll_ms = 500"), "{e}");
+    let e = load_runtime(Some(&dir.join("missing.toml")))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("missing.toml: cannot read"), "{e}");
+}
+
+#[test]
+fn realtime_settings_that_are_not_asked_for_are_not_applied() {
+    let rep = exo_runtime::rt::apply(&Default::default(), "joint");
+    assert_eq!(rep.applied, 0);
+    assert!(rep.refused.is_empty());
+}
