@@ -66,6 +66,53 @@ pub struct SafetyEvent {
     pub after_last_reference_ms: f64,
 }
 
+/// Latency of one hop of the chain, from header stamps on the shared monotonic clock.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Latency {
+    /// What is measured, from which stamp to which.
+    pub hop: String,
+    /// Samples.
+    pub samples: u64,
+    /// The budget, µs.
+    pub budget_us: f64,
+    /// Share of samples inside the budget, %.
+    pub within_budget_percent: f64,
+    /// Median, µs.
+    pub p50_us: f64,
+    /// 90th percentile, µs.
+    pub p90_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// 99.9th percentile, µs.
+    pub p999_us: f64,
+    /// Largest, µs.
+    pub max_us: f64,
+}
+
+impl Latency {
+    /// Summarises a histogram of nanoseconds against a budget in µs.
+    pub fn from_histogram(hop: &str, h: &hdrhistogram::Histogram<u64>, budget_us: f64) -> Self {
+        let us = |q: f64| h.value_at_quantile(q) as f64 / 1e3;
+        let n = h.len();
+        let within = h.count_between(0, (budget_us * 1e3) as u64);
+        Self {
+            hop: hop.to_string(),
+            samples: n,
+            budget_us,
+            within_budget_percent: if n > 0 {
+                within as f64 / n as f64 * 100.0
+            } else {
+                0.0
+            },
+            p50_us: us(0.5),
+            p90_us: us(0.9),
+            p99_us: us(0.99),
+            p999_us: us(0.999),
+            max_us: h.max() as f64 / 1e3,
+        }
+    }
+}
+
 /// The whole summary.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunSummary {
@@ -81,6 +128,8 @@ pub struct RunSummary {
     pub processes: Vec<ProcessSummary>,
     /// Every fault.
     pub faults: Vec<Fault>,
+    /// Hop latencies (sensor sample → joint reference; joint state → torque command).
+    pub latency: Vec<Latency>,
     /// Joint-loop safety transitions after the start-up.
     pub safety_events: Vec<SafetyEvent>,
     /// Re-enable commands the supervisor sent.
@@ -180,6 +229,19 @@ impl RunSummary {
                 p.rejections.values().sum::<u64>(),
                 p.max_work_us,
                 p.restarts
+            );
+        }
+        for l in &self.latency {
+            println!(
+                "latency {}: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {:.3} % within {:.0} µs ({} samples)",
+                l.hop,
+                l.p50_us,
+                l.p99_us,
+                l.p999_us,
+                l.max_us,
+                l.within_budget_percent,
+                l.budget_us,
+                l.samples
             );
         }
         for f in &self.faults {

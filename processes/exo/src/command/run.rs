@@ -292,6 +292,10 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     let mut mode = JointMode::Inactive;
     let mut safety: Vec<SafetyEvent> = Vec::new();
     let mut peak_torque: f64 = 0.0;
+    // Sensor sample (IMU origin) → joint reference publish, and joint state → command publish.
+    let new_hist = || hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3);
+    let mut sensor_to_reference = new_hist().context("histogram")?;
+    let mut state_to_command = new_hist().context("histogram")?;
     let mut reenables = 0u32;
     let mut last_reenable = MonoTime(0);
     let mut last_restart = MonoTime(0);
@@ -352,12 +356,26 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         });
         references.drain(|r| {
             last_reference = Some(*r);
+            let _ = sensor_to_reference.record(
+                r.header
+                    .publish_ns
+                    .saturating_sub(r.header.origin_ns)
+                    .max(1),
+            );
             if reference_times.len() == reference_times.capacity() {
                 reference_times.pop_front();
             }
             reference_times.push_back(r.header.publish_ns);
         });
         commands.drain(|c| {
+            if c.header.origin_ns > 0 {
+                let _ = state_to_command.record(
+                    c.header
+                        .publish_ns
+                        .saturating_sub(c.header.origin_ns)
+                        .max(1),
+                );
+            }
             for t in &c.torque_nm[..usize::from(c.count).min(3)] {
                 peak_torque = peak_torque.max(t.abs());
             }
@@ -597,6 +615,18 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         exit_code,
         processes,
         faults: sup.faults,
+        latency: vec![
+            crate::summary::Latency::from_histogram(
+                "sensor sample -> joint reference",
+                &sensor_to_reference,
+                1e6 / cfg.plant.sensor_rate_hz,
+            ),
+            crate::summary::Latency::from_histogram(
+                "joint state -> torque command",
+                &state_to_command,
+                1e6 / cfg.joint.rate_hz,
+            ),
+        ],
         safety_events: safety,
         reenables,
         peak_torque_nm: peak_torque,
