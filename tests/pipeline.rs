@@ -308,6 +308,22 @@ fn killing_the_joint_stage_ends_the_run_with_status_one_and_is_never_restarted()
         "{}",
         s["stop_reason"]
     );
+    // Safety layer 2: the drives disabled themselves when the commands stopped.
+    let events = s["safety_events"].as_array().unwrap();
+    let off = events
+        .iter()
+        .find(|e| {
+            e["mode"]
+                .as_str()
+                .unwrap()
+                .starts_with("DrivesDisabled (command timeout)")
+        })
+        .unwrap_or_else(|| panic!("the drives never disabled: {events:?}"));
+    let after = off["after_last_reference_ms"].as_f64().unwrap();
+    assert!(
+        after <= 7.0,
+        "drives disabled {after} ms after the last command"
+    );
     assert!(s["run_s"].as_f64().unwrap() < 10.0);
     assert!(shm_files(&d).is_empty());
 }

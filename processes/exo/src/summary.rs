@@ -54,15 +54,17 @@ pub struct Fault {
     pub recovered: bool,
 }
 
-/// A safety transition of the joint loop.
+/// A safety transition: of the joint loop (`SafeHold`, `Fault`, `Track`) or of the drives
+/// (`DrivesDisabled`).
 #[derive(Clone, Debug, Serialize)]
 pub struct SafetyEvent {
-    /// The joint mode entered (`SafeHold`, `Fault`, `Track`).
+    /// The joint mode entered, or `DrivesDisabled ...`.
     pub mode: String,
-    /// Run time, s (publish time of the first command in that mode).
+    /// Run time, s (publish time of the first command in that mode; for the drives, the
+    /// joint-state sample that first shows them off).
     pub at_s: f64,
-    /// Time since the last joint reference was published, ms (the reference's age when the
-    /// watchdog acted).
+    /// Joint modes: time since the last joint reference was published, ms (its age when the
+    /// watchdog acted). Drives: time since the last torque command was published, ms.
     pub after_last_reference_ms: f64,
 }
 
@@ -251,8 +253,13 @@ impl RunSummary {
             );
         }
         for e in &self.safety_events {
+            let (who, after) = if e.mode.starts_with("Drives") {
+                ("drives", "command")
+            } else {
+                ("joint", "reference")
+            };
             println!(
-                "joint: {} at {:.3} s, {:.1} ms after the last reference",
+                "{who}: {} at {:.3} s, {:.1} ms after the last {after}",
                 e.mode, e.at_s, e.after_last_reference_ms
             );
         }

@@ -236,6 +236,9 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         SubscriberPort::<JointReference>::new(&node, topics::JOINT_REFERENCE, Qos::Queue(64))?;
     let commands =
         SubscriberPort::<JointCommand>::new(&node, topics::JOINT_COMMAND, Qos::Queue(128))?;
+    // The drive side's view (safety layer 2): when did the drives stop applying torque?
+    let drive_states =
+        SubscriberPort::<exo_types::JointState>::new(&node, topics::JOINT_STATE, Qos::Queue(128))?;
     let mut control = PublisherPort::<ControlCommand>::new(&node, topics::CONTROL)?;
 
     let mut sup = Supervisor {
@@ -290,6 +293,8 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     let mut reference_times: VecDeque<u64> = VecDeque::with_capacity(64);
     let mut last_command: Option<JointCommand> = None;
     let mut mode = JointMode::Inactive;
+    let mut drive_enabled = false;
+    let mut last_command_pub_ns = 0u64;
     let mut safety: Vec<SafetyEvent> = Vec::new();
     let mut peak_torque: f64 = 0.0;
     // Sensor sample (IMU origin) → joint reference publish, and joint state → command publish.
@@ -402,6 +407,24 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 mode = m;
             }
             last_command = Some(*c);
+            last_command_pub_ns = c.header.publish_ns;
+        });
+        drive_states.drain(|s| {
+            let enabled = s.drive_flags & exo_types::drive::ENABLED != 0;
+            if drive_enabled && !enabled {
+                let at = s.header.origin_ns;
+                safety.push(SafetyEvent {
+                    mode: if s.drive_flags & exo_types::drive::COMMAND_TIMEOUT != 0 {
+                        "DrivesDisabled (command timeout)".to_string()
+                    } else {
+                        "DrivesDisabled".to_string()
+                    },
+                    at_s: MonoTime(at).secs_since(sup.t0),
+                    after_last_reference_ms: MonoTime(at).secs_since(MonoTime(last_command_pub_ns))
+                        * 1e3,
+                });
+            }
+            drive_enabled = enabled;
         });
         tasks.drain(|t| {
             score.add(t);
@@ -602,7 +625,15 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     }
     let processes: Vec<ProcessSummary> =
         sup.slots.iter().map(|s| process_summary(&cfg, s)).collect();
-    drop((status_subs, tasks, bodies, references, commands, control));
+    drop((
+        status_subs,
+        tasks,
+        bodies,
+        references,
+        commands,
+        drive_states,
+        control,
+    ));
     drop(node);
     let removed = domain.remove_leftovers();
     let left = domain.leftover_shm_files().len();
