@@ -320,8 +320,10 @@ fn killing_the_joint_stage_ends_the_run_with_status_one_and_is_never_restarted()
         })
         .unwrap_or_else(|| panic!("the drives never disabled: {events:?}"));
     let after = off["after_last_reference_ms"].as_f64().unwrap();
+    // The drive timeout is 5 ms; the plant sees a command at its next 1 ms tick and detects the
+    // timeout at a tick, so 5 + 2 periods, plus one period of slack.
     assert!(
-        after <= 7.0,
+        after <= 8.0,
         "drives disabled {after} ms after the last command"
     );
     assert!(s["run_s"].as_f64().unwrap() < 10.0);
