@@ -7,11 +7,14 @@
 //!   the moving chain and the kinematics of a trunk-mounted IMU.
 //! - [`reference`]: the thesis's arctan transition primitive with analytic derivatives.
 //! - [`lsq`]: damped least squares with a singular-value floor, reporting what it did.
-//! - [`filters`]: Butterworth biquads, first-order low-pass, the complementary pitch filter.
+//! - [`filters`]: second-order Butterworth biquads and the complementary pitch filter.
+//! - [`butterworth`]: Butterworth filters of any order as second-order sections, causal and
+//!   zero-phase (matching `scipy.signal`).
 //! - [`support`]: centre of pressure from load cells and the support polygon.
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+pub mod butterworth;
 pub mod filters;
 pub mod lsq;
 pub mod reference;
