@@ -14,9 +14,11 @@
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+pub mod attitude;
 pub mod butterworth;
 pub mod filters;
 pub mod lsq;
+pub mod madgwick;
 pub mod reference;
 pub mod sagittal;
 pub mod support;
