@@ -62,6 +62,8 @@ pub struct TickOutput {
     pub reference: Option<exo_types::JointReference>,
     /// The torque command of this tick.
     pub command: Option<JointCommand>,
+    /// The body state, on sensor ticks.
+    pub body: Option<exo_types::BodyState>,
 }
 
 impl Chain {
@@ -138,6 +140,7 @@ impl Chain {
             task: c.task,
             reference: c.reference,
             command: j.command,
+            body: f.body,
         }
     }
 

@@ -60,3 +60,32 @@ fn two_runs_with_the_same_seed_give_identical_csv_bytes() {
     write_csv(&mut c, &r.rows).unwrap();
     assert_ne!(a, c, "the seed must matter");
 }
+
+#[test]
+fn the_online_madgwick_trunk_pitch_follows_the_kinematic_trunk_pitch_in_stand_to_sit() {
+    let mut chain = exo::sim::Chain::new(&ExoConfig::default()).unwrap();
+    let (mut sq, mut n, mut worst) = (0.0, 0usize, 0.0f64);
+    for k in 0..15_000 {
+        let out = chain.tick();
+        // After the filter's start-up second.
+        if let (Some(b), true) = (out.body, k > 1000) {
+            let e = b.trunk_pitch_imu_rad - chain.plant.truth().angle.sum();
+            sq += e * e;
+            n += 1;
+            worst = worst.max(e.abs());
+        }
+    }
+    let rms = (sq / n as f64).sqrt();
+    eprintln!(
+        "trunk pitch, Madgwick vs kinematics: RMS {:.3}°, max {:.3}°",
+        rms.to_degrees(),
+        worst.to_degrees()
+    );
+    assert!(n > 1500);
+    assert!(
+        rms.to_degrees() < 1.0 && worst.to_degrees() < 3.0,
+        "RMS {:.3}°, max {:.3}°",
+        rms.to_degrees(),
+        worst.to_degrees()
+    );
+}

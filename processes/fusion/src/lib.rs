@@ -7,9 +7,9 @@
 //! - **Inputs**: [`ImuSample`] (120 Hz, triggers each estimate), [`JointState`] (1 kHz, newest
 //!   kept), [`FootLoad`] (120 Hz, newest kept).
 //! - **Output**: [`BodyState`], one per IMU sample.
-//! - **Algorithms**: trunk pitch by a complementary filter (gyro integration corrected toward
-//!   the accelerometer's gravity direction; the Madgwick filter replaces it in the fusion
-//!   issue); `COG = f(θ)` and `COĠ = J(θ)·θ̇` from [`exo_models::sagittal`]; CoP by eq. 1.39 over
+//! - **Algorithms**: trunk orientation by the Madgwick filter (IMU form, gain β, gyro-bias gain
+//!   ζ; initialised from the first accelerometer sample), its pitch the tilt of the sensor's
+//!   z axis in the sagittal plane; `COG = f(θ)` and `COĠ = J(θ)·θ̇` from [`exo_models::sagittal`]; CoP by eq. 1.39 over
 //!   the eight cells. Trunk pitch for control comes from kinematics, as in the thesis (digest 003
 //!   §1.3 "trunk values come straight from kinematics"); the IMU pitch is published beside it.
 //! - **Stale inputs**: a joint state older than `joint_timeout_ms` at the IMU instant, or none,
@@ -22,7 +22,7 @@
 #[cfg(feature = "process")]
 pub mod process;
 
-use exo_models::filters::{ComplementaryPitch, PitchUpdate};
+use exo_models::madgwick::{Madgwick, Update};
 use exo_models::sagittal::{SagittalModel, SagittalParams};
 use exo_models::support::{LOAD_CELL_POSITIONS, centre_of_pressure};
 use exo_types::validate::{
@@ -40,8 +40,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
-    /// Complementary-filter correction time constant, s.
-    pub pitch_tau_s: f64,
+    /// Madgwick gain β, rad/s (the thesis uses 0.5 offline at 100 Hz; 0.1 chatters less online).
+    pub madgwick_beta: f64,
+    /// Madgwick gyro-bias gain ζ, rad/s² (0 disables the bias estimate).
+    pub madgwick_zeta: f64,
     /// Largest plausible IMU sample interval, s; longer gaps skip the integration.
     pub imu_max_dt_s: f64,
     /// A joint state older than this at the IMU instant is stale, ms.
@@ -57,7 +59,8 @@ pub struct Config {
 impl Default for Config {
     fn default() -> Self {
         Self {
-            pitch_tau_s: 0.5,
+            madgwick_beta: 0.1,
+            madgwick_zeta: 0.002,
             imu_max_dt_s: 0.1,
             joint_timeout_ms: 10.0,
             foot_timeout_ms: 50.0,
@@ -75,7 +78,7 @@ impl Config {
     /// Checks every field; NaN fails every check.
     pub fn validate(&self) -> Result<(), ConfigError> {
         for (v, field) in [
-            (self.pitch_tau_s, "pitch_tau_s"),
+            (self.madgwick_beta, "madgwick_beta"),
             (self.imu_max_dt_s, "imu_max_dt_s"),
             (self.joint_timeout_ms, "joint_timeout_ms"),
             (self.foot_timeout_ms, "foot_timeout_ms"),
@@ -88,6 +91,14 @@ impl Config {
                     expected: "must be finite and > 0",
                 });
             }
+        }
+        if !(self.madgwick_zeta.is_finite() && self.madgwick_zeta >= 0.0) {
+            return Err(ConfigError {
+                section: SECTION,
+                field: "madgwick_zeta",
+                value: self.madgwick_zeta.to_string(),
+                expected: "must be finite and >= 0",
+            });
         }
         if !(self.min_load_n.is_finite() && self.min_load_n >= 0.0) {
             return Err(ConfigError {
@@ -132,7 +143,8 @@ pub struct Outputs {
 pub struct Fusion {
     cfg: Config,
     model: SagittalModel,
-    pitch: ComplementaryPitch,
+    madgwick: Madgwick,
+    madgwick_ready: bool,
     last_imu_ns: Option<u64>,
     joint: Option<ValidJointState>,
     joint_seq: SeqTracker,
@@ -151,7 +163,8 @@ impl Fusion {
         cfg.validate()?;
         Ok(Self {
             model: SagittalModel::new(SagittalParams::thesis()),
-            pitch: ComplementaryPitch::new(cfg.pitch_tau_s),
+            madgwick: Madgwick::new(cfg.madgwick_beta, cfg.madgwick_zeta, cfg.imu_max_dt_s),
+            madgwick_ready: false,
             last_imu_ns: None,
             joint: None,
             joint_seq: SeqTracker::default(),
@@ -246,12 +259,11 @@ impl Fusion {
             .map(|p| MonoTime(t).secs_since(MonoTime(p)))
             .unwrap_or(0.0);
         self.last_imu_ns = Some(t);
-        if self
-            .pitch
-            .update(imu.gyro_radps[1], imu.accel_mps2, dt, self.cfg.imu_max_dt_s)
-            == PitchUpdate::BadDt
-            && dt != 0.0
-        {
+        let gyro = Vector3::from(imu.gyro_radps);
+        let accel = Vector3::from(imu.accel_mps2);
+        if !self.madgwick_ready {
+            self.madgwick_ready = self.madgwick.init_from_accel(&accel);
+        } else if self.madgwick.update_imu(&gyro, &accel, dt) == Update::Rejected {
             self.counters.reject(Reject::OutOfRange);
         }
 
@@ -290,9 +302,11 @@ impl Fusion {
                 self.degraded += 1;
             }
         }
-        let p = self.pitch.pitch();
-        b.trunk_quat_wxyz = [(p / 2.0).cos(), 0.0, (p / 2.0).sin(), 0.0];
-        b.trunk_pitch_imu_rad = p;
+        let o = self.madgwick.orientation();
+        let up = o * Vector3::z();
+        b.trunk_quat_wxyz = [o.w, o.i, o.j, o.k];
+        // Forward pitch: the sensor's z axis tilted toward earth +x.
+        b.trunk_pitch_imu_rad = up.x.atan2(up.z);
         b.trunk_pitch_rad = q.sum();
         b.trunk_rate_radps = w.sum();
         b.cog_m = [cog.x, 0.0, cog.y];
@@ -407,9 +421,14 @@ mod tests {
             last = out.body;
         }
         let b = last.unwrap();
-        assert!((b.trunk_pitch_imu_rad - 0.25).abs() < 1e-6);
+        // The normalised gradient step chatters by about 2βΔt around the tilt.
+        assert!(
+            (b.trunk_pitch_imu_rad - 0.25).abs() < 2.0 * 0.1 / 120.0 + 1e-3,
+            "{}",
+            b.trunk_pitch_imu_rad
+        );
         let qw = b.trunk_quat_wxyz;
-        assert!(((qw[0] * qw[0] + qw[2] * qw[2]) - 1.0).abs() < 1e-12);
+        assert!((qw.iter().map(|c| c * c).sum::<f64>() - 1.0).abs() < 1e-12);
     }
 
     #[test]
