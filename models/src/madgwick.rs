@@ -86,6 +86,27 @@ impl Madgwick {
         true
     }
 
+    /// Initialises the full orientation from one accelerometer and one magnetometer sample
+    /// (earth z up, x along the horizontal magnetic field: x magnetic north, y west); false if
+    /// either is unusable or they are parallel.
+    pub fn init_from_accel_mag(&mut self, accel: &Vector3<f64>, mag: &Vector3<f64>) -> bool {
+        let (Some(up), Some(m)) = (finite_nonzero(accel), finite_nonzero(mag)) else {
+            return false;
+        };
+        let horizontal = m - up * m.dot(&up);
+        if horizontal.norm() < 1e-6 {
+            return false;
+        }
+        let north = horizontal.normalize();
+        let west = up.cross(&north);
+        // Rows: the earth axes in sensor coordinates, so the matrix maps sensor → earth.
+        let r =
+            nalgebra::Matrix3::from_rows(&[north.transpose(), west.transpose(), up.transpose()]);
+        self.q =
+            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r));
+        true
+    }
+
     fn gradient_gravity(
         q: &Quaternion<f64>,
         a: &Vector3<f64>,
@@ -266,6 +287,21 @@ mod tests {
             "{e:?}"
         );
         assert!(!f.init_from_accel(&Vector3::zeros()));
+    }
+
+    #[test]
+    fn accelerometer_and_magnetometer_initialisation_recovers_the_full_orientation() {
+        // Earth: field 20 along x (north), 45 down.
+        let truth = euler_zyx_to_quat(0.3, -0.2, 1.1);
+        let inv = truth.inverse();
+        let (g, b) = (
+            inv * Vector3::new(0.0, 0.0, 9.81),
+            inv * Vector3::new(20.0, 0.0, -45.0),
+        );
+        let mut f = Madgwick::new(0.1, 0.0, 0.1);
+        assert!(f.init_from_accel_mag(&g, &b));
+        assert!(f.orientation().angle_to(&truth) < 1e-9);
+        assert!(!f.init_from_accel_mag(&g, &(g * 2.0)));
     }
 
     #[test]

@@ -40,6 +40,9 @@ pub enum Command {
     /// Show the effective configuration, or check a file.
     #[command(display_order = 3, subcommand)]
     Config(ConfigCommand),
+    /// Orientation from IMU recordings (offline).
+    #[command(display_order = 4, subcommand)]
+    Imu(ImuCommand),
     /// Run one stage as a process (how `exo run` starts its children).
     #[command(display_order = 9)]
     Stage(StageCommand),
@@ -109,4 +112,42 @@ pub enum ConfigCommand {
 pub struct StageCommand {
     /// acquisition, fusion, synergy, cartesian, joint or plant.
     pub name: String,
+}
+
+/// `exo imu ...`.
+#[derive(Debug, Subcommand)]
+pub enum ImuCommand {
+    /// Estimate the orientation of every sample of a recording and score it against the file's
+    /// ground truth, if it has one.
+    Fuse(ImuFuseArgs),
+}
+
+/// `exo imu fuse`.
+#[derive(Debug, clap::Args)]
+pub struct ImuFuseArgs {
+    /// The recording: CSV or CSV.gz with columns t_s, acc_x..z, gyr_x..z (rad/s), optional
+    /// mag_x..z, quat_w..z (truth, sensor to ENU) and movement.
+    #[arg(long)]
+    pub input: std::path::PathBuf,
+    /// Write t_s, quat_w..z (sensor to ENU) and the Z-Y-X Euler angles (rad) here.
+    #[arg(long)]
+    pub output: Option<std::path::PathBuf>,
+    /// The estimator.
+    #[arg(long, value_enum, default_value_t = crate::imu::FilterKind::Madgwick)]
+    pub filter: crate::imu::FilterKind,
+    /// Madgwick gain β, rad/s.
+    #[arg(long, default_value_t = 0.1)]
+    pub beta: f64,
+    /// Madgwick gyro-bias gain ζ, rad/s² (0 = off).
+    #[arg(long, default_value_t = 0.0)]
+    pub zeta: f64,
+    /// Also try β = 0.01, 0.02, … 0.30 and report the best (needs ground truth).
+    #[arg(long)]
+    pub search_beta: bool,
+    /// Map other column names: role=header,role=header (roles as in the default names).
+    #[arg(long, default_value = "")]
+    pub columns: String,
+    /// Print the result as JSON instead of text.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
 }

@@ -8,6 +8,7 @@
 pub mod cli;
 pub mod command;
 pub mod config;
+pub mod imu;
 pub mod report;
 pub mod scenario;
 pub mod sim;
@@ -27,6 +28,7 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
         Command::Stage(s) => return command::stage::execute(&cli, s),
         Command::Simulate(a) => command::simulate::execute(&cli, a),
         Command::Config(c) => command::config::execute(&cli, c),
+        Command::Imu(cli::ImuCommand::Fuse(a)) => command::imu::execute(a),
     };
     match result {
         Ok(()) => ExitCode::from(exit::OK),

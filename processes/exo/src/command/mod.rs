@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod config;
+pub mod imu;
 pub mod run;
 pub mod simulate;
 pub mod stage;
