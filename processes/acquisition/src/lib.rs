@@ -94,30 +94,30 @@ impl Config {
         ];
         for (v, field) in pos {
             if !(v.is_finite() && v > 0.0) {
-                return Err(ConfigError {
-                    section: SECTION,
+                return Err(ConfigError::new(
+                    SECTION,
                     field,
-                    value: v.to_string(),
-                    expected: "must be finite and > 0",
-                });
+                    v,
+                    "must be finite and > 0",
+                ));
             }
         }
         if !(1..=MAX_EMG_CHANNELS as u8).contains(&self.emg_channels) {
-            return Err(ConfigError {
-                section: SECTION,
-                field: "emg_channels",
-                value: self.emg_channels.to_string(),
-                expected: "must be in 1..=16",
-            });
+            return Err(ConfigError::new(
+                SECTION,
+                "emg_channels",
+                self.emg_channels,
+                "must be in 1..=16",
+            ));
         }
         let [lo, hi] = self.load_range_n;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err(ConfigError {
-                section: SECTION,
-                field: "load_range_n",
-                value: format!("[{lo}, {hi}]"),
-                expected: "must be [lower, upper] with lower < upper",
-            });
+            return Err(ConfigError::new(
+                SECTION,
+                "load_range_n",
+                format!("[{lo}, {hi}]"),
+                "must be [lower, upper] with lower < upper",
+            ));
         }
         Ok(())
     }

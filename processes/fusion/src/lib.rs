@@ -84,37 +84,37 @@ impl Config {
             (self.foot_timeout_ms, "foot_timeout_ms"),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(ConfigError {
-                    section: SECTION,
+                return Err(ConfigError::new(
+                    SECTION,
                     field,
-                    value: v.to_string(),
-                    expected: "must be finite and > 0",
-                });
+                    v,
+                    "must be finite and > 0",
+                ));
             }
         }
         if !(self.madgwick_zeta.is_finite() && self.madgwick_zeta >= 0.0) {
-            return Err(ConfigError {
-                section: SECTION,
-                field: "madgwick_zeta",
-                value: self.madgwick_zeta.to_string(),
-                expected: "must be finite and >= 0",
-            });
+            return Err(ConfigError::new(
+                SECTION,
+                "madgwick_zeta",
+                self.madgwick_zeta,
+                "must be finite and >= 0",
+            ));
         }
         if !(self.min_load_n.is_finite() && self.min_load_n >= 0.0) {
-            return Err(ConfigError {
-                section: SECTION,
-                field: "min_load_n",
-                value: self.min_load_n.to_string(),
-                expected: "must be finite and >= 0",
-            });
+            return Err(ConfigError::new(
+                SECTION,
+                "min_load_n",
+                self.min_load_n,
+                "must be finite and >= 0",
+            ));
         }
         if !self.cell_positions_m.iter().all(|p| all_finite(p)) {
-            return Err(ConfigError {
-                section: SECTION,
-                field: "cell_positions_m",
-                value: format!("{:?}", self.cell_positions_m),
-                expected: "must be finite",
-            });
+            return Err(ConfigError::new(
+                SECTION,
+                "cell_positions_m",
+                format!("{:?}", self.cell_positions_m),
+                "must be finite",
+            ));
         }
         Ok(())
     }

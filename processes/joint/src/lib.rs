@@ -109,12 +109,12 @@ fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(ConfigError {
-            section: SECTION,
+        Err(ConfigError::new(
+            SECTION,
             field,
-            value: v.to_string(),
-            expected: "must be finite and > 0",
-        })
+            v,
+            "must be finite and > 0",
+        ))
     }
 }
 
@@ -122,12 +122,12 @@ fn non_negative(field: &'static str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(ConfigError {
-            section: SECTION,
+        Err(ConfigError::new(
+            SECTION,
             field,
-            value: v.to_string(),
-            expected: "must be finite and >= 0",
-        })
+            v,
+            "must be finite and >= 0",
+        ))
     }
 }
 
@@ -151,20 +151,20 @@ impl Config {
                 self.start_posture_rad[j],
             );
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(ConfigError {
-                    section: SECTION,
-                    field: "angle_min_rad",
-                    value: format!("{lo} .. {hi}"),
-                    expected: "each minimum must be below its maximum",
-                });
+                return Err(ConfigError::new(
+                    SECTION,
+                    "angle_min_rad",
+                    format!("{lo} .. {hi}"),
+                    "each minimum must be below its maximum",
+                ));
             }
             if !(lo..=hi).contains(&s) {
-                return Err(ConfigError {
-                    section: SECTION,
-                    field: "start_posture_rad",
-                    value: s.to_string(),
-                    expected: "must lie inside the joint-angle limits",
-                });
+                return Err(ConfigError::new(
+                    SECTION,
+                    "start_posture_rad",
+                    s,
+                    "must lie inside the joint-angle limits",
+                ));
             }
         }
         Ok(())

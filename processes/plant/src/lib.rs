@@ -184,12 +184,7 @@ fn check(
     if ok {
         Ok(())
     } else {
-        Err(ConfigError {
-            section: SECTION,
-            field,
-            value: value.to_string(),
-            expected,
-        })
+        Err(ConfigError::new(SECTION, field, value, expected))
     }
 }
 
@@ -383,18 +378,16 @@ impl Plant {
     pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let params = SagittalParams::thesis();
-        let lp = Biquad::butter_lowpass(150.0, cfg.rate_hz).map_err(|_| ConfigError {
-            section: SECTION,
-            field: "rate_hz",
-            value: cfg.rate_hz.to_string(),
-            expected: "must exceed 300 Hz for the EMG band",
+        let lp = Biquad::butter_lowpass(150.0, cfg.rate_hz).map_err(|_| {
+            ConfigError::new(
+                SECTION,
+                "rate_hz",
+                cfg.rate_hz,
+                "must exceed 300 Hz for the EMG band",
+            )
         })?;
-        let hp = Biquad::butter_highpass(20.0, cfg.rate_hz).map_err(|_| ConfigError {
-            section: SECTION,
-            field: "rate_hz",
-            value: cfg.rate_hz.to_string(),
-            expected: "must exceed 40 Hz",
-        })?;
+        let hp = Biquad::butter_highpass(20.0, cfg.rate_hz)
+            .map_err(|_| ConfigError::new(SECTION, "rate_hz", cfg.rate_hz, "must exceed 40 Hz"))?;
         // Normalise band-limited noise to unit RMS with a seeded calibration run.
         let mut cal = Noise::new(cfg.noise.seed ^ 0xE3C0);
         let (mut l, mut h) = (lp, hp);

@@ -88,12 +88,7 @@ pub use exo_types::ConfigError;
 const SECTION: &str = "synergy";
 
 fn err(field: &'static str, value: impl ToString, expected: &'static str) -> ConfigError {
-    ConfigError {
-        section: SECTION,
-        field,
-        value: value.to_string(),
-        expected,
-    }
+    ConfigError::new(SECTION, field, value, expected)
 }
 
 impl Config {
