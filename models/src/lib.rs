@@ -18,6 +18,7 @@ pub mod attitude;
 pub mod butterworth;
 pub mod filters;
 pub mod lsq;
+pub mod observer;
 pub mod madgwick;
 pub mod reference;
 pub mod sagittal;

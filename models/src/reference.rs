@@ -84,6 +84,142 @@ impl Arctan {
     }
 }
 
+/// Shape of a reference transition (digest 003 §5.2: "impulse, bell, step, etc.").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Shape {
+    /// The thesis's arctan sigmoid, eq. 2.40 (unclamped, long tails).
+    #[default]
+    Arctan,
+    /// A jump from `x_i` to `x_f` at `t_i` (rate and acceleration impulsive at the jump, reported
+    /// as 0 elsewhere).
+    Step,
+    /// A straight line from `x_i` at `t_i` to `x_f` at `t_f` (acceleration impulsive at both ends).
+    Ramp,
+    /// A minimum-jerk quintic from `x_i` at `t_i` to `x_f` at `t_f`, at rest at both ends.
+    Smooth,
+    /// A Gaussian bell from `x_i` out to `x_f` at `(t_i + t_f)/2` and back; 1 % of the excursion
+    /// is left at `t_i` and `t_f`.
+    Bell,
+}
+
+/// A reference transition of any [`Shape`], with analytic first and second derivatives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Profile {
+    shape: Shape,
+    x_i: f64,
+    x_f: f64,
+    t_i: f64,
+    t_f: f64,
+    arctan: Arctan,
+}
+
+/// `√(ln 100)`: a Gaussian of width σ is at 1 % of its peak `√(ln 100)·σ` away from it.
+const BELL_EDGE: f64 = 2.145_966_026_289_347;
+
+impl Profile {
+    /// A transition of `shape` from `x_i` to `x_f` between `t_i` and `t_f` (s); `t_f > t_i`.
+    pub fn new(shape: Shape, x_i: f64, x_f: f64, t_i: f64, t_f: f64) -> Result<Self, ReferenceError> {
+        let arctan = Arctan::new(x_i, x_f, t_i, t_f)?;
+        Ok(Self {
+            shape,
+            x_i,
+            x_f,
+            t_i,
+            t_f,
+            arctan,
+        })
+    }
+
+    /// The shape.
+    pub fn shape(&self) -> Shape {
+        self.shape
+    }
+
+    /// Whether the second derivative has impulses the analytic values leave out (a step or
+    /// the corners of a ramp with a non-zero change): the reference ZMP is then unbounded.
+    pub fn is_impulsive(&self) -> bool {
+        matches!(self.shape, Shape::Step | Shape::Ramp) && self.x_i != self.x_f
+    }
+
+    fn tau(&self, t: f64) -> f64 {
+        ((t - self.t_i) / (self.t_f - self.t_i)).clamp(0.0, 1.0)
+    }
+
+    fn bell_sigma(&self) -> f64 {
+        (self.t_f - self.t_i) / (2.0 * BELL_EDGE)
+    }
+
+    /// Value at `t`.
+    pub fn value(&self, t: f64) -> f64 {
+        let d = self.x_f - self.x_i;
+        match self.shape {
+            Shape::Arctan => self.arctan.value(t),
+            Shape::Step => {
+                if t < self.t_i {
+                    self.x_i
+                } else {
+                    self.x_f
+                }
+            }
+            Shape::Ramp => self.x_i + d * self.tau(t),
+            Shape::Smooth => {
+                let u = self.tau(t);
+                self.x_i + d * u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
+            }
+            Shape::Bell => {
+                let z = (t - 0.5 * (self.t_i + self.t_f)) / self.bell_sigma();
+                self.x_i + d * (-z * z).exp()
+            }
+        }
+    }
+
+    /// First derivative at `t`, unit/s.
+    pub fn rate(&self, t: f64) -> f64 {
+        let d = self.x_f - self.x_i;
+        let span = self.t_f - self.t_i;
+        let inside = t > self.t_i && t < self.t_f;
+        match self.shape {
+            Shape::Arctan => self.arctan.rate(t),
+            Shape::Step => 0.0,
+            Shape::Ramp => {
+                if inside {
+                    d / span
+                } else {
+                    0.0
+                }
+            }
+            Shape::Smooth => {
+                let u = self.tau(t);
+                d / span * 30.0 * u * u * (1.0 - u) * (1.0 - u)
+            }
+            Shape::Bell => {
+                let sg = self.bell_sigma();
+                let z = (t - 0.5 * (self.t_i + self.t_f)) / sg;
+                d * (-2.0 * z / sg) * (-z * z).exp()
+            }
+        }
+    }
+
+    /// Second derivative at `t`, unit/s² (impulses of steps and ramp corners left out).
+    pub fn accel(&self, t: f64) -> f64 {
+        let d = self.x_f - self.x_i;
+        let span = self.t_f - self.t_i;
+        match self.shape {
+            Shape::Arctan => self.arctan.accel(t),
+            Shape::Step | Shape::Ramp => 0.0,
+            Shape::Smooth => {
+                let u = self.tau(t);
+                d / (span * span) * 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+            }
+            Shape::Bell => {
+                let sg = self.bell_sigma();
+                let z = (t - 0.5 * (self.t_i + self.t_f)) / sg;
+                d * (4.0 * z * z - 2.0) / (sg * sg) * (-z * z).exp()
+            }
+        }
+    }
+}
+
 /// ZMP reference from the linear inverted pendulum (eqs 2.5, 2.6):
 /// `ref_ZMP = ref_COG − (COG_z/g)·ref_COG_ddot`.
 pub fn lipm_zmp(cog: f64, cog_accel: f64, cog_height: f64) -> f64 {
@@ -129,6 +265,39 @@ mod tests {
         assert_relative_eq!(r.value(2.0), 0.99 * 1.0 + 0.01 * 3.0, epsilon = 1e-5);
         assert_relative_eq!(r.value(6.0), 0.01 * 1.0 + 0.99 * 3.0, epsilon = 1e-5);
         assert_relative_eq!(r.value(4.0), 2.0, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn every_shape_has_consistent_derivatives_and_endpoints() {
+        let h = 1e-5;
+        for shape in [Shape::Arctan, Shape::Ramp, Shape::Smooth, Shape::Bell, Shape::Step] {
+            let p = Profile::new(shape, 0.2, 0.5, 2.0, 6.0).unwrap();
+            for &t in &[0.5, 2.7, 3.9, 4.0, 4.3, 5.5, 8.0] {
+                let fd = (p.value(t + h) - p.value(t - h)) / (2.0 * h);
+                assert_relative_eq!(p.rate(t), fd, epsilon = 1e-6, max_relative = 1e-6);
+                let fd2 = (p.rate(t + h) - p.rate(t - h)) / (2.0 * h);
+                assert_relative_eq!(p.accel(t), fd2, epsilon = 1e-5, max_relative = 1e-5);
+            }
+        }
+        let at = |shape, t| Profile::new(shape, 0.2, 0.5, 2.0, 6.0).unwrap().value(t);
+        // Ramp and minimum-jerk: exactly at the ends and halfway at the midpoint.
+        for shape in [Shape::Ramp, Shape::Smooth] {
+            assert_relative_eq!(at(shape, 2.0), 0.2, epsilon = 1e-15);
+            assert_relative_eq!(at(shape, 6.0), 0.5, epsilon = 1e-15);
+            assert_relative_eq!(at(shape, 4.0), 0.35, epsilon = 1e-15);
+        }
+        // Minimum-jerk peak rate 15/8 · Δ/T (closed form) at the midpoint.
+        let p = Profile::new(Shape::Smooth, 0.2, 0.5, 2.0, 6.0).unwrap();
+        assert_relative_eq!(p.rate(4.0), 15.0 / 8.0 * 0.3 / 4.0, epsilon = 1e-12);
+        // Bell: out to x_f at the middle, 1 % of the excursion left at the window's edges.
+        assert_relative_eq!(at(Shape::Bell, 4.0), 0.5, epsilon = 1e-15);
+        assert_relative_eq!(at(Shape::Bell, 2.0), 0.2 + 0.01 * 0.3, epsilon = 1e-12);
+        assert_relative_eq!(at(Shape::Bell, 6.0), 0.2 + 0.01 * 0.3, epsilon = 1e-12);
+        // Step: the jump at t_i.
+        assert_eq!((at(Shape::Step, 1.999), at(Shape::Step, 2.0)), (0.2, 0.5));
+        assert!(Profile::new(Shape::Step, 0.2, 0.5, 2.0, 6.0).unwrap().is_impulsive());
+        assert!(!Profile::new(Shape::Smooth, 0.2, 0.5, 2.0, 6.0).unwrap().is_impulsive());
+        assert!(!Profile::new(Shape::Ramp, 0.2, 0.2, 2.0, 6.0).unwrap().is_impulsive());
     }
 
     #[test]

@@ -307,7 +307,7 @@ wire! {
 
 wire! {
     /// Estimated body state, published by fusion at the sensor rate.
-    #[type_name("exo.BodyState.v1")]
+    #[type_name("exo.BodyState.v2")]
     pub struct BodyState {
         /// Common header; `origin_ns` is the IMU sample instant that triggered this estimate.
         pub header: Header,
@@ -317,8 +317,16 @@ wire! {
         pub cog_m: [f64; 3],
         /// Centre-of-gravity velocity, m/s, world frame, `J(θ)·θ̇`.
         pub cog_vel_mps: [f64; 3],
-        /// Centre of pressure of the load cells (taken as the ZMP), m, world frame (x, y).
+        /// Centre of pressure of the load cells (the measured ZMP), m, world frame (x, y).
         pub zmp_m: [f64; 2],
+        /// Observer COG ground projection `ĉ`, m, world frame (x, y) (digest 003 §5.3).
+        pub cog_hat_m: [f64; 2],
+        /// Observer COG velocity `ĉ̇`, m/s, world frame (x, y).
+        pub cog_vel_hat_mps: [f64; 2],
+        /// Observer model ZMP `p̂ = ĉ − ĉ̈/ω_n²`, m, world frame (x, y).
+        pub zmp_hat_m: [f64; 2],
+        /// Observer bias `δ̂` between the measured and the model ZMP, m (x, y).
+        pub zmp_bias_m: [f64; 2],
         /// Trunk pitch from vertical, rad, positive forward, from the IMU filter.
         pub trunk_pitch_imu_rad: f64,
         /// Trunk pitch from vertical, rad, positive forward, from the joint angles.
@@ -413,7 +421,7 @@ wire! {
 
 wire! {
     /// The Cartesian loop's tasks: references, estimates and the solver's health, per outer cycle.
-    #[type_name("exo.TaskState.v1")]
+    #[type_name("exo.TaskState.v2")]
     pub struct TaskState {
         /// Common header; `origin_ns` is the sensor sample the cycle used.
         pub header: Header,
@@ -425,8 +433,20 @@ wire! {
         pub cog_est_m: [f64; 2],
         /// Reference ZMP x from the linear inverted pendulum, m, world frame.
         pub zmp_ref_x_m: f64,
-        /// Estimated ZMP x (centre of pressure), m, world frame.
+        /// Estimated ZMP x, observer `p̂ + δ̂`, m, world frame.
         pub zmp_est_x_m: f64,
+        /// Measured centre of pressure x, m, world frame.
+        pub cop_x_m: f64,
+        /// Observer bias `δ̂` x, m.
+        pub zmp_bias_x_m: f64,
+        /// Admittance inhibition in effect, 0 (free) to 1 (patient motion stopped).
+        pub inhibition: f64,
+        /// Patient involvement β in effect.
+        pub beta: f64,
+        /// Sequence number of the therapist setting in effect (0: the configuration's).
+        pub settings_seq: u64,
+        /// Sequence number of the newest therapist setting refused (0: none).
+        pub settings_refused_seq: u64,
         /// Reference trunk pitch, rad.
         pub trunk_ref_rad: f64,
         /// Estimated trunk pitch, rad.
@@ -443,8 +463,109 @@ wire! {
         pub min_singular_value: f64,
         /// 1 when the damped least-squares damping acted this cycle, else 0.
         pub damping_active: u8,
+        /// Bit k set: Cartesian task k (COG_x, COG_z, trunk) kept by the automatic loop (`R_u`).
+        pub automatic_mask: u8,
+        /// Bit j set: joint j (ankle, knee, hip) driven by the patient (`R_p`).
+        pub patient_mask: u8,
+        /// 1 when the reference ZMP of the exercise leaves the support polygon, else 0.
+        pub reference_infeasible: u8,
+        /// Why the newest refused setting was refused ([`setting::Refusal`] code).
+        pub settings_refusal: u8,
         /// Explicit padding, always zero.
-        pub _reserved: [u8; 7],
+        pub _reserved: [u8; 3],
+    }
+}
+
+wire! {
+    /// A therapist's setting for the outer loop, sent by `exo set` to a running pipeline
+    /// (digest 003 §8.1: β is the therapist's GUI parameter). Only the parts whose bit is set in
+    /// `fields` change; the cartesian stage checks the whole and applies all of it or nothing.
+    #[type_name("exo.TherapistSetting.v1")]
+    pub struct TherapistSetting {
+        /// Common header; `seq` identifies the setting (echoed in `TaskState::settings_seq`).
+        pub header: Header,
+        /// Patient involvement β ∈ [0, 1] (bit [`setting::BETA`]).
+        pub beta: f64,
+        /// Exercise duration, s (bit [`setting::EXERCISE`]).
+        pub duration_s: f64,
+        /// Exercise transitions COG_x, COG_z, trunk, knee, each `[from, to, start_s, end_s]`
+        /// (m or rad, s).
+        pub transitions: [f64; 16],
+        /// Outer-loop gains `kp1 kv1 kz1 kp2 kv2 kp3 kv3 kp4 kv4` (digest 003 §5.4).
+        pub gains: [f64; 9],
+        /// Knee-task weight λ.
+        pub lambda: f64,
+        /// Shape code per transition (0 arctan, 1 step, 2 ramp, 3 smooth, 4 bell).
+        pub shapes: [u8; 4],
+        /// Bit k: Cartesian task k automatic, `R_u` (bit [`setting::ROLES`]).
+        pub automatic_mask: u8,
+        /// Bit j: joint j patient-driven, `R_p` (bit [`setting::ROLES`]).
+        pub patient_mask: u8,
+        /// Which parts are set ([`setting`] bits).
+        pub fields: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 1],
+    }
+}
+
+/// Bits of [`TherapistSetting::fields`].
+pub mod setting {
+    /// β is set.
+    pub const BETA: u8 = 1;
+    /// `R_u` and `R_p` are set.
+    pub const ROLES: u8 = 2;
+    /// The exercise (references, gains, λ) is set; its clock restarts.
+    pub const EXERCISE: u8 = 4;
+
+    /// Why the cartesian stage refused a setting (`TaskState::settings_refusal`).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    #[repr(u8)]
+    pub enum Refusal {
+        /// Not refused.
+        None = 0,
+        /// The message is malformed (no field set, a bad shape code, a non-finite value).
+        Malformed = 1,
+        /// β outside [0, 1].
+        BetaOutOfRange = 2,
+        /// `R_u` and `R_p` leave a task neither automatic nor patient-driven.
+        InconsistentRoles = 3,
+        /// The exercise fails validation (a transition, a gain, Choi's conditions).
+        InvalidExercise = 4,
+        /// The exercise starts too far from the current posture.
+        FarFromPosture = 5,
+        /// The exercise's reference ZMP leaves the polygon and the stage refuses infeasible ones.
+        Infeasible = 6,
+    }
+
+    impl Refusal {
+        /// The refusal of a code.
+        pub fn from_code(c: u8) -> Option<Self> {
+            Some(match c {
+                0 => Self::None,
+                1 => Self::Malformed,
+                2 => Self::BetaOutOfRange,
+                3 => Self::InconsistentRoles,
+                4 => Self::InvalidExercise,
+                5 => Self::FarFromPosture,
+                6 => Self::Infeasible,
+                _ => return None,
+            })
+        }
+
+        /// What it means, in words.
+        pub fn describe(self) -> &'static str {
+            match self {
+                Self::None => "not refused",
+                Self::Malformed => "the setting is malformed",
+                Self::BetaOutOfRange => "beta must be in [0, 1]",
+                Self::InconsistentRoles => {
+                    "R_u and R_p leave a task neither automatic nor driven by its patient joint"
+                }
+                Self::InvalidExercise => "the exercise fails validation",
+                Self::FarFromPosture => "the exercise starts too far from the current posture",
+                Self::Infeasible => "the exercise's reference ZMP leaves the support polygon",
+            }
+        }
     }
 }
 
@@ -517,12 +638,13 @@ mod tests {
         assert_eq!(size_of::<RawFootLoad>(), 136);
         assert_eq!(size_of::<FootLoad>(), 168);
         assert_eq!(size_of::<JointState>(), 280);
-        assert_eq!(size_of::<BodyState>(), 360);
+        assert_eq!(size_of::<BodyState>(), 424);
         assert_eq!(size_of::<PatientIntent>(), 472);
         assert_eq!(size_of::<JointReference>(), 288);
         assert_eq!(size_of::<JointCommand>(), 168);
-        assert_eq!(size_of::<TaskState>(), 248);
+        assert_eq!(size_of::<TaskState>(), 296);
         assert_eq!(size_of::<ControlCommand>(), 120);
+        assert_eq!(size_of::<TherapistSetting>(), 336);
         assert_eq!(size_of::<ProcessStatus>(), 240);
         assert_eq!(align_of::<JointState>(), 8);
     }
@@ -616,5 +738,6 @@ impl_message!(
     JointCommand,
     TaskState,
     ControlCommand,
+    TherapistSetting,
     ProcessStatus,
 );

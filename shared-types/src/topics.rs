@@ -30,6 +30,8 @@ pub const TASK_STATE: &str = "cartesian/task_state";
 pub const JOINT_COMMAND: &str = "joint/command";
 /// Supervisor and therapist commands.
 pub const CONTROL: &str = "supervisor/control";
+/// Therapist settings (`exo set`) to cartesian.
+pub const SETTINGS: &str = "therapist/settings";
 
 /// The heartbeat topic of a stage: `status/<stage>`.
 pub fn status(stage: crate::Stage) -> String {

@@ -17,7 +17,7 @@ pub struct ConfigError {
     /// The offending value, as written.
     pub value: String,
     /// What is allowed.
-    pub expected: &'static str,
+    pub expected: std::borrow::Cow<'static, str>,
 }
 
 impl ConfigError {
@@ -26,13 +26,13 @@ impl ConfigError {
         section: &'static str,
         field: &'static str,
         value: impl ToString,
-        expected: &'static str,
+        expected: impl Into<std::borrow::Cow<'static, str>>,
     ) -> Self {
         Self {
             section,
             field,
             value: value.to_string(),
-            expected,
+            expected: expected.into(),
         }
     }
 }

@@ -25,12 +25,19 @@
 #[cfg(feature = "process")]
 pub mod process;
 
+mod feasibility;
+mod inhibitor;
 mod score;
+mod settings;
 
+pub use feasibility::Feasibility;
+pub use inhibitor::InhibitorConfig;
 pub use score::{ExerciseScore, ScoreSummary};
+pub use settings::{MAX_START_GAP_M, MAX_START_GAP_RAD, SettingError, check as check_setting, encode as encode_setting};
 
 use exo_models::lsq::Dls;
-use exo_models::reference::{Arctan, lipm_zmp};
+use exo_models::observer::omega_n_sq;
+use exo_models::reference::{Profile, Shape, lipm_zmp};
 use exo_models::sagittal::{SagittalModel, SagittalParams};
 use exo_models::support::SupportBox;
 use exo_types::validate::{SeqCheck, SeqTracker, all_finite, check_times};
@@ -41,8 +48,60 @@ use exo_types::{
 use nalgebra::{Matrix3, Matrix4x3, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
-/// One reference transition: the arctan primitive from `from` to `to` between `start_s` and
-/// `end_s` (eq. 2.40). `from == to` is a constant.
+/// Shape of a transition (digest 003 §5.2), as written in the TOML files.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum TransitionShape {
+    /// The thesis's arctan primitive, eq. 2.40 (the default).
+    #[default]
+    Arctan,
+    /// A jump at `start_s` (its reference ZMP is unbounded: the feasibility check says so).
+    Step,
+    /// A straight line from `start_s` to `end_s`.
+    Ramp,
+    /// A minimum-jerk quintic from `start_s` to `end_s`.
+    Smooth,
+    /// A bell out to `to` at the middle of the window and back to `from`.
+    Bell,
+}
+
+impl TransitionShape {
+    fn model(self) -> Shape {
+        match self {
+            Self::Arctan => Shape::Arctan,
+            Self::Step => Shape::Step,
+            Self::Ramp => Shape::Ramp,
+            Self::Smooth => Shape::Smooth,
+            Self::Bell => Shape::Bell,
+        }
+    }
+
+    /// The wire code (`TherapistSetting::shapes`).
+    pub fn code(self) -> u8 {
+        match self {
+            Self::Arctan => 0,
+            Self::Step => 1,
+            Self::Ramp => 2,
+            Self::Smooth => 3,
+            Self::Bell => 4,
+        }
+    }
+
+    /// The shape of a wire code.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Some(match c {
+            0 => Self::Arctan,
+            1 => Self::Step,
+            2 => Self::Ramp,
+            3 => Self::Smooth,
+            4 => Self::Bell,
+            _ => return None,
+        })
+    }
+}
+
+/// One reference transition from `from` to `to` between `start_s` and `end_s`, by default the
+/// arctan primitive of eq. 2.40. `from == to` is a constant.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Transition {
@@ -54,6 +113,13 @@ pub struct Transition {
     pub start_s: f64,
     /// Nominal end of the transition, s of exercise time.
     pub end_s: f64,
+    /// Shape (default arctan).
+    #[serde(default, skip_serializing_if = "is_arctan")]
+    pub shape: TransitionShape,
+}
+
+fn is_arctan(s: &TransitionShape) -> bool {
+    *s == TransitionShape::Arctan
 }
 
 impl Transition {
@@ -64,11 +130,30 @@ impl Transition {
             to: x,
             start_s: 0.0,
             end_s: 1.0,
+            shape: TransitionShape::Arctan,
         }
     }
 
-    fn primitive(&self) -> Option<Arctan> {
-        Arctan::new(self.from, self.to, self.start_s, self.end_s).ok()
+    /// An arctan transition (eq. 2.40).
+    pub const fn arctan(from: f64, to: f64, start_s: f64, end_s: f64) -> Self {
+        Self {
+            from,
+            to,
+            start_s,
+            end_s,
+            shape: TransitionShape::Arctan,
+        }
+    }
+
+    fn primitive(&self) -> Option<Profile> {
+        Profile::new(
+            self.shape.model(),
+            self.from,
+            self.to,
+            self.start_s,
+            self.end_s,
+        )
+        .ok()
     }
 }
 
@@ -119,12 +204,7 @@ impl Exercise {
         Self {
             duration_s: 15.0,
             cog_x: Transition::constant(0.0),
-            cog_z: Transition {
-                from: 0.907,
-                to: 0.8,
-                start_s: 0.0,
-                end_s: 13.0,
-            },
+            cog_z: Transition::arctan(0.907, 0.8, 0.0, 13.0),
             trunk: Transition::constant(0.0),
             knee: Transition::constant(-90f64.to_radians()),
         }
@@ -181,6 +261,15 @@ pub struct Config {
     pub support_x_m: [f64; 2],
     /// Imposed patient motion (none by default: θ̇_p comes from the synergy stage).
     pub patient_motion: PatientMotion,
+    /// Feed back the observer's `ĉ + δ̂` and `p̂ + δ̂` (eqs 2.13–2.15); false feeds back the raw
+    /// kinematic COG and the raw centre of pressure (the loop then chatters with the thesis's
+    /// ZMP gains; kept for comparison).
+    pub use_observer: bool,
+    /// The admittance inhibitor (digest 003 §5.1, §10.3).
+    pub inhibitor: InhibitorConfig,
+    /// Refuse to start when the exercise's reference ZMP leaves the support polygon (default:
+    /// warn and run, as the thesis ran A2 and B1).
+    pub refuse_infeasible: bool,
 }
 
 impl Default for Config {
@@ -209,6 +298,9 @@ impl Default for Config {
             velocity_limit_radps: 2.0,
             support_x_m: [SupportBox::THESIS.x_min, SupportBox::THESIS.x_max],
             patient_motion: PatientMotion::default(),
+            use_observer: true,
+            inhibitor: InhibitorConfig::default(),
+            refuse_infeasible: false,
         }
     }
 }
@@ -352,6 +444,38 @@ impl Config {
                 "must be [heel, toe] with heel < toe",
             ));
         }
+        self.inhibitor.validate()?;
+        self.check_choi()
+    }
+
+    /// Choi's stability conditions (digest 003 §5.3): `k_c > ω_n` and `0 < k_p < ω_n`, with
+    /// `k_c ↔ kp1` and `k_p ↔ kz1`, at every COG height the exercise passes through
+    /// (`ω_n = √(g/c_z)`, eq. 2.8). `kz1 = 0` (no ZMP feedback) is allowed.
+    pub fn check_choi(&self) -> Result<(), ConfigError> {
+        let z = self.exercise.cog_z;
+        let (z_lo, z_hi) = (z.from.min(z.to), z.from.max(z.to));
+        let w_max = omega_n_sq(z_lo).sqrt();
+        let w_min = omega_n_sq(z_hi).sqrt();
+        if !(self.gains.kp1 > w_max) {
+            return Err(ConfigError::new(
+                SECTION,
+                "gains.kp1",
+                self.gains.kp1,
+                format!(
+                    "Choi's condition k_c > ω_n: must exceed {w_max:.3} 1/s (√(g/{z_lo:.3} m))"
+                ),
+            ));
+        }
+        if !(self.gains.kz1 < w_min) {
+            return Err(ConfigError::new(
+                SECTION,
+                "gains.kz1",
+                self.gains.kz1,
+                format!(
+                    "Choi's condition 0 < k_p < ω_n: must be below {w_min:.3} 1/s (√(g/{z_hi:.3} m))"
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -374,26 +498,70 @@ pub struct Outputs {
     pub task: Option<TaskState>,
 }
 
+#[derive(Clone, Copy, Debug)]
 struct References {
-    cog_x: Arctan,
-    cog_z: Arctan,
-    trunk: Arctan,
-    knee: Arctan,
+    cog_x: Profile,
+    cog_z: Profile,
+    trunk: Profile,
+    knee: Profile,
+}
+
+impl References {
+    fn new(ex: &Exercise) -> Result<Self, ConfigError> {
+        let p = |t: Transition, n: &'static str| {
+            t.primitive()
+                .ok_or_else(|| err(n, format!("{t:?}"), "values finite and end_s > start_s"))
+        };
+        Ok(Self {
+            cog_x: p(ex.cog_x, "exercise.cog_x")?,
+            cog_z: p(ex.cog_z, "exercise.cog_z")?,
+            trunk: p(ex.trunk, "exercise.trunk")?,
+            knee: p(ex.knee, "exercise.knee")?,
+        })
+    }
+}
+
+/// The roles and involvement in effect: `R_u`, `R_p`, β (digest 003 §8.1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Roles {
+    r_u: Matrix3<f64>,
+    n_u: Matrix3<f64>,
+    r_p: Matrix3<f64>,
+    beta: f64,
+    automatic: [bool; 3],
+    patient: [bool; 3],
+}
+
+impl Roles {
+    fn new(automatic: [bool; 3], patient: [bool; 3], beta: f64) -> Self {
+        let r_u = diag(automatic);
+        Self {
+            r_u,
+            n_u: Matrix3::identity() - r_u,
+            r_p: diag(patient),
+            beta,
+            automatic,
+            patient,
+        }
+    }
 }
 
 /// The Cartesian stage.
 pub struct Cartesian {
     cfg: Config,
     refs: References,
+    feasibility: Feasibility,
     model: SagittalModel,
     dls: Dls,
-    r_u: Matrix3<f64>,
-    n_u: Matrix3<f64>,
-    r_p: Matrix3<f64>,
+    roles: Roles,
+    inhibitor: inhibitor::Inhibitor,
     start_ns: Option<u64>,
     intent: Option<PatientIntent>,
     body_seq: SeqTracker,
     intent_seq: SeqTracker,
+    settings_seq: u64,
+    settings_refusal: (u64, exo_types::setting::Refusal),
+    last_task: Option<TaskState>,
     seq: u64,
     counters: StageCounters,
 }
@@ -406,45 +574,63 @@ fn diag(b: [bool; 3]) -> Matrix3<f64> {
     ))
 }
 
+fn mask(b: [bool; 3]) -> u8 {
+    b.iter()
+        .enumerate()
+        .fold(0, |m, (i, on)| m | (u8::from(*on) << i))
+}
+
 impl Cartesian {
-    /// Builds the stage.
+    /// Builds the stage. With `refuse_infeasible`, an exercise whose reference ZMP leaves the
+    /// support polygon is refused; otherwise [`Cartesian::feasibility`] says so and it runs.
     pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
         cfg.validate()?;
-        let ex = &cfg.exercise;
-        let p = |t: Transition, n: &'static str| {
-            t.primitive()
-                .ok_or_else(|| err(n, format!("{t:?}"), "invalid transition"))
-        };
-        let refs = References {
-            cog_x: p(ex.cog_x, "exercise.cog_x")?,
-            cog_z: p(ex.cog_z, "exercise.cog_z")?,
-            trunk: p(ex.trunk, "exercise.trunk")?,
-            knee: p(ex.knee, "exercise.knee")?,
-        };
-        let r_u = diag(cfg.automatic_tasks);
+        let refs = References::new(&cfg.exercise)?;
+        let feasibility = Feasibility::check(&refs, &cfg.exercise, cfg.support_x_m);
+        if cfg.refuse_infeasible && !feasibility.feasible() {
+            return Err(err(
+                "exercise",
+                feasibility.to_string(),
+                "the reference ZMP must stay inside the support polygon (refuse_infeasible)",
+            ));
+        }
         Ok(Self {
             refs,
+            feasibility,
             model: SagittalModel::new(SagittalParams::thesis()),
             dls: Dls {
                 sigma_floor: cfg.sigma_floor,
                 max_damping: cfg.max_damping,
             },
-            n_u: Matrix3::identity() - r_u,
-            r_u,
-            r_p: diag(cfg.patient_joints),
+            roles: Roles::new(cfg.automatic_tasks, cfg.patient_joints, cfg.beta),
+            inhibitor: inhibitor::Inhibitor::new(cfg.inhibitor),
             start_ns: None,
             intent: None,
             body_seq: SeqTracker::default(),
             intent_seq: SeqTracker::default(),
+            settings_seq: 0,
+            settings_refusal: (0, exo_types::setting::Refusal::None),
+            last_task: None,
             seq: 0,
             counters: StageCounters::default(),
             cfg: cfg.clone(),
         })
     }
 
-    /// The configuration.
+    /// The configuration (with the therapist's settings applied).
     pub fn config(&self) -> &Config {
         &self.cfg
+    }
+
+    /// Whether the exercise's reference ZMP stays inside the support polygon (digest 003
+    /// §10.1: an offline check; A2 and B1 fail it).
+    pub fn feasibility(&self) -> &Feasibility {
+        &self.feasibility
+    }
+
+    /// The newest task state published (for `exo set`'s posture check).
+    pub fn last_task(&self) -> Option<&TaskState> {
+        self.last_task.as_ref()
     }
 
     fn take_intent(&mut self, i: &PatientIntent, now: MonoTime) {
@@ -484,8 +670,14 @@ impl Cartesian {
         let finite = all_finite(&b.cog_m)
             && all_finite(&b.cog_vel_mps)
             && all_finite(&b.zmp_m)
+            && all_finite(&b.cog_hat_m)
+            && all_finite(&b.cog_vel_hat_mps)
+            && all_finite(&b.zmp_hat_m)
+            && all_finite(&b.zmp_bias_m)
             && all_finite(&b.angle_rad)
-            && all_finite(&b.velocity_radps);
+            && all_finite(&b.velocity_radps)
+            && b.trunk_pitch_rad.is_finite()
+            && b.trunk_rate_radps.is_finite();
         if !finite {
             self.counters.reject(Reject::NonFinite);
             return false;
@@ -554,8 +746,18 @@ impl Cartesian {
             b.velocity_radps[1],
             b.velocity_radps[2],
         );
-        let (cx, cz) = (b.cog_m[0], b.cog_m[2]);
-        let (vx, vz) = (b.cog_vel_mps[0], b.cog_vel_mps[2]);
+        // Eqs 2.13–2.15: the observer's COG and ZMP, both corrected by the bias δ̂; or the raw
+        // kinematic COG and centre of pressure.
+        let (cx, vx, zmp) = if self.cfg.use_observer {
+            (
+                b.cog_hat_m[0] + b.zmp_bias_m[0],
+                b.cog_vel_hat_mps[0],
+                b.zmp_hat_m[0] + b.zmp_bias_m[0],
+            )
+        } else {
+            (b.cog_m[0], b.cog_vel_mps[0], b.zmp_m[0])
+        };
+        let (cz, vz) = (b.cog_m[2], b.cog_vel_mps[2]);
         let trunk = b.trunk_pitch_rad;
         let trunk_rate = b.trunk_rate_radps;
 
@@ -565,9 +767,9 @@ impl Cartesian {
         let (rt, rt_d) = (r.trunk.value(t), r.trunk.rate(t));
         let (rk, rk_d) = (r.knee.value(t), r.knee.rate(t));
         let zmp_ref = lipm_zmp(rx, rx_dd, cz);
-        let zmp = b.zmp_m[0];
 
-        // Eqs 2.19, 2.21, 2.20, 2.33 (feed-forward + PD; eq. 2.21's printed "i" is z).
+        // Eqs 2.19 (with 2.16's error terms), 2.21, 2.20, 2.33 (feed-forward + PD; eq. 2.21's
+        // printed "i" is z; eq. 2.16's printed "k_p p_p" is k_p e_p).
         let u = Vector3::new(
             rx_d + g.kp1 * (rx - cx) - g.kz1 * (zmp_ref - zmp) + g.kv1 * (rx_d - vx),
             rz_d + g.kp2 * (rz - cz) + g.kv2 * (rz_d - vz),
@@ -588,10 +790,16 @@ impl Cartesian {
             1.0,
             1.0,
         );
+        // The patient's joint velocities, through the inhibitor (which stiffens the admittance
+        // as the ZMP nears the polygon's edge and undoes the patient's offset).
+        let roles = self.roles;
+        let raw_p = roles.r_p * self.patient_velocity(now, t);
+        let theta_p = self
+            .inhibitor
+            .apply(raw_p, zmp, self.cfg.support_x_m, t, &roles.patient);
         // Mixed control, eqs 3.15 and 3.14 (F = R_u J, eq. 3.10).
-        let beta = self.cfg.beta;
-        let theta_p = self.r_p * self.patient_velocity(now, t);
-        let u_p = (self.r_u + self.n_u * (1.0 - beta)) * u - self.r_u * j3 * theta_p * beta;
+        let beta = roles.beta;
+        let u_p = (roles.r_u + roles.n_u * (1.0 - beta)) * u - roles.r_u * j3 * theta_p * beta;
         let lambda = self.cfg.lambda;
         let solved = if lambda > 0.0 {
             let j_ext = Matrix4x3::new(
@@ -624,6 +832,9 @@ impl Cartesian {
         let mut v = v_auto + theta_p * beta;
         let lim = self.cfg.velocity_limit_radps;
         for x in v.iter_mut() {
+            if x.abs() > lim {
+                self.counters.limited += 1;
+            }
             *x = x.clamp(-lim, lim);
         }
 
@@ -643,6 +854,13 @@ impl Cartesian {
         task.cog_est_m = [cx, cz];
         task.zmp_ref_x_m = zmp_ref;
         task.zmp_est_x_m = zmp;
+        task.cop_x_m = b.zmp_m[0];
+        task.zmp_bias_x_m = b.zmp_bias_m[0];
+        task.inhibition = self.inhibitor.level();
+        task.beta = beta;
+        task.settings_seq = self.settings_seq;
+        task.settings_refused_seq = self.settings_refusal.0;
+        task.settings_refusal = self.settings_refusal.1 as u8;
         task.trunk_ref_rad = rt;
         task.trunk_est_rad = trunk;
         task.knee_set_rad = rk;
@@ -651,6 +869,10 @@ impl Cartesian {
         task.condition_number = report.condition;
         task.min_singular_value = report.min_singular;
         task.damping_active = u8::from(report.damped());
+        task.automatic_mask = mask(roles.automatic);
+        task.patient_mask = mask(roles.patient);
+        task.reference_infeasible = u8::from(!self.feasibility.feasible());
+        self.last_task = Some(task);
         self.counters.outputs += 1;
         Outputs {
             reference: Some(out),

@@ -45,6 +45,15 @@ pub struct ScoreSummary {
     pub zmp_inside_polygon: bool,
     /// Largest condition number of the Jacobian solve.
     pub max_condition_number: f64,
+    /// Smallest trunk pitch, rad.
+    pub trunk_min_rad: f64,
+    /// Largest trunk pitch, rad.
+    pub trunk_max_rad: f64,
+    /// Largest admittance inhibition, 0 to 1.
+    pub max_inhibition: f64,
+    /// Tasks kept by the automatic loop at some point (COG_x, COG_z, trunk): only their
+    /// errors are scored; a task the patient drives has no reference to miss.
+    pub automatic_tasks: [bool; 3],
 }
 
 impl ExerciseScore {
@@ -60,6 +69,8 @@ impl ExerciseScore {
                 zmp_min_x_m: f64::INFINITY,
                 zmp_max_x_m: f64::NEG_INFINITY,
                 zmp_inside_polygon: true,
+                trunk_min_rad: f64::INFINITY,
+                trunk_max_rad: f64::NEG_INFINITY,
                 ..ScoreSummary::default()
             },
             sq_cog_z: 0.0,
@@ -78,18 +89,37 @@ impl ExerciseScore {
         s.cycles += 1;
         s.exercise_time_s = s.exercise_time_s.max(time);
         s.completed = s.exercise_time_s >= self.duration_s - 0.02;
-        let ez = (t.cog_ref_m[1] - t.cog_est_m[1]).abs();
-        s.cog_z_max_error_m = s.cog_z_max_error_m.max(ez);
-        if time >= self.settle_s {
-            s.cog_z_max_error_after_settle_m = s.cog_z_max_error_after_settle_m.max(ez);
-            self.sq_cog_z += ez * ez;
-            s.cog_x_max_error_m = s
-                .cog_x_max_error_m
-                .max((t.cog_ref_m[0] - t.cog_est_m[0]).abs());
-            s.trunk_max_error_rad = s
-                .trunk_max_error_rad
-                .max((t.trunk_ref_rad - t.trunk_est_rad).abs());
+        let auto = [
+            t.automatic_mask & 1 != 0,
+            t.automatic_mask & 2 != 0,
+            t.automatic_mask & 4 != 0,
+        ];
+        for (k, a) in auto.iter().enumerate() {
+            s.automatic_tasks[k] |= *a;
         }
+        let ez = (t.cog_ref_m[1] - t.cog_est_m[1]).abs();
+        if auto[1] {
+            s.cog_z_max_error_m = s.cog_z_max_error_m.max(ez);
+        }
+        if time >= self.settle_s {
+            if auto[1] {
+                s.cog_z_max_error_after_settle_m = s.cog_z_max_error_after_settle_m.max(ez);
+                self.sq_cog_z += ez * ez;
+            }
+            if auto[0] {
+                s.cog_x_max_error_m = s
+                    .cog_x_max_error_m
+                    .max((t.cog_ref_m[0] - t.cog_est_m[0]).abs());
+            }
+            if auto[2] {
+                s.trunk_max_error_rad = s
+                    .trunk_max_error_rad
+                    .max((t.trunk_ref_rad - t.trunk_est_rad).abs());
+            }
+        }
+        s.trunk_min_rad = s.trunk_min_rad.min(t.trunk_est_rad);
+        s.trunk_max_rad = s.trunk_max_rad.max(t.trunk_est_rad);
+        s.max_inhibition = s.max_inhibition.max(t.inhibition);
         let z = t.zmp_est_x_m;
         s.zmp_min_x_m = s.zmp_min_x_m.min(z);
         s.zmp_max_x_m = s.zmp_max_x_m.max(z);
@@ -110,6 +140,8 @@ impl ExerciseScore {
         if s.cycles == 0 {
             s.zmp_min_x_m = 0.0;
             s.zmp_max_x_m = 0.0;
+            s.trunk_min_rad = 0.0;
+            s.trunk_max_rad = 0.0;
         }
         s
     }

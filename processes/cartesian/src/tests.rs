@@ -16,6 +16,10 @@ fn body(seq: u64, t_ns: u64, q: [f64; 3], w: [f64; 3], zmp_x: f64) -> BodyState 
     b.cog_m = [cog.x, 0.0, cog.y];
     b.cog_vel_mps = [v.x, 0.0, v.y];
     b.zmp_m = [zmp_x, 0.0];
+    // A converged observer on an exact model: no bias.
+    b.cog_hat_m = [cog.x, 0.0];
+    b.cog_vel_hat_mps = [v.x, 0.0];
+    b.zmp_hat_m = [zmp_x, 0.0];
     b.trunk_pitch_rad = qv.sum();
     b.trunk_rate_radps = w.iter().sum();
     b
@@ -115,6 +119,7 @@ fn coordination_with_a_square_jacobian_keeps_automatic_tasks_exact() {
     cfg.automatic_tasks = [true, true, false];
     cfg.patient_joints = [false, false, true];
     cfg.velocity_limit_radps = 100.0; // this test checks the blend, not the clamp
+    cfg.inhibitor.enabled = false; // nor the inhibitor (the ZMP here is near the toe)
     let mut c = Cartesian::new(&cfg).unwrap();
     let m = SagittalModel::new(SagittalParams::thesis());
     let zmp = m.cog(&Vector3::from(q)).x;
@@ -296,13 +301,178 @@ fn score_reports_errors_and_time_outside_the_polygon() {
         t.cog_ref_m = [0.0, 0.9];
         t.cog_est_m = [0.0, if k < 120 { 0.95 } else { 0.89 }];
         t.zmp_est_x_m = if (150..162).contains(&k) { 0.2 } else { 0.0 };
+        t.automatic_mask = 0b111;
         s.add(&t);
     }
     let r = s.summary();
+    // A COG_z the patient drives (R_u bit 1 clear) has no error to score.
+    let mut patient = ExerciseScore::new(SupportBox::THESIS, 1.0, 2.0);
+    let mut t = TaskState::zeroed();
+    t.cog_ref_m = [0.0, 0.9];
+    t.cog_est_m = [0.0, 0.5];
+    t.automatic_mask = 0b101;
+    patient.add(&t);
+    assert_eq!(patient.summary().cog_z_max_error_m, 0.0);
+    assert_eq!(patient.summary().automatic_tasks, [true, false, true]);
     assert!(r.completed);
     assert_relative_eq!(r.cog_z_max_error_m, 0.05, epsilon = 1e-12);
     assert_relative_eq!(r.cog_z_max_error_after_settle_m, 0.01, epsilon = 1e-12);
     assert!(!r.zmp_inside_polygon);
     assert_relative_eq!(r.time_outside_polygon_s, 12.0 / 120.0, epsilon = 1e-9);
     assert_relative_eq!(r.zmp_max_x_m, 0.2);
+}
+
+#[test]
+fn the_inhibitor_stops_the_patient_when_the_zmp_reaches_the_toe() {
+    // Same coordination set-up, patient hip at 0.3 rad/s: with the ZMP in the middle of the
+    // foot the trunk follows the patient; at the toe the patient's motion is inhibited.
+    let q = [0.05, -0.3, 0.2];
+    let trunk_rate = |zmp: f64| {
+        let mut cfg = matched(q);
+        cfg.lambda = 0.0;
+        cfg.sigma_floor = 0.0;
+        cfg.beta = 1.0;
+        cfg.automatic_tasks = [true, true, false];
+        cfg.patient_joints = [false, false, true];
+        let mut c = Cartesian::new(&cfg).unwrap();
+        let i = intent(1, 9 * MS, [0.0, 0.0, 0.3]);
+        let out = c.step(
+            &Inputs {
+                body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)),
+                intent: Some(&i),
+            },
+            MonoTime(10 * MS),
+        );
+        let task = out.task.unwrap();
+        let v = out.reference.unwrap().velocity_radps;
+        (v[0] + v[1] + v[2], task.inhibition)
+    };
+    let (free, s_free) = trunk_rate(0.05);
+    assert_eq!(s_free, 0.0);
+    assert_relative_eq!(free, 0.3, epsilon = 1e-6);
+    let (stopped, s_stop) = trunk_rate(0.16);
+    assert_eq!(s_stop, 1.0);
+    assert!(stopped.abs() < 1e-6, "{stopped}");
+}
+
+#[test]
+fn choi_conditions_and_infeasible_references_are_checked() {
+    // ω_n = √(9.81/0.8) = 3.502 at the lowest COG of stand-to-sit: kp1 must exceed it.
+    let mut c = Config::default();
+    c.gains.kp1 = 3.4;
+    let e = c.validate().unwrap_err();
+    assert_eq!(e.field, "gains.kp1");
+    assert!(e.expected.contains("3.502"), "{e}");
+    // ω_n = √(9.81/0.907) = 3.289 at the highest: kz1 must stay below it.
+    let mut c = Config::default();
+    c.gains.kz1 = 3.3;
+    let e = c.validate().unwrap_err();
+    assert_eq!(e.field, "gains.kz1");
+    assert!(e.expected.contains("3.289"), "{e}");
+    // A2's COG_x transition: the reference ZMP itself leaves the polygon (digest 003 §6.4).
+    let mut c = Config::default();
+    c.gains.kp1 = 8.0;
+    c.exercise.cog_x = Transition::arctan(0.0, 0.15, 3.0, 12.0);
+    let stage = Cartesian::new(&c).unwrap();
+    let f = stage.feasibility();
+    assert!(!f.feasible());
+    assert!(f.zmp_max_m > 0.15 && f.zmp_min_m < -0.05, "{f:?}");
+    c.refuse_infeasible = true;
+    assert_eq!(Cartesian::new(&c).err().unwrap().field, "exercise");
+    // A 0.12 m arctan move still leaves (0.8 × 0.143 m of deviation); as a minimum-jerk over
+    // 3–12 s it asks for at most 0.12·5.77/81·0.907/9.81 m ≈ 0.8 mm.
+    c.exercise.cog_x.to = 0.12;
+    assert!(Cartesian::new(&c).is_err());
+    c.exercise.cog_x.shape = TransitionShape::Smooth;
+    let stage = Cartesian::new(&c).unwrap();
+    assert!(stage.feasibility().feasible(), "{}", stage.feasibility());
+    // A step is unbounded.
+    c.refuse_infeasible = false;
+    c.exercise.cog_x.shape = TransitionShape::Step;
+    assert!(Cartesian::new(&c).unwrap().feasibility().impulsive);
+}
+
+#[test]
+fn therapist_settings_apply_whole_or_not_at_all() {
+    let q = [0.0; 3];
+    let m = SagittalModel::new(SagittalParams::thesis());
+    let zmp = m.cog(&Vector3::from(q)).x;
+    let mut c = Cartesian::new(&Config::default()).unwrap();
+    c.step(
+        &Inputs {
+            body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)),
+            intent: None,
+        },
+        MonoTime(10 * MS),
+    );
+    let before = c.config().clone();
+    // β outside [0, 1]: refused, nothing changes.
+    let e = c
+        .apply_setting(&encode_setting(Some(1.5), None, None, 1, 10 * MS))
+        .unwrap_err();
+    assert_eq!(e.refusal, exo_types::setting::Refusal::BetaOutOfRange);
+    assert_eq!(c.config(), &before);
+    // β with roles that leave COG_z to nobody: refused whole (β is not applied either).
+    let e = c
+        .apply_setting(&encode_setting(
+            Some(0.5),
+            Some(([true, false, true], [false, false, true])),
+            None,
+            2,
+            10 * MS,
+        ))
+        .unwrap_err();
+    assert_eq!(e.refusal, exo_types::setting::Refusal::InconsistentRoles);
+    assert_eq!(c.config(), &before);
+    // A consistent one applies and is echoed.
+    c.apply_setting(&encode_setting(
+        Some(0.5),
+        Some(([true, true, false], [false, false, true])),
+        None,
+        3,
+        10 * MS,
+    ))
+    .unwrap();
+    assert_eq!(c.config().beta, 0.5);
+    assert_eq!(c.config().patient_joints, [false, false, true]);
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(2, 20 * MS, q, [0.0; 3], zmp)),
+            intent: None,
+        },
+        MonoTime(20 * MS),
+    );
+    let t = out.task.unwrap();
+    assert_eq!((t.settings_seq, t.beta, t.patient_mask), (3, 0.5, 0b100));
+    assert_eq!(t.settings_refused_seq, 0);
+    // An exercise that starts sitting while the patient stands: refused, and echoed.
+    let mut sit = Exercise::stand_to_sit();
+    sit.cog_z = Transition::constant(0.8);
+    let g = before.gains;
+    let e = c
+        .apply_setting(&encode_setting(None, None, Some((&sit, &g, 0.2)), 4, 20 * MS))
+        .unwrap_err();
+    assert_eq!(e.refusal, exo_types::setting::Refusal::FarFromPosture);
+    assert!(e.to_string().contains("COG_z starts at 0.800"), "{e}");
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(3, 30 * MS, q, [0.0; 3], zmp)),
+            intent: None,
+        },
+        MonoTime(30 * MS),
+    );
+    let t = out.task.unwrap();
+    assert_eq!((t.settings_refused_seq, t.settings_refusal), (4, 5));
+    // A reachable exercise restarts the exercise clock.
+    let ex = Exercise::stand_to_sit();
+    c.apply_setting(&encode_setting(None, None, Some((&ex, &g, 0.2)), 5, 30 * MS))
+        .unwrap();
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(4, 40 * MS, q, [0.0; 3], zmp)),
+            intent: None,
+        },
+        MonoTime(40 * MS),
+    );
+    assert_eq!(out.task.unwrap().exercise_time_s, 0.0);
 }

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod command;
 pub mod config;
 pub mod imu;
+pub mod plot;
 pub mod report;
 pub mod scenario;
 pub mod sim;

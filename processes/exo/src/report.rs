@@ -1,18 +1,20 @@
 //! What a run or a simulation writes: the signal CSV and the summary.
 
+use crate::plot::{Figure, PALETTE, Panel, Series};
 use exo_types::{JointCommand, JointReference, TaskState};
 use std::io::Write;
+use std::path::Path;
 
 /// One row of `signals.csv`: one outer-loop cycle. Units in the column names.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SignalRow {
     /// Values in [`SignalRow::COLUMNS`] order.
-    pub values: [f64; 24],
+    pub values: [f64; 27],
 }
 
 impl SignalRow {
     /// Column names, with units (SI; angles in rad).
-    pub const COLUMNS: [&'static str; 24] = [
+    pub const COLUMNS: [&'static str; 27] = [
         "t_s",
         "cog_x_ref_m",
         "cog_x_m",
@@ -20,6 +22,8 @@ impl SignalRow {
         "cog_z_m",
         "zmp_x_ref_m",
         "zmp_x_m",
+        "cop_x_m",
+        "zmp_bias_x_m",
         "trunk_ref_rad",
         "trunk_rad",
         "knee_set_rad",
@@ -37,6 +41,7 @@ impl SignalRow {
         "hip_torque_nm",
         "joint_mode",
         "condition_number",
+        "inhibition",
     ];
 
     /// A row from a task state, the newest reference and command, and the joint angles and
@@ -60,6 +65,8 @@ impl SignalRow {
                 task.cog_est_m[1],
                 task.zmp_ref_x_m,
                 task.zmp_est_x_m,
+                task.cop_x_m,
+                task.zmp_bias_x_m,
                 task.trunk_ref_rad,
                 task.trunk_est_rad,
                 task.knee_set_rad,
@@ -77,6 +84,7 @@ impl SignalRow {
                 c[2],
                 mode,
                 task.condition_number,
+                task.inhibition,
             ],
         }
     }
@@ -103,6 +111,91 @@ pub fn write_csv(mut w: impl Write, rows: &[SignalRow]) -> std::io::Result<()> {
             write!(w, "{v}")?;
         }
         w.write_all(b"\n")?;
+    }
+    Ok(())
+}
+
+/// The columns of `rows` named, as (t, value) points; `scale` converts units for the plot.
+fn column(rows: &[SignalRow], name: &str, scale: f64) -> Vec<(f64, f64)> {
+    rows.iter()
+        .map(|r| {
+            (
+                r.get("t_s").unwrap_or(f64::NAN),
+                r.get(name).unwrap_or(f64::NAN) * scale,
+            )
+        })
+        .collect()
+}
+
+fn series(rows: &[SignalRow], name: &str, label: &str, scale: f64, k: usize) -> Series {
+    Series {
+        label: label.into(),
+        points: column(rows, name, scale),
+        color: PALETTE[k % PALETTE.len()],
+        dashed: k == 0,
+    }
+}
+
+/// The thesis-style figures of an exercise: `exercise.png` (COG_x and COG_z against their
+/// references, ZMP_x with the support polygon's edges, trunk angle) and `joints.png` (each
+/// joint's velocity against its reference).
+pub fn write_plots(dir: &Path, rows: &[SignalRow], support_x_m: [f64; 2]) -> std::io::Result<()> {
+    let deg = 180.0 / std::f64::consts::PI;
+    let exercise = Figure {
+        panels: vec![
+            Panel {
+                title: "COG_X [M]".into(),
+                series: vec![
+                    series(rows, "cog_x_ref_m", "REFERENCE", 1.0, 0),
+                    series(rows, "cog_x_m", "ESTIMATE", 1.0, 1),
+                ],
+                guides: vec![],
+            },
+            Panel {
+                title: "COG_Z [M]".into(),
+                series: vec![
+                    series(rows, "cog_z_ref_m", "REFERENCE", 1.0, 0),
+                    series(rows, "cog_z_m", "ESTIMATE", 1.0, 1),
+                ],
+                guides: vec![],
+            },
+            Panel {
+                title: "ZMP_X [M], SUPPORT POLYGON DASHED GREY".into(),
+                series: vec![
+                    series(rows, "zmp_x_ref_m", "REFERENCE (LIPM)", 1.0, 0),
+                    series(rows, "zmp_x_m", "ESTIMATE", 1.0, 1),
+                    series(rows, "cop_x_m", "CENTRE OF PRESSURE", 1.0, 2),
+                ],
+                guides: support_x_m.to_vec(),
+            },
+            Panel {
+                title: "TRUNK PITCH [DEG]".into(),
+                series: vec![
+                    series(rows, "trunk_ref_rad", "REFERENCE", deg, 0),
+                    series(rows, "trunk_rad", "ESTIMATE", deg, 1),
+                ],
+                guides: vec![],
+            },
+        ],
+        x_label: "EXERCISE TIME [S]".into(),
+    };
+    let joints = Figure {
+        panels: ["ankle", "knee", "hip"]
+            .iter()
+            .map(|j| Panel {
+                title: format!("{} VELOCITY [RAD/S]", j.to_uppercase()),
+                series: vec![
+                    series(rows, &format!("{j}_vel_ref_radps"), "REFERENCE", 1.0, 0),
+                    series(rows, &format!("{j}_vel_radps"), "ACTUAL", 1.0, 1),
+                ],
+                guides: vec![],
+            })
+            .collect(),
+        x_label: "EXERCISE TIME [S]".into(),
+    };
+    for (name, fig) in [("exercise.png", exercise), ("joints.png", joints)] {
+        let f = std::fs::File::create(dir.join(name))?;
+        fig.write_png(std::io::BufWriter::new(f))?;
     }
     Ok(())
 }

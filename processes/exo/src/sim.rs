@@ -32,6 +32,8 @@ pub struct SimResult {
     pub final_mode: JointMode,
     /// Ticks simulated.
     pub ticks: u64,
+    /// Whether the exercise's reference ZMP stays inside the support polygon.
+    pub feasibility: exo_cartesian::Feasibility,
 }
 
 /// The chain of stages, stepped together.
@@ -223,5 +225,6 @@ pub fn simulate(cfg: &ExoConfig, duration_s: Option<f64>) -> anyhow::Result<SimR
         peak_torque_nm: peak,
         final_mode: chain.joint.mode(),
         ticks,
+        feasibility: *chain.cartesian.feasibility(),
     })
 }

@@ -172,16 +172,34 @@ pub fn print_score(s: &ScoreSummary, duration_s: f64) {
             ", not completed"
         }
     );
+    let patient = "n/a (patient-driven)";
+    let cog_z = if s.automatic_tasks[1] {
+        format!(
+            "{:.1} mm (after start-up {:.1} mm, RMS {:.1} mm)",
+            s.cog_z_max_error_m * 1e3,
+            s.cog_z_max_error_after_settle_m * 1e3,
+            s.cog_z_rms_error_m * 1e3
+        )
+    } else {
+        patient.to_string()
+    };
+    let cog_x = if s.automatic_tasks[0] {
+        format!("{:.1} mm", s.cog_x_max_error_m * 1e3)
+    } else {
+        patient.to_string()
+    };
+    let trunk = if s.automatic_tasks[2] {
+        format!("{:.2}°", s.trunk_max_error_rad.to_degrees())
+    } else {
+        patient.to_string()
+    };
+    println!("  COG_z max error {cog_z}");
+    println!("  COG_x max error {cog_x}, trunk max error {trunk}");
     println!(
-        "  COG_z max error {:.1} mm (after start-up {:.1} mm, RMS {:.1} mm)",
-        s.cog_z_max_error_m * 1e3,
-        s.cog_z_max_error_after_settle_m * 1e3,
-        s.cog_z_rms_error_m * 1e3
-    );
-    println!(
-        "  COG_x max error {:.1} mm, trunk max error {:.2}°",
-        s.cog_x_max_error_m * 1e3,
-        s.trunk_max_error_rad.to_degrees()
+        "  trunk in [{:.1}°, {:.1}°]; max inhibition {:.2}",
+        s.trunk_min_rad.to_degrees(),
+        s.trunk_max_rad.to_degrees(),
+        s.max_inhibition
     );
     println!(
         "  ZMP x in [{:.3}, {:.3}] m: {} ({:.2} s outside the support polygon)",

@@ -10,7 +10,10 @@
 //! - **Algorithms**: trunk orientation by the Madgwick filter (IMU form, gain β, gyro-bias gain
 //!   ζ; initialised from the first accelerometer sample), its pitch the tilt of the sensor's
 //!   z axis in the sagittal plane; `COG = f(θ)` and `COĠ = J(θ)·θ̇` from [`exo_models::sagittal`]; CoP by eq. 1.39 over
-//!   the eight cells. Trunk pitch for control comes from kinematics, as in the thesis (digest 003
+//!   the eight cells; the COG–ZMP observer of digest 003 §5.3 (a Kalman filter on
+//!   `[c, ċ, c̈, δ]` per horizontal direction, fusing the kinematic COG and its velocity with the
+//!   CoP; design and gains in [`exo_models::observer`]) gives `ĉ`, `ĉ̇`, `p̂` and `δ̂` for the
+//!   outer loop. Trunk pitch for control comes from kinematics, as in the thesis (digest 003
 //!   §1.3 "trunk values come straight from kinematics"); the IMU pitch is published beside it.
 //! - **Stale inputs**: a joint state older than `joint_timeout_ms` at the IMU instant, or none,
 //!   means no body state (the outer loop then goes stale and the joint loop holds safely). A
@@ -23,6 +26,7 @@
 pub mod process;
 
 use exo_models::madgwick::{Madgwick, Update};
+use exo_models::observer::{CogZmpObserver, ObserverTuning};
 use exo_models::sagittal::{SagittalModel, SagittalParams};
 use exo_models::support::{LOAD_CELL_POSITIONS, centre_of_pressure};
 use exo_types::validate::{
@@ -54,6 +58,49 @@ pub struct Config {
     pub min_load_n: f64,
     /// Load-cell positions, m, world frame (x, y).
     pub cell_positions_m: [[f64; 2]; LOAD_CELLS],
+    /// COG–ZMP observer tuning (digest 003 §5.3; design in `exo_models::observer`).
+    pub observer: ObserverConfig,
+}
+
+/// COG–ZMP observer tuning (`[fusion.observer]`), SI units.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObserverConfig {
+    /// COG jerk spectral density, m²/s⁵ (larger: the ZMP estimate trusts the CoP sooner).
+    pub q_jerk: f64,
+    /// Bias random-walk density, m²/s.
+    pub q_bias: f64,
+    /// Kinematic COG noise, m.
+    pub sigma_cog_m: f64,
+    /// Kinematic COG velocity noise, m/s.
+    pub sigma_cog_vel_mps: f64,
+    /// Centre-of-pressure noise, m.
+    pub sigma_cop_m: f64,
+}
+
+impl Default for ObserverConfig {
+    fn default() -> Self {
+        let t = ObserverTuning::default();
+        Self {
+            q_jerk: t.q_jerk,
+            q_bias: t.q_bias,
+            sigma_cog_m: t.sigma_cog_m,
+            sigma_cog_vel_mps: t.sigma_cog_vel_mps,
+            sigma_cop_m: t.sigma_cop_m,
+        }
+    }
+}
+
+impl ObserverConfig {
+    fn tuning(&self) -> ObserverTuning {
+        ObserverTuning {
+            q_jerk: self.q_jerk,
+            q_bias: self.q_bias,
+            sigma_cog_m: self.sigma_cog_m,
+            sigma_cog_vel_mps: self.sigma_cog_vel_mps,
+            sigma_cop_m: self.sigma_cop_m,
+        }
+    }
 }
 
 impl Default for Config {
@@ -66,6 +113,7 @@ impl Default for Config {
             foot_timeout_ms: 50.0,
             min_load_n: 50.0,
             cell_positions_m: LOAD_CELL_POSITIONS,
+            observer: ObserverConfig::default(),
         }
     }
 }
@@ -107,6 +155,22 @@ impl Config {
                 self.min_load_n,
                 "must be finite and >= 0",
             ));
+        }
+        for (v, field) in [
+            (self.observer.q_jerk, "observer.q_jerk"),
+            (self.observer.q_bias, "observer.q_bias"),
+            (self.observer.sigma_cog_m, "observer.sigma_cog_m"),
+            (self.observer.sigma_cog_vel_mps, "observer.sigma_cog_vel_mps"),
+            (self.observer.sigma_cop_m, "observer.sigma_cop_m"),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ConfigError::new(
+                    SECTION,
+                    field,
+                    v,
+                    "must be finite and > 0",
+                ));
+            }
         }
         if !self.cell_positions_m.iter().all(|p| all_finite(p)) {
             return Err(ConfigError::new(
@@ -152,6 +216,8 @@ pub struct Fusion {
     foot_seq: SeqTracker,
     state_limits: JointStateLimits,
     cop: Option<([f64; 2], f64, u64)>,
+    observer: [CogZmpObserver; 2],
+    last_estimate_ns: Option<u64>,
     seq: u64,
     counters: StageCounters,
     degraded: u64,
@@ -177,6 +243,8 @@ impl Fusion {
                 clock_tolerance_s: 1e-3,
             },
             cop: None,
+            observer: [CogZmpObserver::new(cfg.observer.tuning()); 2],
+            last_estimate_ns: None,
             seq: 0,
             counters: StageCounters::default(),
             degraded: 0,
@@ -290,6 +358,7 @@ impl Fusion {
         let fresh_cop = self.cop.filter(|(_, _, at)| {
             MonoTime(t).age_of_ns(*at).abs() * 1e3 <= self.cfg.foot_timeout_ms
         });
+        let cop_for_observer = fresh_cop.map(|(c, _, _)| c);
         match (fresh_cop, self.cop) {
             (Some((cop, fz, _)), _) => {
                 b.zmp_m = cop;
@@ -311,6 +380,32 @@ impl Fusion {
         b.trunk_rate_radps = w.sum();
         b.cog_m = [cog.x, 0.0, cog.y];
         b.cog_vel_mps = [cog_vel.x, 0.0, cog_vel.y];
+        // The COG–ZMP observer per horizontal direction (x sagittal, y frontal; the sagittal
+        // model puts the COG at y = 0), stepped over the time since the last estimate.
+        let dt = self
+            .last_estimate_ns
+            .map_or(0.0, |p| MonoTime(t).secs_since(MonoTime(p)).max(0.0));
+        self.last_estimate_ns = Some(t);
+        for axis in 0..2 {
+            let (c, v) = if axis == 0 {
+                (cog.x, cog_vel.x)
+            } else {
+                (0.0, 0.0)
+            };
+            let e = self.observer[axis].step(dt, cog.y, c, v, cop_for_observer.map(|p| p[axis]));
+            match e {
+                Some(e) => {
+                    b.cog_hat_m[axis] = e.cog;
+                    b.cog_vel_hat_mps[axis] = e.cog_vel;
+                    b.zmp_hat_m[axis] = e.zmp;
+                    b.zmp_bias_m[axis] = e.bias;
+                }
+                None => {
+                    self.counters.reject(Reject::OutOfRange);
+                    return None;
+                }
+            }
+        }
         b.angle_rad[..3].copy_from_slice(q.as_slice());
         b.velocity_radps[..3].copy_from_slice(w.as_slice());
         b.joint_age_ns = (joint_age_s * 1e9) as u64;

@@ -2,7 +2,7 @@
 
 use crate::cli::{Cli, Format, SimulateArgs};
 use crate::config::ExoConfig;
-use crate::report::write_csv;
+use crate::report::{write_csv, write_plots};
 use crate::sim::simulate;
 use crate::summary::print_score;
 use anyhow::Context;
@@ -25,6 +25,14 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
         "peak_torque_nm": r.peak_torque_nm,
         "final_joint_mode": r.final_mode.name(),
         "exercise": r.score,
+        "reference_feasibility": {
+            "feasible": r.feasibility.feasible(),
+            "zmp_min_m": r.feasibility.zmp_min_m,
+            "zmp_max_m": r.feasibility.zmp_max_m,
+            "first_exit_s": r.feasibility.first_exit_s,
+            "time_outside_s": r.feasibility.time_outside_s,
+            "impulsive": r.feasibility.impulsive,
+        },
         "stages": r.stages.iter().map(|s| serde_json::json!({
             "stage": s.stage.lower(),
             "outputs": s.counters.outputs,
@@ -43,6 +51,7 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
             serde_json::to_string_pretty(&json)?,
         )?;
         std::fs::write(dir.join("config.toml"), cfg.to_toml()?)?;
+        write_plots(dir, &r.rows, cfg.cartesian.support_x_m).context("plots")?;
     }
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&json)?),
@@ -54,6 +63,18 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
                 r.final_mode.name()
             );
             print_score(&r.score, cfg.cartesian.exercise.duration_s);
+            let f = &r.feasibility;
+            if f.feasible() {
+                println!("  reference: {f}");
+            } else {
+                println!("  WARNING reference: {f}");
+            }
+            if let Some(dir) = &args.report {
+                println!(
+                    "wrote {}/{{signals.csv, summary.json, config.toml, exercise.png, joints.png}}",
+                    dir.display()
+                );
+            }
         }
     }
     Ok(())
