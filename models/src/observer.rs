@@ -277,7 +277,10 @@ impl CogZmpObserver {
         let f = transition(dt);
         let q = process_noise(&tuning, dt);
         let rows = [
-            (RowVector4::new(1.0, 0.0, 0.0, 0.0), tuning.sigma_cog_m.powi(2)),
+            (
+                RowVector4::new(1.0, 0.0, 0.0, 0.0),
+                tuning.sigma_cog_m.powi(2),
+            ),
             (
                 RowVector4::new(0.0, 1.0, 0.0, 0.0),
                 tuning.sigma_cog_vel_mps.powi(2),

@@ -118,7 +118,13 @@ const BELL_EDGE: f64 = 2.145_966_026_289_347;
 
 impl Profile {
     /// A transition of `shape` from `x_i` to `x_f` between `t_i` and `t_f` (s); `t_f > t_i`.
-    pub fn new(shape: Shape, x_i: f64, x_f: f64, t_i: f64, t_f: f64) -> Result<Self, ReferenceError> {
+    pub fn new(
+        shape: Shape,
+        x_i: f64,
+        x_f: f64,
+        t_i: f64,
+        t_f: f64,
+    ) -> Result<Self, ReferenceError> {
         let arctan = Arctan::new(x_i, x_f, t_i, t_f)?;
         Ok(Self {
             shape,
@@ -270,7 +276,13 @@ mod tests {
     #[test]
     fn every_shape_has_consistent_derivatives_and_endpoints() {
         let h = 1e-5;
-        for shape in [Shape::Arctan, Shape::Ramp, Shape::Smooth, Shape::Bell, Shape::Step] {
+        for shape in [
+            Shape::Arctan,
+            Shape::Ramp,
+            Shape::Smooth,
+            Shape::Bell,
+            Shape::Step,
+        ] {
             let p = Profile::new(shape, 0.2, 0.5, 2.0, 6.0).unwrap();
             for &t in &[0.5, 2.7, 3.9, 4.0, 4.3, 5.5, 8.0] {
                 let fd = (p.value(t + h) - p.value(t - h)) / (2.0 * h);
@@ -295,9 +307,21 @@ mod tests {
         assert_relative_eq!(at(Shape::Bell, 6.0), 0.2 + 0.01 * 0.3, epsilon = 1e-12);
         // Step: the jump at t_i.
         assert_eq!((at(Shape::Step, 1.999), at(Shape::Step, 2.0)), (0.2, 0.5));
-        assert!(Profile::new(Shape::Step, 0.2, 0.5, 2.0, 6.0).unwrap().is_impulsive());
-        assert!(!Profile::new(Shape::Smooth, 0.2, 0.5, 2.0, 6.0).unwrap().is_impulsive());
-        assert!(!Profile::new(Shape::Ramp, 0.2, 0.2, 2.0, 6.0).unwrap().is_impulsive());
+        assert!(
+            Profile::new(Shape::Step, 0.2, 0.5, 2.0, 6.0)
+                .unwrap()
+                .is_impulsive()
+        );
+        assert!(
+            !Profile::new(Shape::Smooth, 0.2, 0.5, 2.0, 6.0)
+                .unwrap()
+                .is_impulsive()
+        );
+        assert!(
+            !Profile::new(Shape::Ramp, 0.2, 0.2, 2.0, 6.0)
+                .unwrap()
+                .is_impulsive()
+        );
     }
 
     #[test]

@@ -161,7 +161,11 @@ mod tests {
             t += dt;
         }
         let expected = start * (1.0 - 2.0 * dt).powi(120);
-        assert!((i.offset_rad[1] - expected).abs() < 1e-9, "{}", i.offset_rad[1]);
+        assert!(
+            (i.offset_rad[1] - expected).abs() < 1e-9,
+            "{}",
+            i.offset_rad[1]
+        );
         assert!(i.offset_rad[1] < 0.15 * start);
     }
 }

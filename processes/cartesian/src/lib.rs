@@ -33,7 +33,10 @@ mod settings;
 pub use feasibility::Feasibility;
 pub use inhibitor::InhibitorConfig;
 pub use score::{ExerciseScore, ScoreSummary};
-pub use settings::{MAX_START_GAP_M, MAX_START_GAP_RAD, SettingError, check as check_setting, encode as encode_setting};
+pub use settings::{
+    MAX_START_GAP_M, MAX_START_GAP_RAD, SettingError, check as check_setting,
+    encode as encode_setting,
+};
 
 use exo_models::lsq::Dls;
 use exo_models::observer::omega_n_sq;

@@ -161,16 +161,35 @@ pub fn check(
         refuse(refusal, e.to_string())
     })?;
     if m.fields & setting::EXERCISE != 0 {
-        let refs = References::new(&c.exercise).map_err(|e| refuse(Refusal::InvalidExercise, e.to_string()))?;
+        let refs = References::new(&c.exercise)
+            .map_err(|e| refuse(Refusal::InvalidExercise, e.to_string()))?;
         let f = Feasibility::check(&refs, &c.exercise, c.support_x_m);
         if c.refuse_infeasible && !f.feasible() {
             return Err(refuse(Refusal::Infeasible, f.to_string()));
         }
         if let Some(t) = task {
             let gaps = [
-                ("COG_x", refs.cog_x.value(0.0), t.cog_est_m[0], MAX_START_GAP_M, "m"),
-                ("COG_z", refs.cog_z.value(0.0), t.cog_est_m[1], MAX_START_GAP_M, "m"),
-                ("trunk", refs.trunk.value(0.0), t.trunk_est_rad, MAX_START_GAP_RAD, "rad"),
+                (
+                    "COG_x",
+                    refs.cog_x.value(0.0),
+                    t.cog_est_m[0],
+                    MAX_START_GAP_M,
+                    "m",
+                ),
+                (
+                    "COG_z",
+                    refs.cog_z.value(0.0),
+                    t.cog_est_m[1],
+                    MAX_START_GAP_M,
+                    "m",
+                ),
+                (
+                    "trunk",
+                    refs.trunk.value(0.0),
+                    t.trunk_est_rad,
+                    MAX_START_GAP_RAD,
+                    "rad",
+                ),
             ];
             for (name, start, now, max, unit) in gaps {
                 if (start - now).abs() > max {
@@ -193,6 +212,13 @@ impl Cartesian {
     /// outcome is echoed in the next task states (`settings_seq` or `settings_refused_seq` with
     /// `settings_refusal`). A new exercise restarts the exercise clock at the next body state.
     pub fn apply_setting(&mut self, m: &TherapistSetting) -> Result<(), SettingError> {
+        // `exo set` repeats a setting until it sees the answer: each is handled once.
+        if m.header.seq != 0 && m.header.seq == self.settings_seq {
+            return Ok(());
+        }
+        if m.header.seq != 0 && m.header.seq == self.settings_refusal.0 {
+            return Err(refuse(self.settings_refusal.1, "already refused"));
+        }
         match check(&self.cfg, self.last_task.as_ref(), m) {
             Ok(c) => {
                 if m.fields & setting::EXERCISE != 0 {

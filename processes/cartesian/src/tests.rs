@@ -450,7 +450,13 @@ fn therapist_settings_apply_whole_or_not_at_all() {
     sit.cog_z = Transition::constant(0.8);
     let g = before.gains;
     let e = c
-        .apply_setting(&encode_setting(None, None, Some((&sit, &g, 0.2)), 4, 20 * MS))
+        .apply_setting(&encode_setting(
+            None,
+            None,
+            Some((&sit, &g, 0.2)),
+            4,
+            20 * MS,
+        ))
         .unwrap_err();
     assert_eq!(e.refusal, exo_types::setting::Refusal::FarFromPosture);
     assert!(e.to_string().contains("COG_z starts at 0.800"), "{e}");
@@ -465,8 +471,14 @@ fn therapist_settings_apply_whole_or_not_at_all() {
     assert_eq!((t.settings_refused_seq, t.settings_refusal), (4, 5));
     // A reachable exercise restarts the exercise clock.
     let ex = Exercise::stand_to_sit();
-    c.apply_setting(&encode_setting(None, None, Some((&ex, &g, 0.2)), 5, 30 * MS))
-        .unwrap();
+    c.apply_setting(&encode_setting(
+        None,
+        None,
+        Some((&ex, &g, 0.2)),
+        5,
+        30 * MS,
+    ))
+    .unwrap();
     let out = c.step(
         &Inputs {
             body: Some(&body(4, 40 * MS, q, [0.0; 3], zmp)),

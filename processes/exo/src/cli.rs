@@ -43,9 +43,33 @@ pub enum Command {
     /// Orientation from IMU recordings (offline).
     #[command(display_order = 4, subcommand)]
     Imu(ImuCommand),
+    /// Change a running pipeline's therapist settings (β, patient joints, exercise).
+    #[command(display_order = 5)]
+    Set(SetArgs),
     /// Run one stage as a process (how `exo run` starts its children).
     #[command(display_order = 9)]
     Stage(StageCommand),
+}
+
+/// `exo set`: needs `--domain` (printed by `exo run` at start).
+#[derive(Debug, clap::Args)]
+pub struct SetArgs {
+    /// Patient involvement β in [0, 1] (0 tutoring, between cooperation, 1 coordination).
+    #[arg(long)]
+    pub beta: Option<f64>,
+    /// Joints the patient drives (R_p): a comma list of ankle, knee, hip, or none.
+    #[arg(long)]
+    pub patient_joints: Option<String>,
+    /// Tasks the automatic loop keeps (R_u): a comma list of cog_x, cog_z, trunk, or none.
+    #[arg(long)]
+    pub automatic_tasks: Option<String>,
+    /// Switch to the exercise (references, gains, λ) of a shipped scenario or scenario file;
+    /// refused when it starts too far from the current posture.
+    #[arg(long)]
+    pub exercise: Option<String>,
+    /// Seconds to wait for the cartesian stage's answer.
+    #[arg(long, default_value_t = 2.0)]
+    pub timeout_s: f64,
 }
 
 /// `exo run`.

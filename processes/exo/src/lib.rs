@@ -27,6 +27,15 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
     let result = match &cli.command {
         Command::Run(a) => return command::run::execute(&cli, a),
         Command::Stage(s) => return command::stage::execute(&cli, s),
+        Command::Set(a) => {
+            return match command::set::execute(&cli, a) {
+                Ok(code) => ExitCode::from(code),
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(exit::CONFIG)
+                }
+            };
+        }
         Command::Simulate(a) => command::simulate::execute(&cli, a),
         Command::Config(c) => command::config::execute(&cli, c),
         Command::Imu(cli::ImuCommand::Fuse(a)) => command::imu::execute(a),

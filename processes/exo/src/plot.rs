@@ -201,7 +201,12 @@ impl Figure {
                 c.line((left - 4.0, y), (left, y), BLACK, false);
                 c.line((left, y), (right, y), [235, 235, 235], false);
                 let s = label(t);
-                c.text(left as i64 - 8 - 6 * s.len() as i64, y as i64 - 3, &s, BLACK);
+                c.text(
+                    left as i64 - 8 - 6 * s.len() as i64,
+                    y as i64 - 3,
+                    &s,
+                    BLACK,
+                );
             }
             for t in ticks(x_lo, x_hi) {
                 let x = sx(t);
@@ -367,7 +372,9 @@ mod tests {
                 title: "COG_Z [M]".into(),
                 series: vec![Series {
                     label: "REF".into(),
-                    points: (0..100).map(|i| (i as f64 * 0.1, (i as f64 * 0.1).sin())).collect(),
+                    points: (0..100)
+                        .map(|i| (i as f64 * 0.1, (i as f64 * 0.1).sin()))
+                        .collect(),
                     color: PALETTE[0],
                     dashed: false,
                 }],

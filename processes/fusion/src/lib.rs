@@ -160,7 +160,10 @@ impl Config {
             (self.observer.q_jerk, "observer.q_jerk"),
             (self.observer.q_bias, "observer.q_bias"),
             (self.observer.sigma_cog_m, "observer.sigma_cog_m"),
-            (self.observer.sigma_cog_vel_mps, "observer.sigma_cog_vel_mps"),
+            (
+                self.observer.sigma_cog_vel_mps,
+                "observer.sigma_cog_vel_mps",
+            ),
             (self.observer.sigma_cop_m, "observer.sigma_cop_m"),
         ] {
             if !(v.is_finite() && v > 0.0) {

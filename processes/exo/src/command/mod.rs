@@ -3,5 +3,6 @@
 pub mod config;
 pub mod imu;
 pub mod run;
+pub mod set;
 pub mod simulate;
 pub mod stage;

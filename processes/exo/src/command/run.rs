@@ -209,6 +209,9 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         .unwrap_or_else(|| format!("run{}", std::process::id()));
     let domain = Domain::new(&domain_name)?;
     domain.remove_leftovers();
+    eprintln!(
+        "exo run: domain {domain_name} (`exo --domain {domain_name} set ...` changes its therapist settings)"
+    );
     let exe = std::env::current_exe().context("cannot locate the exo executable")?;
     // A scenario reaches the children as a config file in the domain's folder.
     let config_path = match scenario_text {
@@ -677,6 +680,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         let f = std::fs::File::create(dir.join("signals.csv")).context("signals.csv")?;
         write_csv(std::io::BufWriter::new(f), &rows)?;
         std::fs::write(dir.join("config.toml"), cfg.to_toml()?)?;
+        crate::report::write_plots(dir, &rows, cfg.cartesian.support_x_m).context("plots")?;
     }
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&summary)?),
