@@ -72,9 +72,15 @@ fn run_and_find(args: &[&str], dir: &std::path::Path, stage: &str) -> (Child, i3
             let _ = tx.send(line);
         }
     });
-    let started = rx
-        .recv_timeout(Duration::from_secs(20))
-        .expect("start line");
+    // The supervisor's first lines name the domain, then the started stages with their pids.
+    let started = loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(20))
+            .expect("start line");
+        if line.contains(" started ") {
+            break line;
+        }
+    };
     let pid = started
         .split(&format!("{stage} (pid "))
         .nth(1)
