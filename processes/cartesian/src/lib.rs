@@ -577,10 +577,16 @@ fn diag(b: [bool; 3]) -> Matrix3<f64> {
     ))
 }
 
-fn mask(b: [bool; 3]) -> u8 {
+/// Bit i set for each `true` (the task and joint masks of `TaskState` and `TherapistSetting`).
+pub fn mask(b: [bool; 3]) -> u8 {
     b.iter()
         .enumerate()
         .fold(0, |m, (i, on)| m | (u8::from(*on) << i))
+}
+
+/// The three flags of a mask (inverse of [`mask`]).
+pub fn mask_bits(m: u8) -> [bool; 3] {
+    [m & 1 != 0, m & 2 != 0, m & 4 != 0]
 }
 
 impl Cartesian {

@@ -89,11 +89,7 @@ impl ExerciseScore {
         s.cycles += 1;
         s.exercise_time_s = s.exercise_time_s.max(time);
         s.completed = s.exercise_time_s >= self.duration_s - 0.02;
-        let auto = [
-            t.automatic_mask & 1 != 0,
-            t.automatic_mask & 2 != 0,
-            t.automatic_mask & 4 != 0,
-        ];
+        let auto = crate::mask_bits(t.automatic_mask);
         for (k, a) in auto.iter().enumerate() {
             s.automatic_tasks[k] |= *a;
         }

@@ -3,7 +3,7 @@
 //! configuration and the current posture and applied entirely or not at all.
 
 use crate::{Cartesian, Config, Exercise, Feasibility, Gains, References, Roles, Transition};
-use crate::{ConfigError, TransitionShape};
+use crate::{ConfigError, TransitionShape, mask, mask_bits as bits};
 use exo_types::setting::{self, Refusal};
 use exo_types::{Header, Stage, TaskState, TherapistSetting};
 
@@ -34,14 +34,6 @@ fn refuse(refusal: Refusal, detail: impl Into<String>) -> SettingError {
         refusal,
         detail: detail.into(),
     }
-}
-
-fn bits(m: u8) -> [bool; 3] {
-    [m & 1 != 0, m & 2 != 0, m & 4 != 0]
-}
-
-fn mask(b: [bool; 3]) -> u8 {
-    crate::mask(b)
 }
 
 /// Builds the message for a setting; `None` parts are left unchanged.

@@ -4,7 +4,7 @@
 
 use crate::cli::{Cli, SetArgs};
 use anyhow::{Context, bail};
-use exo_cartesian::{Config as CartesianConfig, check_setting, encode_setting};
+use exo_cartesian::{Config as CartesianConfig, check_setting, encode_setting, mask_bits as bits};
 use exo_runtime::domain::Domain;
 use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
 use exo_runtime::{clock, process::exit};
@@ -30,10 +30,6 @@ pub fn parse_set(text: &str, names: [&str; 3], what: &str) -> anyhow::Result<[bo
         }
     }
     Ok(out)
-}
-
-fn bits(m: u8) -> [bool; 3] {
-    [m & 1 != 0, m & 2 != 0, m & 4 != 0]
 }
 
 /// The setting the arguments ask for, checked against the running state `task` (β and roles
