@@ -32,6 +32,8 @@ pub enum ReferenceError {
     NonFinite,
     /// The transition ends before it starts (`t_f ≤ t_i`).
     EmptyWindow,
+    /// A return leg starts before the first leg's window ends.
+    ReturnOverlaps,
 }
 
 impl Arctan {
@@ -226,6 +228,69 @@ impl Profile {
     }
 }
 
+/// A transition and an optional return leg: out from `x_i` to `x_f` as the first [`Profile`],
+/// then back to `x_i` in a second window with the same shape (a second excursion for a bell).
+/// The legs add: `value(t) = go(t) + back(t) − back(−∞)`, so derivatives add too. This is how
+/// a stand-to-sit-to-stand cycle is written: COG_z down and back up, the trunk's flexion bell
+/// in each transition.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Trajectory {
+    go: Profile,
+    back: Option<Profile>,
+}
+
+impl Trajectory {
+    /// One leg only.
+    pub fn one_way(go: Profile) -> Self {
+        Self { go, back: None }
+    }
+
+    /// `go` then back between `t_i` and `t_f` (s). The return must start after `go`'s window
+    /// ends (`t_i ≥ go.t_f`) and have `t_f > t_i`.
+    pub fn round_trip(go: Profile, t_i: f64, t_f: f64) -> Result<Self, ReferenceError> {
+        if !(t_i.is_finite() && t_f.is_finite()) {
+            return Err(ReferenceError::NonFinite);
+        }
+        if t_i < go.t_f {
+            return Err(ReferenceError::ReturnOverlaps);
+        }
+        let (a, b) = match go.shape {
+            Shape::Bell => (go.x_i, go.x_f),
+            _ => (go.x_f, go.x_i),
+        };
+        let back = Profile::new(go.shape, a, b, t_i, t_f)?;
+        Ok(Self {
+            go,
+            back: Some(back),
+        })
+    }
+
+    /// The first leg.
+    pub fn go(&self) -> &Profile {
+        &self.go
+    }
+
+    /// Whether either leg is impulsive ([`Profile::is_impulsive`]).
+    pub fn is_impulsive(&self) -> bool {
+        self.go.is_impulsive() || self.back.is_some_and(|b| b.is_impulsive())
+    }
+
+    /// Value at `t`.
+    pub fn value(&self, t: f64) -> f64 {
+        self.go.value(t) + self.back.map_or(0.0, |b| b.value(t) - b.x_i)
+    }
+
+    /// First derivative at `t`.
+    pub fn rate(&self, t: f64) -> f64 {
+        self.go.rate(t) + self.back.map_or(0.0, |b| b.rate(t))
+    }
+
+    /// Second derivative at `t`.
+    pub fn accel(&self, t: f64) -> f64 {
+        self.go.accel(t) + self.back.map_or(0.0, |b| b.accel(t))
+    }
+}
+
 /// ZMP reference from the linear inverted pendulum (eqs 2.5, 2.6):
 /// `ref_ZMP = ref_COG − (COG_z/g)·ref_COG_ddot`.
 pub fn lipm_zmp(cog: f64, cog_accel: f64, cog_height: f64) -> f64 {
@@ -236,6 +301,49 @@ pub fn lipm_zmp(cog: f64, cog_accel: f64, cog_height: f64) -> f64 {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    #[test]
+    fn a_round_trip_comes_back_and_its_derivatives_add() {
+        let h = 1e-5;
+        for shape in [Shape::Arctan, Shape::Smooth, Shape::Bell] {
+            let go = Profile::new(shape, 0.9, 0.7, 1.0, 4.0).unwrap();
+            let tr = Trajectory::round_trip(go, 7.0, 10.0).unwrap();
+            // Out, held, back: exact for the quintic, 1 % tails for the arctan and bell.
+            let tol = if shape == Shape::Smooth {
+                1e-12
+            } else {
+                0.011 * 0.2
+            };
+            assert_relative_eq!(tr.value(0.0), 0.9, epsilon = tol);
+            let held = if shape == Shape::Bell { 0.9 } else { 0.7 };
+            assert_relative_eq!(tr.value(5.5), held, epsilon = tol);
+            assert_relative_eq!(tr.value(11.0), 0.9, epsilon = tol);
+            if shape == Shape::Bell {
+                // A second excursion, as deep as the first.
+                assert_relative_eq!(tr.value(8.5), 0.7, epsilon = 1e-3);
+            }
+            for &t in &[0.5, 2.5, 3.9, 6.0, 7.2, 8.5, 9.9] {
+                let fd = (tr.value(t + h) - tr.value(t - h)) / (2.0 * h);
+                assert_relative_eq!(tr.rate(t), fd, epsilon = 1e-6, max_relative = 1e-6);
+                let fd2 = (tr.rate(t + h) - tr.rate(t - h)) / (2.0 * h);
+                assert_relative_eq!(tr.accel(t), fd2, epsilon = 1e-5, max_relative = 1e-5);
+            }
+        }
+        let go = Profile::new(Shape::Smooth, 0.9, 0.7, 1.0, 4.0).unwrap();
+        assert_eq!(
+            Trajectory::round_trip(go, 3.0, 6.0),
+            Err(ReferenceError::ReturnOverlaps)
+        );
+        assert_eq!(
+            Trajectory::round_trip(go, 6.0, 6.0),
+            Err(ReferenceError::EmptyWindow)
+        );
+        assert_eq!(
+            Trajectory::round_trip(go, f64::NAN, 6.0),
+            Err(ReferenceError::NonFinite)
+        );
+        assert_eq!(Trajectory::one_way(go).value(9.0), 0.7);
+    }
 
     #[test]
     fn derivatives_match_finite_differences() {

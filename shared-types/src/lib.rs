@@ -480,7 +480,7 @@ wire! {
     /// A therapist's setting for the outer loop, sent by `exo set` to a running pipeline
     /// (digest 003 §8.1: β is the therapist's GUI parameter). Only the parts whose bit is set in
     /// `fields` change; the cartesian stage checks the whole and applies all of it or nothing.
-    #[type_name("exo.TherapistSetting.v1")]
+    #[type_name("exo.TherapistSetting.v2")]
     pub struct TherapistSetting {
         /// Common header; `seq` identifies the setting (echoed in `TaskState::settings_seq`).
         pub header: Header,
@@ -491,6 +491,8 @@ wire! {
         /// Exercise transitions COG_x, COG_z, trunk, knee, each `[from, to, start_s, end_s]`
         /// (m or rad, s).
         pub transitions: [f64; 16],
+        /// Return window per transition, `[back_start_s, back_end_s]` (s); NaN: no return leg.
+        pub returns: [f64; 8],
         /// Outer-loop gains `kp1 kv1 kz1 kp2 kv2 kp3 kv3 kp4 kv4` (digest 003 §5.4).
         pub gains: [f64; 9],
         /// Knee-task weight λ.
@@ -644,7 +646,7 @@ mod tests {
         assert_eq!(size_of::<JointCommand>(), 168);
         assert_eq!(size_of::<TaskState>(), 296);
         assert_eq!(size_of::<ControlCommand>(), 120);
-        assert_eq!(size_of::<TherapistSetting>(), 336);
+        assert_eq!(size_of::<TherapistSetting>(), 400);
         assert_eq!(size_of::<ProcessStatus>(), 240);
         assert_eq!(align_of::<JointState>(), 8);
     }

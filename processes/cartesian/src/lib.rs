@@ -40,7 +40,7 @@ pub use settings::{
 
 use exo_models::lsq::Dls;
 use exo_models::observer::omega_n_sq;
-use exo_models::reference::{Profile, Shape, lipm_zmp};
+use exo_models::reference::{Profile, Shape, Trajectory, lipm_zmp};
 use exo_models::sagittal::{SagittalModel, SagittalParams};
 use exo_models::support::SupportBox;
 use exo_types::validate::{SeqCheck, SeqTracker, all_finite, check_times};
@@ -119,6 +119,13 @@ pub struct Transition {
     /// Shape (default arctan).
     #[serde(default, skip_serializing_if = "is_arctan")]
     pub shape: TransitionShape,
+    /// Start of the return leg back to `from` (same shape; for a bell, a second excursion),
+    /// s of exercise time; with `back_end_s`, or neither.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub back_start_s: Option<f64>,
+    /// End of the return leg, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub back_end_s: Option<f64>,
 }
 
 fn is_arctan(s: &TransitionShape) -> bool {
@@ -134,6 +141,8 @@ impl Transition {
             start_s: 0.0,
             end_s: 1.0,
             shape: TransitionShape::Arctan,
+            back_start_s: None,
+            back_end_s: None,
         }
     }
 
@@ -145,18 +154,25 @@ impl Transition {
             start_s,
             end_s,
             shape: TransitionShape::Arctan,
+            back_start_s: None,
+            back_end_s: None,
         }
     }
 
-    fn primitive(&self) -> Option<Profile> {
-        Profile::new(
+    fn primitive(&self) -> Option<Trajectory> {
+        let go = Profile::new(
             self.shape.model(),
             self.from,
             self.to,
             self.start_s,
             self.end_s,
         )
-        .ok()
+        .ok()?;
+        match (self.back_start_s, self.back_end_s) {
+            (None, None) => Some(Trajectory::one_way(go)),
+            (Some(a), Some(b)) => Trajectory::round_trip(go, a, b).ok(),
+            _ => None,
+        }
     }
 }
 
@@ -503,17 +519,23 @@ pub struct Outputs {
 
 #[derive(Clone, Copy, Debug)]
 struct References {
-    cog_x: Profile,
-    cog_z: Profile,
-    trunk: Profile,
-    knee: Profile,
+    cog_x: Trajectory,
+    cog_z: Trajectory,
+    trunk: Trajectory,
+    knee: Trajectory,
 }
 
 impl References {
     fn new(ex: &Exercise) -> Result<Self, ConfigError> {
         let p = |t: Transition, n: &'static str| {
-            t.primitive()
-                .ok_or_else(|| err(n, format!("{t:?}"), "values finite and end_s > start_s"))
+            t.primitive().ok_or_else(|| {
+                err(
+                    n,
+                    format!("{t:?}"),
+                    "values finite, end_s > start_s, and back_start_s ≥ end_s, \
+                     back_end_s > back_start_s given together or not at all",
+                )
+            })
         };
         Ok(Self {
             cog_x: p(ex.cog_x, "exercise.cog_x")?,

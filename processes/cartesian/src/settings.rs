@@ -59,6 +59,8 @@ pub fn encode(
         m.duration_s = ex.duration_s;
         for (k, t) in [ex.cog_x, ex.cog_z, ex.trunk, ex.knee].iter().enumerate() {
             m.transitions[4 * k..4 * k + 4].copy_from_slice(&[t.from, t.to, t.start_s, t.end_s]);
+            m.returns[2 * k] = t.back_start_s.unwrap_or(f64::NAN);
+            m.returns[2 * k + 1] = t.back_end_s.unwrap_or(f64::NAN);
             m.shapes[k] = t.shape.code();
         }
         m.gains = [
@@ -74,6 +76,7 @@ fn decode_exercise(m: &TherapistSetting) -> Result<(Exercise, Gains), SettingErr
     let mut tr = [Transition::constant(0.0); 4];
     for (k, t) in tr.iter_mut().enumerate() {
         let v = &m.transitions[4 * k..4 * k + 4];
+        let back = |x: f64| (!x.is_nan()).then_some(x);
         let shape = TransitionShape::from_code(m.shapes[k])
             .ok_or_else(|| refuse(Refusal::Malformed, format!("shape code {}", m.shapes[k])))?;
         *t = Transition {
@@ -82,6 +85,8 @@ fn decode_exercise(m: &TherapistSetting) -> Result<(Exercise, Gains), SettingErr
             start_s: v[2],
             end_s: v[3],
             shape,
+            back_start_s: back(m.returns[2 * k]),
+            back_end_s: back(m.returns[2 * k + 1]),
         };
     }
     let g = m.gains;

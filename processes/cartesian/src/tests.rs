@@ -487,4 +487,37 @@ fn therapist_settings_apply_whole_or_not_at_all() {
         MonoTime(40 * MS),
     );
     assert_eq!(out.task.unwrap().exercise_time_s, 0.0);
+    // A stand-to-sit-to-stand exercise (return legs) travels whole and applies.
+    let mut cycle = Exercise::stand_to_sit();
+    cycle.cog_z = Transition {
+        back_start_s: Some(7.0),
+        back_end_s: Some(10.0),
+        ..Transition::arctan(0.907, 0.75, 1.0, 4.0)
+    };
+    c.apply_setting(&encode_setting(
+        None,
+        None,
+        Some((&cycle, &g, 0.2)),
+        6,
+        40 * MS,
+    ))
+    .unwrap();
+    assert_eq!(c.config().exercise, cycle);
+    // A return leg that overlaps the first: refused as an invalid exercise.
+    cycle.cog_z.back_start_s = Some(3.0);
+    let e = c
+        .apply_setting(&encode_setting(
+            None,
+            None,
+            Some((&cycle, &g, 0.2)),
+            7,
+            40 * MS,
+        ))
+        .unwrap_err();
+    assert_eq!(e.refusal, exo_types::setting::Refusal::InvalidExercise);
+    assert!(e.to_string().contains("back_start_s"), "{e}");
+    // Half a return window is an error too.
+    let mut half = Config::default();
+    half.exercise.cog_z.back_start_s = Some(7.0);
+    assert_eq!(half.validate().unwrap_err().field, "exercise.cog_z");
 }
