@@ -22,6 +22,7 @@ pub mod madgwick;
 pub mod observer;
 pub mod reference;
 pub mod sagittal;
+pub mod sts;
 pub mod support;
 
 /// Standard gravity, m/s².

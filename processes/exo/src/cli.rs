@@ -76,7 +76,7 @@ pub struct SetArgs {
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
     /// Run a shipped scenario (stand_to_sit, a1, a2, knees_then_hips, knees_and_hips_together,
-    /// b1, b2, b3) or a scenario file, instead of --config.
+    /// b1, b2, b3, sts_cycle) or a scenario file, instead of --config.
     #[arg(long)]
     pub scenario: Option<String>,
     /// Stop after this many seconds [default: the exercise's duration, then stop].
@@ -94,7 +94,7 @@ pub struct RunArgs {
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {
     /// A shipped scenario (stand_to_sit, a1, a2, knees_then_hips, knees_and_hips_together, b1,
-    /// b2, b3) or a scenario file [default: --config, or the defaults (stand-to-sit)].
+    /// b2, b3, sts_cycle) or a scenario file [default: --config, or the defaults (stand-to-sit)].
     pub scenario: Option<String>,
     /// Simulated seconds [default: the exercise's duration].
     #[arg(long)]
@@ -144,6 +144,92 @@ pub enum ImuCommand {
     /// Estimate the orientation of every sample of a recording and score it against the file's
     /// ground truth, if it has one.
     Fuse(ImuFuseArgs),
+    /// Find the stand-to-sit and sit-to-stand transitions of a trunk or waist IMU recording and
+    /// print their metrics (digest 004 §9.3), the 30-second chair stand count and, with --age
+    /// and --sex, the CDC below-average verdict.
+    Sts(ImuStsArgs),
+}
+
+/// Which axis is flexion for `exo imu sts`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum AxisArg {
+    /// The principal horizontal rotation of each movement.
+    Auto,
+    /// Sensor +x.
+    X,
+    /// Sensor −x.
+    #[value(name = "-x")]
+    NegX,
+    /// Sensor +y.
+    Y,
+    /// Sensor −y.
+    #[value(name = "-y")]
+    NegY,
+    /// Sensor +z.
+    Z,
+    /// Sensor −z.
+    #[value(name = "-z")]
+    NegZ,
+}
+
+/// Accelerometer unit of a recording.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum AccUnit {
+    /// From the median norm: near 1 is g, near 9.8 is m/s².
+    Auto,
+    /// Standard gravities (9.80665 m/s²).
+    G,
+    /// m/s².
+    Mps2,
+}
+
+/// Sex for the CDC table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SexArg {
+    /// Men's column.
+    M,
+    /// Women's column.
+    F,
+}
+
+/// `exo imu sts`.
+#[derive(Debug, clap::Args)]
+pub struct ImuStsArgs {
+    /// The recording (columns as for `exo imu fuse`; a magnetometer is not used).
+    #[arg(long)]
+    pub input: std::path::PathBuf,
+    /// Map other column names: role=header,role=header.
+    #[arg(long, default_value = "")]
+    pub columns: String,
+    /// Accelerometer unit.
+    #[arg(long, value_enum, default_value_t = AccUnit::Auto)]
+    pub acc_unit: AccUnit,
+    /// The flexion axis.
+    #[arg(long, value_enum, default_value_t = AxisArg::Auto, allow_hyphen_values = true)]
+    pub flexion_axis: AxisArg,
+    /// The sensor axis that points up while standing, if known (movements with it far from
+    /// vertical are lying, not sit-to-stand).
+    #[arg(long, value_enum, allow_hyphen_values = true)]
+    pub upright_axis: Option<AxisArg>,
+    /// Madgwick gain β for the orientation, rad/s.
+    #[arg(long, default_value_t = 0.1)]
+    pub beta: f64,
+    /// Labelled events to score against: CSV with columns activity, start_s, end_s (activity
+    /// STAND_TO_SIT or SIT_TO_STAND, any case; other rows ignored).
+    #[arg(long)]
+    pub labels: Option<std::path::PathBuf>,
+    /// Age in years, for the CDC table (60–94).
+    #[arg(long)]
+    pub age: Option<u32>,
+    /// Sex, for the CDC table.
+    #[arg(long, value_enum)]
+    pub sex: Option<SexArg>,
+    /// Write a PNG of the flexion angle and rate with the transitions marked.
+    #[arg(long)]
+    pub plot: Option<std::path::PathBuf>,
+    /// Print the result as JSON instead of text.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
 }
 
 /// `exo imu fuse`.
@@ -168,6 +254,9 @@ pub struct ImuFuseArgs {
     /// Also try β = 0.01, 0.02, … 0.30 and report the best (needs ground truth).
     #[arg(long)]
     pub search_beta: bool,
+    /// Write a PNG of the estimated Z-Y-X Euler angles against the ground truth's (if any).
+    #[arg(long)]
+    pub plot: Option<std::path::PathBuf>,
     /// Map other column names: role=header,role=header (roles as in the default names).
     #[arg(long, default_value = "")]
     pub columns: String,

@@ -172,6 +172,24 @@ pub fn read_recording(path: &Path, rename: &BTreeMap<String, String>) -> anyhow:
     Ok(rec)
 }
 
+/// A text progress bar on standard error for a pass over `n` samples: call it with the
+/// sample index; it redraws `label [#####.....]  50 %` when the percentage moves by 5.
+pub fn progress_bar(label: String, n: usize) -> impl FnMut(usize) {
+    let mut last = usize::MAX;
+    move |k: usize| {
+        let pct = (k * 100 / n.max(1)).min(100);
+        if last == usize::MAX || pct >= last + 5 {
+            last = pct - pct % 5;
+            let filled = pct / 5;
+            eprint!(
+                "\r{label} [{}{}] {pct:3} %",
+                "#".repeat(filled),
+                ".".repeat(20 - filled)
+            );
+        }
+    }
+}
+
 /// Which estimator to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum FilterKind {

@@ -13,6 +13,7 @@ pub mod plot;
 pub mod report;
 pub mod scenario;
 pub mod sim;
+pub mod sts;
 pub mod summary;
 
 use exo_runtime::process::exit;
@@ -39,6 +40,7 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
         Command::Simulate(a) => command::simulate::execute(&cli, a),
         Command::Config(c) => command::config::execute(&cli, c),
         Command::Imu(cli::ImuCommand::Fuse(a)) => command::imu::execute(a),
+        Command::Imu(cli::ImuCommand::Sts(a)) => command::sts::execute(a),
     };
     match result {
         Ok(()) => ExitCode::from(exit::OK),

@@ -23,6 +23,10 @@ pub const SCENARIOS: &[(&str, &str)] = &[
     ("b1", include_str!("../../../scenarios/b1.toml")),
     ("b2", include_str!("../../../scenarios/b2.toml")),
     ("b3", include_str!("../../../scenarios/b3.toml")),
+    (
+        "sts_cycle",
+        include_str!("../../../scenarios/sts_cycle.toml"),
+    ),
 ];
 
 /// The text of scenario `name` (a shipped name, or a path to a TOML file), with its origin.

@@ -34,6 +34,67 @@ pub struct SimResult {
     pub ticks: u64,
     /// Whether the exercise's reference ZMP stays inside the support polygon.
     pub feasibility: exo_cartesian::Feasibility,
+    /// The lumbar IMU as the chain saw it, with the plant's truth, one row per sample.
+    pub imu: Vec<ImuRow>,
+}
+
+/// One IMU sample of a simulation: what acquisition delivered, the plant's true trunk motion
+/// and the phase fusion published.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImuRow {
+    /// Sample time, s of simulated time (0 at the start).
+    pub t_s: f64,
+    /// Specific force, m/s², sensor frame (x forward, y left, z along the trunk).
+    pub accel_mps2: [f64; 3],
+    /// Angular rate, rad/s, sensor frame (with the simulated bias and noise).
+    pub gyro_radps: [f64; 3],
+    /// True trunk pitch (sum of the joint angles), rad; the sensor's rotation about its y axis.
+    pub true_pitch_rad: f64,
+    /// True trunk pitch rate, rad/s.
+    pub true_pitch_rate_radps: f64,
+    /// Sit-to-stand phase code fusion published for this sample ([`exo_types::StsPhase`]).
+    pub sts_phase: u8,
+}
+
+impl ImuRow {
+    /// CSV header, in the columns `exo imu fuse` and `exo imu sts` read (`quat_*`: the true
+    /// orientation, sensor → ENU, with the plant's earth x pointing north).
+    pub const HEADER: &'static str = "t_s,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z,quat_w,quat_x,quat_y,quat_z,true_pitch_rad,true_pitch_rate_radps,sts_phase";
+
+    /// The true orientation, sensor → ENU: a pitch about the sensor's y axis in the plant's
+    /// north–west–up frame, then NWU → ENU.
+    pub fn truth(&self) -> nalgebra::UnitQuaternion<f64> {
+        use nalgebra::{UnitQuaternion, Vector3};
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), core::f64::consts::FRAC_PI_2)
+            * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), self.true_pitch_rad)
+    }
+}
+
+/// Writes the IMU rows as CSV.
+pub fn write_imu_csv(mut w: impl std::io::Write, rows: &[ImuRow]) -> std::io::Result<()> {
+    writeln!(w, "{}", ImuRow::HEADER)?;
+    for r in rows {
+        let q = r.truth();
+        writeln!(
+            w,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            r.t_s,
+            r.accel_mps2[0],
+            r.accel_mps2[1],
+            r.accel_mps2[2],
+            r.gyro_radps[0],
+            r.gyro_radps[1],
+            r.gyro_radps[2],
+            q.w,
+            q.i,
+            q.j,
+            q.k,
+            r.true_pitch_rad,
+            r.true_pitch_rate_radps,
+            r.sts_phase
+        )?;
+    }
+    Ok(())
 }
 
 /// The chain of stages, stepped together.
@@ -66,6 +127,8 @@ pub struct TickOutput {
     pub command: Option<JointCommand>,
     /// The body state, on sensor ticks.
     pub body: Option<exo_types::BodyState>,
+    /// The IMU sample acquisition validated, on sensor ticks.
+    pub imu: Option<exo_types::ImuSample>,
 }
 
 impl Chain {
@@ -143,6 +206,7 @@ impl Chain {
             reference: c.reference,
             command: j.command,
             body: f.body,
+            imu: a.imu,
         }
     }
 
@@ -194,6 +258,8 @@ pub fn simulate(cfg: &ExoConfig, duration_s: Option<f64>) -> anyhow::Result<SimR
         cfg.cartesian.exercise.duration_s,
     );
     let mut rows = Vec::with_capacity((duration * 130.0) as usize);
+    let mut imu = Vec::with_capacity((duration * 130.0) as usize);
+    let t0 = chain.now();
     let mut peak: f64 = 0.0;
     let mut last_ref = None;
     for _ in 0..ticks {
@@ -205,6 +271,17 @@ pub fn simulate(cfg: &ExoConfig, duration_s: Option<f64>) -> anyhow::Result<SimR
         }
         if out.reference.is_some() {
             last_ref = out.reference;
+        }
+        if let Some(m) = out.imu {
+            let truth = chain.plant.truth();
+            imu.push(ImuRow {
+                t_s: MonoTime(m.header.origin_ns).secs_since(t0),
+                accel_mps2: m.accel_mps2,
+                gyro_radps: m.gyro_radps,
+                true_pitch_rad: truth.angle.sum(),
+                true_pitch_rate_radps: truth.velocity.sum(),
+                sts_phase: out.body.map_or(0, |b| b.phase),
+            });
         }
         if let Some(task) = out.task {
             score.add(&task);
@@ -226,5 +303,6 @@ pub fn simulate(cfg: &ExoConfig, duration_s: Option<f64>) -> anyhow::Result<SimR
         final_mode: chain.joint.mode(),
         ticks,
         feasibility: *chain.cartesian.feasibility(),
+        imu,
     })
 }

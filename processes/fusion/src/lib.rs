@@ -13,7 +13,9 @@
 //!   the eight cells; the COG–ZMP observer of digest 003 §5.3 (a Kalman filter on
 //!   `[c, ċ, c̈, δ]` per horizontal direction, fusing the kinematic COG and its velocity with the
 //!   CoP; design and gains in [`exo_models::observer`]) gives `ĉ`, `ĉ̇`, `p̂` and `δ̂` for the
-//!   outer loop. Trunk pitch for control comes from kinematics, as in the thesis (digest 003
+//!   outer loop. The sit-to-stand phase by [`exo_models::sts::StsTracker`] on the Madgwick
+//!   earth-frame tilt rate and vertical force (causal; its offline twin is `exo imu sts`).
+//!   Trunk pitch for control comes from kinematics, as in the thesis (digest 003
 //!   §1.3 "trunk values come straight from kinematics"); the IMU pitch is published beside it.
 //! - **Stale inputs**: a joint state older than `joint_timeout_ms` at the IMU instant, or none,
 //!   means no body state (the outer loop then goes stale and the joint loop holds safely). A
@@ -28,6 +30,7 @@ pub mod process;
 use exo_models::madgwick::{Madgwick, Update};
 use exo_models::observer::{CogZmpObserver, ObserverTuning};
 use exo_models::sagittal::{SagittalModel, SagittalParams};
+use exo_models::sts::{Phase, StsParams, StsTracker};
 use exo_models::support::{LOAD_CELL_POSITIONS, centre_of_pressure};
 use exo_types::validate::{
     JointStateLimits, SeqCheck, SeqTracker, ValidJointState, all_finite, check_times,
@@ -212,6 +215,8 @@ pub struct Fusion {
     model: SagittalModel,
     madgwick: Madgwick,
     madgwick_ready: bool,
+    sts: StsTracker,
+    sts_phase: StsPhase,
     last_imu_ns: Option<u64>,
     joint: Option<ValidJointState>,
     joint_seq: SeqTracker,
@@ -234,6 +239,10 @@ impl Fusion {
             model: SagittalModel::new(SagittalParams::thesis()),
             madgwick: Madgwick::new(cfg.madgwick_beta, cfg.madgwick_zeta, cfg.imu_max_dt_s),
             madgwick_ready: false,
+            // The defaults are valid (a unit test in models checks them).
+            sts: StsTracker::new(StsParams::default())
+                .map_err(|e| ConfigError::new(SECTION, "sts", "defaults", e.to_string()))?,
+            sts_phase: StsPhase::Unknown,
             last_imu_ns: None,
             joint: None,
             joint_seq: SeqTracker::default(),
@@ -334,8 +343,19 @@ impl Fusion {
         let accel = Vector3::from(imu.accel_mps2);
         if !self.madgwick_ready {
             self.madgwick_ready = self.madgwick.init_from_accel(&accel);
-        } else if self.madgwick.update_imu(&gyro, &accel, dt) == Update::Rejected {
-            self.counters.reject(Reject::OutOfRange);
+        } else {
+            if self.madgwick.update_imu(&gyro, &accel, dt) == Update::Rejected {
+                self.counters.reject(Reject::OutOfRange);
+            }
+            // The sit-to-stand phase from the earth-frame tilt rate and vertical force.
+            let o = self.madgwick.orientation();
+            self.sts_phase = match self.sts.update(&(o * gyro), (o * accel).z, dt) {
+                Phase::Unknown => StsPhase::Unknown,
+                Phase::Standing => StsPhase::Standing,
+                Phase::StandToSit => StsPhase::StandToSit,
+                Phase::Seated => StsPhase::Seated,
+                Phase::SitToStand => StsPhase::SitToStand,
+            };
         }
 
         let Some(joint) = self.joint else {
@@ -413,7 +433,7 @@ impl Fusion {
         b.velocity_radps[..3].copy_from_slice(w.as_slice());
         b.joint_age_ns = (joint_age_s * 1e9) as u64;
         b.count = LOWER_LIMB_JOINTS as u8;
-        b.phase = StsPhase::Unknown as u8;
+        b.phase = self.sts_phase as u8;
         Some(b)
     }
 

@@ -18,16 +18,13 @@ pub fn execute(args: &ImuFuseArgs) -> anyhow::Result<()> {
     let map = parse_column_map(&args.columns)?;
     let rec = read_recording(&args.input, &map)?;
     let n = rec.t.len();
-    let mut last_pct = 0;
-    let progress = |k: usize| {
-        let pct = k * 100 / n;
-        if pct >= last_pct + 10 {
-            last_pct = pct - pct % 10;
-            eprint!("\rfusing {}: {pct:3} %", args.input.display());
-        }
-    };
+    let progress = crate::imu::progress_bar(format!("fusing {}", args.input.display()), n);
     let (est, skipped) = fuse(&rec, args.filter, args.beta, args.zeta, progress);
-    eprintln!("\rfusing {}: done ({n} samples)", args.input.display());
+    eprintln!(
+        "\rfusing {}: done ({n} samples){:25}",
+        args.input.display(),
+        ""
+    );
     let score = orientation_error(&rec, &est);
     let mut best = None;
     if args.search_beta && args.filter == FilterKind::Madgwick && score.is_some() {
@@ -62,6 +59,9 @@ pub fn execute(args: &ImuFuseArgs) -> anyhow::Result<()> {
                 q.w, q.i, q.j, q.k, e.phi, e.theta, e.psi
             )?;
         }
+    }
+    if let Some(path) = &args.plot {
+        write_plot(path, &rec, &est)?;
     }
     match args.format {
         Format::Json => {
@@ -102,5 +102,63 @@ pub fn execute(args: &ImuFuseArgs) -> anyhow::Result<()> {
             }
         }
     }
+    Ok(())
+}
+
+/// Roll, pitch and yaw (Z-Y-X, degrees) of the estimate against the truth, one panel each.
+fn write_plot(
+    path: &std::path::Path,
+    rec: &crate::imu::Recording,
+    est: &[nalgebra::UnitQuaternion<f64>],
+) -> anyhow::Result<()> {
+    use crate::plot::{Figure, PALETTE, Panel, Series};
+    let deg = 180.0 / std::f64::consts::PI;
+    let step = (rec.t.len() / 4000).max(1);
+    let angles = |q: &nalgebra::UnitQuaternion<f64>| {
+        let e = quat_to_euler_zyx(q);
+        [e.phi * deg, e.theta * deg, e.psi * deg]
+    };
+    let mut panels = Vec::new();
+    for (i, name) in ["ROLL PHI", "PITCH THETA", "YAW PSI"].iter().enumerate() {
+        let mut series = Vec::new();
+        if let Some(truth) = &rec.truth {
+            series.push(Series {
+                label: "TRUTH".into(),
+                points: rec
+                    .t
+                    .iter()
+                    .zip(truth)
+                    .step_by(step)
+                    .map(|(t, q)| (*t, q.map_or(f64::NAN, |q| angles(&q)[i])))
+                    .collect(),
+                color: PALETTE[0],
+                dashed: true,
+            });
+        }
+        series.push(Series {
+            label: "ESTIMATE".into(),
+            points: rec
+                .t
+                .iter()
+                .zip(est)
+                .step_by(step)
+                .map(|(t, q)| (*t, angles(q)[i]))
+                .collect(),
+            color: PALETTE[1],
+            dashed: false,
+        });
+        panels.push(Panel {
+            title: format!("{name} [DEG], SENSOR TO ENU, Z-Y-X"),
+            series,
+            guides: vec![],
+        });
+    }
+    let fig = Figure {
+        panels,
+        x_label: "TIME [S]".into(),
+    };
+    let f = std::fs::File::create(path)
+        .with_context(|| format!("{}: cannot create", path.display()))?;
+    fig.write_png(std::io::BufWriter::new(f))?;
     Ok(())
 }

@@ -6,3 +6,4 @@ pub mod run;
 pub mod set;
 pub mod simulate;
 pub mod stage;
+pub mod sts;

@@ -46,6 +46,8 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
             .with_context(|| format!("{}: cannot create", dir.display()))?;
         let f = std::fs::File::create(dir.join("signals.csv")).context("signals.csv")?;
         write_csv(std::io::BufWriter::new(f), &r.rows)?;
+        let f = std::fs::File::create(dir.join("imu.csv")).context("imu.csv")?;
+        crate::sim::write_imu_csv(std::io::BufWriter::new(f), &r.imu)?;
         std::fs::write(
             dir.join("summary.json"),
             serde_json::to_string_pretty(&json)?,
@@ -71,7 +73,7 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
             }
             if let Some(dir) = &args.report {
                 println!(
-                    "wrote {}/{{signals.csv, summary.json, config.toml, exercise.png, joints.png}}",
+                    "wrote {}/{{signals.csv, imu.csv, summary.json, config.toml, exercise.png, joints.png}}",
                     dir.display()
                 );
             }
