@@ -365,3 +365,43 @@ fn a_frozen_stage_is_detected_by_its_heartbeat_killed_restarted_and_the_chain_re
     );
     assert!(shm_files(&d).is_empty());
 }
+
+#[test]
+fn exo_bench_measures_every_hop_and_the_raw_hop_and_writes_bench_json() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = domain("b");
+    let dir = report_dir("b");
+    let mut child = exo()
+        .args(["bench", "--seconds", "3", "--domain", &d, "--out"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "{st}");
+    let text = std::fs::read_to_string(dir.join("bench.json")).expect("bench.json written");
+    let b: Value = serde_json::from_str(&text).unwrap();
+    let hops = b["hops"].as_array().unwrap();
+    assert_eq!(hops.len(), 13);
+    for h in hops {
+        // Every hop measured; percentiles ordered (no timing bound is asserted here).
+        assert!(h["samples"].as_u64().unwrap() > 0, "{h}");
+        let p: Vec<f64> = ["p50_us", "p90_us", "p99_us", "p999_us", "max_us"]
+            .iter()
+            .map(|k| h[k].as_f64().unwrap())
+            .collect();
+        assert!(p.windows(2).all(|w| w[0] <= w[1]), "{h}");
+    }
+    // 3 s of 120 Hz references, 1 kHz commands.
+    assert!(hops[4]["samples"].as_u64().unwrap() > 300);
+    assert!(hops[6]["samples"].as_u64().unwrap() > 2500);
+    let raw = &b["raw_iceoryx2_hop"];
+    assert!(raw["samples"].as_u64().unwrap() > 1000, "{raw}");
+    for o in b["overhead_vs_raw"].as_array().unwrap() {
+        assert!(o["p50_ratio"].as_f64().unwrap() > 0.0, "{o}");
+    }
+    assert_eq!(b["cpu_percent"].as_array().unwrap().len(), 6);
+    assert!(dir.join("hops.png").exists() && dir.join("cycle.png").exists());
+    assert!(shm_files(&d).is_empty());
+}

@@ -286,7 +286,7 @@ wire! {
 
 wire! {
     /// Measured joint state (encoders and drive), published by the plant or the drive side.
-    #[type_name("exo.JointState.v1")]
+    #[type_name("exo.JointState.v2")]
     pub struct JointState {
         /// Common header; `origin_ns` is the encoder sample instant.
         pub header: Header,
@@ -296,6 +296,11 @@ wire! {
         pub velocity_radps: [f64; MAX_JOINTS],
         /// Motor torque actually applied per joint (per leg), N·m.
         pub torque_nm: [f64; MAX_JOINTS],
+        /// Sequence number of the newest torque command the drives took (0: none yet).
+        pub command_seq: u64,
+        /// When the drive side took that command, ns (CLOCK_MONOTONIC): the end of the
+        /// command's hop, for the latency harness.
+        pub command_rx_ns: u64,
         /// Drive flag bits ([`drive`]).
         pub drive_flags: u32,
         /// Number of valid joints (≤ [`MAX_JOINTS`]).
@@ -402,12 +407,18 @@ wire! {
 
 wire! {
     /// Motor torque commands from the joint loop to the drives.
-    #[type_name("exo.JointCommand.v1")]
+    #[type_name("exo.JointCommand.v2")]
     pub struct JointCommand {
         /// Common header; `origin_ns` is the joint-state sample this command answers.
         pub header: Header,
         /// Motor torque per joint (per leg), N·m, after limits.
         pub torque_nm: [f64; MAX_JOINTS],
+        /// Sequence number of the joint reference this command tracked (0: none).
+        pub reference_seq: u64,
+        /// That reference's `origin_ns` (the sensor sample behind it), ns.
+        pub reference_origin_ns: u64,
+        /// That reference's `publish_ns`, ns.
+        pub reference_publish_ns: u64,
         /// Bit j set: joint j's command was changed by a limiter this cycle.
         pub limited_mask: u16,
         /// Joint mode code ([`JointMode`]); drives apply torque only in `Hold`, `Track`, `SafeHold`.
@@ -421,7 +432,7 @@ wire! {
 
 wire! {
     /// The Cartesian loop's tasks: references, estimates and the solver's health, per outer cycle.
-    #[type_name("exo.TaskState.v2")]
+    #[type_name("exo.TaskState.v3")]
     pub struct TaskState {
         /// Common header; `origin_ns` is the sensor sample the cycle used.
         pub header: Header,
@@ -461,6 +472,10 @@ wire! {
         pub condition_number: f64,
         /// Smallest singular value of the solved Jacobian.
         pub min_singular_value: f64,
+        /// Sequence number of the patient intent this cycle used (0: none fresh).
+        pub intent_seq: u64,
+        /// That intent's `publish_ns`, ns.
+        pub intent_publish_ns: u64,
         /// 1 when the damped least-squares damping acted this cycle, else 0.
         pub damping_active: u8,
         /// Bit k set: Cartesian task k (COG_x, COG_z, trunk) kept by the automatic loop (`R_u`).
@@ -639,12 +654,12 @@ mod tests {
         assert_eq!(size_of::<EmgFrame>(), 2168);
         assert_eq!(size_of::<RawFootLoad>(), 136);
         assert_eq!(size_of::<FootLoad>(), 168);
-        assert_eq!(size_of::<JointState>(), 280);
+        assert_eq!(size_of::<JointState>(), 296);
         assert_eq!(size_of::<BodyState>(), 424);
         assert_eq!(size_of::<PatientIntent>(), 472);
         assert_eq!(size_of::<JointReference>(), 288);
-        assert_eq!(size_of::<JointCommand>(), 168);
-        assert_eq!(size_of::<TaskState>(), 296);
+        assert_eq!(size_of::<JointCommand>(), 192);
+        assert_eq!(size_of::<TaskState>(), 312);
         assert_eq!(size_of::<ControlCommand>(), 120);
         assert_eq!(size_of::<TherapistSetting>(), 400);
         assert_eq!(size_of::<ProcessStatus>(), 240);

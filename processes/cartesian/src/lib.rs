@@ -899,6 +899,11 @@ impl Cartesian {
         task.task_velocity = [u_p.x, u_p.y, u_p.z, lambda * u_knee];
         task.condition_number = report.condition;
         task.min_singular_value = report.min_singular;
+        // The intent this cycle used (intent_velocity dropped it if stale).
+        if let Some(i) = &self.intent {
+            task.intent_seq = i.header.seq;
+            task.intent_publish_ns = i.header.publish_ns;
+        }
         task.damping_active = u8::from(report.damped());
         task.automatic_mask = mask(roles.automatic);
         task.patient_mask = mask(roles.patient);

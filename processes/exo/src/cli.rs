@@ -46,9 +46,42 @@ pub enum Command {
     /// Change a running pipeline's therapist settings (β, patient joints, exercise).
     #[command(display_order = 5)]
     Set(SetArgs),
+    /// Measure every hop of the multi-process chain against the 120 Hz and 1 kHz budgets, and
+    /// the raw iceoryx2 hop in the same run.
+    #[command(display_order = 6)]
+    Bench(BenchArgs),
     /// Run one stage as a process (how `exo run` starts its children).
     #[command(display_order = 9)]
     Stage(StageCommand),
+    /// The receiving end of `exo bench`'s raw hop (started by it).
+    #[command(hide = true)]
+    BenchPeer,
+    /// A CPU hog for `exo bench --load` (started by it; spins until killed).
+    #[command(hide = true)]
+    BenchHog,
+}
+
+/// `exo bench`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Measured seconds (after 1 s of warm-up).
+    #[arg(long, default_value_t = 30.0)]
+    pub seconds: f64,
+    /// Run a CPU hog on every core during the measurement.
+    #[arg(long)]
+    pub load: bool,
+    /// The scenario the chain runs (default: the configuration's exercise).
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// Rate of the raw-hop pings, Hz.
+    #[arg(long, default_value_t = 500.0)]
+    pub raw_hz: f64,
+    /// Where bench.json and hops.png go.
+    #[arg(long, default_value = "bench-out")]
+    pub out: PathBuf,
+    /// Print the result as JSON instead of a table.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
 }
 
 /// `exo set`: needs `--domain` (printed by `exo run` at start).

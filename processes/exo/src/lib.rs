@@ -5,6 +5,7 @@
 //! `exo stage NAME` is how `exo run` starts each child (one binary, six processes, each named
 //! on its command line).
 
+pub mod bench;
 pub mod cli;
 pub mod command;
 pub mod config;
@@ -22,12 +23,18 @@ use std::process::ExitCode;
 /// Runs a parsed command line; returns the documented exit status.
 pub fn run_cli(cli: cli::Cli) -> ExitCode {
     use cli::Command;
-    if !matches!(cli.command, Command::Stage(_)) {
+    if !matches!(
+        cli.command,
+        Command::Stage(_) | Command::BenchPeer | Command::BenchHog
+    ) {
         exo_runtime::args::init_logging(cli.verbose);
     }
     let result = match &cli.command {
         Command::Run(a) => return command::run::execute(&cli, a),
         Command::Stage(s) => return command::stage::execute(&cli, s),
+        Command::Bench(a) => return command::bench::execute(&cli, a),
+        Command::BenchPeer => return command::bench::peer(&cli),
+        Command::BenchHog => return command::bench::hog(),
         Command::Set(a) => {
             return match command::set::execute(&cli, a) {
                 Ok(code) => ExitCode::from(code),

@@ -69,7 +69,7 @@ pub struct SafetyEvent {
 }
 
 /// Latency of one hop of the chain, from header stamps on the shared monotonic clock.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, serde::Deserialize)]
 pub struct Latency {
     /// What is measured, from which stamp to which.
     pub hop: String,
@@ -87,8 +87,12 @@ pub struct Latency {
     pub p99_us: f64,
     /// 99.9th percentile, µs.
     pub p999_us: f64,
+    /// 99.99th percentile, µs.
+    pub p9999_us: f64,
     /// Largest, µs.
     pub max_us: f64,
+    /// Samples over the budget (deadline misses).
+    pub misses: u64,
 }
 
 impl Latency {
@@ -110,7 +114,9 @@ impl Latency {
             p90_us: us(0.9),
             p99_us: us(0.99),
             p999_us: us(0.999),
+            p9999_us: us(0.9999),
             max_us: h.max() as f64 / 1e3,
+            misses: n - within,
         }
     }
 }

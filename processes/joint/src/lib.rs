@@ -628,6 +628,11 @@ impl JointStage {
         };
         cmd.count = LOWER_LIMB_JOINTS as u8;
         cmd.mode = self.mode as u8;
+        if let Some(r) = &self.reference {
+            cmd.reference_seq = r.header.seq;
+            cmd.reference_origin_ns = r.header.origin_ns;
+            cmd.reference_publish_ns = r.header.publish_ns;
+        }
         cmd.limited_mask = limited.torque_mask | limited.velocity_mask;
         if matches!(
             self.mode,

@@ -359,6 +359,8 @@ pub struct Plant {
     w: Vector3<f64>,
     acc: Vector3<f64>,
     command: Option<(Vector3<f64>, JointMode, MonoTime)>,
+    /// The newest command taken: (seq, when), echoed in the joint state.
+    command_taken: (u64, u64),
     applied: Vector3<f64>,
     enabled: bool,
     activation: [f64; 6],
@@ -409,6 +411,7 @@ impl Plant {
             w: Vector3::zeros(),
             acc: Vector3::zeros(),
             command: None,
+            command_taken: (0, 0),
             applied: Vector3::zeros(),
             enabled: false,
             activation: cfg.patient.baseline_activation,
@@ -463,6 +466,7 @@ impl Plant {
             return;
         };
         self.command = Some((t, mode, now));
+        self.command_taken = (cmd.header.seq, now.0);
     }
 
     /// Motor torque per leg the drives apply now, and whether they are enabled.
@@ -566,6 +570,7 @@ impl Plant {
                 self.w[j] + self.noise.gaussian() * self.cfg.noise.encoder_velocity_radps;
             s.torque_nm[j] = self.applied[j];
         }
+        (s.command_seq, s.command_rx_ns) = self.command_taken;
         s.drive_flags = if self.enabled {
             drive::ENABLED
         } else if self.command.is_some() {

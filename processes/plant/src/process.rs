@@ -40,18 +40,22 @@ pub fn run(args: StageArgs) -> ExitCode {
                 },
                 now,
             );
+            // The IMU first (the 120 Hz chain has four hops to go), then the joint state (the
+            // joint loop has a millisecond of slack), then foot and EMG. On two cores, `exo
+            // bench` measured sensor -> reference p50 about 145 µs with the joint state first
+            // and about 120 µs in this order, the joint hop's p99 going from 54 to about 90 µs.
             let t = clock::now();
-            if let Some(s) = out.joint_state {
-                joint_state.publish(s, t);
-            }
             if let Some(m) = out.imu {
                 imu.publish(m, t);
             }
+            if let Some(s) = out.joint_state {
+                joint_state.publish(s, clock::now());
+            }
             if let Some(m) = out.foot {
-                foot.publish(m, t);
+                foot.publish(m, clock::now());
             }
             if let Some(m) = out.emg {
-                emg.publish(m, t);
+                emg.publish(m, clock::now());
             }
             let done = clock::now();
             status.cycle(now, done.0.saturating_sub(now.0));

@@ -23,7 +23,7 @@ use exo_runtime::signals;
 use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
 use exo_types::{
     BodyState, Command, ControlCommand, Header, JointCommand, JointMode, JointReference, MonoTime,
-    ProcessStatus, Stage, TaskState, rt, topics,
+    PatientIntent, ProcessStatus, Stage, TaskState, rt, topics,
 };
 use std::collections::{BTreeMap, VecDeque};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -91,6 +91,13 @@ impl Supervisor {
         slot.status_seen_at = None;
         slot.frozen = None;
         Ok(())
+    }
+
+    fn pids(&self) -> Vec<(Stage, u32)> {
+        self.slots
+            .iter()
+            .filter_map(|s| s.running.as_ref().map(|r| (s.stage, r.pid)))
+            .collect()
     }
 
     fn at_s(&self, t: MonoTime) -> f64 {
@@ -179,10 +186,49 @@ pub fn execute(cli: &Cli, args: &RunArgs) -> ExitCode {
     }
 }
 
+/// What a caller of [`run_observed`] sees of a run besides its summary: every message the
+/// supervisor drains, and the stage processes' pids when the chain is up and when it stops.
+pub trait RunObserver {
+    /// A joint reference.
+    fn reference(&mut self, _r: &JointReference) {}
+    /// A torque command.
+    fn command(&mut self, _c: &JointCommand) {}
+    /// A joint state (the drive side's view).
+    fn state(&mut self, _s: &exo_types::JointState) {}
+    /// A patient intent.
+    fn intent(&mut self, _i: &PatientIntent) {}
+    /// A task state.
+    fn task(&mut self, _t: &TaskState) {}
+    /// Every stage is up: their pids.
+    fn chain_up(&mut self, _pids: &[(Stage, u32)]) {}
+    /// The run is about to stop the stages: their pids.
+    fn stopping(&mut self, _pids: &[(Stage, u32)]) {}
+}
+
+struct Quiet;
+impl RunObserver for Quiet {}
+
 fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
+    let (code, summary) = run_observed(cli, args, &mut Quiet)?;
+    if let Some(summary) = summary {
+        match args.format {
+            Format::Json => println!("{}", serde_json::to_string_pretty(&summary)?),
+            Format::Table => summary.print(),
+        }
+    }
+    Ok(code)
+}
+
+/// Runs the chain as `exo run` does, telling `obs` what it sees; returns the exit status and
+/// the summary (none when the configuration was refused). Writes `--report` files.
+pub fn run_observed(
+    cli: &Cli,
+    args: &RunArgs,
+    obs: &mut dyn RunObserver,
+) -> anyhow::Result<(u8, Option<RunSummary>)> {
     if args.scenario.is_some() && cli.config.is_some() {
         eprintln!("error: give either --scenario or --config, not both");
-        return Ok(exit::CONFIG);
+        return Ok((exit::CONFIG, None));
     }
     let loaded = match &args.scenario {
         Some(name) => crate::scenario::text(name)
@@ -193,14 +239,14 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e:#}");
-            return Ok(exit::CONFIG);
+            return Ok((exit::CONFIG, None));
         }
     };
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
         eprintln!("error: --duration {d} (must be > 0 seconds)");
-        return Ok(exit::CONFIG);
+        return Ok((exit::CONFIG, None));
     }
     signals::install();
     let domain_name = cli
@@ -243,6 +289,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     let drive_states =
         SubscriberPort::<exo_types::JointState>::new(&node, topics::JOINT_STATE, Qos::Queue(128))?;
     let mut control = PublisherPort::<ControlCommand>::new(&node, topics::CONTROL)?;
+    let intents = SubscriberPort::<PatientIntent>::new(&node, topics::INTENT, Qos::Queue(64))?;
 
     let mut sup = Supervisor {
         exe,
@@ -327,7 +374,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             }
             eprintln!("exo run: aborted (second interrupt)");
             domain.remove_leftovers();
-            return Ok(exit::ABORTED);
+            return Ok((exit::ABORTED, None));
         }
         if signals::requested() {
             stop_reason = "interrupted (Ctrl-C or SIGTERM)".into();
@@ -348,6 +395,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             if sup.slots.iter().all(|s| s.status_seen_at.is_some()) {
                 chain_up = Some(now);
                 sup.t0 = now;
+                obs.chain_up(&sup.pids());
             } else if now > startup_deadline {
                 stop_reason = "the chain did not come up within 10 s".into();
                 failed = true;
@@ -363,6 +411,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             recent_bodies.push_back(*b);
         });
         references.drain(|r| {
+            obs.reference(r);
             last_reference = Some(*r);
             let _ = sensor_to_reference.record(
                 r.header
@@ -376,6 +425,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             reference_times.push_back(r.header.publish_ns);
         });
         commands.drain(|c| {
+            obs.command(c);
             if c.header.origin_ns > 0 {
                 let _ = state_to_command.record(
                     c.header
@@ -413,6 +463,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             last_command_pub_ns = c.header.publish_ns;
         });
         drive_states.drain(|s| {
+            obs.state(s);
             let enabled = s.drive_flags & exo_types::drive::ENABLED != 0;
             if drive_enabled && !enabled {
                 let at = s.header.origin_ns;
@@ -429,7 +480,9 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             }
             drive_enabled = enabled;
         });
+        intents.drain(|i| obs.intent(i));
         tasks.drain(|t| {
+            obs.task(t);
             score.add(t);
             let (angle, velocity) = recent_bodies
                 .iter()
@@ -587,6 +640,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             break;
         }
     }
+    obs.stopping(&sup.pids());
     let run_s = chain_up
         .map(|up| clock::now().secs_since(up))
         .unwrap_or(0.0);
@@ -636,6 +690,7 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         commands,
         drive_states,
         control,
+        intents,
     ));
     drop(node);
     let removed = domain.remove_leftovers();
@@ -682,9 +737,5 @@ fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         std::fs::write(dir.join("config.toml"), cfg.to_toml()?)?;
         crate::report::write_plots(dir, &rows, cfg.cartesian.support_x_m).context("plots")?;
     }
-    match args.format {
-        Format::Json => println!("{}", serde_json::to_string_pretty(&summary)?),
-        Format::Table => summary.print(),
-    }
-    Ok(exit_code)
+    Ok((exit_code, Some(summary)))
 }
