@@ -345,9 +345,16 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
             })
         })
         .collect();
-    let joint = summary.processes.iter().find(|p| p.stage == "joint");
-    let joint_cycles = joint.map_or(0, |p| p.cycles);
-    let joint_misses = joint.map_or(0, |p| p.deadline_misses);
+    // The joint stage is woken by each joint state, so its own deadline is the 1 ms from the
+    // state to its command; the plant's periodic loop counts its own overruns.
+    let state_to_command = &hops[hop::STATE_TO_COMMAND];
+    let joint_cycles = state_to_command.samples;
+    let joint_misses = state_to_command.misses;
+    let plant_overruns = summary
+        .processes
+        .iter()
+        .find(|p| p.stage == "plant")
+        .map_or(0, |p| p.deadline_misses);
     let json = serde_json::json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "machine": machine(),
@@ -362,6 +369,7 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
         "joint": {
             "cycles": joint_cycles,
             "deadline_misses": joint_misses,
+            "plant_overruns": plant_overruns,
             "deadline_miss_percent": if joint_cycles > 0 { joint_misses as f64 / joint_cycles as f64 * 100.0 } else { 0.0 },
             "period_error": hops[hop::JOINT_JITTER],
         },
@@ -438,7 +446,7 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
                 );
             }
             println!(
-                "joint loop: {joint_cycles} cycles, {joint_misses} deadline misses ({:.3} %); CPU: {}",
+                "joint loop: {joint_cycles} cycles, {joint_misses} over the 1 ms budget ({:.3} %), plant overruns {plant_overruns}; CPU: {}",
                 if joint_cycles > 0 {
                     joint_misses as f64 / joint_cycles as f64 * 100.0
                 } else {
