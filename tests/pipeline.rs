@@ -3,92 +3,12 @@
 //! measure rates run one at a time (a lock), since the machine has two cores.
 #![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
 
+mod common;
+use common::*;
 use serde_json::Value;
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::Mutex;
-use std::time::{Duration, Instant};
-
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn exo() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_exo"))
-}
-
-fn domain(tag: &str) -> String {
-    format!("t{}{tag}", std::process::id())
-}
-
-fn report_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("exo-test-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-fn wait_with_timeout(child: &mut Child, limit: Duration) -> ExitStatus {
-    let start = Instant::now();
-    loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            return st;
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            panic!("exo did not finish within {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn summary(dir: &std::path::Path) -> Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
-    serde_json::from_str(&text).expect("summary.json is valid JSON")
-}
-
-fn shm_files(domain: &str) -> Vec<String> {
-    std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&format!("exo_{domain}_")))
-        .collect()
-}
-
-/// Starts `exo run` with stderr piped and returns it with the pid of `stage`, read from the
-/// supervisor's "started ..." line.
-fn run_and_find(args: &[&str], dir: &std::path::Path, stage: &str) -> (Child, i32) {
-    let mut child = exo()
-        .args(args)
-        .arg("--report")
-        .arg(dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = BufReader::new(child.stderr.take().unwrap());
-    let (tx, rx) = std::sync::mpsc::channel::<String>();
-    std::thread::spawn(move || {
-        for line in stderr.lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    // The supervisor's first lines name the domain, then the started stages with their pids.
-    let started = loop {
-        let line = rx
-            .recv_timeout(Duration::from_secs(20))
-            .expect("start line");
-        if line.contains(" started ") {
-            break line;
-        }
-    };
-    let pid = started
-        .split(&format!("{stage} (pid "))
-        .nth(1)
-        .and_then(|s| s.split(')').next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no {stage} pid in {started:?}"));
-    (child, pid)
-}
+use std::process::Stdio;
+use std::time::Duration;
 
 #[test]
 fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
@@ -326,10 +246,11 @@ fn killing_the_joint_stage_ends_the_run_with_status_one_and_is_never_restarted()
         })
         .unwrap_or_else(|| panic!("the drives never disabled: {events:?}"));
     let after = off["after_last_reference_ms"].as_f64().unwrap();
-    // The drive timeout is 5 ms; the plant sees a command at its next 1 ms tick and detects the
-    // timeout at a tick, so 5 + 2 periods, plus one period of slack.
+    // The drive timeout is 2.5 ms; the plant takes a command at its next 1 ms tick and detects
+    // the timeout at a tick: under 2.5 + 2 periods, inside issue 7's 5 ms bound.
+    eprintln!("drives disabled {after} ms after the last command");
     assert!(
-        after <= 8.0,
+        after <= 5.0,
         "drives disabled {after} ms after the last command"
     );
     assert!(s["run_s"].as_f64().unwrap() < 10.0);

@@ -109,10 +109,11 @@ pub trait Telemetry {
 }
 
 /// Tracks a topic's sequence numbers: gaps are counted (data still used), repeats and
-/// backward steps are rejected.
+/// backward steps are rejected, a restarted publisher is recognised.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct SeqTracker {
     last: u64,
+    last_origin_ns: u64,
 }
 
 /// The outcome of [`SeqTracker::check`].
@@ -127,22 +128,32 @@ pub enum SeqCheck {
 }
 
 impl SeqTracker {
-    /// Checks `seq`; `Err(Reject::Duplicate)` for a repeat or backward step.
-    pub fn check(&mut self, seq: u64) -> Result<SeqCheck, Reject> {
+    /// Checks a header's `seq`; `Err(Reject::Duplicate)` for a repeat or a backward step.
+    ///
+    /// A publisher restarts its sequence at 1, but a latest-value subscriber may never see
+    /// the 1 (two messages between reads). So a backward step whose `origin_ns` is newer than
+    /// the last accepted message's is a restart too: one publisher's messages only go back in
+    /// sequence if they also go back in time (a repeat or a reordered message carries the old
+    /// origin). Without this, a restarted stage's output was refused until its new sequence
+    /// passed the old one (seconds, measured by the fault tests).
+    pub fn check(&mut self, h: &crate::Header) -> Result<SeqCheck, Reject> {
+        let (seq, origin) = (h.seq, h.origin_ns);
         let last = self.last;
+        let accept = |t: &mut Self, c: SeqCheck| {
+            t.last = seq;
+            t.last_origin_ns = origin;
+            Ok(c)
+        };
         if last == 0 || seq == last + 1 {
-            self.last = seq;
-            return Ok(SeqCheck::InOrder);
+            return accept(self, SeqCheck::InOrder);
         }
-        if seq == 1 {
-            self.last = seq;
-            return Ok(SeqCheck::Restart);
+        if seq == 1 || (seq < last && origin > self.last_origin_ns) {
+            return accept(self, SeqCheck::Restart);
         }
         if seq <= last {
             return Err(Reject::Duplicate);
         }
-        self.last = seq;
-        Ok(SeqCheck::Gap(seq - last - 1))
+        accept(self, SeqCheck::Gap(seq - last - 1))
     }
 }
 
@@ -287,16 +298,30 @@ mod tests {
         assert!(state().header.has(flags::VALID));
     }
 
+    fn at(seq: u64, origin_ns: u64) -> crate::Header {
+        crate::Header::new(crate::Stage::Fusion, seq, origin_ns)
+    }
+
     #[test]
     fn sequence_gaps_are_counted_and_repeats_rejected() {
         let mut t = SeqTracker::default();
-        assert_eq!(t.check(5), Ok(SeqCheck::InOrder));
-        assert_eq!(t.check(6), Ok(SeqCheck::InOrder));
-        assert_eq!(t.check(6), Err(Reject::Duplicate));
-        assert_eq!(t.check(4), Err(Reject::Duplicate));
-        assert_eq!(t.check(9), Ok(SeqCheck::Gap(2)));
-        assert_eq!(t.check(1), Ok(SeqCheck::Restart));
-        assert_eq!(t.check(2), Ok(SeqCheck::InOrder));
+        assert_eq!(t.check(&at(5, 50)), Ok(SeqCheck::InOrder));
+        assert_eq!(t.check(&at(6, 60)), Ok(SeqCheck::InOrder));
+        // A repeat and a reordered message carry their old origins: refused.
+        assert_eq!(t.check(&at(6, 60)), Err(Reject::Duplicate));
+        assert_eq!(t.check(&at(4, 40)), Err(Reject::Duplicate));
+        // A backward step whose origin did not move on (a reordered copy of the newest
+        // message) is refused too.
+        assert_eq!(t.check(&at(5, 60)), Err(Reject::Duplicate));
+        assert_eq!(t.check(&at(9, 90)), Ok(SeqCheck::Gap(2)));
+        assert_eq!(t.check(&at(1, 100)), Ok(SeqCheck::Restart));
+        assert_eq!(t.check(&at(2, 110)), Ok(SeqCheck::InOrder));
+        // A restarted publisher whose 1 (and 2) this subscriber never saw: re-based by time.
+        for k in 3..=400 {
+            assert!(t.check(&at(k, 110 + k)).is_ok());
+        }
+        assert_eq!(t.check(&at(3, 1000)), Ok(SeqCheck::Restart));
+        assert_eq!(t.check(&at(4, 1010)), Ok(SeqCheck::InOrder));
     }
 
     #[test]

@@ -181,7 +181,7 @@ impl Acquisition {
         let Some(tracker) = self.seq_in.get_mut(stream) else {
             return false;
         };
-        match tracker.check(h.seq) {
+        match tracker.check(h) {
             Err(r) => {
                 self.counters.reject(r);
                 return false;

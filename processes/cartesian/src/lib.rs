@@ -666,7 +666,7 @@ impl Cartesian {
 
     fn take_intent(&mut self, i: &PatientIntent, now: MonoTime) {
         // A latest-value input: skipped intents are expected, repeats are not.
-        if let Err(r) = self.intent_seq.check(i.header.seq) {
+        if let Err(r) = self.intent_seq.check(&i.header) {
             self.counters.reject(r);
             return;
         }
@@ -686,7 +686,7 @@ impl Cartesian {
     }
 
     fn check_body(&mut self, b: &BodyState, now: MonoTime) -> bool {
-        match self.body_seq.check(b.header.seq) {
+        match self.body_seq.check(&b.header) {
             Err(r) => {
                 self.counters.reject(r);
                 return false;

@@ -50,6 +50,10 @@ pub enum Command {
     /// the raw iceoryx2 hop in the same run.
     #[command(display_order = 6)]
     Bench(BenchArgs),
+    /// Inject a fault into a running pipeline (tests, demonstrations): corrupted copies of a
+    /// stage's output, or a consumer that never reads.
+    #[command(display_order = 7)]
+    Inject(InjectArgs),
     /// Run one stage as a process (how `exo run` starts its children).
     #[command(display_order = 9)]
     Stage(StageCommand),
@@ -59,6 +63,44 @@ pub enum Command {
     /// A CPU hog for `exo bench --load` (started by it; spins until killed).
     #[command(hide = true)]
     BenchHog,
+}
+
+/// Which topic `exo inject` corrupts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum InjectTopic {
+    /// The outer loop's joint references (the joint stage consumes them).
+    Reference,
+    /// Fusion's body states (the cartesian stage consumes them).
+    Body,
+}
+
+/// What `exo inject` does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum InjectFault {
+    /// A NaN in a used field.
+    Nan,
+    /// An implausible value in a used field.
+    OutOfRange,
+    /// The same message again (a repeated sequence number).
+    Duplicate,
+    /// The sequence number three back (out of order).
+    Backwards,
+    /// Subscribe to the joint and body states and never read.
+    SlowConsumer,
+}
+
+/// `exo inject` (needs `--domain`).
+#[derive(Clone, Debug, clap::Args)]
+pub struct InjectArgs {
+    /// The topic.
+    #[arg(long, value_enum, default_value_t = InjectTopic::Reference)]
+    pub topic: InjectTopic,
+    /// The fault.
+    #[arg(long, value_enum)]
+    pub fault: InjectFault,
+    /// How long, s.
+    #[arg(long, default_value_t = 1.0)]
+    pub seconds: f64,
 }
 
 /// `exo bench`.

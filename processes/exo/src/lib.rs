@@ -25,7 +25,7 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
     use cli::Command;
     if !matches!(
         cli.command,
-        Command::Stage(_) | Command::BenchPeer | Command::BenchHog
+        Command::Stage(_) | Command::BenchPeer | Command::BenchHog | Command::Inject(_)
     ) {
         exo_runtime::args::init_logging(cli.verbose);
     }
@@ -35,6 +35,7 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
         Command::Bench(a) => return command::bench::execute(&cli, a),
         Command::BenchPeer => return command::bench::peer(&cli),
         Command::BenchHog => return command::bench::hog(),
+        Command::Inject(a) => return command::inject::execute(&cli, a),
         Command::Set(a) => {
             return match command::set::execute(&cli, a) {
                 Ok(code) => ExitCode::from(code),

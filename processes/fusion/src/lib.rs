@@ -274,10 +274,10 @@ impl Fusion {
     fn seq_ok(
         counters: &mut StageCounters,
         t: &mut SeqTracker,
-        seq: u64,
+        header: &exo_types::Header,
         count_gaps: bool,
     ) -> bool {
-        match t.check(seq) {
+        match t.check(header) {
             Err(r) => {
                 counters.reject(r);
                 false
@@ -293,7 +293,7 @@ impl Fusion {
     }
 
     fn take_joint(&mut self, s: &JointState, now: MonoTime) {
-        if !Self::seq_ok(&mut self.counters, &mut self.joint_seq, s.header.seq, false) {
+        if !Self::seq_ok(&mut self.counters, &mut self.joint_seq, &s.header, false) {
             return;
         }
         match validate_joint_state(s, &self.state_limits, now) {
@@ -303,7 +303,7 @@ impl Fusion {
     }
 
     fn take_foot(&mut self, f: &FootLoad, now: MonoTime) {
-        if !Self::seq_ok(&mut self.counters, &mut self.foot_seq, f.header.seq, false) {
+        if !Self::seq_ok(&mut self.counters, &mut self.foot_seq, &f.header, false) {
             return;
         }
         if !all_finite(&f.force_n) {
@@ -322,7 +322,7 @@ impl Fusion {
     }
 
     fn estimate(&mut self, imu: &ImuSample, now: MonoTime) -> Option<BodyState> {
-        if !Self::seq_ok(&mut self.counters, &mut self.imu_seq, imu.header.seq, true) {
+        if !Self::seq_ok(&mut self.counters, &mut self.imu_seq, &imu.header, true) {
             return None;
         }
         if !(all_finite(&imu.accel_mps2) && all_finite(&imu.gyro_radps)) {

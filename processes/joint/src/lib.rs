@@ -391,7 +391,7 @@ impl JointStage {
     /// Step 1 of 3: validate and age the inputs, run the mode machine.
     fn take_inputs(&mut self, inputs: &Inputs<'_>, now: MonoTime) {
         if let Some(s) = inputs.state {
-            match self.state_seq.check(s.header.seq) {
+            match self.state_seq.check(&s.header) {
                 Err(r) => self.counters.reject(r),
                 Ok(seq) => {
                     if matches!(seq, exo_types::validate::SeqCheck::Gap(_)) {
@@ -488,7 +488,7 @@ impl JointStage {
             self.counters.reject(Reject::BadCount);
             return None;
         }
-        match self.reference_seq.check(r.header.seq) {
+        match self.reference_seq.check(&r.header) {
             Err(e) => {
                 self.counters.reject(e);
                 return None;

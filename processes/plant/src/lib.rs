@@ -107,7 +107,9 @@ pub struct Config {
     pub initial_angle_rad: [f64; LOWER_LIMB_JOINTS],
     /// Viscous joint friction, lumped, N·m·s/rad.
     pub friction_nms: [f64; LOWER_LIMB_JOINTS],
-    /// The drives disable when the newest command is older than this, ms.
+    /// The drives disable when the newest command is older than this, ms (2.5: the third
+    /// missed 1 kHz cycle; with the command taken at a tick and the timeout seen at a tick, the
+    /// drives are off 3 to 4 ms after the last command was published).
     pub drive_timeout_ms: f64,
     /// Fail-safe brake, viscous, lumped, N·m·s/rad.
     pub brake_nms: f64,
@@ -133,7 +135,7 @@ impl Default for Config {
             sensor_rate_hz: 120.0,
             initial_angle_rad: [0.0; 3],
             friction_nms: [5.0; 3],
-            drive_timeout_ms: 5.0,
+            drive_timeout_ms: 2.5,
             brake_nms: 3000.0,
             drive_torque_limit_nm: 500.0,
             stop_min_rad: [-0.8, -2.4, -0.5],

@@ -138,7 +138,7 @@ fn drives_disable_within_the_timeout_when_commands_stop() {
         );
         assert!(p.truth().drive_enabled);
     }
-    // Commands stop after t = 99 ms; the drives must be off by 99 + 5 ms.
+    // Commands stop after t = 99 ms; the drives must be off by 99 + 2.5 ms (the timeout), at a tick.
     let mut off_at = None;
     for k in 100..120 {
         p.step(&Inputs::default(), MonoTime(k * MS));
@@ -147,7 +147,8 @@ fn drives_disable_within_the_timeout_when_commands_stop() {
         }
     }
     let k = off_at.unwrap();
-    assert!(k - 99 <= 6, "disabled after {} ms", k - 99);
+    assert!(k - 99 <= 4, "disabled after {} ms", k - 99);
+    assert!(k - 99 >= 3, "disabled early, after {} ms", k - 99);
     assert_eq!(p.truth().motor_torque, Vector3::zeros());
     assert_eq!(p.disable_events(), 1);
 }

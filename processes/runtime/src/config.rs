@@ -6,7 +6,12 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Real-time settings, applied when permitted and reported when not; never required.
-#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+///
+/// By default the 1 kHz pair (joint stage and plant/drive side) asks for SCHED_FIFO 60: on the
+/// two-core development VM, without it, a stage restart or the chain's start-up stalled the
+/// joint loop past the drives' 2.5 ms command timeout in about one run in five (the fault tests
+/// caught it); with it, in none. An empty `[runtime.realtime.fifo_priority]` turns it off.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealTime {
     /// SCHED_FIFO priority per stage (1..=99); a stage not named runs SCHED_OTHER.
@@ -15,6 +20,18 @@ pub struct RealTime {
     pub mlockall: bool,
     /// CPU list per stage (e.g. `joint = [1]`); a stage not named may run anywhere.
     pub cpus: BTreeMap<String, Vec<usize>>,
+}
+
+impl Default for RealTime {
+    fn default() -> Self {
+        Self {
+            fifo_priority: [("joint".to_string(), 60), ("plant".to_string(), 60)]
+                .into_iter()
+                .collect(),
+            mlockall: false,
+            cpus: BTreeMap::new(),
+        }
+    }
 }
 
 /// Runtime configuration (`[runtime]` in the run's TOML file).

@@ -143,7 +143,22 @@ fn config_sections_are_checked_and_errors_name_file_section_and_key() {
 
 #[test]
 fn realtime_settings_that_are_not_asked_for_are_not_applied() {
-    let rep = exo_runtime::rt::apply(&Default::default(), "joint");
+    // The defaults ask for SCHED_FIFO for the 1 kHz pair only (not applied here: this is the
+    // test process).
+    let defaults = exo_runtime::config::RealTime::default();
+    assert_eq!(
+        defaults.fifo_priority.keys().collect::<Vec<_>>(),
+        vec!["joint", "plant"]
+    );
+    let nothing = exo_runtime::config::RealTime {
+        fifo_priority: Default::default(),
+        ..defaults.clone()
+    };
+    let rep = exo_runtime::rt::apply(&nothing, "joint");
+    assert_eq!(rep.applied, 0);
+    assert!(rep.refused.is_empty());
+    // A stage the defaults do not name gets nothing either.
+    let rep = exo_runtime::rt::apply(&defaults, "fusion");
     assert_eq!(rep.applied, 0);
     assert!(rep.refused.is_empty());
 }

@@ -257,7 +257,7 @@ impl Synergy {
             self.counters.reject(Reject::OutOfRange);
             return false;
         }
-        match self.seq_in.check(f.header.seq) {
+        match self.seq_in.check(&f.header) {
             Err(r) => {
                 self.counters.reject(r);
                 return false;

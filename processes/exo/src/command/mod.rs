@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod config;
 pub mod imu;
+pub mod inject;
 pub mod run;
 pub mod set;
 pub mod simulate;

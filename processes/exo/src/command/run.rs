@@ -311,7 +311,37 @@ pub fn run_observed(
         faults: Vec::new(),
         t0: clock::now(),
     };
-    for i in 0..sup.slots.len() {
+    // Every stage but the plant first, and the plant (the 1 kHz drive side) once they have
+    // reported in (or after 3 s): five processes initialising at once stalled the young joint
+    // loop by more than the drives' 2.5 ms command timeout in about one start in five.
+    let plant = sup.slots.iter().position(|s| s.stage == Stage::Plant);
+    for i in (0..sup.slots.len()).filter(|i| Some(*i) != plant) {
+        sup.spawn(i, clock::now())?;
+    }
+    let wait_until = clock::now().plus_secs(3.0);
+    while clock::now() < wait_until && !signals::requested() {
+        for (i, sub) in status_subs.iter().enumerate() {
+            sub.drain(|s| {
+                if sup.slots[i]
+                    .running
+                    .as_ref()
+                    .is_some_and(|r| r.pid == s.pid)
+                {
+                    sup.slots[i].status_seen_at = Some(clock::now());
+                }
+            });
+        }
+        let others_up = sup
+            .slots
+            .iter()
+            .enumerate()
+            .all(|(i, s)| Some(i) == plant || s.status_seen_at.is_some());
+        if others_up {
+            break;
+        }
+        clock::sleep_until(clock::now().plus_secs(0.01));
+    }
+    if let Some(i) = plant {
         sup.spawn(i, clock::now())?;
     }
     eprintln!(
@@ -355,6 +385,7 @@ pub fn run_observed(
     let mut last_reenable = MonoTime(0);
     let mut last_restart = MonoTime(0);
     let heartbeat_timeout_s = cfg.runtime.heartbeat_timeout_ms * 1e-3;
+    let stall_s = 2.5 / cfg.runtime.heartbeat_hz;
     let startup_deadline = clock::now().plus_secs(10.0);
     let mut chain_up: Option<MonoTime> = None;
     let run_for = args.duration.unwrap_or(cfg.cartesian.exercise.duration_s);
@@ -381,15 +412,43 @@ pub fn run_observed(
             break;
         }
 
-        // Heartbeats.
+        // Heartbeats. A gap of more than 2.5 heartbeat periods from a process that then goes
+        // on (a stall shorter than the freeze timeout: SIGSTOP/SIGCONT, a long page fault) is a
+        // fault too: reported, not acted on.
+        let t0 = sup.t0;
         for (i, sub) in status_subs.iter().enumerate() {
+            let mut stalls = Vec::new();
             sub.drain(|s| {
                 let slot = &mut sup.slots[i];
-                slot.status.insert(s.pid, *s);
+                let previous = slot.status.insert(s.pid, *s);
                 if slot.running.as_ref().is_some_and(|r| r.pid == s.pid) {
                     slot.status_seen_at = Some(now);
+                    if let Some(p) = previous {
+                        let gap_s =
+                            MonoTime(s.header.publish_ns).secs_since(MonoTime(p.header.publish_ns));
+                        if gap_s > stall_s && slot.frozen.is_none() {
+                            stalls.push(Fault {
+                                stage: slot.stage.lower().to_string(),
+                                pid: s.pid,
+                                what: format!(
+                                    "stalled (no heartbeat for {:.0} ms), then resumed",
+                                    gap_s * 1e3
+                                ),
+                                at_s: MonoTime(s.header.publish_ns).secs_since(t0),
+                                restarted: false,
+                                recovered: false,
+                            });
+                        }
+                    }
                 }
             });
+            for f in stalls {
+                eprintln!(
+                    "exo run: {} (pid {}) {} at {:.3} s",
+                    f.stage, f.pid, f.what, f.at_s
+                );
+                sup.faults.push(f);
+            }
         }
         if chain_up.is_none() {
             if sup.slots.iter().all(|s| s.status_seen_at.is_some()) {
@@ -624,7 +683,11 @@ pub fn run_observed(
             }
         }
         if mode == JointMode::Track {
-            for f in sup.faults.iter_mut().filter(|f| f.restarted) {
+            for f in sup
+                .faults
+                .iter_mut()
+                .filter(|f| f.restarted || f.what.starts_with("stalled"))
+            {
                 f.recovered = true;
             }
         }

@@ -1,0 +1,107 @@
+//! Helpers shared by the multi-process tests: the exo binary, fresh domains and report
+//! folders, bounded waits, the summary, leftover shared memory, stage pids.
+#![allow(dead_code)] // each test binary uses its own subset
+#![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// The tests that measure rates or inject faults run one at a time (two cores).
+pub static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+pub fn exo() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_exo"))
+}
+
+pub fn domain(tag: &str) -> String {
+    format!("t{}{tag}", std::process::id())
+}
+
+pub fn report_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("exo-test-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+pub fn wait_with_timeout(child: &mut Child, limit: Duration) -> ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("exo did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+pub fn summary(dir: &std::path::Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).expect("summary.json is valid JSON")
+}
+
+pub fn shm_files(domain: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&format!("exo_{domain}_")))
+        .collect()
+}
+
+/// Starts `exo run` with stderr piped and returns it with the pid of `stage`, read from the
+/// supervisor's "started ..." line.
+pub fn run_and_find(args: &[&str], dir: &std::path::Path, stage: &str) -> (Child, i32) {
+    let mut child = exo()
+        .args(args)
+        .arg("--report")
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    // The supervisor's first lines name the domain, then the started stages with their pids.
+    let started = loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(20))
+            .expect("start line");
+        if line.contains(" started ") {
+            break line;
+        }
+    };
+    let pid = started
+        .split(&format!("{stage} (pid "))
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no {stage} pid in {started:?}"));
+    (child, pid)
+}
+
+/// The pid of the running `exo stage NAME --domain D` process, from /proc (it changes when the
+/// supervisor restarts a stage).
+pub fn stage_pid(stage: &str, domain: &str) -> Option<i32> {
+    let want = format!("stage\0{stage}\0--domain\0{domain}\0");
+    std::fs::read_dir("/proc")
+        .ok()?
+        .filter_map(|e| e.ok())
+        .find_map(|e| {
+            let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+            let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+            let cmd = String::from_utf8_lossy(&cmd);
+            cmd.contains(&want).then_some(pid)
+        })
+}

@@ -1,0 +1,220 @@
+//! Fault injection over real processes, each test in its own domain: every stage but the joint
+//! stage killed in turn at random moments (one of them twice), a stage stalled and resumed
+//! (SIGSTOP, SIGCONT), NaN, out-of-range, duplicate and out-of-order messages from a second
+//! publisher (`exo inject`), a consumer that never reads. Each test asserts the patient stays
+//! safe: torque within its limit, the joint loop in its safe hold within three outer periods
+//! (25 ms) of the last valid reference, the fault named in the supervisor's report, the chain
+//! back to tracking. The joint stage's own death (the drives off within 5 ms) is in
+//! `pipeline.rs`. Bounds are the safety requirements, not timing claims.
+#![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
+
+mod common;
+use common::*;
+use serde_json::Value;
+use std::time::Duration;
+
+/// A small seeded generator for the kill moments (the seed is printed, so a failure can be
+/// replayed with `EXO_FAULT_SEED`).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn kill(pid: i32, sig: i32) {
+    // SAFETY: plain syscall on a process of this test's own run.
+    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
+}
+
+fn events(s: &Value) -> Vec<(String, f64, f64)> {
+    s["safety_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["mode"].as_str().unwrap().to_string(),
+                e["at_s"].as_f64().unwrap(),
+                e["after_last_reference_ms"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+fn rejections(s: &Value, stage: &str) -> Value {
+    s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == stage)
+        .unwrap()["rejections"]
+        .clone()
+}
+
+/// Every `SafeHold` is followed by `Track` (the chain recovers), and the torque stayed within
+/// its limit.
+fn assert_safe_and_recovered(s: &Value) {
+    let ev = events(s);
+    for (i, (m, at, _)) in ev.iter().enumerate() {
+        if m == "SafeHold" {
+            assert!(
+                ev[i + 1..].iter().any(|(m2, _, _)| m2 == "Track"),
+                "no Track after the SafeHold at {at} s: {ev:?}"
+            );
+        }
+    }
+    assert!(
+        !ev.iter()
+            .any(|(m, _, _)| m == "Fault" || m.starts_with("DrivesDisabled")),
+        "{ev:?}"
+    );
+    assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
+}
+
+#[test]
+fn every_stage_but_joint_killed_in_turn_at_random_moments_is_restarted_and_the_patient_held() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let seed = std::env::var("EXO_FAULT_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| u64::from(std::process::id()) | 1);
+    eprintln!("EXO_FAULT_SEED={seed}");
+    let mut rng = Rng(seed);
+    let d = domain("k");
+    let dir = report_dir("k");
+    let (mut child, _) = run_and_find(&["run", "--duration", "15", "--domain", &d], &dir, "plant");
+    std::thread::sleep(Duration::from_millis(1500));
+    // Each stage once in a shuffled order, then the first one again.
+    let mut order = vec!["acquisition", "fusion", "synergy", "cartesian"];
+    for i in (1..order.len()).rev() {
+        let j = (rng.next() * (i + 1) as f64) as usize;
+        order.swap(i, j.min(i));
+    }
+    order.push(order[0]);
+    let mut killed = Vec::new();
+    for stage in &order {
+        // A random moment 1.2–2.2 s after the previous kill (time to restart and re-enable).
+        std::thread::sleep(Duration::from_secs_f64(1.2 + rng.next()));
+        let pid = stage_pid(stage, &d).unwrap_or_else(|| panic!("{stage} is not running"));
+        kill(pid, libc::SIGKILL);
+        killed.push((*stage, pid));
+    }
+    let st = wait_with_timeout(&mut child, Duration::from_secs(60));
+    assert!(st.success(), "exit status {st}");
+    let s = summary(&dir);
+    let faults = s["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), killed.len(), "{faults:?}");
+    for ((stage, pid), f) in killed.iter().zip(faults) {
+        assert_eq!(f["stage"].as_str(), Some(*stage), "{f}");
+        assert_eq!(f["pid"].as_i64(), Some(i64::from(*pid)), "{f}");
+        assert_eq!(f["what"].as_str(), Some("killed by signal 9"), "{f}");
+        assert!(f["restarted"].as_bool().unwrap(), "{f}");
+        assert!(f["recovered"].as_bool().unwrap(), "{f}");
+    }
+    // The chain stages (not synergy, whose loss is tutoring) put the joint loop in SafeHold
+    // within three outer periods of the last reference.
+    let holds: Vec<_> = events(&s)
+        .into_iter()
+        .filter(|(m, _, _)| m == "SafeHold")
+        .collect();
+    eprintln!(
+        "killed {killed:?}; holds (mode, at s, ms after the last reference) {holds:?}; all {:?}; faults {faults:?}",
+        events(&s)
+    );
+    let chain_kills = killed.iter().filter(|(st, _)| *st != "synergy").count();
+    assert!(holds.len() >= chain_kills, "{holds:?} for {killed:?}");
+    for (_, at, after) in &holds {
+        assert!(
+            *after <= 25.0,
+            "SafeHold at {at} s, {after} ms after the last reference"
+        );
+    }
+    assert_safe_and_recovered(&s);
+    assert!(shm_files(&d).is_empty());
+}
+
+#[test]
+fn a_stall_bad_values_repeated_and_reordered_messages_and_a_slow_consumer_leave_the_patient_safe() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = domain("j");
+    let dir = report_dir("j");
+    let (mut child, cartesian) = run_and_find(
+        &["run", "--duration", "11", "--domain", &d],
+        &dir,
+        "cartesian",
+    );
+    let inject = |topic: &str, fault: &str, seconds: &str| {
+        exo()
+            .args(["--domain", &d, "inject", "--topic", topic, "--fault", fault])
+            .args(["--seconds", seconds])
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    std::thread::sleep(Duration::from_millis(1500));
+    // A consumer that never reads, for the rest of the run.
+    let mut slow = inject("body", "slow-consumer", "8");
+    std::thread::sleep(Duration::from_millis(700));
+    // A stall shorter than the freeze timeout (500 ms).
+    kill(cartesian, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(250));
+    kill(cartesian, libc::SIGCONT);
+    std::thread::sleep(Duration::from_millis(1000));
+    for (topic, fault) in [
+        ("reference", "nan"),
+        ("reference", "out-of-range"),
+        ("body", "duplicate"),
+        ("body", "backwards"),
+        ("body", "nan"),
+    ] {
+        let mut c = inject(topic, fault, "0.8");
+        assert!(wait_with_timeout(&mut c, Duration::from_secs(10)).success());
+        std::thread::sleep(Duration::from_millis(400));
+    }
+    let st = wait_with_timeout(&mut child, Duration::from_secs(60));
+    assert!(st.success(), "exit status {st}");
+    let _ = wait_with_timeout(&mut slow, Duration::from_secs(10));
+    let s = summary(&dir);
+    // The stall is named, and nothing else failed.
+    let faults = s["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["stage"].as_str(), Some("cartesian"));
+    assert!(
+        faults[0]["what"].as_str().unwrap().starts_with("stalled"),
+        "{faults:?}"
+    );
+    assert!(!faults[0]["restarted"].as_bool().unwrap());
+    // The stall held the joint loop within three outer periods; every later hold too.
+    let holds: Vec<_> = events(&s)
+        .into_iter()
+        .filter(|(m, _, _)| m == "SafeHold")
+        .collect();
+    eprintln!("faults {faults:?}; holds {holds:?}");
+    assert!(!holds.is_empty());
+    for (_, at, after) in &holds {
+        assert!(
+            *after <= 25.0,
+            "SafeHold at {at} s, {after} ms after the last reference"
+        );
+    }
+    // Each bad message was counted by its consumer, none was used.
+    let j = rejections(&s, "joint");
+    assert!(j["NonFinite"].as_u64().unwrap_or(0) > 0, "joint: {j}");
+    assert!(j["OutOfRange"].as_u64().unwrap_or(0) > 0, "joint: {j}");
+    let c = rejections(&s, "cartesian");
+    assert!(c["Duplicate"].as_u64().unwrap_or(0) > 0, "cartesian: {c}");
+    assert!(c["NonFinite"].as_u64().unwrap_or(0) > 0, "cartesian: {c}");
+    assert_safe_and_recovered(&s);
+    // The slow consumer slowed nobody: the 1 kHz pair kept its rate.
+    for p in s["processes"].as_array().unwrap() {
+        if p["stage"] == "joint" || p["stage"] == "plant" {
+            let rate = p["rate_hz"].as_f64().unwrap();
+            assert!((rate - 1000.0).abs() < 20.0, "{p}");
+        }
+    }
+    assert!(shm_files(&d).is_empty());
+}
