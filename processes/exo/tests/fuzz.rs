@@ -1,0 +1,272 @@
+//! Fuzz-style property tests of every input edge: random messages (every wire type is plain
+//! numbers, so any byte pattern is a value) into every stage's `step`, mutated configuration
+//! files into the loader, mutated recordings and label files into the CSV readers. Properties:
+//! nothing panics; bad input is refused (an error that names where, or a counted rejection);
+//! what a stage still emits is finite and within its limits. Seeded, so a failure replays.
+
+use exo::config::ExoConfig;
+use exo::imu::read_recording;
+use exo_types::{
+    BodyState, ControlCommand, EmgFrame, FootLoad, ImuSample, JointCommand, JointReference,
+    JointState, MonoTime, PatientIntent, RawEmg, RawFootLoad, RawImu, Telemetry, TherapistSetting,
+};
+use std::collections::BTreeMap;
+
+struct Rng(u64);
+impl Rng {
+    fn u64(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.u64() % n.max(1) as u64) as usize
+    }
+}
+
+/// A message of random bytes. Sound: every wire type is `repr(C)` of integers and floats only
+/// (no bool, enum or pointer field; `exo_types` checks the layouts), so every bit pattern is a
+/// valid value.
+fn random<T: Copy>(rng: &mut Rng) -> T {
+    let mut bytes = vec![0u8; size_of::<T>()];
+    for b in bytes.iter_mut() {
+        *b = rng.u64() as u8;
+    }
+    // SAFETY: see above; read_unaligned copes with the Vec's alignment.
+    unsafe { std::ptr::read_unaligned(bytes.as_ptr() as *const T) }
+}
+
+/// Every other message gets a plausible header (the next seq, times just before now), so the
+/// checks behind the sequence and time checks are reached too.
+fn plausible_header(h: &mut exo_types::Header, seq: u64, now: MonoTime) {
+    h.seq = seq;
+    h.origin_ns = now.0.saturating_sub(500_000);
+    h.publish_ns = now.0.saturating_sub(100_000);
+    h.trace_len = h.trace_len.min(8);
+}
+
+#[test]
+fn random_messages_into_every_stage_never_panic_and_are_rejected_or_bounded() {
+    let mut rng = Rng(0x5EED_1234_ABCD_0001);
+    let mut acq = exo_acquisition::Acquisition::new(&Default::default()).unwrap();
+    let mut fusion = exo_fusion::Fusion::new(&Default::default()).unwrap();
+    let mut synergy = exo_synergy::Synergy::new(&Default::default()).unwrap();
+    let mut cart = exo_cartesian::Cartesian::new(&Default::default()).unwrap();
+    let jcfg = exo_joint::Config::default();
+    let mut joint = exo_joint::JointStage::new(&jcfg).unwrap();
+    let mut plant = exo_plant::Plant::new(&Default::default()).unwrap();
+    for k in 0..20_000u64 {
+        let now = MonoTime(1_000_000_000 + k * 1_000_000);
+        let plausible = k % 2 == 0;
+        macro_rules! msg {
+            ($t:ty) => {{
+                let mut m: $t = random(&mut rng);
+                if plausible {
+                    plausible_header(&mut m.header, k + 1, now);
+                }
+                m
+            }};
+        }
+        let (ri, rf, re) = (msg!(RawImu), msg!(RawFootLoad), msg!(RawEmg));
+        let a = acq.step(
+            &exo_acquisition::Inputs {
+                imu: Some(&ri),
+                foot: Some(&rf),
+                emg: Some(&re),
+            },
+            now,
+        );
+        if let Some(i) = a.imu {
+            assert!(
+                i.accel_mps2
+                    .iter()
+                    .chain(&i.gyro_radps)
+                    .all(|x| x.is_finite())
+            );
+        }
+        let (im, js, fl) = (msg!(ImuSample), msg!(JointState), msg!(FootLoad));
+        let f = fusion.step(
+            &exo_fusion::Inputs {
+                imu: Some(&im),
+                joint_state: Some(&js),
+                foot: Some(&fl),
+            },
+            now,
+        );
+        if let Some(b) = f.body {
+            assert!(
+                b.cog_m.iter().chain(&b.angle_rad).all(|x| x.is_finite()),
+                "{b:?}"
+            );
+        }
+        let em = msg!(EmgFrame);
+        if let Some(i) = synergy
+            .step(&exo_synergy::Inputs { emg: Some(&em) }, now)
+            .intent
+        {
+            assert!(i.velocity_radps.iter().all(|x| x.is_finite()));
+        }
+        let (bs, pi) = (msg!(BodyState), msg!(PatientIntent));
+        let c = cart.step(
+            &exo_cartesian::Inputs {
+                body: Some(&bs),
+                intent: Some(&pi),
+            },
+            now,
+        );
+        if let Some(r) = c.reference {
+            assert!(r.velocity_radps.iter().all(|x| x.is_finite()), "{r:?}");
+        }
+        let ts = msg!(TherapistSetting);
+        let _ = cart.apply_setting(&ts);
+        let (jst, jr, cc) = (msg!(JointState), msg!(JointReference), msg!(ControlCommand));
+        let j = joint.step(
+            &exo_joint::Inputs {
+                state: Some(&jst),
+                reference: Some(&jr),
+                control: Some(&cc),
+            },
+            now,
+        );
+        if let Some(cmd) = j.command {
+            for t in &cmd.torque_nm[..3] {
+                assert!(
+                    t.is_finite() && t.abs() <= jcfg.torque_limit_nm + 1e-9,
+                    "{cmd:?}"
+                );
+            }
+        }
+        let jc = msg!(JointCommand);
+        let p = plant.step(&exo_plant::Inputs { command: Some(&jc) }, now);
+        if let Some(s) = p.joint_state {
+            assert!(s.angle_rad[..3].iter().all(|x| x.is_finite()), "{s:?}");
+        }
+    }
+    // Random input is overwhelmingly invalid: every stage counted rejections.
+    let total = |c: &exo_types::StageCounters| c.rejections.iter().sum::<u64>();
+    for (name, n) in [
+        ("acquisition", total(acq.counters())),
+        ("fusion", total(fusion.counters())),
+        ("synergy", total(synergy.counters())),
+        ("cartesian", total(cart.counters())),
+        ("joint", total(joint.counters())),
+        ("plant", total(plant.counters())),
+    ] {
+        assert!(
+            n > 10_000,
+            "{name}: only {n} rejections of 20 000 random inputs"
+        );
+    }
+}
+
+fn mutate(text: &str, rng: &mut Rng) -> String {
+    const WEIRD: [&str; 12] = [
+        "nan",
+        "inf",
+        "-inf",
+        "-1.0",
+        "0",
+        "1e400",
+        "-0.0",
+        "99999999999999999999",
+        "\"x\"",
+        "[]",
+        "{}",
+        "=",
+    ];
+    let mut s: Vec<char> = text.chars().collect();
+    for _ in 0..1 + rng.below(3) {
+        if s.is_empty() {
+            break;
+        }
+        let at = rng.below(s.len());
+        match rng.below(5) {
+            0 => {
+                s.remove(at);
+            }
+            1 => s.insert(
+                at,
+                ['=', '[', ']', '"', '\n', ',', '.', '-', 'x', '#'][rng.below(10)],
+            ),
+            2 => s.truncate(at),
+            _ => {
+                // Replace the number or word at `at` by something weird.
+                let mut a = at;
+                while a > 0 && (s[a - 1].is_ascii_alphanumeric() || ".-_".contains(s[a - 1])) {
+                    a -= 1;
+                }
+                let mut b = at;
+                while b < s.len() && (s[b].is_ascii_alphanumeric() || ".-_".contains(s[b])) {
+                    b += 1;
+                }
+                let w: Vec<char> = WEIRD[rng.below(WEIRD.len())].chars().collect();
+                s.splice(a..b, w);
+            }
+        }
+    }
+    s.into_iter().collect()
+}
+
+#[test]
+fn mutated_configuration_files_are_refused_with_an_error_or_loaded_valid() {
+    let base = include_str!("../../../config/default.toml");
+    assert!(ExoConfig::parse(base, "default").is_ok());
+    let mut rng = Rng(0xC0F1_6000_0000_0007);
+    let (mut ok, mut refused) = (0, 0);
+    for _ in 0..3000 {
+        let text = mutate(base, &mut rng);
+        match ExoConfig::parse(&text, "fuzz.toml") {
+            // What loads is valid: its own validation passes again.
+            Ok(cfg) => {
+                assert!(cfg.validate().is_ok());
+                ok += 1;
+            }
+            Err(e) => {
+                assert!(e.to_string().starts_with("fuzz.toml"), "{e}");
+                refused += 1;
+            }
+        }
+    }
+    assert!(refused > 1000 && ok > 50, "{ok} loaded, {refused} refused");
+}
+
+#[test]
+fn mutated_recordings_and_label_files_are_refused_with_the_line_or_read() {
+    let dir = std::env::temp_dir().join(format!("exo-fuzz-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut base = String::from("t_s,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n");
+    for k in 0..40 {
+        base.push_str(&format!(
+            "{},0.01,-0.02,9.81,0.001,{},0.0\n",
+            k as f64 * 0.01,
+            0.1 * (k as f64 * 0.3).sin()
+        ));
+    }
+    let labels = "activity_id,activity,start_sample,end_sample,start_s,end_s\n\
+                  7,STAND_TO_SIT,10,20,0.10,0.20\n8,SIT_TO_STAND,25,35,0.25,0.35\n";
+    let mut rng = Rng(0xC5F0_0000_0000_0011);
+    let (mut ok, mut refused) = (0, 0);
+    for i in 0..1500 {
+        let rec = dir.join("rec.csv");
+        std::fs::write(&rec, mutate(&base, &mut rng)).unwrap();
+        match read_recording(&rec, &BTreeMap::new()) {
+            Ok(r) => {
+                assert!(r.t.windows(2).all(|w| w[1] > w[0]));
+                assert!(r.t.iter().all(|t| t.is_finite()));
+                ok += 1;
+            }
+            Err(e) => {
+                assert!(e.to_string().contains("rec.csv"), "{e}");
+                refused += 1;
+            }
+        }
+        let lab = dir.join("labels.csv");
+        std::fs::write(&lab, mutate(labels, &mut rng)).unwrap();
+        if let Err(e) = exo::sts::read_labels(&lab) {
+            assert!(e.to_string().contains("labels.csv"), "{i}: {e}");
+        }
+    }
+    assert!(ok > 100 && refused > 100, "{ok} read, {refused} refused");
+    let _ = std::fs::remove_dir_all(&dir);
+}
