@@ -46,6 +46,10 @@ pub struct RuntimeConfig {
     pub max_restarts: u32,
     /// Poll interval for signals while a process waits, ms (every wait is bounded by it).
     pub shutdown_poll_ms: f64,
+    /// How the event-driven stages wait for input: `events` (an iceoryx2 WaitSet, the
+    /// default) or `poll` (spin on the listeners; for `exo bench`'s comparison only: on a
+    /// machine with fewer cores than processes it starves the others).
+    pub wait: crate::event_loop::WaitMode,
     /// Real-time settings.
     pub realtime: RealTime,
 }
@@ -57,6 +61,7 @@ impl Default for RuntimeConfig {
             heartbeat_timeout_ms: 500.0,
             max_restarts: 3,
             shutdown_poll_ms: 50.0,
+            wait: crate::event_loop::WaitMode::Events,
             realtime: RealTime::default(),
         }
     }

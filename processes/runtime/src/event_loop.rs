@@ -11,6 +11,33 @@ use exo_types::MonoTime;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder, ipc};
 
+/// How [`run`] waits.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WaitMode {
+    /// Sleep on an iceoryx2 WaitSet until an input's event fires (the default).
+    #[default]
+    Events,
+    /// Spin on the listeners without sleeping (the busy-polling comparison of `exo bench`).
+    Poll,
+}
+
+static MODE: core::sync::atomic::AtomicU8 = core::sync::atomic::AtomicU8::new(0);
+
+/// Sets how every later [`run`] in this process waits (the runtime calls it from
+/// `[runtime] wait` when a stage starts).
+pub fn set_mode(m: WaitMode) {
+    MODE.store(m as u8, core::sync::atomic::Ordering::Relaxed);
+}
+
+fn mode() -> WaitMode {
+    if MODE.load(core::sync::atomic::Ordering::Relaxed) == WaitMode::Poll as u8 {
+        WaitMode::Poll
+    } else {
+        WaitMode::Events
+    }
+}
+
 /// Why the loop woke.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Wake {
@@ -43,6 +70,9 @@ pub fn run(
     poll: Duration,
     mut body: impl FnMut(MonoTime, Wake) -> Flow,
 ) -> Result<(), LoopError> {
+    if mode() == WaitMode::Poll {
+        return run_polling(listeners, deadline, body);
+    }
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
@@ -86,6 +116,41 @@ pub fn run(
             last_event = now;
             Wake::Deadline
         } else {
+            continue;
+        };
+        if body(now, wake) == Flow::Stop {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// [`run`] without sleeping: check every listener, call the body on an event or the deadline,
+/// spin otherwise.
+fn run_polling(
+    listeners: &[&Listener<ipc::Service>],
+    deadline: Duration,
+    mut body: impl FnMut(MonoTime, Wake) -> Flow,
+) -> Result<(), LoopError> {
+    let mut last_event = clock::now();
+    while !signals::requested() {
+        let mut fired = 0u32;
+        for (i, l) in listeners.iter().enumerate() {
+            let mut hit = false;
+            let _ = l.try_wait(|_| hit = true);
+            if hit {
+                fired |= 1 << i;
+            }
+        }
+        let now = clock::now();
+        let wake = if fired != 0 {
+            last_event = now;
+            Wake::Events(fired)
+        } else if now.secs_since(last_event) >= deadline.as_secs_f64() {
+            last_event = now;
+            Wake::Deadline
+        } else {
+            core::hint::spin_loop();
             continue;
         };
         if body(now, wake) == Flow::Stop {

@@ -129,6 +129,7 @@ pub fn run_stage(
     }
     let result = (|| -> Result<(), StageError> {
         let runtime = load_runtime(args.config.as_deref())?;
+        crate::event_loop::set_mode(runtime.wait);
         let domain = Domain::new(&args.domain)?;
         let node = domain.node(&format!("exo-{}", stage.lower()))?;
         let rt = apply(&runtime.realtime, stage.lower());

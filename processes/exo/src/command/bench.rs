@@ -195,6 +195,9 @@ impl RunObserver for Observer {
 pub fn peer(cli: &Cli) -> ExitCode {
     exo_runtime::signals::install();
     let run = || -> anyhow::Result<Latency> {
+        // The same wait mode as the stages (`[runtime] wait`).
+        let rt = exo_runtime::load_runtime(cli.config.as_deref())?;
+        event_loop::set_mode(rt.wait);
         let domain = Domain::new(cli.domain.as_deref().unwrap_or("default"))?;
         let node = domain.node("exo-bench-peer")?;
         let sub = SubscriberPort::<JointReference>::new(&node, PING_TOPIC, Qos::Queue(64))?;
@@ -212,7 +215,7 @@ pub fn peer(cli: &Cli) -> ExitCode {
             },
         )?;
         Ok(Latency::from_histogram(
-            "raw iceoryx2 hop (publish -> WaitSet wake -> receive)",
+            "raw iceoryx2 hop (publish -> wake -> receive, the stages' wait mode)",
             &h,
             1000.0,
         ))
@@ -361,6 +364,9 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
         "seconds": args.seconds,
         "warm_up_s": WARM_UP_S,
         "load": args.load,
+        "wait": crate::config::ExoConfig::load(cli.config.as_deref())
+            .map(|c| format!("{:?}", c.runtime.wait).to_lowercase())
+            .unwrap_or_default(),
         "exit_code": code,
         "hops": hops,
         "raw_iceoryx2_hop": raw,
