@@ -16,6 +16,22 @@ use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::Path;
 
+/// Where a file of the project's shared data folder is (for tests): `$EXO_SHARED_DIR/REL`, else
+/// `shared/REL` beside the checkout (where CI and the development machines have it), else
+/// inside it. `None` when none exists.
+pub fn shared_data(rel: &str) -> Option<std::path::PathBuf> {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    [
+        std::env::var_os("EXO_SHARED_DIR").map(std::path::PathBuf::from),
+        Some(root.join("../shared")),
+        Some(root.join("shared")),
+    ]
+    .into_iter()
+    .flatten()
+    .map(|d| d.join(rel))
+    .find(|p| p.exists())
+}
+
 /// The role of each input column and its default header.
 pub const COLUMNS: [&str; 15] = [
     "t_s", "acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z", "mag_x", "mag_y", "mag_z",

@@ -7,18 +7,7 @@ use std::path::PathBuf;
 /// The shared data folder: `$EXO_SHARED_DIR`, else `shared/` beside the checkout (where CI and
 /// the development machines have it), else `shared/` inside it.
 fn trial(name: &str) -> PathBuf {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let candidates = [
-        std::env::var_os("EXO_SHARED_DIR").map(PathBuf::from),
-        Some(root.join("../shared")),
-        Some(root.join("shared")),
-    ];
-    let found = candidates
-        .iter()
-        .flatten()
-        .map(|d| d.join("data/imu-broad").join(name))
-        .find(|p| p.exists());
-    found.unwrap_or_else(|| {
+    exo::imu::shared_data(&format!("data/imu-broad/{name}")).unwrap_or_else(|| {
         panic!("{name} not found: put the shared folder beside the checkout or set EXO_SHARED_DIR")
     })
 }

@@ -12,17 +12,7 @@ use nalgebra::Vector3;
 use std::path::PathBuf;
 
 fn shared(rel: &str) -> PathBuf {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let candidates = [
-        std::env::var_os("EXO_SHARED_DIR").map(PathBuf::from),
-        Some(root.join("../shared")),
-        Some(root.join("shared")),
-    ];
-    candidates
-        .iter()
-        .flatten()
-        .map(|d| d.join(rel))
-        .find(|p| p.exists())
+    exo::imu::shared_data(rel)
         .unwrap_or_else(|| panic!("{rel} not found: put the shared folder beside the checkout"))
 }
 

@@ -109,13 +109,7 @@ pub fn run(
             }
         }
         let now = clock::now();
-        let wake = if fired != 0 {
-            last_event = now;
-            Wake::Events(fired)
-        } else if now.secs_since(last_event) >= deadline.as_secs_f64() {
-            last_event = now;
-            Wake::Deadline
-        } else {
+        let Some(wake) = wake_for(fired, now, &mut last_event, deadline) else {
             continue;
         };
         if body(now, wake) == Flow::Stop {
@@ -143,13 +137,7 @@ fn run_polling(
             }
         }
         let now = clock::now();
-        let wake = if fired != 0 {
-            last_event = now;
-            Wake::Events(fired)
-        } else if now.secs_since(last_event) >= deadline.as_secs_f64() {
-            last_event = now;
-            Wake::Deadline
-        } else {
+        let Some(wake) = wake_for(fired, now, &mut last_event, deadline) else {
             core::hint::spin_loop();
             continue;
         };
@@ -158,4 +146,23 @@ fn run_polling(
         }
     }
     Ok(())
+}
+
+/// What a wake-up means: events fired, or the inputs' deadline passed since the last event
+/// (`None`: neither, keep waiting).
+fn wake_for(
+    fired: u32,
+    now: MonoTime,
+    last_event: &mut MonoTime,
+    deadline: Duration,
+) -> Option<Wake> {
+    if fired != 0 {
+        *last_event = now;
+        Some(Wake::Events(fired))
+    } else if now.secs_since(*last_event) >= deadline.as_secs_f64() {
+        *last_event = now;
+        Some(Wake::Deadline)
+    } else {
+        None
+    }
 }
