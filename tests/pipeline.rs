@@ -317,7 +317,8 @@ fn exo_bench_measures_every_hop_and_the_raw_hop_and_writes_bench_json() {
     // 3 s of 120 Hz references, 1 kHz commands.
     assert!(hops[4]["samples"].as_u64().unwrap() > 300);
     assert!(hops[6]["samples"].as_u64().unwrap() > 2500);
-    let raw = &b["raw_iceoryx2_hop"];
+    assert_eq!(b["transport"], "iceoryx2");
+    let raw = &b["raw_hop"];
     assert!(raw["samples"].as_u64().unwrap() > 1000, "{raw}");
     for o in b["overhead_vs_raw"].as_array().unwrap() {
         assert!(o["p50_ratio"].as_f64().unwrap() > 0.0, "{o}");
@@ -325,4 +326,26 @@ fn exo_bench_measures_every_hop_and_the_raw_hop_and_writes_bench_json() {
     assert_eq!(b["cpu_percent"].as_array().unwrap().len(), 6);
     assert!(dir.join("hops.png").exists() && dir.join("cycle.png").exists());
     assert!(shm_files(&d).is_empty());
+}
+
+#[test]
+fn exo_bench_over_threads_measures_the_same_hops_in_one_process() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = report_dir("t");
+    let st = exo()
+        .args(["bench", "--transport", "threads", "--seconds", "3", "--out"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success(), "{st}");
+    let b: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("bench.json")).unwrap()).unwrap();
+    assert_eq!(b["transport"], "threads");
+    let hops = b["hops"].as_array().unwrap();
+    assert!(hops[4]["samples"].as_u64().unwrap() > 300, "{}", hops[4]);
+    assert!(hops[6]["samples"].as_u64().unwrap() > 2500, "{}", hops[6]);
+    assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 1000);
+    assert_eq!(b["dropped_messages"].as_u64(), Some(0));
 }

@@ -103,6 +103,15 @@ pub struct InjectArgs {
     pub seconds: f64,
 }
 
+/// The transport `exo bench` measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// Six processes, iceoryx2 zero-copy shared memory.
+    Iceoryx2,
+    /// Six threads, crossbeam channels.
+    Threads,
+}
+
 /// `exo bench`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct BenchArgs {
@@ -118,6 +127,10 @@ pub struct BenchArgs {
     /// Rate of the raw-hop pings, Hz.
     #[arg(long, default_value_t = 500.0)]
     pub raw_hz: f64,
+    /// How the stages talk: six processes over iceoryx2 (wait mode from `[runtime] wait`), or
+    /// six threads of this process over crossbeam channels (the same stage code).
+    #[arg(long, value_enum, default_value_t = Transport::Iceoryx2)]
+    pub transport: Transport,
     /// Where bench.json and hops.png go.
     #[arg(long, default_value = "bench-out")]
     pub out: PathBuf,

@@ -16,6 +16,7 @@ pub mod scenario;
 pub mod sim;
 pub mod sts;
 pub mod summary;
+pub mod threads;
 
 use exo_runtime::process::exit;
 use std::process::ExitCode;

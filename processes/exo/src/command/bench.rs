@@ -283,6 +283,9 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
         eprintln!("error: --raw-hz {} (1 to 5000)", args.raw_hz);
         return Ok(exit::CONFIG);
     }
+    if args.transport == crate::cli::Transport::Threads {
+        return bench_threads(cli, args);
+    }
     let domain = cli
         .domain
         .clone()
@@ -334,8 +337,116 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
     if let Some(e) = &obs.error {
         eprintln!("exo bench: {e}");
     }
-    let hops = obs.hops.latencies();
-    let raw = obs.raw.clone();
+    let plant_overruns = summary
+        .processes
+        .iter()
+        .find(|p| p.stage == "plant")
+        .map_or(0, |p| p.deadline_misses);
+    let r = Run {
+        transport: "iceoryx2",
+        raw: obs.raw.clone(),
+        pings: obs.pings_sent,
+        cpu: std::mem::take(&mut obs.cpu),
+        plant_overruns,
+        processes: serde_json::to_value(&summary.processes)?,
+        faults: serde_json::to_value(&summary.faults)?,
+        dropped: 0,
+    };
+    report(cli, args, code, &obs.hops, &r)
+}
+
+/// `exo bench --transport threads`: the chain as threads ([`crate::threads`]), the raw hop
+/// between two threads over a crossbeam channel in the same run.
+fn bench_threads(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
+    let cfg = match &args.scenario {
+        Some(name) => crate::scenario::load(name),
+        None => crate::config::ExoConfig::load(cli.config.as_deref()),
+    };
+    let cfg = match cfg {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return Ok(exit::CONFIG);
+        }
+    };
+    exo_runtime::signals::install();
+    eprintln!(
+        "exo bench: threads over crossbeam, {} s (after {WARM_UP_S} s of warm-up){}",
+        args.seconds,
+        if args.load { " under load" } else { "" }
+    );
+    let mut hogs = Vec::new();
+    if args.load {
+        let exe = std::env::current_exe().context("cannot locate the exo executable")?;
+        for _ in 0..std::thread::available_parallelism().map_or(2, |n| n.get()) {
+            hogs.push(std::process::Command::new(&exe).arg("bench-hog").spawn()?);
+        }
+    }
+    let total = WARM_UP_S + args.seconds;
+    let raw_hz = args.raw_hz;
+    let raw = std::thread::spawn(move || crate::threads::raw_hop(raw_hz, total));
+    let (chain, monitor) = crate::threads::start(&cfg)?;
+    let start = clock::now();
+    let warm = start.plus_secs(WARM_UP_S).0;
+    let cpu0 = cpu_seconds(std::process::id()).unwrap_or(0.0);
+    let mut rec = HopRecorder::new();
+    let until = start.plus_secs(total);
+    while clock::now() < until && !exo_runtime::signals::requested() {
+        let Ok(seen) = monitor.recv_timeout(core::time::Duration::from_millis(50)) else {
+            continue;
+        };
+        use crate::threads::Seen;
+        match seen {
+            Seen::Reference(r) if r.header.origin_ns >= warm => rec.on_reference(&r),
+            Seen::Command(c) if c.header.publish_ns >= warm => rec.on_command(&c),
+            Seen::State(s) if s.header.publish_ns >= warm => rec.on_state(&s),
+            Seen::Intent(i) if i.header.publish_ns >= warm => rec.on_intent(&i),
+            Seen::Task(t) if t.header.publish_ns >= warm => rec.on_task(&t),
+            _ => {}
+        }
+    }
+    let wall = clock::now().secs_since(start);
+    let cpu = cpu_seconds(std::process::id()).map_or(0.0, |c| (c - cpu0) / wall * 100.0);
+    let dropped = chain.dropped.load(std::sync::atomic::Ordering::Relaxed);
+    drop(chain);
+    for mut h in hogs {
+        let _ = h.kill();
+        let _ = h.wait();
+    }
+    let raw_h = raw.join().unwrap_or_else(|_| new_histogram());
+    let r = Run {
+        transport: "threads",
+        pings: raw_h.len(),
+        raw: Some(Latency::from_histogram(
+            "raw crossbeam hop (send -> parked receiver wakes)",
+            &raw_h,
+            1000.0,
+        )),
+        cpu: vec![("exo (all six stages)".to_string(), cpu)],
+        plant_overruns: 0,
+        processes: serde_json::Value::Null,
+        faults: serde_json::Value::Null,
+        dropped,
+    };
+    report(cli, args, exit::OK, &rec, &r)
+}
+
+/// What one measured run gives besides its hops.
+struct Run {
+    transport: &'static str,
+    raw: Option<Latency>,
+    pings: u64,
+    cpu: Vec<(String, f64)>,
+    plant_overruns: u64,
+    processes: serde_json::Value,
+    faults: serde_json::Value,
+    dropped: u64,
+}
+
+/// The table, bench.json and the histograms.
+fn report(cli: &Cli, args: &BenchArgs, code: u8, rec: &HopRecorder, r: &Run) -> anyhow::Result<u8> {
+    let raw = r.raw.clone();
+    let hops = rec.latencies();
     let overhead: Vec<serde_json::Value> = hop::PROCESS_HOPS
         .iter()
         .map(|&k| {
@@ -353,11 +464,6 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
     let state_to_command = &hops[hop::STATE_TO_COMMAND];
     let joint_cycles = state_to_command.samples;
     let joint_misses = state_to_command.misses;
-    let plant_overruns = summary
-        .processes
-        .iter()
-        .find(|p| p.stage == "plant")
-        .map_or(0, |p| p.deadline_misses);
     let json = serde_json::json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "machine": machine(),
@@ -369,20 +475,22 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
             .unwrap_or_default(),
         "exit_code": code,
         "hops": hops,
-        "raw_iceoryx2_hop": raw,
-        "raw_pings_sent": obs.pings_sent,
+        "transport": r.transport,
+        "raw_hop": raw,
+        "raw_pings_sent": r.pings,
         "overhead_vs_raw": overhead,
         "joint": {
             "cycles": joint_cycles,
             "deadline_misses": joint_misses,
-            "plant_overruns": plant_overruns,
+            "plant_overruns": r.plant_overruns,
             "deadline_miss_percent": if joint_cycles > 0 { joint_misses as f64 / joint_cycles as f64 * 100.0 } else { 0.0 },
             "period_error": hops[hop::JOINT_JITTER],
         },
-        "cpu_percent": obs.cpu.iter().map(|(s, c)| serde_json::json!({"stage": s, "cpu_percent": c})).collect::<Vec<_>>(),
-        "unmatched_messages": obs.hops.unmatched,
-        "processes": summary.processes,
-        "faults": summary.faults,
+        "cpu_percent": r.cpu.iter().map(|(s, c)| serde_json::json!({"stage": s, "cpu_percent": c})).collect::<Vec<_>>(),
+        "unmatched_messages": rec.unmatched,
+        "processes": r.processes,
+        "faults": r.faults,
+        "dropped_messages": r.dropped,
     });
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
@@ -394,7 +502,7 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
     // hops that wait for the 1 kHz cycle.
     write_histograms(
         &args.out.join("hops.png"),
-        &obs.hops,
+        rec,
         &[
             hop::PLANT_TO_ACQ,
             hop::ACQ_TO_FUSION,
@@ -405,7 +513,7 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
     )?;
     write_histograms(
         &args.out.join("cycle.png"),
-        &obs.hops,
+        rec,
         &[
             hop::REFERENCE_TO_COMMAND,
             hop::COMMAND_TO_DRIVES,
@@ -452,13 +560,14 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
                 );
             }
             println!(
-                "joint loop: {joint_cycles} cycles, {joint_misses} over the 1 ms budget ({:.3} %), plant overruns {plant_overruns}; CPU: {}",
+                "joint loop: {joint_cycles} cycles, {joint_misses} over the 1 ms budget ({:.3} %), plant overruns {}; CPU: {}",
                 if joint_cycles > 0 {
                     joint_misses as f64 / joint_cycles as f64 * 100.0
                 } else {
                     0.0
                 },
-                obs.cpu
+                r.plant_overruns,
+                r.cpu
                     .iter()
                     .map(|(s, c)| format!("{s} {c:.1} %"))
                     .collect::<Vec<_>>()
