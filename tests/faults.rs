@@ -1,6 +1,6 @@
 //! Fault injection over real processes, each test in its own domain: every stage but the joint
 //! stage killed in turn at random moments (one of them twice), a stage stalled and resumed
-//! (SIGSTOP, SIGCONT), NaN, out-of-range, duplicate and out-of-order messages from a second
+//! (SIGSTOP, SIGCONT), NaN, out-of-range, duplicate, out-of-order and gapped messages from a second
 //! publisher (`exo inject`), a consumer that never reads. Each test asserts the patient stays
 //! safe: torque within its limit, the joint loop in its safe hold within three outer periods
 //! (25 ms) of the last valid reference, the fault named in the supervisor's report, the chain
@@ -169,6 +169,7 @@ fn a_stall_bad_values_repeated_and_reordered_messages_and_a_slow_consumer_leave_
         ("reference", "out-of-range"),
         ("body", "duplicate"),
         ("body", "backwards"),
+        ("body", "gap"),
         ("body", "nan"),
     ] {
         let mut c = inject(topic, fault, "0.8");
@@ -208,6 +209,8 @@ fn a_stall_bad_values_repeated_and_reordered_messages_and_a_slow_consumer_leave_
     let c = rejections(&s, "cartesian");
     assert!(c["Duplicate"].as_u64().unwrap_or(0) > 0, "cartesian: {c}");
     assert!(c["NonFinite"].as_u64().unwrap_or(0) > 0, "cartesian: {c}");
+    // Missing sequence numbers are counted and the data still used.
+    assert!(c["SeqGap"].as_u64().unwrap_or(0) > 10, "cartesian: {c}");
     assert_safe_and_recovered(&s);
     // The slow consumer slowed nobody: the 1 kHz pair kept its rate.
     for p in s["processes"].as_array().unwrap() {

@@ -85,6 +85,8 @@ pub enum InjectFault {
     Duplicate,
     /// The sequence number three back (out of order).
     Backwards,
+    /// The sequence number five ahead (messages missing in between).
+    Gap,
     /// Subscribe to the joint and body states and never read.
     SlowConsumer,
 }

@@ -57,6 +57,7 @@ pub fn corrupted<T: Corrupt>(m: &T, fault: InjectFault) -> T {
             let h = c.header_mut();
             h.seq = h.seq.saturating_sub(3);
         }
+        InjectFault::Gap => c.header_mut().seq += 5,
         InjectFault::SlowConsumer => {}
     }
     c
@@ -172,6 +173,7 @@ mod tests {
         );
         assert_eq!(corrupted(&r, InjectFault::Duplicate), r);
         assert_eq!(corrupted(&r, InjectFault::Backwards).header.seq, 7);
+        assert_eq!(corrupted(&r, InjectFault::Gap).header.seq, 15);
         let b = BodyState::zeroed();
         assert!(corrupted(&b, InjectFault::Nan).cog_m[2].is_nan());
         assert_eq!(corrupted(&b, InjectFault::OutOfRange).cog_m[2], 10.0);
