@@ -143,7 +143,7 @@ fn a_stall_bad_values_repeated_and_reordered_messages_and_a_slow_consumer_leave_
     let d = domain("j");
     let dir = report_dir("j");
     let (mut child, cartesian) = run_and_find(
-        &["run", "--duration", "11", "--domain", &d],
+        &["run", "--duration", "12", "--domain", &d],
         &dir,
         "cartesian",
     );
