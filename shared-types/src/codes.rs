@@ -126,6 +126,27 @@ code_enum! {
 }
 
 code_enum! {
+    /// Why the cartesian stage refused a therapist setting (`TaskState::settings_refusal`;
+    /// also `exo_types::setting::Refusal`).
+    Refusal: u8 {
+        /// Not refused.
+        None = 0,
+        /// The message is malformed (no field set, a bad shape code, a non-finite value).
+        Malformed = 1,
+        /// β outside [0, 1].
+        BetaOutOfRange = 2,
+        /// `R_u` and `R_p` leave a task neither automatic nor patient-driven.
+        InconsistentRoles = 3,
+        /// The exercise fails validation (a transition, a gain, Choi's conditions).
+        InvalidExercise = 4,
+        /// The exercise starts too far from the current posture.
+        FarFromPosture = 5,
+        /// The exercise's reference ZMP leaves the polygon and the stage refuses infeasible ones.
+        Infeasible = 6,
+    }
+}
+
+code_enum! {
     /// Commands on the control topic.
     Command: u16 {
         /// No-op (also the value of a zeroed message).

@@ -534,41 +534,9 @@ pub mod setting {
     /// The exercise (references, gains, λ) is set; its clock restarts.
     pub const EXERCISE: u8 = 4;
 
-    /// Why the cartesian stage refused a setting (`TaskState::settings_refusal`).
-    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-    #[repr(u8)]
-    pub enum Refusal {
-        /// Not refused.
-        None = 0,
-        /// The message is malformed (no field set, a bad shape code, a non-finite value).
-        Malformed = 1,
-        /// β outside [0, 1].
-        BetaOutOfRange = 2,
-        /// `R_u` and `R_p` leave a task neither automatic nor patient-driven.
-        InconsistentRoles = 3,
-        /// The exercise fails validation (a transition, a gain, Choi's conditions).
-        InvalidExercise = 4,
-        /// The exercise starts too far from the current posture.
-        FarFromPosture = 5,
-        /// The exercise's reference ZMP leaves the polygon and the stage refuses infeasible ones.
-        Infeasible = 6,
-    }
+    pub use crate::codes::Refusal;
 
     impl Refusal {
-        /// The refusal of a code.
-        pub fn from_code(c: u8) -> Option<Self> {
-            Some(match c {
-                0 => Self::None,
-                1 => Self::Malformed,
-                2 => Self::BetaOutOfRange,
-                3 => Self::InconsistentRoles,
-                4 => Self::InvalidExercise,
-                5 => Self::FarFromPosture,
-                6 => Self::Infeasible,
-                _ => return None,
-            })
-        }
-
         /// What it means, in words.
         pub fn describe(self) -> &'static str {
             match self {

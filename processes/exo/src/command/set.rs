@@ -137,7 +137,8 @@ pub fn execute(cli: &Cli, args: &SetArgs) -> anyhow::Result<u8> {
                 return Ok(exit::OK);
             }
             if t.settings_refused_seq == seq {
-                let why = Refusal::from_code(t.settings_refusal)
+                let why = Refusal::try_from(t.settings_refusal)
+                    .ok()
                     .map_or("unknown reason", Refusal::describe);
                 eprintln!(
                     "refused by the cartesian stage: {why} (its log has the detail); nothing was changed"
