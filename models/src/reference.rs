@@ -86,22 +86,46 @@ impl Arctan {
     }
 }
 
-/// Shape of a reference transition (digest 003 §5.2: "impulse, bell, step, etc.").
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// Shape of a reference transition (digest 003 §5.2: "impulse, bell, step, etc."), named in
+/// scenario files in snake case (`shape = "smooth"`); its discriminant is the wire code
+/// (`TherapistSetting::shapes`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
 pub enum Shape {
     /// The thesis's arctan sigmoid, eq. 2.40 (unclamped, long tails).
     #[default]
-    Arctan,
+    Arctan = 0,
     /// A jump from `x_i` to `x_f` at `t_i` (rate and acceleration impulsive at the jump, reported
     /// as 0 elsewhere).
-    Step,
+    Step = 1,
     /// A straight line from `x_i` at `t_i` to `x_f` at `t_f` (acceleration impulsive at both ends).
-    Ramp,
+    Ramp = 2,
     /// A minimum-jerk quintic from `x_i` at `t_i` to `x_f` at `t_f`, at rest at both ends.
-    Smooth,
+    Smooth = 3,
     /// A Gaussian bell from `x_i` out to `x_f` at `(t_i + t_f)/2` and back; 1 % of the excursion
     /// is left at `t_i` and `t_f`.
-    Bell,
+    Bell = 4,
+}
+
+impl Shape {
+    /// The wire code.
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The shape of a wire code, if it is one.
+    pub fn from_code(c: u8) -> Option<Self> {
+        [
+            Self::Arctan,
+            Self::Step,
+            Self::Ramp,
+            Self::Smooth,
+            Self::Bell,
+        ]
+        .into_iter()
+        .find(|s| s.code() == c)
+    }
 }
 
 /// A reference transition of any [`Shape`], with analytic first and second derivatives.
@@ -343,6 +367,21 @@ mod tests {
             Err(ReferenceError::NonFinite)
         );
         assert_eq!(Trajectory::one_way(go).value(9.0), 0.7);
+    }
+
+    #[test]
+    fn wire_codes_round_trip_and_unknown_codes_are_refused() {
+        for (c, sh) in [
+            (0, Shape::Arctan),
+            (1, Shape::Step),
+            (2, Shape::Ramp),
+            (3, Shape::Smooth),
+            (4, Shape::Bell),
+        ] {
+            assert_eq!(sh.code(), c);
+            assert_eq!(Shape::from_code(c), Some(sh));
+        }
+        assert_eq!(Shape::from_code(5), None);
     }
 
     #[test]

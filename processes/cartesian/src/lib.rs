@@ -40,7 +40,7 @@ pub use settings::{
 
 use exo_models::lsq::Dls;
 use exo_models::observer::omega_n_sq;
-use exo_models::reference::{Profile, Shape, Trajectory, lipm_zmp};
+use exo_models::reference::{Profile, Trajectory, lipm_zmp};
 use exo_models::sagittal::{SagittalModel, SagittalParams};
 use exo_models::support::SupportBox;
 use exo_types::validate::{SeqCheck, SeqTracker, all_finite, check_times};
@@ -51,57 +51,9 @@ use exo_types::{
 use nalgebra::{Matrix3, Matrix4x3, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
-/// Shape of a transition (digest 003 §5.2), as written in the TOML files.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum TransitionShape {
-    /// The thesis's arctan primitive, eq. 2.40 (the default).
-    #[default]
-    Arctan,
-    /// A jump at `start_s` (its reference ZMP is unbounded: the feasibility check says so).
-    Step,
-    /// A straight line from `start_s` to `end_s`.
-    Ramp,
-    /// A minimum-jerk quintic from `start_s` to `end_s`.
-    Smooth,
-    /// A bell out to `to` at the middle of the window and back to `from`.
-    Bell,
-}
-
-impl TransitionShape {
-    fn model(self) -> Shape {
-        match self {
-            Self::Arctan => Shape::Arctan,
-            Self::Step => Shape::Step,
-            Self::Ramp => Shape::Ramp,
-            Self::Smooth => Shape::Smooth,
-            Self::Bell => Shape::Bell,
-        }
-    }
-
-    /// The wire code (`TherapistSetting::shapes`).
-    pub fn code(self) -> u8 {
-        match self {
-            Self::Arctan => 0,
-            Self::Step => 1,
-            Self::Ramp => 2,
-            Self::Smooth => 3,
-            Self::Bell => 4,
-        }
-    }
-
-    /// The shape of a wire code.
-    pub fn from_code(c: u8) -> Option<Self> {
-        Some(match c {
-            0 => Self::Arctan,
-            1 => Self::Step,
-            2 => Self::Ramp,
-            3 => Self::Smooth,
-            4 => Self::Bell,
-            _ => return None,
-        })
-    }
-}
+/// The shape of a transition: the models' [`Shape`] (arctan by default, step, ramp, smooth,
+/// bell).
+pub use exo_models::reference::Shape as TransitionShape;
 
 /// One reference transition from `from` to `to` between `start_s` and `end_s`, by default the
 /// arctan primitive of eq. 2.40. `from == to` is a constant.
@@ -160,14 +112,7 @@ impl Transition {
     }
 
     fn primitive(&self) -> Option<Trajectory> {
-        let go = Profile::new(
-            self.shape.model(),
-            self.from,
-            self.to,
-            self.start_s,
-            self.end_s,
-        )
-        .ok()?;
+        let go = Profile::new(self.shape, self.from, self.to, self.start_s, self.end_s).ok()?;
         match (self.back_start_s, self.back_end_s) {
             (None, None) => Some(Trajectory::one_way(go)),
             (Some(a), Some(b)) => Trajectory::round_trip(go, a, b).ok(),
