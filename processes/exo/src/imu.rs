@@ -218,7 +218,7 @@ pub enum FilterKind {
 }
 
 /// ENU from the filters' native earth frame (x north, y west, z up).
-fn to_enu(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+pub fn to_enu(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), core::f64::consts::FRAC_PI_2) * q
 }
 

@@ -182,6 +182,14 @@ fn label(v: f64) -> String {
 }
 
 impl Figure {
+    /// Writes the figure as a PNG file at `path` (an error names the file).
+    pub fn save(&self, path: &std::path::Path) -> std::io::Result<()> {
+        let f = std::fs::File::create(path).map_err(|e| {
+            std::io::Error::new(e.kind(), format!("{}: cannot create: {e}", path.display()))
+        })?;
+        self.write_png(std::io::BufWriter::new(f))
+    }
+
     /// Renders the figure as PNG into `out`.
     pub fn write_png(&self, out: impl Write) -> std::io::Result<()> {
         let (w, ph) = (900usize, 240usize);

@@ -194,8 +194,7 @@ pub fn write_plots(dir: &Path, rows: &[SignalRow], support_x_m: [f64; 2]) -> std
         x_label: "EXERCISE TIME [S]".into(),
     };
     for (name, fig) in [("exercise.png", exercise), ("joints.png", joints)] {
-        let f = std::fs::File::create(dir.join(name))?;
-        fig.write_png(std::io::BufWriter::new(f))?;
+        fig.save(&dir.join(name))?;
     }
     Ok(())
 }

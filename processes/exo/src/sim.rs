@@ -65,8 +65,10 @@ impl ImuRow {
     /// north–west–up frame, then NWU → ENU.
     pub fn truth(&self) -> nalgebra::UnitQuaternion<f64> {
         use nalgebra::{UnitQuaternion, Vector3};
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), core::f64::consts::FRAC_PI_2)
-            * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), self.true_pitch_rad)
+        crate::imu::to_enu(&UnitQuaternion::from_axis_angle(
+            &Vector3::y_axis(),
+            self.true_pitch_rad,
+        ))
     }
 }
 

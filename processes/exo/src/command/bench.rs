@@ -639,8 +639,6 @@ fn write_histograms(
         panels,
         x_label: "LATENCY [US]".into(),
     };
-    let f = std::fs::File::create(path)
-        .with_context(|| format!("{}: cannot create", path.display()))?;
-    fig.write_png(std::io::BufWriter::new(f))?;
+    fig.save(path)?;
     Ok(())
 }

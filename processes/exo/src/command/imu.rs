@@ -157,8 +157,6 @@ fn write_plot(
         panels,
         x_label: "TIME [S]".into(),
     };
-    let f = std::fs::File::create(path)
-        .with_context(|| format!("{}: cannot create", path.display()))?;
-    fig.write_png(std::io::BufWriter::new(f))?;
+    fig.save(path)?;
     Ok(())
 }
