@@ -159,6 +159,13 @@ impl Header {
             .zip(self.trace_ns[..n].iter().copied())
     }
 
+    /// When `stage` published this message's chain, from the trace (ns), if it is in it.
+    pub fn trace_at(&self, stage: Stage) -> Option<u64> {
+        self.trace()
+            .find(|(s, _)| *s == stage as u8)
+            .map(|(_, t)| t)
+    }
+
     /// Whether `flag` (a bit of [`flags`]) is set.
     pub const fn has(&self, flag: u16) -> bool {
         self.flags & flag != 0

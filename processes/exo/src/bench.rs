@@ -89,8 +89,9 @@ pub mod hop {
     ];
 }
 
-fn histogram() -> Histogram<u64> {
-    // 1 ns to 60 s at 3 significant digits; the bounds are constants, so this cannot fail.
+/// An empty latency histogram: 1 ns to 60 s at 3 significant digits (the bounds are
+/// constants, so this cannot fail).
+pub fn new_histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(1, 60_000_000_000, 3).unwrap_or_else(|_| unreachable!())
 }
 
@@ -131,7 +132,7 @@ impl HopRecorder {
     /// An empty recorder.
     pub fn new() -> Self {
         Self {
-            hist: HOPS.iter().map(|_| histogram()).collect(),
+            hist: HOPS.iter().map(|_| new_histogram()).collect(),
             references: VecDeque::with_capacity(KEEP),
             last_reference_used: 0,
             commands: VecDeque::with_capacity(KEEP),
@@ -154,12 +155,11 @@ impl HopRecorder {
     /// A joint reference: the sensor chain's hops from its trace.
     pub fn on_reference(&mut self, r: &JointReference) {
         let h = &r.header;
-        let at = |st: Stage| h.trace().find(|(s, _)| *s == st as u8).map(|(_, t)| t);
         let (p, a, f, c) = (
-            at(Stage::Plant),
-            at(Stage::Acquisition),
-            at(Stage::Fusion),
-            at(Stage::Cartesian),
+            h.trace_at(Stage::Plant),
+            h.trace_at(Stage::Acquisition),
+            h.trace_at(Stage::Fusion),
+            h.trace_at(Stage::Cartesian),
         );
         match (p, a, f, c) {
             (Some(p), Some(a), Some(f), Some(c)) => {
@@ -220,8 +220,11 @@ impl HopRecorder {
     /// A patient intent: the EMG chain's hops from its trace.
     pub fn on_intent(&mut self, i: &PatientIntent) {
         let h = &i.header;
-        let at = |st: Stage| h.trace().find(|(s, _)| *s == st as u8).map(|(_, t)| t);
-        match (at(Stage::Plant), at(Stage::Acquisition), at(Stage::Synergy)) {
+        match (
+            h.trace_at(Stage::Plant),
+            h.trace_at(Stage::Acquisition),
+            h.trace_at(Stage::Synergy),
+        ) {
             (Some(p), Some(a), Some(y)) => {
                 self.rec(hop::EMG_TO_ACQ, p, a);
                 self.rec(hop::ACQ_TO_SYNERGY, a, y);
@@ -255,11 +258,6 @@ impl HopRecorder {
             .map(|((name, budget), h)| Latency::from_histogram(name, h, *budget))
             .collect()
     }
-}
-
-/// A histogram of one-way latencies, ns, for the raw-hop peer's report.
-pub fn new_histogram() -> Histogram<u64> {
-    histogram()
 }
 
 /// CPU time of a process so far, s (utime + stime from `/proc/PID/stat`); `None` if gone.

@@ -33,12 +33,21 @@ pub enum Seen {
 const DEPTH: usize = 64;
 const POLL: Duration = Duration::from_millis(50);
 
-/// Stamps and sends without blocking; a full channel counts a drop.
-fn send<T: Message>(tx: &Sender<T>, mut m: T, dropped: &AtomicU64) {
+/// Stamps `m` as a publisher would and sends it to every consumer without blocking (a full
+/// channel counts a drop); returns the stamped message.
+fn publish<T: Message>(to: &[&Sender<T>], mut m: T, dropped: &AtomicU64) -> T {
     m.header_mut().stamp_publish(clock::now().0);
-    if tx.try_send(m).is_err() {
-        dropped.fetch_add(1, Ordering::Relaxed);
+    for tx in to {
+        if tx.try_send(m).is_err() {
+            dropped.fetch_add(1, Ordering::Relaxed);
+        }
     }
+    m
+}
+
+/// The monitor's copy; a full monitor only thins the measurement.
+fn show(mon: &Sender<Seen>, s: Seen) {
+    let _ = mon.try_send(s);
 }
 
 fn latest<T>(rx: &Receiver<T>) -> Option<T> {
@@ -117,22 +126,19 @@ pub fn start(cfg: &ExoConfig) -> anyhow::Result<(ThreadChain, Receiver<Seen>)> {
                         now,
                     );
                     if let Some(m) = out.imu {
-                        send(&imu_tx, m, &d);
+                        publish(&[&imu_tx], m, &d);
                     }
-                    if let Some(mut s) = out.joint_state {
-                        s.header.stamp_publish(clock::now().0);
-                        for tx in [&js_joint_tx, &js_fusion_tx] {
-                            if tx.try_send(s).is_err() {
-                                d.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
-                        let _ = mon.try_send(Seen::State(s));
+                    if let Some(s) = out.joint_state {
+                        show(
+                            &mon,
+                            Seen::State(publish(&[&js_joint_tx, &js_fusion_tx], s, &d)),
+                        );
                     }
                     if let Some(m) = out.foot {
-                        send(&foot_tx, m, &d);
+                        publish(&[&foot_tx], m, &d);
                     }
                     if let Some(m) = out.emg {
-                        send(&emg_tx, m, &d);
+                        publish(&[&emg_tx], m, &d);
                     }
                 }
             }),
@@ -172,13 +178,13 @@ pub fn start(cfg: &ExoConfig) -> anyhow::Result<(ThreadChain, Receiver<Seen>)> {
                         now,
                     );
                     if let Some(m) = out.imu {
-                        send(&aimu_tx, m, &d);
+                        publish(&[&aimu_tx], m, &d);
                     }
                     if let Some(m) = out.foot {
-                        send(&afoot_tx, m, &d);
+                        publish(&[&afoot_tx], m, &d);
                     }
                     if let Some(m) = out.emg {
-                        send(&aemg_tx, m, &d);
+                        publish(&[&aemg_tx], m, &d);
                     }
                 }
             }),
@@ -205,7 +211,7 @@ pub fn start(cfg: &ExoConfig) -> anyhow::Result<(ThreadChain, Receiver<Seen>)> {
                         clock::now(),
                     );
                     if let Some(b) = out.body {
-                        send(&body_tx, b, &d);
+                        publish(&[&body_tx], b, &d);
                     }
                 }
             }),
@@ -221,12 +227,8 @@ pub fn start(cfg: &ExoConfig) -> anyhow::Result<(ThreadChain, Receiver<Seen>)> {
                         continue;
                     };
                     let out = synergy.step(&exo_synergy::Inputs { emg: Some(&e) }, clock::now());
-                    if let Some(mut i) = out.intent {
-                        i.header.stamp_publish(clock::now().0);
-                        if intent_tx.try_send(i).is_err() {
-                            d.fetch_add(1, Ordering::Relaxed);
-                        }
-                        let _ = mon.try_send(Seen::Intent(i));
+                    if let Some(i) = out.intent {
+                        show(&mon, Seen::Intent(publish(&[&intent_tx], i, &d)));
                     }
                 }
             }),
@@ -252,16 +254,11 @@ pub fn start(cfg: &ExoConfig) -> anyhow::Result<(ThreadChain, Receiver<Seen>)> {
                         },
                         clock::now(),
                     );
-                    if let Some(mut r) = out.reference {
-                        r.header.stamp_publish(clock::now().0);
-                        if ref_tx.try_send(r).is_err() {
-                            d.fetch_add(1, Ordering::Relaxed);
-                        }
-                        let _ = mon.try_send(Seen::Reference(r));
+                    if let Some(r) = out.reference {
+                        show(&mon, Seen::Reference(publish(&[&ref_tx], r, &d)));
                     }
-                    if let Some(mut t) = out.task {
-                        t.header.stamp_publish(clock::now().0);
-                        let _ = mon.try_send(Seen::Task(t));
+                    if let Some(t) = out.task {
+                        show(&mon, Seen::Task(publish(&[], t, &d)));
                     }
                 }
             }),
@@ -285,12 +282,8 @@ pub fn start(cfg: &ExoConfig) -> anyhow::Result<(ThreadChain, Receiver<Seen>)> {
                         },
                         clock::now(),
                     );
-                    if let Some(mut c) = out.command {
-                        c.header.stamp_publish(clock::now().0);
-                        if cmd_tx.try_send(c).is_err() {
-                            d.fetch_add(1, Ordering::Relaxed);
-                        }
-                        let _ = mon.try_send(Seen::Command(c));
+                    if let Some(c) = out.command {
+                        show(&mon, Seen::Command(publish(&[&cmd_tx], c, &d)));
                     }
                 }
             }),

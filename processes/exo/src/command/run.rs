@@ -378,9 +378,8 @@ pub fn run_observed(
     let mut safety: Vec<SafetyEvent> = Vec::new();
     let mut peak_torque: f64 = 0.0;
     // Sensor sample (IMU origin) → joint reference publish, and joint state → command publish.
-    let new_hist = || hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3);
-    let mut sensor_to_reference = new_hist().context("histogram")?;
-    let mut state_to_command = new_hist().context("histogram")?;
+    let mut sensor_to_reference = crate::bench::new_histogram();
+    let mut state_to_command = crate::bench::new_histogram();
     let mut reenables = 0u32;
     let mut last_reenable = MonoTime(0);
     let mut last_restart = MonoTime(0);
