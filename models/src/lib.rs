@@ -11,16 +11,26 @@
 //! - [`butterworth`]: Butterworth filters of any order as second-order sections, causal and
 //!   zero-phase (matching `scipy.signal`).
 //! - [`support`]: centre of pressure from load cells and the support polygon.
+//! - [`emg`]: the surface-EMG chain per channel (band-pass, notch, envelope, RMS, health).
+//! - [`nmf`]: muscle-synergy extraction by non-negative matrix factorisation, VAF.
+//! - [`nnls`]: allocation-free non-negative least squares (online synergy activations).
+//! - [`mlp`]: a multilayer perceptron with Adam training and early stopping.
+//! - [`rng`]: the seeded generator of the offline fits.
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod attitude;
 pub mod butterworth;
+pub mod emg;
 pub mod filters;
 pub mod lsq;
 pub mod madgwick;
+pub mod mlp;
+pub mod nmf;
+pub mod nnls;
 pub mod observer;
 pub mod reference;
+pub mod rng;
 pub mod sagittal;
 pub mod sts;
 pub mod support;
