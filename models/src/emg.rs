@@ -148,7 +148,7 @@ impl ChainConfig {
                 ),
             ));
         }
-        if self.band_order == 0 || self.band_order % 2 != 0 || self.band_order > 16 {
+        if self.band_order == 0 || !self.band_order.is_multiple_of(2) || self.band_order > 16 {
             return Err(bad("band_order", self.band_order, "must be even, 2..=16"));
         }
         if !(self.notch_hz == 0.0 || (self.notch_hz > 0.0 && self.notch_hz < nyq)) {

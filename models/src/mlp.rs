@@ -229,6 +229,8 @@ impl Mlp {
 
     /// Gradient of the half squared error of one sample, accumulated into `grads` (same shapes
     /// as the layers: weights then bias per layer). Returns the sample's loss.
+    // Index loops mirror the layer algebra (z = Wx + b, δ = Wᵀδ ⊙ f′) more plainly here.
+    #[allow(clippy::needless_range_loop)]
     fn backprop(&self, x: &[f64], y: &[f64], acts: &mut [Vec<f64>], grads: &mut [Layer]) -> f64 {
         acts[0].copy_from_slice(x);
         let last = self.layers.len() - 1;
@@ -317,18 +319,21 @@ pub struct TrainReport {
     pub stopped_early: bool,
 }
 
-/// Trains `net` on rows of `x` (n × inputs, flat) against `y` (n × outputs, flat);
-/// `progress(epoch, train_loss, validation_loss)` after every epoch.
+/// Trains `net` on rows of `x` (n × inputs, flat) against `y` (n × outputs, flat), validating
+/// on `validation` when given (for time series, held-out blocks), else on a random
+/// `validation_fraction` of the rows; `progress(epoch, train_loss, validation_loss)` after every
+/// epoch.
 pub fn train(
     net: &mut Mlp,
     x: &[f64],
     y: &[f64],
+    validation: Option<(&[f64], &[f64])>,
     opts: &TrainOptions,
     progress: &mut dyn FnMut(usize, f64, f64),
 ) -> Result<TrainReport, MlpError> {
     net.validate()?;
     let (d, o) = (net.inputs(), net.outputs());
-    if x.len() % d != 0 || y.len() % o != 0 || x.len() / d != y.len() / o {
+    if !x.len().is_multiple_of(d) || !y.len().is_multiple_of(o) || x.len() / d != y.len() / o {
         return Err(MlpError::Data(format!(
             "{} inputs and {} targets do not form rows of {d} and {o}",
             x.len(),
@@ -341,8 +346,15 @@ pub fn train(
             "validation_fraction must be in [0, 0.5) and batch > 0".into(),
         ));
     }
-    let n_val = (n as f64 * opts.validation_fraction).round() as usize;
-    if n < 4 || n - n_val < 2 || (opts.validation_fraction > 0.0 && n_val == 0) {
+    let n_val = if validation.is_some() {
+        0
+    } else {
+        (n as f64 * opts.validation_fraction).round() as usize
+    };
+    if n < 4
+        || n - n_val < 2
+        || (validation.is_none() && opts.validation_fraction > 0.0 && n_val == 0)
+    {
         return Err(MlpError::Data(format!("{n} samples are too few")));
     }
     if !x.iter().chain(y).all(|v| v.is_finite()) {
@@ -358,7 +370,22 @@ pub fn train(
             .flat_map(|i| src[i * w..(i + 1) * w].iter().copied())
             .collect()
     };
-    let (xv, yv) = (gather(val_idx, x, d), gather(val_idx, y, o));
+    let (xv, yv) = match validation {
+        Some((xv, yv)) => {
+            if xv.len() % d != 0
+                || yv.len() % o != 0
+                || xv.len() / d != yv.len() / o
+                || xv.is_empty()
+            {
+                return Err(MlpError::Data(
+                    "validation rows do not match the network".into(),
+                ));
+            }
+            (xv.to_vec(), yv.to_vec())
+        }
+        None => (gather(val_idx, x, d), gather(val_idx, y, o)),
+    };
+    let has_val = !xv.is_empty();
 
     let zero_like = |net: &Mlp| -> Vec<Layer> {
         net.layers
@@ -423,7 +450,7 @@ pub fn train(
             }
         }
         let train_loss = epoch_loss / train_idx.len() as f64;
-        let val_loss = if n_val > 0 {
+        let val_loss = if has_val {
             net.loss(&xv, &yv)
         } else {
             train_loss
@@ -454,6 +481,7 @@ mod tests {
     use super::*;
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn backprop_matches_finite_differences() {
         for act in [Activation::Tanh, Activation::Logistic, Activation::Relu] {
             let net = Mlp::new(&[3, 5, 4, 2], act, 11).unwrap();
@@ -505,7 +533,7 @@ mod tests {
             max_epochs: 400,
             ..TrainOptions::default()
         };
-        let r = train(&mut net, &x, &y, &opts, &mut |_, _, _| {}).unwrap();
+        let r = train(&mut net, &x, &y, None, &opts, &mut |_, _, _| {}).unwrap();
         let after = net.loss(&x, &y);
         // Half squared error 5e-4 is an RMS error of about 3 % of the target's range.
         assert!(
@@ -529,6 +557,7 @@ mod tests {
             &mut net,
             &[1.0; 5],
             &[1.0; 2],
+            None,
             &TrainOptions::default(),
             &mut |_, _, _| {},
         );

@@ -172,6 +172,8 @@ impl Nnls {
 
     /// Unconstrained least squares on the passive set: `G_PP s_P = rhs_P`, `s` zero elsewhere
     /// (Cholesky; a pivot that vanishes drops its variable).
+    // A textbook Cholesky: the index loops are the algorithm.
+    #[allow(clippy::needless_range_loop)]
     fn solve_passive(&self, passive: &[bool; MAX_K], rhs: &[f64; MAX_K]) -> [f64; MAX_K] {
         let mut idx = [0usize; MAX_K];
         let mut n = 0;

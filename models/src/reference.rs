@@ -1,6 +1,7 @@
 //! Reference trajectories of the outer loop (digest 003 §5.2).
 
 use core::f64::consts::PI;
+use serde::{Deserialize, Serialize};
 
 /// `tan(0.49π)`, printed as 31.82052 in eqs 2.40 and 3.17.
 pub const ARCTAN_SLOPE: f64 = 31.82052;
@@ -312,6 +313,73 @@ impl Trajectory {
     /// Second derivative at `t`.
     pub fn accel(&self, t: f64) -> f64 {
         self.go.accel(t) + self.back.map_or(0.0, |b| b.accel(t))
+    }
+}
+
+/// One reference transition from `from` to `to` between `start_s` and `end_s`, by default the
+/// arctan primitive of eq. 2.40. `from == to` is a constant.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Transition {
+    /// Start value (m for COG, rad for angles).
+    pub from: f64,
+    /// End value.
+    pub to: f64,
+    /// Nominal start of the transition, s of exercise time.
+    pub start_s: f64,
+    /// Nominal end of the transition, s of exercise time.
+    pub end_s: f64,
+    /// Shape (default arctan).
+    #[serde(default, skip_serializing_if = "is_arctan")]
+    pub shape: Shape,
+    /// Start of the return leg back to `from` (same shape; for a bell, a second excursion),
+    /// s of exercise time; with `back_end_s`, or neither.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub back_start_s: Option<f64>,
+    /// End of the return leg, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub back_end_s: Option<f64>,
+}
+
+fn is_arctan(s: &Shape) -> bool {
+    *s == Shape::Arctan
+}
+
+impl Transition {
+    /// A constant reference.
+    pub const fn constant(x: f64) -> Self {
+        Self {
+            from: x,
+            to: x,
+            start_s: 0.0,
+            end_s: 1.0,
+            shape: Shape::Arctan,
+            back_start_s: None,
+            back_end_s: None,
+        }
+    }
+
+    /// An arctan transition (eq. 2.40).
+    pub const fn arctan(from: f64, to: f64, start_s: f64, end_s: f64) -> Self {
+        Self {
+            from,
+            to,
+            start_s,
+            end_s,
+            shape: Shape::Arctan,
+            back_start_s: None,
+            back_end_s: None,
+        }
+    }
+
+    /// The trajectory, or `None` when the window or the return leg is invalid.
+    pub fn trajectory(&self) -> Option<Trajectory> {
+        let go = Profile::new(self.shape, self.from, self.to, self.start_s, self.end_s).ok()?;
+        match (self.back_start_s, self.back_end_s) {
+            (None, None) => Some(Trajectory::one_way(go)),
+            (Some(a), Some(b)) => Trajectory::round_trip(go, a, b).ok(),
+            _ => None,
+        }
     }
 }
 

@@ -37,6 +37,21 @@ macro_rules! code_enum {
 }
 
 code_enum! {
+    /// Where a [`crate::PatientIntent`]'s joint velocities came from (digest 003 §9: the network
+    /// replaces the admittance block and falls back to it).
+    IntentSource: u8 {
+        /// The admittance of eq. 3.3 (no model loaded).
+        Admittance = 0,
+        /// The synergy network.
+        Network = 1,
+        /// The admittance, because a channel the model reads is unhealthy.
+        FallbackChannel = 2,
+        /// The admittance, because the network's input left its training range.
+        FallbackRange = 3,
+    }
+}
+
+code_enum! {
     /// The processes of the chain (and the supervisor), as header `source` codes.
     Stage: u16 {
         /// The simulated exoskeleton and patient (or the drive side on hardware).

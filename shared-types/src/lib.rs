@@ -364,7 +364,7 @@ wire! {
 
 wire! {
     /// Patient intent, estimated from EMG by the synergy stage at the outer-loop rate.
-    #[type_name("exo.PatientIntent.v1")]
+    #[type_name("exo.PatientIntent.v2")]
     pub struct PatientIntent {
         /// Common header; `origin_ns` is the instant of the newest EMG sample used.
         pub header: Header,
@@ -376,18 +376,21 @@ wire! {
         pub torque_nm: [f64; MAX_JOINTS],
         /// Patient joint velocity from the admittance, rad/s, per joint.
         pub velocity_radps: [f64; MAX_JOINTS],
-        /// Patient joint angle offset integrated by the admittance, rad, per joint.
+        /// Patient joint angle offset: the integral of the published velocity, rad, per joint.
         pub offset_rad: [f64; MAX_JOINTS],
         /// Bit j set: joint j has a healthy EMG pair and carries patient intent.
         pub joint_valid_mask: u16,
+        /// Bit c set: channel c is flat, saturated or off the skin ([`IntentSource`] says
+        /// what the stage did about it).
+        pub unhealthy_mask: u16,
         /// Number of valid channels.
         pub channels: u8,
         /// Number of valid joints.
         pub count: u8,
         /// Number of valid synergy activations.
         pub synergies: u8,
-        /// Explicit padding, always zero.
-        pub _reserved: [u8; 3],
+        /// Where the velocities came from, an [`IntentSource`] code.
+        pub source: u8,
     }
 }
 

@@ -40,7 +40,7 @@ pub use settings::{
 
 use exo_models::lsq::Dls;
 use exo_models::observer::omega_n_sq;
-use exo_models::reference::{Profile, Trajectory, lipm_zmp};
+use exo_models::reference::{Trajectory, lipm_zmp};
 use exo_models::sagittal::{SagittalModel, SagittalParams};
 use exo_models::support::SupportBox;
 use exo_types::validate::{SeqCheck, SeqTracker, all_finite, check_times};
@@ -55,71 +55,7 @@ use serde::{Deserialize, Serialize};
 /// bell).
 pub use exo_models::reference::Shape as TransitionShape;
 
-/// One reference transition from `from` to `to` between `start_s` and `end_s`, by default the
-/// arctan primitive of eq. 2.40. `from == to` is a constant.
-#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct Transition {
-    /// Start value (m for COG, rad for angles).
-    pub from: f64,
-    /// End value.
-    pub to: f64,
-    /// Nominal start of the transition, s of exercise time.
-    pub start_s: f64,
-    /// Nominal end of the transition, s of exercise time.
-    pub end_s: f64,
-    /// Shape (default arctan).
-    #[serde(default, skip_serializing_if = "is_arctan")]
-    pub shape: TransitionShape,
-    /// Start of the return leg back to `from` (same shape; for a bell, a second excursion),
-    /// s of exercise time; with `back_end_s`, or neither.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub back_start_s: Option<f64>,
-    /// End of the return leg, s.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub back_end_s: Option<f64>,
-}
-
-fn is_arctan(s: &TransitionShape) -> bool {
-    *s == TransitionShape::Arctan
-}
-
-impl Transition {
-    /// A constant reference.
-    pub const fn constant(x: f64) -> Self {
-        Self {
-            from: x,
-            to: x,
-            start_s: 0.0,
-            end_s: 1.0,
-            shape: TransitionShape::Arctan,
-            back_start_s: None,
-            back_end_s: None,
-        }
-    }
-
-    /// An arctan transition (eq. 2.40).
-    pub const fn arctan(from: f64, to: f64, start_s: f64, end_s: f64) -> Self {
-        Self {
-            from,
-            to,
-            start_s,
-            end_s,
-            shape: TransitionShape::Arctan,
-            back_start_s: None,
-            back_end_s: None,
-        }
-    }
-
-    fn primitive(&self) -> Option<Trajectory> {
-        let go = Profile::new(self.shape, self.from, self.to, self.start_s, self.end_s).ok()?;
-        match (self.back_start_s, self.back_end_s) {
-            (None, None) => Some(Trajectory::one_way(go)),
-            (Some(a), Some(b)) => Trajectory::round_trip(go, a, b).ok(),
-            _ => None,
-        }
-    }
-}
+pub use exo_models::reference::Transition;
 
 /// Outer-loop gains, named as in the thesis's code (digest 003 §5.4).
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
@@ -294,7 +230,7 @@ impl Config {
             (ex.trunk, "exercise.trunk"),
             (ex.knee, "exercise.knee"),
         ] {
-            if t.primitive().is_none() {
+            if t.trajectory().is_none() {
                 return Err(err(
                     name,
                     format!("{t:?}"),
@@ -391,7 +327,7 @@ impl Config {
             "patient_motion.hip",
         ]) {
             if let Some(t) = t
-                && t.primitive().is_none()
+                && t.trajectory().is_none()
             {
                 return Err(err(
                     name,
@@ -473,7 +409,7 @@ struct References {
 impl References {
     fn new(ex: &Exercise) -> Result<Self, ConfigError> {
         let p = |t: Transition, n: &'static str| {
-            t.primitive().ok_or_else(|| {
+            t.trajectory().ok_or_else(|| {
                 err(
                     n,
                     format!("{t:?}"),
@@ -678,7 +614,7 @@ impl Cartesian {
     fn patient_velocity(&mut self, now: MonoTime, t: f64) -> Vector3<f64> {
         let imposed = self.cfg.patient_motion.joints();
         let from_intent = self.intent_velocity(now);
-        Vector3::from_fn(|j, _| match imposed[j].and_then(|m| m.primitive()) {
+        Vector3::from_fn(|j, _| match imposed[j].and_then(|m| m.trajectory()) {
             Some(p) => p.rate(t),
             None => from_intent[j],
         })

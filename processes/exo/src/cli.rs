@@ -46,6 +46,10 @@ pub enum Command {
     /// Change a running pipeline's therapist settings (β, patient joints, exercise).
     #[command(display_order = 5)]
     Set(SetArgs),
+    /// Muscle synergies and the network that turns them into patient intent: extract from a
+    /// recording, train in simulation, evaluate.
+    #[command(display_order = 4, subcommand)]
+    Synergy(SynergyCommand),
     /// Measure every hop of the multi-process chain against the 120 Hz and 1 kHz budgets, and
     /// the raw iceoryx2 hop in the same run.
     #[command(display_order = 6)]
@@ -195,7 +199,118 @@ pub struct SimulateArgs {
     /// Noise seed (overrides plant.noise.seed).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// A trained synergy model (`exo synergy train`; overrides synergy.model).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Print the summary as JSON instead of a table.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+}
+
+/// `exo synergy ...`.
+#[derive(Debug, Subcommand)]
+pub enum SynergyCommand {
+    /// Extract muscle synergies from an EMG recording (NMF of the normalised envelopes, VAF
+    /// against k): writes envelopes.csv, vaf.csv, synergies.csv, activations.csv and PNGs.
+    Extract(SynergyExtractArgs),
+    /// Run the training protocol in simulation (one joint at a time driven by the patient, the
+    /// rest automatic), extract the synergies and train the network; writes a model file.
+    Train(SynergyTrainArgs),
+    /// Evaluate a model in simulation: predicted against measured joint velocity on a fresh
+    /// protocol round, and the knees-then-hips exercise driven through the network.
+    Evaluate(SynergyEvaluateArgs),
+}
+
+/// NMF update rule.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SolverArg {
+    /// Hierarchical alternating least squares.
+    Hals,
+    /// Lee–Seung multiplicative updates.
+    Mu,
+}
+
+/// `exo synergy extract`.
+#[derive(Debug, clap::Args)]
+pub struct SynergyExtractArgs {
+    /// The recording: CSV or CSV.gz with a t_s column (s) and emg_<muscle>_mV (or _V) columns,
+    /// as in shared/data/emg-lower-limb; other columns are ignored.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Number of synergies [default: the smallest k with VAF ≥ --vaf-threshold].
+    #[arg(long, conflicts_with = "k_max")]
+    pub k: Option<usize>,
+    /// Largest k tried when choosing k [default: the channel count, at most 8].
+    #[arg(long)]
+    pub k_max: Option<usize>,
+    /// VAF threshold for choosing k.
+    #[arg(long, default_value_t = 0.9)]
+    pub vaf_threshold: f64,
+    /// Output directory.
+    #[arg(long)]
+    pub output: PathBuf,
+    /// A maximum-voluntary-contraction recording (same columns) to normalise by its peak
+    /// envelope [default: the input's own peak envelope].
+    #[arg(long)]
+    pub mvc: Option<PathBuf>,
+    /// Rate of the envelopes factorised, Hz (decimated after the 6 Hz envelope filter).
+    #[arg(long, default_value_t = 100.0)]
+    pub rate_hz: f64,
+    /// NMF update rule.
+    #[arg(long, value_enum, default_value_t = SolverArg::Hals)]
+    pub solver: SolverArg,
+    /// NMF random restarts.
+    #[arg(long, default_value_t = 5)]
+    pub restarts: usize,
+    /// Print JSON instead of tables.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+}
+
+/// `exo synergy train`.
+#[derive(Debug, clap::Args)]
+pub struct SynergyTrainArgs {
+    /// The model file to write.
+    #[arg(long)]
+    pub output: PathBuf,
+    /// Protocol rounds (each: ankle, knee and hip, out and back; the rounds differ in
+    /// amplitude, speed and primitive).
+    #[arg(long, default_value_t = 4)]
+    pub repetitions: usize,
+    /// Number of synergies [default: by VAF ≥ 90 %].
+    #[arg(long)]
+    pub k: Option<usize>,
+    /// Frames of activation history fed to the network.
+    #[arg(long, default_value_t = 8)]
+    pub history: usize,
+    /// Epoch cap.
+    #[arg(long, default_value_t = 150)]
+    pub epochs: usize,
+    /// Seed of the protocol's noise and the network's start.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write PNGs (VAF against k, synergy weights, training loss) into this directory.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Also write the recorded training set as CSV (frame, recording start flag, the six
+    /// envelopes as fractions of MVC, the three measured joint velocities in rad/s).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+}
+
+/// `exo synergy evaluate`.
+#[derive(Debug, clap::Args)]
+pub struct SynergyEvaluateArgs {
+    /// The model file.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Seed of the fresh protocol round (use one the model was not trained with).
+    #[arg(long, default_value_t = 1000)]
+    pub seed: u64,
+    /// Write PNGs (predicted against measured velocity; trunk in knees-then-hips) here.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Print JSON instead of tables.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
 }

@@ -16,6 +16,7 @@ pub mod scenario;
 pub mod sim;
 pub mod sts;
 pub mod summary;
+pub mod synergy;
 pub mod threads;
 
 use exo_runtime::process::exit;
@@ -50,6 +51,7 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
         Command::Config(c) => command::config::execute(&cli, c),
         Command::Imu(cli::ImuCommand::Fuse(a)) => command::imu::execute(a),
         Command::Imu(cli::ImuCommand::Sts(a)) => command::sts::execute(a),
+        Command::Synergy(c) => command::synergy::execute(&cli, c),
     };
     match result {
         Ok(()) => ExitCode::from(exit::OK),

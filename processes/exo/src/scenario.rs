@@ -17,6 +17,10 @@ pub const SCENARIOS: &[(&str, &str)] = &[
         include_str!("../../../scenarios/knees_then_hips.toml"),
     ),
     (
+        "knees_then_hips_network",
+        include_str!("../../../scenarios/knees_then_hips_network.toml"),
+    ),
+    (
         "knees_and_hips_together",
         include_str!("../../../scenarios/knees_and_hips_together.toml"),
     ),

@@ -131,6 +131,10 @@ pub struct TickOutput {
     pub body: Option<exo_types::BodyState>,
     /// The IMU sample acquisition validated, on sensor ticks.
     pub imu: Option<exo_types::ImuSample>,
+    /// The patient intent, on EMG frames.
+    pub intent: Option<exo_types::PatientIntent>,
+    /// The plant's joint state (encoders) of this tick.
+    pub joint_state: Option<exo_types::JointState>,
 }
 
 impl Chain {
@@ -140,7 +144,11 @@ impl Chain {
             plant: exo_plant::Plant::new(&cfg.plant)?,
             acquisition: exo_acquisition::Acquisition::new(&cfg.acquisition)?,
             fusion: exo_fusion::Fusion::new(&cfg.fusion)?,
-            synergy: exo_synergy::Synergy::new(&cfg.synergy)?,
+            synergy: {
+                let model = exo_synergy::load_model(&cfg.synergy)
+                    .map_err(|e| anyhow::anyhow!("synergy.model = {:?}: {e}", cfg.synergy.model))?;
+                exo_synergy::Synergy::with_model(&cfg.synergy, model)?
+            },
             cartesian: Cartesian::new(&cfg.cartesian)?,
             joint: exo_joint::JointStage::new(&cfg.joint)?,
             command: None,
@@ -209,6 +217,8 @@ impl Chain {
             command: j.command,
             body: f.body,
             imu: a.imu,
+            intent: s.intent,
+            joint_state: p.joint_state,
         }
     }
 

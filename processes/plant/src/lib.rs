@@ -33,6 +33,7 @@ pub use noise::Noise;
 
 use exo_models::G;
 use exo_models::filters::Biquad;
+use exo_models::reference::{Trajectory, Transition};
 use exo_models::sagittal::{SagittalModel, SagittalParams};
 use exo_models::support::LOAD_CELL_POSITIONS;
 use exo_types::device;
@@ -91,6 +92,68 @@ pub struct PatientConfig {
     pub max_torque_nm: [f64; LOWER_LIMB_JOINTS],
     /// Activation time constant, s.
     pub activation_tau_s: f64,
+    /// The patient's muscle synergies, one row per synergy over the six muscles of
+    /// [`EMG_MUSCLES`] (at most 8 rows; empty: no voluntary activity, only the baseline).
+    pub synergies: Vec<[f64; 6]>,
+    /// How each synergy is recruited by the directional joint commands, one row per synergy,
+    /// columns ankle+, ankle−, knee+, knee−, hip+, hip− (+ is the joint's positive direction:
+    /// ankle dorsiflexion, knee extension, hip flexion).
+    pub synergy_drive: Vec<[f64; 6]>,
+    /// Directional command per rad/s of intended joint velocity (saturating at 1).
+    pub drive_per_radps: f64,
+    /// Electromechanical delay, s: the muscles fire this long before the joint moves, so the
+    /// EMG at t carries the intention for t + delay (30–100 ms in healthy muscle).
+    pub electromechanical_delay_s: f64,
+    /// The motion the patient intends, per joint (angles in rad, times in s since the plant
+    /// started); none: the patient stays passive.
+    pub motion: PatientMotion,
+    /// EMG faults to simulate (electrodes that fail during the run).
+    pub emg_faults: Vec<EmgFault>,
+}
+
+/// The patient's intended joint motion.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PatientMotion {
+    /// Ankle.
+    pub ankle: Option<Transition>,
+    /// Knee.
+    pub knee: Option<Transition>,
+    /// Hip.
+    pub hip: Option<Transition>,
+}
+
+impl PatientMotion {
+    /// Per joint, the intended motion.
+    pub fn joints(&self) -> [Option<Transition>; LOWER_LIMB_JOINTS] {
+        [self.ankle, self.knee, self.hip]
+    }
+}
+
+/// What a failing electrode does.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum EmgFaultKind {
+    /// The lead breaks: a constant level.
+    Flat,
+    /// The amplifier rails at full scale.
+    Saturate,
+    /// The electrode lifts: 50 Hz mains pickup of 3 mV.
+    Off,
+}
+
+/// One simulated electrode fault.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EmgFault {
+    /// Channel (0..6).
+    pub channel: u8,
+    /// What happens.
+    pub kind: EmgFaultKind,
+    /// Start, s since the plant started.
+    pub start_s: f64,
+    /// End, s.
+    pub end_s: f64,
 }
 
 /// Plant configuration (`[plant]` in the run's TOML file).
@@ -156,6 +219,27 @@ impl Default for Config {
                 mvc_emg_v: 1e-3,
                 max_torque_nm: [120.0, 150.0, 150.0],
                 activation_tau_s: 0.05,
+                // Muscles: tibialis anterior, soleus, biceps femoris, rectus femoris, external
+                // oblique, longissimus. Four modules: anterior-distal (dorsiflexion),
+                // posterior-distal (plantarflexion), anterior-proximal (the biarticular rectus
+                // with the oblique: knee extension, hip flexion) and posterior-proximal (the
+                // biarticular biceps with the longissimus: knee flexion, hip extension).
+                synergies: vec![
+                    [1.0, 0.0, 0.0, 0.3, 0.1, 0.0],
+                    [0.0, 1.0, 0.3, 0.0, 0.0, 0.1],
+                    [0.1, 0.0, 0.0, 1.0, 0.6, 0.0],
+                    [0.0, 0.1, 1.0, 0.0, 0.0, 0.7],
+                ],
+                synergy_drive: vec![
+                    [1.0, 0.0, 0.0, 0.0, 0.4, 0.0],
+                    [0.0, 1.0, 0.0, 0.0, 0.0, 0.4],
+                    [0.0, 0.0, 1.0, 0.2, 1.0, 0.0],
+                    [0.0, 0.0, 0.2, 1.0, 0.0, 1.0],
+                ],
+                drive_per_radps: 0.2,
+                electromechanical_delay_s: 0.08,
+                motion: PatientMotion::default(),
+                emg_faults: Vec::new(),
             },
         }
     }
@@ -309,6 +393,57 @@ impl Config {
             self.patient.activation_tau_s,
             "must be > 0",
         )?;
+        let p = &self.patient;
+        check(
+            p.synergies.len() <= 8 && p.synergies.len() == p.synergy_drive.len(),
+            "patient.synergies",
+            p.synergies.len(),
+            "at most 8 rows, as many as patient.synergy_drive",
+        )?;
+        for v in p.synergies.iter().chain(&p.synergy_drive).flatten() {
+            check(
+                v.is_finite() && *v >= 0.0,
+                "patient.synergies",
+                v,
+                "entries (and synergy_drive's) must be finite and >= 0",
+            )?;
+        }
+        check(
+            (0.0..=0.5).contains(&p.electromechanical_delay_s),
+            "patient.electromechanical_delay_s",
+            p.electromechanical_delay_s,
+            "must be in 0..=0.5",
+        )?;
+        check(
+            p.drive_per_radps.is_finite() && p.drive_per_radps >= 0.0,
+            "patient.drive_per_radps",
+            p.drive_per_radps,
+            "must be finite and >= 0",
+        )?;
+        for (t, name) in p.motion.joints().iter().zip([
+            "patient.motion.ankle",
+            "patient.motion.knee",
+            "patient.motion.hip",
+        ]) {
+            if let Some(t) = t {
+                check(
+                    t.trajectory().is_some(),
+                    name,
+                    t.from,
+                    "needs start_s < end_s (and a valid return leg)",
+                )?;
+            }
+        }
+        for f in &p.emg_faults {
+            check(
+                usize::from(f.channel) < EMG_MUSCLES.len()
+                    && f.start_s.is_finite()
+                    && f.start_s < f.end_s,
+                "patient.emg_faults",
+                f.channel,
+                "channel must be 0..6 and start_s < end_s",
+            )?;
+        }
         Ok(())
     }
 }
@@ -366,6 +501,7 @@ pub struct Plant {
     applied: Vector3<f64>,
     enabled: bool,
     activation: [f64; 6],
+    motion: [Option<Trajectory>; LOWER_LIMB_JOINTS],
     emg_filters: [(Biquad, Biquad); 6],
     emg_gain: f64,
     emg_buffer: [[i16; MAX_EMG_CHANNELS]; MAX_EMG_BATCH],
@@ -417,6 +553,11 @@ impl Plant {
             applied: Vector3::zeros(),
             enabled: false,
             activation: cfg.patient.baseline_activation,
+            motion: cfg
+                .patient
+                .motion
+                .joints()
+                .map(|m| m.and_then(|t| t.trajectory())),
             emg_filters: [(lp, hp); 6],
             emg_gain,
             emg_buffer: [[0; MAX_EMG_CHANNELS]; MAX_EMG_BATCH],
@@ -652,18 +793,51 @@ impl Plant {
             self.emg_first_ns = now.0;
         }
         let alpha = self.dt / (self.cfg.patient.activation_tau_s + self.dt);
+        let t = self.tick as f64 * self.dt;
+        let target = self.muscle_targets(t);
         let Some(row) = self.emg_buffer.get_mut(self.emg_count) else {
             return;
         };
         for (m, (lp, hp)) in self.emg_filters.iter_mut().enumerate() {
-            let target = self.cfg.patient.baseline_activation[m];
-            self.activation[m] += alpha * (target - self.activation[m]);
+            self.activation[m] += alpha * (target[m] - self.activation[m]);
             let band = lp.step(hp.step(self.noise.gaussian())) * self.emg_gain;
-            let v = self.activation[m] * self.cfg.patient.mvc_emg_v * band
+            let mut v = self.activation[m] * self.cfg.patient.mvc_emg_v * band
                 + self.noise.gaussian() * self.cfg.noise.emg_v;
+            for f in &self.cfg.patient.emg_faults {
+                if usize::from(f.channel) == m && t >= f.start_s && t < f.end_s {
+                    v = match f.kind {
+                        EmgFaultKind::Flat => 1e-4,
+                        EmgFaultKind::Saturate => 1.0,
+                        EmgFaultKind::Off => 3e-3 * (core::f64::consts::TAU * 50.0 * t).sin(),
+                    };
+                }
+            }
             row[m] = to_counts(v / device::EMG_VOLTS_PER_COUNT).0;
         }
         self.emg_count += 1;
+    }
+
+    /// Muscle activation targets at time `t`: baseline tone plus the synergies the intended
+    /// joint velocities (at `t` + the electromechanical delay) recruit, `a = a₀ + Σ_s c_s W_s` with `c = D·u` and `u` the directional
+    /// commands `min(1, drive·max(±θ̇, 0))`, each clamped to 0..1.
+    fn muscle_targets(&self, t: f64) -> [f64; 6] {
+        let p = &self.cfg.patient;
+        let mut u = [0.0; 6];
+        for (j, m) in self.motion.iter().enumerate() {
+            if let Some(m) = m {
+                let v = m.rate(t + p.electromechanical_delay_s);
+                u[2 * j] = (p.drive_per_radps * v.max(0.0)).min(1.0);
+                u[2 * j + 1] = (p.drive_per_radps * (-v).max(0.0)).min(1.0);
+            }
+        }
+        let mut a = p.baseline_activation;
+        for (w, d) in p.synergies.iter().zip(&p.synergy_drive) {
+            let c: f64 = d.iter().zip(&u).map(|(d, u)| d * u).sum();
+            for (a, w) in a.iter_mut().zip(w) {
+                *a += c * w;
+            }
+        }
+        a.map(|x| x.clamp(0.0, 1.0))
     }
 
     fn emg_batch(&mut self) -> RawEmg {

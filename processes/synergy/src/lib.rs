@@ -1,33 +1,47 @@
 //! # synergy: EMG → patient intent
 //!
-//! **Job.** Estimates what the patient is trying to do from surface EMG: per channel a linear
-//! envelope normalised to MVC; per joint the patient torque `τ = K_f·EMG_flx − K_c·EMG_ext`
-//! (eq. 3.3, Lee & Sankai), with a dead-band; and the admittance that turns it into a patient
-//! joint velocity (digest 003 §5.1, reading B: `β θ̇_p + k θ_p = τ`, so `θ̇_p = (τ − k θ_p)/β`).
+//! **Job.** Estimates what the patient is trying to do from surface EMG, per EMG frame (one per
+//! sensor tick, 120 Hz):
+//!
+//! 1. **Chain** per channel at the EMG rate ([`exo_models::emg`]): band-pass (default 20–450 Hz;
+//!    at 1 kHz the thesis's 10–500 Hz band would sit at Nyquist, digest 003 §7.4), optional
+//!    mains notch, rectification, linear envelope (6 Hz), moving RMS, MVC normalisation; channel
+//!    health (flat, saturated, electrode off).
+//! 2. **Admittance** (digest 003 §5.1 reading B, eq. 3.3): per joint the patient torque
+//!    `τ = K_f·EMG_flx − K_c·EMG_ext` with a dead-band, then `β θ̇_p + k θ_p = τ`. A joint whose
+//!    flexor or extensor channel is unhealthy carries no intent (its bit in
+//!    `joint_valid_mask` is cleared: tutoring for that joint).
+//! 3. **Synergy network** (digest 003 §9), when a trained model is loaded
+//!    (`[synergy] model = "FILE"`): the frame's activations by NNLS with the model's synergy
+//!    matrix, a short history, the network → patient joint velocities, replacing the
+//!    admittance for the joints the model drives. When a channel the model reads is unhealthy,
+//!    or an input leaves the training range, the stage falls back to the admittance and says so
+//!    (`PatientIntent::source`, the heartbeat's mode code); it returns to the network after
+//!    `recover_frames` good frames in a row.
 //!
 //! - **Input**: [`EmgFrame`] (a batch of 1 kHz samples per sensor tick, triggers each step).
-//! - **Output**: [`PatientIntent`], one per frame (120 Hz).
-//! - **Envelope**: 2nd-order Butterworth high-pass (motion artefacts, default 20 Hz), full-wave
-//!   rectification, 2nd-order Butterworth low-pass (default 6 Hz), divided by the channel's MVC
-//!   envelope. At 1 kHz the thesis's 10–500 Hz band would sit exactly at Nyquist (digest 003
-//!   §7.4), so the band's upper edge is left to the ADC's anti-alias filter.
-//! - **Stale or bad input**: a frame with a wrong channel count, an implausible sample period or
-//!   a sequence step backwards is rejected and counted; a saturated channel's joint carries no
-//!   intent for that frame (its bit in `joint_valid_mask` is cleared, its admittance relaxes).
-//!   When frames stop, nothing is published and the outer loop treats intent as stale (`θ̇_p = 0`).
+//! - **Output**: [`PatientIntent`], one per frame.
+//! - **Bad input**: a frame with a wrong channel count, an implausible sample period or a
+//!   sequence step backwards is rejected and counted. When frames stop, nothing is published
+//!   and the outer loop treats intent as stale (`θ̇_p = 0`).
 //!
-//! Source: digest 003 §5.1, §7; the synergy and network parts come with the EMG issue.
+//! Source: digest 003 §5.1, §7, §9.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+pub mod decoder;
+pub mod model;
 #[cfg(feature = "process")]
 pub mod process;
+pub mod train;
 
-use exo_models::filters::Biquad;
+use decoder::Decoder;
+use exo_models::emg::{self, ChainConfig, Health};
 use exo_types::validate::{SeqCheck, SeqTracker, check_times};
 use exo_types::{
-    EmgFrame, Header, LOWER_LIMB_JOINTS, MAX_EMG_CHANNELS, MonoTime, PatientIntent, Reject, Stage,
-    StageCounters, Telemetry, flags,
+    EmgFrame, Header, IntentSource, LOWER_LIMB_JOINTS, MAX_EMG_CHANNELS, MAX_SYNERGIES, MonoTime,
+    PatientIntent, Reject, Stage, StageCounters, Telemetry, flags,
 };
+use model::{ModelError, SynergyModel};
 use serde::{Deserialize, Serialize};
 
 /// Synergy-stage configuration (`[synergy]` in the run's TOML file).
@@ -38,10 +52,8 @@ pub struct Config {
     pub sample_rate_hz: f64,
     /// Number of channels.
     pub channels: u8,
-    /// High-pass cut-off before rectification, Hz.
-    pub highpass_hz: f64,
-    /// Envelope low-pass cut-off, Hz.
-    pub envelope_hz: f64,
+    /// The EMG chain: band-pass, notch, envelope, RMS, channel health.
+    pub chain: ChainConfig,
     /// Envelope at maximum voluntary contraction per channel, V (from a calibration recording).
     pub mvc_envelope_v: [f64; 6],
     /// (flexor channel, extensor channel) per joint: ankle, knee, hip.
@@ -60,6 +72,15 @@ pub struct Config {
     pub admittance_stiffness_nm: [f64; LOWER_LIMB_JOINTS],
     /// Patient-velocity limit, rad/s.
     pub velocity_limit_radps: f64,
+    /// Trained synergy model file (`exo synergy train`); empty: the admittance alone.
+    pub model: String,
+    /// Share of each network input's training range accepted beyond it before falling back.
+    pub range_margin: f64,
+    /// Good frames in a row before the network takes over again after a fallback.
+    pub recover_frames: u32,
+    /// Dead-band on the network's velocities, rad/s (the network's small output at rest would
+    /// otherwise move a relaxed joint slowly; the admittance has its torque dead-band).
+    pub network_deadband_radps: f64,
 }
 
 impl Default for Config {
@@ -67,8 +88,7 @@ impl Default for Config {
         Self {
             sample_rate_hz: 1000.0,
             channels: 6,
-            highpass_hz: 20.0,
-            envelope_hz: 6.0,
+            chain: ChainConfig::default(),
             // Rectified Gaussian EMG of RMS σ has mean σ·√(2/π): 1 mV RMS at MVC → 0.798 mV.
             mvc_envelope_v: [0.798e-3; 6],
             pairs: [[0, 1], [2, 3], [4, 5]],
@@ -79,6 +99,10 @@ impl Default for Config {
             admittance_damping_nms: [150.0; 3],
             admittance_stiffness_nm: [100.0; 3],
             velocity_limit_radps: 1.0,
+            model: String::new(),
+            range_margin: 0.1,
+            recover_frames: 6,
+            network_deadband_radps: 0.05,
         }
     }
 }
@@ -108,18 +132,29 @@ impl Config {
                 "must equal the number of MVC values (6)",
             ));
         }
-        if !(self.highpass_hz > 0.0 && self.highpass_hz < self.sample_rate_hz / 2.0) {
+        self.chain.validate(self.sample_rate_hz).map_err(|e| {
+            ConfigError::new(
+                SECTION,
+                "chain",
+                format!("{} = {}", e.field, e.value),
+                e.expected,
+            )
+        })?;
+        if !(self.range_margin >= 0.0 && self.range_margin <= 10.0) {
+            return Err(err("range_margin", self.range_margin, "must be in 0..=10"));
+        }
+        if !(self.network_deadband_radps >= 0.0 && self.network_deadband_radps <= 1.0) {
             return Err(err(
-                "highpass_hz",
-                self.highpass_hz,
-                "must be in (0, sample_rate_hz/2)",
+                "network_deadband_radps",
+                self.network_deadband_radps,
+                "must be in 0..=1",
             ));
         }
-        if !(self.envelope_hz > 0.0 && self.envelope_hz < self.sample_rate_hz / 2.0) {
+        if self.recover_frames > 10_000 {
             return Err(err(
-                "envelope_hz",
-                self.envelope_hz,
-                "must be in (0, sample_rate_hz/2)",
+                "recover_frames",
+                self.recover_frames,
+                "must be ≤ 10000",
             ));
         }
         for m in self.mvc_envelope_v {
@@ -189,18 +224,31 @@ pub struct Outputs {
     pub intent: Option<PatientIntent>,
 }
 
-#[derive(Clone, Copy, Debug)]
-struct Channel {
-    hp: Biquad,
-    lp: Biquad,
-    envelope_v: f64,
+/// Reads the model `cfg.model` names, checked against the stage's EMG set-up; `None` when no
+/// model is configured.
+pub fn load_model(cfg: &Config) -> Result<Option<SynergyModel>, ModelError> {
+    if cfg.model.is_empty() {
+        return Ok(None);
+    }
+    let m = SynergyModel::load(std::path::Path::new(&cfg.model))?;
+    m.check_against(cfg.sample_rate_hz, cfg.channels, &cfg.chain)?;
+    Ok(Some(m))
 }
 
 /// The synergy stage.
 #[derive(Clone, Debug)]
 pub struct Synergy {
     cfg: Config,
-    channels: [Channel; 6],
+    channels: Vec<emg::Channel>,
+    mvc: [f64; MAX_EMG_CHANNELS],
+    decoder: Option<Decoder>,
+    source: IntentSource,
+    good_frames: u32,
+    fallbacks: u64,
+    /// The admittance's own deflection θ_p (integrates only the admittance's velocity, so a
+    /// fallback starts from the admittance's state, not from where the network drove).
+    adm_offset: [f64; LOWER_LIMB_JOINTS],
+    /// The integral of the published velocity.
     offset: [f64; LOWER_LIMB_JOINTS],
     last_frame_ns: Option<u64>,
     seq_in: SeqTracker,
@@ -209,29 +257,50 @@ pub struct Synergy {
 }
 
 impl Synergy {
-    /// Builds the stage; filters are designed here.
+    /// Builds the stage without a network (admittance only); filters are designed here.
     pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
+        Self::with_model(cfg, None)
+    }
+
+    /// Builds the stage with a trained model (checked against `cfg`), or without.
+    pub fn with_model(cfg: &Config, model: Option<SynergyModel>) -> Result<Self, ConfigError> {
         cfg.validate()?;
-        let hp = Biquad::butter_highpass(cfg.highpass_hz, cfg.sample_rate_hz).map_err(|_| {
-            err(
-                "highpass_hz",
-                cfg.highpass_hz,
-                "must be in (0, sample_rate_hz/2)",
-            )
-        })?;
-        let lp = Biquad::butter_lowpass(cfg.envelope_hz, cfg.sample_rate_hz).map_err(|_| {
-            err(
-                "envelope_hz",
-                cfg.envelope_hz,
-                "must be in (0, sample_rate_hz/2)",
-            )
-        })?;
+        let channels = (0..cfg.channels)
+            .map(|_| emg::Channel::new(&cfg.chain, cfg.sample_rate_hz))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| err("chain", e.value, "a realisable filter"))?;
+        let mut mvc = [1.0; MAX_EMG_CHANNELS];
+        mvc[..6].copy_from_slice(&cfg.mvc_envelope_v);
+        let decoder = match model {
+            None => None,
+            Some(m) => {
+                m.check_against(cfg.sample_rate_hz, cfg.channels, &cfg.chain)
+                    .map_err(|e| ConfigError::new(SECTION, "model", &cfg.model, e.to_string()))?;
+                // The features depend on the model's normalisation: use it for its channels.
+                for (c, v) in m.channel_map.iter().zip(&m.mvc_envelope_v) {
+                    if let Some(x) = mvc.get_mut(usize::from(*c)) {
+                        *x = *v;
+                    }
+                }
+                Some(
+                    Decoder::new(m, cfg.range_margin).map_err(|e| {
+                        ConfigError::new(SECTION, "model", &cfg.model, e.to_string())
+                    })?,
+                )
+            }
+        };
         Ok(Self {
-            channels: [Channel {
-                hp,
-                lp,
-                envelope_v: 0.0,
-            }; 6],
+            channels,
+            mvc,
+            source: if decoder.is_some() {
+                IntentSource::Network
+            } else {
+                IntentSource::Admittance
+            },
+            decoder,
+            good_frames: 0,
+            fallbacks: 0,
+            adm_offset: [0.0; LOWER_LIMB_JOINTS],
             offset: [0.0; LOWER_LIMB_JOINTS],
             last_frame_ns: None,
             seq_in: SeqTracker::default(),
@@ -239,6 +308,26 @@ impl Synergy {
             counters: StageCounters::default(),
             cfg: cfg.clone(),
         })
+    }
+
+    /// Where the latest intent's velocities came from.
+    pub fn source(&self) -> IntentSource {
+        self.source
+    }
+
+    /// Times the stage fell back from the network to the admittance.
+    pub fn fallbacks(&self) -> u64 {
+        self.fallbacks
+    }
+
+    /// The loaded model, if any.
+    pub fn model(&self) -> Option<&SynergyModel> {
+        self.decoder.as_ref().map(|d| d.model())
+    }
+
+    /// Each channel's health.
+    pub fn health(&self) -> impl Iterator<Item = Health> + '_ {
+        self.channels.iter().map(|c| c.health())
     }
 
     fn accept(&mut self, f: &EmgFrame, now: MonoTime) -> bool {
@@ -281,7 +370,7 @@ impl Synergy {
         true
     }
 
-    /// One step per EMG frame: filter every sample, then compute torque and admittance once.
+    /// One step per EMG frame: run the chain over every sample, then estimate the intent once.
     pub fn step(&mut self, inputs: &Inputs<'_>, now: MonoTime) -> Outputs {
         let Some(f) = inputs.emg else {
             return Outputs::default();
@@ -292,7 +381,7 @@ impl Synergy {
         for row in f.volts.iter().take(usize::from(f.samples)) {
             for (c, ch) in self.channels.iter_mut().enumerate() {
                 let x = row.get(c).copied().unwrap_or(0.0);
-                ch.envelope_v = ch.lp.step(ch.hp.step(x).abs());
+                ch.step(x, f.saturated_mask & (1 << c) != 0);
             }
         }
         let frame_end_ns = f.header.origin_ns + f.sample_period_ns * u64::from(f.samples);
@@ -308,14 +397,48 @@ impl Synergy {
         out.header.flags |= f.header.flags & flags::SIMULATED;
         out.channels = self.cfg.channels;
         out.count = LOWER_LIMB_JOINTS as u8;
+        let mut envelope_v = [0.0; MAX_EMG_CHANNELS];
         for (c, ch) in self.channels.iter().enumerate() {
-            if let (Some(o), Some(m)) = (out.envelope.get_mut(c), self.cfg.mvc_envelope_v.get(c)) {
-                *o = (ch.envelope_v / m).max(0.0);
+            envelope_v[c] = ch.output().envelope_v;
+            out.envelope[c] = (envelope_v[c] / self.mvc[c]).max(0.0);
+            if ch.health() != Health::Ok || f.saturated_mask & (1 << c) != 0 {
+                out.unhealthy_mask |= 1 << c;
             }
         }
+        let admittance = self.admittance(&mut out, dt);
+        let network = self.network(&envelope_v, &mut out);
+        let lim = self.cfg.velocity_limit_radps;
+        for j in 0..LOWER_LIMB_JOINTS {
+            let vel = network[j].unwrap_or(admittance[j]).clamp(-lim, lim);
+            if dt > 0.0 && dt < 0.1 {
+                self.offset[j] += vel * dt;
+            }
+            out.velocity_radps[j] = vel;
+            out.offset_rad[j] = self.offset[j];
+        }
+        out.source = self.source as u8;
+        if out.unhealthy_mask != 0
+            || matches!(
+                self.source,
+                IntentSource::FallbackChannel | IntentSource::FallbackRange
+            )
+        {
+            out.header.flags |= flags::DEGRADED;
+        }
+        self.counters.outputs += 1;
+        Outputs { intent: Some(out) }
+    }
+
+    /// Eq. 3.3 and the admittance per joint (its own state advanced by `dt`); fills torque and
+    /// the valid mask, returns θ̇_p.
+    // Per joint, several per-joint tables are read by the same index.
+    #[allow(clippy::needless_range_loop)]
+    fn admittance(&mut self, out: &mut PatientIntent, dt: f64) -> [f64; LOWER_LIMB_JOINTS] {
+        let lim = self.cfg.velocity_limit_radps;
+        let mut vel = [0.0; LOWER_LIMB_JOINTS];
         for j in 0..LOWER_LIMB_JOINTS {
             let [fl, ex] = self.cfg.pairs[j];
-            let healthy = f.saturated_mask & ((1 << fl) | (1 << ex)) == 0;
+            let healthy = out.unhealthy_mask & ((1 << fl) | (1 << ex)) == 0;
             let e = |c: u8| out.envelope.get(usize::from(c)).copied().unwrap_or(0.0);
             let raw = self.cfg.k_flexor_nm[j] * e(fl) - self.cfg.k_extensor_nm[j] * e(ex);
             let db = self.cfg.deadband_nm[j];
@@ -328,31 +451,92 @@ impl Synergy {
             } else {
                 0.0
             } * self.cfg.flexion_sign[j];
-            // Admittance, reading B: β θ̇_p + k θ_p = τ.
+            // Reading B: β θ̇_p + k θ_p = τ.
             let beta = self.cfg.admittance_damping_nms[j];
             let k = self.cfg.admittance_stiffness_nm[j];
-            let lim = self.cfg.velocity_limit_radps;
-            let vel = ((tau - k * self.offset[j]) / beta).clamp(-lim, lim);
+            vel[j] = ((tau - k * self.adm_offset[j]) / beta).clamp(-lim, lim);
             if dt > 0.0 && dt < 0.1 {
-                self.offset[j] += vel * dt;
+                self.adm_offset[j] += vel[j] * dt;
             }
             out.torque_nm[j] = tau;
-            out.velocity_radps[j] = vel;
-            out.offset_rad[j] = self.offset[j];
             if healthy {
                 out.joint_valid_mask |= 1 << j;
-            } else {
-                out.header.flags |= flags::DEGRADED;
             }
         }
-        self.counters.outputs += 1;
-        Outputs { intent: Some(out) }
+        vel
+    }
+
+    /// The network's velocities for the joints it drives, or none (fallback, or no model).
+    fn network(
+        &mut self,
+        envelope_v: &[f64; MAX_EMG_CHANNELS],
+        out: &mut PatientIntent,
+    ) -> [Option<f64>; LOWER_LIMB_JOINTS] {
+        let Some(d) = &mut self.decoder else {
+            self.source = IntentSource::Admittance;
+            return [None; LOWER_LIMB_JOINTS];
+        };
+        let r = d.step(envelope_v);
+        out.synergies = r.k.min(MAX_SYNERGIES) as u8;
+        out.activation[..r.k].copy_from_slice(&r.activation[..r.k]);
+        let channel_bad = d
+            .model()
+            .channel_map
+            .iter()
+            .any(|c| out.unhealthy_mask & (1 << c) != 0);
+        let verdict = if channel_bad {
+            Some(IntentSource::FallbackChannel)
+        } else if r.out_of_range.is_some() {
+            Some(IntentSource::FallbackRange)
+        } else {
+            None
+        };
+        match verdict {
+            Some(why) => {
+                if self.source == IntentSource::Network {
+                    self.fallbacks += 1;
+                }
+                self.source = why;
+                self.good_frames = 0;
+            }
+            None if self.source != IntentSource::Network => {
+                self.good_frames += 1;
+                if self.good_frames >= self.cfg.recover_frames {
+                    self.source = IntentSource::Network;
+                }
+            }
+            None => {}
+        }
+        if self.source == IntentSource::Network {
+            let db = self.cfg.network_deadband_radps;
+            let mut v = r.velocity_radps;
+            for (j, x) in v.iter_mut().enumerate() {
+                if let Some(x) = x {
+                    out.joint_valid_mask |= 1 << j;
+                    *x = if *x > db {
+                        *x - db
+                    } else if *x < -db {
+                        *x + db
+                    } else {
+                        0.0
+                    };
+                }
+            }
+            v
+        } else {
+            [None; LOWER_LIMB_JOINTS]
+        }
     }
 }
 
 impl Telemetry for Synergy {
     fn counters(&self) -> &StageCounters {
         &self.counters
+    }
+
+    /// The [`IntentSource`] code.
+    fn mode_code(&self) -> u8 {
+        self.source as u8
     }
 }
 
@@ -418,7 +602,8 @@ mod tests {
     #[test]
     fn knee_flexor_activity_gives_negative_knee_torque_and_velocity() {
         let mut sy = Synergy::new(&Config::default()).unwrap();
-        let p = run(&mut sy, [0.0, 0.0, 0.5e-3, 0.0, 0.0, 0.0], 60);
+        // The other channels carry a little tone: an all-zero channel is flat (unhealthy).
+        let p = run(&mut sy, [1e-5, 1e-5, 0.5e-3, 1e-5, 1e-5, 1e-5], 60);
         assert!(p.torque_nm[1] < -10.0, "{}", p.torque_nm[1]);
         assert!(p.velocity_radps[1] < 0.0);
         assert_eq!(p.torque_nm[0], 0.0);
@@ -429,7 +614,8 @@ mod tests {
         let mut cfg = Config::default();
         cfg.deadband_nm = [0.0; 3];
         let mut sy = Synergy::new(&cfg).unwrap();
-        let p = run(&mut sy, [0.3e-3, 0.0, 0.0, 0.0, 0.0, 0.0], 2000);
+        let p = run(&mut sy, [0.3e-3, 1e-5, 1e-5, 1e-5, 1e-5, 1e-5], 2000);
+        assert!(p.torque_nm[0] > 10.0, "{}", p.torque_nm[0]);
         // β θ̇ + k θ = τ settles at θ = τ/k with θ̇ → 0.
         assert!(
             (p.offset_rad[0] - p.torque_nm[0] / 100.0).abs() < 1e-3,

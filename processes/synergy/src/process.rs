@@ -17,7 +17,20 @@ pub fn main() -> ExitCode {
 pub fn run(args: StageArgs) -> ExitCode {
     run_stage(Stage::Synergy, args, |ctx| {
         let cfg: Config = ctx.section(|c: &Config| c.validate().map_err(|e| e.to_string()))?;
-        let mut stage = Synergy::new(&cfg).map_err(|e| StageError::Invalid(e.to_string()))?;
+        let model = crate::load_model(&cfg)
+            .map_err(|e| StageError::Invalid(format!("synergy.model = {:?}: {e}", cfg.model)))?;
+        if let Some(m) = &model {
+            tracing::info!(
+                synergies = m.k(),
+                history = m.history,
+                joints = ?m.joints,
+                "synergy network loaded from {}",
+                cfg.model
+            );
+        }
+        let mut stage =
+            Synergy::with_model(&cfg, model).map_err(|e| StageError::Invalid(e.to_string()))?;
+        let mut source = stage.source();
         // Every frame carries samples the filters need: queue them.
         let emg = ctx.subscriber::<EmgFrame>(topics::EMG, Qos::Queue(16))?;
         let mut intent = ctx.publisher::<PatientIntent>(topics::INTENT)?;
@@ -25,6 +38,14 @@ pub fn run(args: StageArgs) -> ExitCode {
         event_loop::run(&[emg.listener()], ctx.poll(), ctx.poll(), |now, _| {
             emg.drain(|f| {
                 if let Some(i) = stage.step(&Inputs { emg: Some(f) }, now).intent {
+                    if stage.source() != source {
+                        tracing::warn!(
+                            from = source.name(),
+                            to = stage.source().name(),
+                            "patient intent source changed"
+                        );
+                        source = stage.source();
+                    }
                     intent.publish(i, clock::now());
                     let done = clock::now();
                     status.cycle(now, done.0.saturating_sub(now.0));

@@ -9,3 +9,4 @@ pub mod set;
 pub mod simulate;
 pub mod stage;
 pub mod sts;
+pub mod synergy;

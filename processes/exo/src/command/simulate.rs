@@ -17,6 +17,9 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
     if let Some(seed) = args.seed {
         cfg.plant.noise.seed = seed;
     }
+    if let Some(m) = &args.model {
+        cfg.synergy.model = m.display().to_string();
+    }
     let r = simulate(&cfg, args.duration)?;
     let json = serde_json::json!({
         "mode": "simulate",
