@@ -227,9 +227,20 @@ fn stages(c: &mut Criterion) {
         },
     );
     g.throughput(Throughput::Elements(r.synergy.len() as u64));
-    g.bench_function("synergy (EMG frame, synergies, network)", |b| {
+    g.bench_function("synergy (EMG frame, chain, admittance)", |b| {
         b.iter_batched(
             || exo_synergy::Synergy::new(&Default::default()).unwrap(),
+            |mut st| {
+                for (e, now) in &r.synergy {
+                    black_box(st.step(&exo_synergy::Inputs { emg: Some(e) }, *now));
+                }
+            },
+            BatchSize::LargeInput,
+        )
+    });
+    g.bench_function("synergy (EMG frame, chain, NNLS, network)", |b| {
+        b.iter_batched(
+            || exo_synergy::Synergy::with_model(&Default::default(), Some(bench_model())).unwrap(),
             |mut st| {
                 for (e, now) in &r.synergy {
                     black_box(st.step(&exo_synergy::Inputs { emg: Some(e) }, *now));
@@ -329,5 +340,74 @@ fn publish(c: &mut Criterion) {
     domain.remove_leftovers();
 }
 
-criterion_group!(benches, stages, filters, publish);
+/// A model of the trained shape (k = 4 synergies of the six channels, 8 frames of history,
+/// 32-32 tanh network, 3 joints) with seeded weights: the cost does not depend on the values.
+fn bench_model() -> exo_synergy::model::SynergyModel {
+    use exo_models::mlp::{Activation, Mlp};
+    let (k, history) = (4, 8);
+    let f = k * history;
+    exo_synergy::model::SynergyModel {
+        sample_rate_hz: 1000.0,
+        frame_rate_hz: 120.0,
+        chain: Default::default(),
+        channel_names: (0..6).map(|c| format!("m{c}")).collect(),
+        channel_map: (0..6).collect(),
+        mvc_envelope_v: vec![0.798e-3; 6],
+        synergies: vec![
+            vec![1.0, 0.0, 0.0, 0.3, 0.1, 0.0],
+            vec![0.0, 1.0, 0.3, 0.0, 0.0, 0.1],
+            vec![0.1, 0.0, 0.0, 1.0, 0.6, 0.0],
+            vec![0.0, 0.1, 1.0, 0.0, 0.0, 0.7],
+        ],
+        history,
+        joints: vec![0, 1, 2],
+        feature_mean: vec![0.1; f],
+        feature_std: vec![0.1; f],
+        feature_min: vec![0.0; f],
+        feature_max: vec![100.0; f],
+        target_scale_radps: vec![1.0; 3],
+        network: Mlp::new(&[f, 32, 32, 3], Activation::Tanh, 5).unwrap(),
+        training: Default::default(),
+    }
+}
+
+fn synergy_parts(c: &mut Criterion) {
+    let mut g = c.benchmark_group("synergy");
+    g.bench_function(
+        "EMG chain, one 120 Hz frame (6 channels x 8 samples)",
+        |b| {
+            let cfg = exo_models::emg::ChainConfig::default();
+            let mut ch: Vec<_> = (0..6)
+                .map(|_| exo_models::emg::Channel::new(&cfg, 1000.0).unwrap())
+                .collect();
+            let mut x = 0.0f64;
+            b.iter(|| {
+                for _ in 0..8 {
+                    for c in ch.iter_mut() {
+                        x = (x + 0.37e-3).rem_euclid(1e-3);
+                        black_box(c.step(black_box(x), false));
+                    }
+                }
+            })
+        },
+    );
+    let m = bench_model();
+    g.bench_function("NNLS activations (k = 4, 6 channels)", |b| {
+        let rows: Vec<&[f64]> = m.synergies.iter().map(|r| r.as_slice()).collect();
+        let s = exo_models::nnls::Nnls::new(&rows).unwrap();
+        let e = [0.3, 0.05, 0.4, 0.2, 0.1, 0.35];
+        let mut h = [0.0; 4];
+        b.iter(|| black_box(s.solve(black_box(&e), &mut h)))
+    });
+    g.bench_function("network forward (32 -> 32-32 tanh -> 3)", |b| {
+        let mut s = m.network.scratch();
+        let x = vec![0.2; 32];
+        b.iter(|| {
+            black_box(m.network.forward(black_box(&x), &mut s));
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, stages, filters, synergy_parts, publish);
 criterion_main!(benches);

@@ -270,3 +270,82 @@ fn mutated_recordings_and_label_files_are_refused_with_the_line_or_read() {
     assert!(ok > 100 && refused > 100, "{ok} read, {refused} refused");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn mutated_emg_recordings_and_model_files_are_refused_with_the_reason_or_read() {
+    let dir = std::env::temp_dir().join(format!("exo-fuzz-emg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut base = String::from("t_s,emg_rf_mV,emg_bf_mV,knee_angle_deg\n");
+    for k in 0..150 {
+        let t = k as f64 * 0.001;
+        base.push_str(&format!(
+            "{t},{:.4},{:.4},{:.1}\n",
+            (t * 900.0).sin() * 0.1,
+            (t * 700.0).cos() * 0.05,
+            t * 10.0
+        ));
+    }
+    let mut rng = Rng(0xE3C0_0000_0000_0013);
+    let (mut ok, mut refused) = (0, 0);
+    for _ in 0..1500 {
+        let rec = dir.join("emg.csv");
+        std::fs::write(&rec, mutate(&base, &mut rng)).unwrap();
+        match exo::synergy::read_emg_csv(&rec) {
+            Ok(r) => {
+                assert!(r.sample_rate_hz.is_finite() && r.sample_rate_hz > 0.0);
+                assert!(r.channels.iter().flatten().all(|v| v.is_finite()));
+                ok += 1;
+            }
+            Err(e) => {
+                assert!(e.to_string().contains("emg.csv"), "{e}");
+                refused += 1;
+            }
+        }
+    }
+    assert!(ok > 100 && refused > 100, "{ok} read, {refused} refused");
+
+    // A model file: flipped, dropped, inserted bytes and truncations are all refused (the CRC
+    // covers every content byte); edits to the header line are refused or read the same model.
+    use exo_models::mlp::{Activation, Mlp};
+    use exo_synergy::model::{SynergyModel, TrainingInfo};
+    let model = SynergyModel {
+        sample_rate_hz: 1000.0,
+        frame_rate_hz: 120.0,
+        chain: exo_models::emg::ChainConfig::default(),
+        channel_names: vec!["a".into(), "b".into()],
+        channel_map: vec![0, 1],
+        mvc_envelope_v: vec![1e-3; 2],
+        synergies: vec![vec![1.0, 0.2]],
+        history: 2,
+        joints: vec![1],
+        feature_mean: vec![0.0; 2],
+        feature_std: vec![1.0; 2],
+        feature_min: vec![0.0; 2],
+        feature_max: vec![1.0; 2],
+        target_scale_radps: vec![1.0],
+        network: Mlp::new(&[2, 3, 1], Activation::Tanh, 1).unwrap(),
+        training: TrainingInfo::default(),
+    };
+    let bytes = model.to_bytes().unwrap();
+    let header_len = bytes.iter().position(|b| *b == b'\n').unwrap() + 1;
+    for _ in 0..3000 {
+        let mut b = bytes.clone();
+        let at = rng.below(b.len());
+        match rng.below(4) {
+            0 => b[at] ^= 1 << rng.below(8),
+            1 => {
+                b.remove(at);
+            }
+            2 => b.insert(at, rng.u64() as u8),
+            _ => b.truncate(at),
+        }
+        match SynergyModel::from_bytes(&b) {
+            Ok(m) => {
+                assert!(at < header_len, "a content change at {at} was accepted");
+                assert_eq!(m, model);
+            }
+            Err(e) => assert!(!e.to_string().is_empty()),
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

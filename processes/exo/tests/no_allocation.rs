@@ -28,3 +28,51 @@ fn every_stage_step_allocates_nothing_over_ten_thousand_ticks() {
     });
     assert_eq!(n, 0, "{n} allocations in 10 000 ticks");
 }
+
+/// The synergy stage with a network loaded, its patient moving: NNLS, history and the forward
+/// pass allocate nothing either.
+#[test]
+fn the_synergy_network_path_allocates_nothing() {
+    use exo_models::emg::ChainConfig;
+    use exo_models::mlp::{Activation, Mlp};
+    use exo_synergy::model::{SynergyModel, TrainingInfo};
+    let mut cfg = ExoConfig::default();
+    cfg.plant.patient.motion.knee = Some(exo_cartesian::Transition::arctan(0.0, -0.5, 2.0, 8.0));
+    let (k, history) = (3, 4);
+    let f = k * history;
+    let model = SynergyModel {
+        sample_rate_hz: 1000.0,
+        frame_rate_hz: 120.0,
+        chain: ChainConfig::default(),
+        channel_names: (0..6).map(|c| format!("m{c}")).collect(),
+        channel_map: (0..6).collect(),
+        mvc_envelope_v: vec![0.798e-3; 6],
+        synergies: vec![
+            vec![0.8, 0.6, 0.0, 0.0, 0.0, 0.0],
+            vec![0.0, 0.0, 0.6, 0.8, 0.0, 0.0],
+            vec![0.0, 0.0, 0.0, 0.0, 0.6, 0.8],
+        ],
+        history,
+        joints: vec![0, 1, 2],
+        feature_mean: vec![0.1; f],
+        feature_std: vec![0.1; f],
+        feature_min: vec![0.0; f],
+        feature_max: vec![100.0; f],
+        target_scale_radps: vec![0.01; 3],
+        network: Mlp::new(&[f, 16, 16, 3], Activation::Tanh, 5).unwrap(),
+        training: TrainingInfo::default(),
+    };
+    let mut chain = Chain::new(&cfg).unwrap();
+    chain.synergy = exo_synergy::Synergy::with_model(&cfg.synergy, Some(model)).unwrap();
+    for _ in 0..2000 {
+        chain.tick();
+    }
+    assert_eq!(chain.synergy.source(), exo_types::IntentSource::Network);
+    let n = count_allocations(|| {
+        for _ in 0..5_000 {
+            std::hint::black_box(chain.tick());
+        }
+    });
+    assert_eq!(n, 0, "{n} allocations in 5 000 ticks");
+    assert_eq!(chain.synergy.source(), exo_types::IntentSource::Network);
+}

@@ -389,6 +389,7 @@ pub fn run_observed(
     let mut chain_up: Option<MonoTime> = None;
     let run_for = args.duration.unwrap_or(cfg.cartesian.exercise.duration_s);
     let mut stop_reason = String::new();
+    let mut failed_at: Option<MonoTime> = None;
     let mut failed = false;
     let mut next = clock::now();
 
@@ -659,8 +660,13 @@ pub fn run_observed(
                 }
             }
         }
+        // One more tick after a failure, so that what the drive side did about it (the plant
+        // disables within 4 ms of the joint stage's last command) reaches the recorder.
         if failed {
-            break;
+            if failed_at.is_some() {
+                break;
+            }
+            failed_at = Some(now);
         }
 
         // Re-arm the joint loop once the whole chain is alive again.
