@@ -192,6 +192,7 @@ fn extract(a: &SynergyExtractArgs) -> anyhow::Result<()> {
                 "vaf": curve.iter().map(|p| serde_json::json!({"k": p.k, "vaf": p.fit.vaf, "converged": p.fit.converged})).collect::<Vec<_>>(),
                 "chosen_k": chosen,
                 "per_muscle_vaf": per_muscle,
+                "mvc_envelope_v": mvc,
                 "synergies": (0..chosen).map(|s| fit.w.row(s).iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>(),
             }))?
         ),
@@ -229,6 +230,18 @@ fn extract(a: &SynergyExtractArgs) -> anyhow::Result<()> {
                     .collect();
                 println!("  {name:>20}{ws}   VAF {:5.1} %", 100.0 * per_muscle[c]);
             }
+            println!(
+                "normalised by the {} envelope per channel, V (for [synergy] mvc_envelope_v): {}",
+                if a.mvc.is_some() {
+                    "MVC recording's peak"
+                } else {
+                    "recording's own peak"
+                },
+                mvc.iter()
+                    .map(|v| format!("{v:.4e}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
             println!(
                 "wrote envelopes.csv, vaf.csv, synergies.csv, activations.csv and PNGs to {}",
                 a.output.display()
