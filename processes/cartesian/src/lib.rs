@@ -151,6 +151,11 @@ pub struct Config {
     pub patient_joints: [bool; 3],
     /// Patient involvement β ∈ [0, 1] (0 tutoring, 1 coordination).
     pub beta: f64,
+    /// Whether the automatic loop's correction (`J_ext† u_p`, eq. 3.14) may move the joints the
+    /// patient drives (true: the thesis). False: it solves only `R_u J N_p v = R_u u_p`, the
+    /// automatic tasks with the joints the patient does not drive (the `N_p` of eq. 3.8, which
+    /// the thesis defines and never uses), so a patient joint moves exactly at `β θ̇_p`.
+    pub automatic_on_patient_joints: bool,
     /// A body state older than this is not used, ms.
     pub body_timeout_ms: f64,
     /// A patient intent older than this counts as none, ms.
@@ -193,6 +198,7 @@ impl Default for Config {
             automatic_tasks: [true; 3],
             patient_joints: [false; 3],
             beta: 0.0,
+            automatic_on_patient_joints: true,
             body_timeout_ms: 25.0,
             intent_timeout_ms: 50.0,
             velocity_limit_radps: 2.0,
@@ -472,6 +478,37 @@ pub struct Cartesian {
     counters: StageCounters,
 }
 
+/// The solve of `automatic_on_patient_joints = false`: the rows of tasks the automatic loop
+/// keeps, restricted to the joints the patient does not drive; each patient joint is pinned to
+/// zero in a row left empty (a given-up task's), so the system stays as well conditioned as the
+/// automatic part alone and no damping is spent on the removed columns.
+fn exclude_patient_joints<const M: usize>(
+    j: &nalgebra::SMatrix<f64, M, 3>,
+    b: &nalgebra::SVector<f64, M>,
+    kept_rows: [bool; M],
+    patient: [bool; 3],
+) -> (nalgebra::SMatrix<f64, M, 3>, nalgebra::SVector<f64, M>) {
+    let mut jm = *j;
+    let mut bm = *b;
+    for r in 0..M {
+        for c in 0..3 {
+            if !kept_rows[r] || patient[c] {
+                jm[(r, c)] = 0.0;
+            }
+        }
+        if !kept_rows[r] {
+            bm[r] = 0.0;
+        }
+    }
+    for c in (0..3).filter(|c| patient[*c]) {
+        if let Some(r) = (0..M).find(|r| jm.row(*r).iter().all(|v| *v == 0.0)) {
+            jm[(r, c)] = 1.0;
+            bm[r] = 0.0;
+        }
+    }
+    (jm, bm)
+}
+
 fn diag(b: [bool; 3]) -> Matrix3<f64> {
     Matrix3::from_diagonal(&Vector3::new(
         f64::from(u8::from(b[0])),
@@ -713,6 +750,7 @@ impl Cartesian {
         let beta = roles.beta;
         let u_p = (roles.r_u + roles.n_u * (1.0 - beta)) * u - roles.r_u * j3 * theta_p * beta;
         let lambda = self.cfg.lambda;
+        let exclusive = !self.cfg.automatic_on_patient_joints && roles.patient.iter().any(|p| *p);
         let solved = if lambda > 0.0 {
             let j_ext = Matrix4x3::new(
                 j3[(0, 0)],
@@ -730,7 +768,21 @@ impl Cartesian {
             );
             // Eq. 2.34: λ on both sides of the knee row.
             let rhs = Vector4::new(u_p.x, u_p.y, u_p.z, lambda * u_knee);
-            self.dls.solve(&j_ext, &rhs)
+            if exclusive {
+                let rows = [
+                    roles.automatic[0],
+                    roles.automatic[1],
+                    roles.automatic[2],
+                    true,
+                ];
+                let (j, b) = exclude_patient_joints(&j_ext, &rhs, rows, roles.patient);
+                self.dls.solve(&j, &b)
+            } else {
+                self.dls.solve(&j_ext, &rhs)
+            }
+        } else if exclusive {
+            let (j, b) = exclude_patient_joints(&j3, &u_p, roles.automatic, roles.patient);
+            self.dls.solve(&j, &b)
         } else {
             self.dls.solve(&j3, &u_p)
         };

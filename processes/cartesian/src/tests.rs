@@ -155,6 +155,43 @@ fn coordination_with_a_square_jacobian_keeps_automatic_tasks_exact() {
 }
 
 #[test]
+fn without_correction_on_patient_joints_they_move_exactly_as_the_patient_asks() {
+    // automatic_on_patient_joints = false: R_u J N_p v = R_u u_p. The patient's knee and hip get
+    // exactly β θ̇_p; the ankle alone makes the COG_x task follow u − F R_p θ̇_p, so the total
+    // COG_x velocity is u_x (here 0: the references match the state).
+    let q = [0.15, -0.7, 0.5];
+    for lambda in [0.0, 0.2] {
+        let mut cfg = matched(q);
+        cfg.lambda = lambda;
+        cfg.sigma_floor = 0.0;
+        cfg.beta = 1.0;
+        cfg.automatic_tasks = [true, false, false];
+        cfg.patient_joints = [false, true, true];
+        cfg.automatic_on_patient_joints = false;
+        cfg.velocity_limit_radps = 100.0;
+        cfg.inhibitor.enabled = false;
+        let mut c = Cartesian::new(&cfg).unwrap();
+        let m = SagittalModel::new(SagittalParams::thesis());
+        let zmp = m.cog(&Vector3::from(q)).x;
+        let i = intent(1, 9 * MS, [0.0, -0.4, 0.25]);
+        let out = c.step(
+            &Inputs {
+                body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)),
+                intent: Some(&i),
+            },
+            MonoTime(10 * MS),
+        );
+        let v = Vector3::from_column_slice(&out.reference.unwrap().velocity_radps[..3]);
+        assert_relative_eq!(v.y, -0.4, epsilon = 1e-12);
+        assert_relative_eq!(v.z, 0.25, epsilon = 1e-12);
+        let jc = m.cog_jacobian(&Vector3::from(q));
+        let cog_x_rate = jc[(0, 0)] * v.x + jc[(0, 1)] * v.y + jc[(0, 2)] * v.z;
+        assert_relative_eq!(cog_x_rate, 0.0, epsilon = 1e-9);
+        assert!(v.x.abs() > 1e-3, "the ankle compensates: {v}");
+    }
+}
+
+#[test]
 fn tutoring_ignores_the_patient_and_stale_intent_counts_as_none() {
     let q = [0.1, -0.6, 0.4];
     let m = SagittalModel::new(SagittalParams::thesis());

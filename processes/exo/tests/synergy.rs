@@ -277,14 +277,20 @@ fn the_network_trained_by_the_protocol_predicts_velocity_and_falls_back_when_it_
     let e = exo::sim::Chain::new(&cfg).err().unwrap().to_string();
     assert!(e.contains("other EMG chain settings"), "{e}");
 
-    // Knees then hips driven through the network (digest 003 §9): the exercise completes in
-    // Track (the imposed, thesis version without gravity feed-forward ends in SafeHold).
+    // Knees then hips driven through the network (digest 003 §9): the network's learned
+    // coordination keeps the trunk in a realistic range where the same motion imposed joint by
+    // joint (the thesis's uncoordinated case) leans far back. Measured −7° … 20° against
+    // −45° … 42° (README).
     let (e, _, _, net) =
         exo::command::synergy::evaluate_model(&base, &path, 1000, &mut |_, _| {}).unwrap();
     assert_eq!(net.final_mode, exo_types::JointMode::Track, "{e:?}");
     assert!(e.network_scenario_share > 0.9, "{e:?}");
     assert!(
-        e.network_trunk_deg[0] > -75.0 && e.network_trunk_deg[1] < 75.0,
-        "{e:?}"
+        e.imposed_trunk_deg[0] < -30.0,
+        "imposed is uncoordinated: {e:?}"
+    );
+    assert!(
+        e.network_trunk_deg[0] > -20.0 && e.network_trunk_deg[1] < 35.0,
+        "through the network: {e:?}"
     );
 }
