@@ -179,6 +179,10 @@ pub struct RunArgs {
     /// Write summary.json, signals.csv and the configuration used into this directory.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// A trained synergy model (`exo synergy train`; overrides synergy.model), checked before
+    /// anything starts.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Print the summary as JSON instead of a table.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,

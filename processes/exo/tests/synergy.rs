@@ -149,6 +149,20 @@ fn extract_on_a_real_recording_chooses_k_by_vaf_and_refuses_bad_arguments() {
         vafs[k - 1] >= 0.9 && (k == 1 || vafs[k - 2] < 0.9),
         "k {k}: {vafs:?}"
     );
+    // A run refuses a missing model before it starts anything.
+    let st = exo()
+        .args([
+            "run",
+            "--duration",
+            "1",
+            "--model",
+            "/nonexistent/model.exo",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert_eq!(st.status.code(), Some(2), "{err}");
+    assert!(err.contains("--model /nonexistent/model.exo"), "{err}");
     // Bad arguments: a clear error, exit 2.
     for (args, needle) in [
         (vec!["--k", "5"], "k = 5"),

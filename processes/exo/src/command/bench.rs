@@ -300,6 +300,7 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
         scenario: args.scenario.clone(),
         duration: Some(args.seconds + WARM_UP_S),
         report: None,
+        model: None,
         format: Format::Table,
     };
     let mut obs = Observer {

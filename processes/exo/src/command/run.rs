@@ -235,13 +235,23 @@ pub fn run_observed(
             .and_then(|(origin, t)| ExoConfig::parse(&t, &origin).map(|c| (c, Some(t)))),
         None => ExoConfig::load(cli.config.as_deref()).map(|c| (c, None)),
     };
-    let (cfg, scenario_text) = match loaded {
+    let (mut cfg, mut scenario_text) = match loaded {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e:#}");
             return Ok((exit::CONFIG, None));
         }
     };
+    if let Some(m) = &args.model {
+        // The children get the effective configuration, with the model's absolute path.
+        let abs = std::fs::canonicalize(m).unwrap_or_else(|_| m.clone());
+        cfg.synergy.model = abs.display().to_string();
+        if let Err(e) = exo_synergy::load_model(&cfg.synergy) {
+            eprintln!("error: --model {}: {e}", m.display());
+            return Ok((exit::CONFIG, None));
+        }
+        scenario_text = Some(cfg.to_toml()?);
+    }
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
