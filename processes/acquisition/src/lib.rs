@@ -19,6 +19,7 @@
 //! [`exo_types::device`].
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+pub mod fastrak;
 #[cfg(feature = "process")]
 pub mod process;
 
