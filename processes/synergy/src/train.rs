@@ -88,7 +88,7 @@ impl Default for Settings {
             mlp: TrainOptions {
                 learning_rate: 2e-3,
                 max_epochs: 150,
-                patience: 400,
+                patience: 30,
                 ..TrainOptions::default()
             },
             seed: 1,
