@@ -343,32 +343,18 @@ fn publish(c: &mut Criterion) {
 /// A model of the trained shape (k = 4 synergies of the six channels, 8 frames of history,
 /// 32-32 tanh network, 3 joints) with seeded weights: the cost does not depend on the values.
 fn bench_model() -> exo_synergy::model::SynergyModel {
-    use exo_models::mlp::{Activation, Mlp};
-    let (k, history) = (4, 8);
-    let f = k * history;
-    exo_synergy::model::SynergyModel {
-        sample_rate_hz: 1000.0,
-        frame_rate_hz: 120.0,
-        chain: Default::default(),
-        channel_names: (0..6).map(|c| format!("m{c}")).collect(),
-        channel_map: (0..6).collect(),
-        mvc_envelope_v: vec![0.798e-3; 6],
-        synergies: vec![
-            vec![1.0, 0.0, 0.0, 0.3, 0.1, 0.0],
-            vec![0.0, 1.0, 0.3, 0.0, 0.0, 0.1],
-            vec![0.1, 0.0, 0.0, 1.0, 0.6, 0.0],
-            vec![0.0, 0.1, 1.0, 0.0, 0.0, 0.7],
-        ],
-        history,
-        joints: vec![0, 1, 2],
-        feature_mean: vec![0.1; f],
-        feature_std: vec![0.1; f],
-        feature_min: vec![0.0; f],
-        feature_max: vec![100.0; f],
-        target_scale_radps: vec![1.0; 3],
-        network: Mlp::new(&[f, 32, 32, 3], Activation::Tanh, 5).unwrap(),
-        training: Default::default(),
-    }
+    let synergies = vec![
+        vec![1.0, 0.0, 0.0, 0.3, 0.1, 0.0],
+        vec![0.0, 1.0, 0.3, 0.0, 0.0, 0.1],
+        vec![0.1, 0.0, 0.0, 1.0, 0.6, 0.0],
+        vec![0.0, 0.1, 1.0, 0.0, 0.0, 0.7],
+    ];
+    let mut m =
+        exo_synergy::model::SynergyModel::untrained(synergies, 8, &[32, 32], vec![0, 1, 2], 5)
+            .unwrap();
+    // Never leave the training range: the network path is what is measured.
+    m.feature_max = vec![100.0; m.features()];
+    m
 }
 
 fn synergy_parts(c: &mut Criterion) {

@@ -304,15 +304,11 @@ pub fn match_synergies(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Vec<(usize, f64)> 
         let d = x.norm() * y.norm();
         if d > 0.0 { x.dot(&y) / d } else { 0.0 }
     };
+    let score = |p: &[usize]| p.iter().enumerate().map(|(i, j)| cos(i, *j)).sum::<f64>();
     let mut perm: Vec<usize> = (0..k).collect();
-    let mut best = (f64::NEG_INFINITY, perm.clone());
+    let mut best = (score(&perm), perm.clone());
     // Heap's algorithm, iterative.
     let mut c = vec![0usize; k];
-    let score = |p: &[usize]| p.iter().enumerate().map(|(i, j)| cos(i, *j)).sum::<f64>();
-    best = {
-        let s = score(&perm);
-        if s > best.0 { (s, perm.clone()) } else { best }
-    };
     let mut i = 0;
     while i < k {
         if c[i] < i {

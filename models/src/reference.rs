@@ -383,6 +383,26 @@ impl Transition {
     }
 }
 
+/// A motion per joint of the lower limb (ankle, knee, hip; angles in rad, times in s): what the
+/// simulated patient intends (plant) and what the cartesian stage imposes as `θ̇_p`.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PatientMotion {
+    /// Ankle.
+    pub ankle: Option<Transition>,
+    /// Knee.
+    pub knee: Option<Transition>,
+    /// Hip.
+    pub hip: Option<Transition>,
+}
+
+impl PatientMotion {
+    /// Per joint (ankle, knee, hip), the motion if any.
+    pub fn joints(&self) -> [Option<Transition>; 3] {
+        [self.ankle, self.knee, self.hip]
+    }
+}
+
 /// ZMP reference from the linear inverted pendulum (eqs 2.5, 2.6):
 /// `ref_ZMP = ref_COG − (COG_z/g)·ref_COG_ddot`.
 pub fn lipm_zmp(cog: f64, cog_accel: f64, cog_height: f64) -> f64 {

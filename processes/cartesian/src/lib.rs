@@ -113,23 +113,8 @@ impl Exercise {
 
 /// Patient joint motion imposed as the admittance output, as the thesis's mixed-control
 /// simulations do (digest 003 §8.2, eqs 3.18–3.20 reconstructed): for each joint given, `θ̇_p`
-/// is the rate of the arctan transition instead of the synergy stage's estimate. Angles in rad.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct PatientMotion {
-    /// Ankle motion.
-    pub ankle: Option<Transition>,
-    /// Knee motion.
-    pub knee: Option<Transition>,
-    /// Hip motion.
-    pub hip: Option<Transition>,
-}
-
-impl PatientMotion {
-    fn joints(&self) -> [Option<Transition>; 3] {
-        [self.ankle, self.knee, self.hip]
-    }
-}
+/// is the rate of the transition instead of the synergy stage's estimate.
+pub use exo_models::reference::PatientMotion;
 
 /// Cartesian configuration (`[cartesian]` in the run's TOML file).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]

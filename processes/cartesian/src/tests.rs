@@ -46,6 +46,23 @@ fn matched(q: [f64; 3]) -> Config {
     c
 }
 
+/// The joint-velocity references of one outer cycle at posture `q`, at rest, the ZMP under the
+/// COG, with the patient intent `theta_p` (rad/s).
+fn velocity_reference_at_rest(cfg: &Config, q: [f64; 3], theta_p: [f64; 3]) -> Vector3<f64> {
+    let mut c = Cartesian::new(cfg).unwrap();
+    let m = SagittalModel::new(SagittalParams::thesis());
+    let zmp = m.cog(&Vector3::from(q)).x;
+    let i = intent(1, 9 * MS, theta_p);
+    let out = c.step(
+        &Inputs {
+            body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)),
+            intent: Some(&i),
+        },
+        MonoTime(10 * MS),
+    );
+    Vector3::from_column_slice(&out.reference.unwrap().velocity_radps[..3])
+}
+
 #[test]
 fn zero_errors_leave_only_the_feed_forward() {
     // Eqs 2.22–2.24: with the state on its references, u equals the reference rates (0 here).
@@ -120,18 +137,8 @@ fn coordination_with_a_square_jacobian_keeps_automatic_tasks_exact() {
     cfg.patient_joints = [false, false, true];
     cfg.velocity_limit_radps = 100.0; // this test checks the blend, not the clamp
     cfg.inhibitor.enabled = false; // nor the inhibitor (the ZMP here is near the toe)
-    let mut c = Cartesian::new(&cfg).unwrap();
+    let v = velocity_reference_at_rest(&cfg, q, [0.0, 0.0, 0.3]);
     let m = SagittalModel::new(SagittalParams::thesis());
-    let zmp = m.cog(&Vector3::from(q)).x;
-    let i = intent(1, 9 * MS, [0.0, 0.0, 0.3]);
-    let out = c.step(
-        &Inputs {
-            body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)),
-            intent: Some(&i),
-        },
-        MonoTime(10 * MS),
-    );
-    let v = Vector3::from_column_slice(&out.reference.unwrap().velocity_radps[..3]);
     let jc = m.cog_jacobian(&Vector3::from(q));
     let j3 = Matrix3::new(
         jc[(0, 0)],
@@ -170,18 +177,8 @@ fn without_correction_on_patient_joints_they_move_exactly_as_the_patient_asks() 
         cfg.automatic_on_patient_joints = false;
         cfg.velocity_limit_radps = 100.0;
         cfg.inhibitor.enabled = false;
-        let mut c = Cartesian::new(&cfg).unwrap();
+        let v = velocity_reference_at_rest(&cfg, q, [0.0, -0.4, 0.25]);
         let m = SagittalModel::new(SagittalParams::thesis());
-        let zmp = m.cog(&Vector3::from(q)).x;
-        let i = intent(1, 9 * MS, [0.0, -0.4, 0.25]);
-        let out = c.step(
-            &Inputs {
-                body: Some(&body(1, 10 * MS, q, [0.0; 3], zmp)),
-                intent: Some(&i),
-            },
-            MonoTime(10 * MS),
-        );
-        let v = Vector3::from_column_slice(&out.reference.unwrap().velocity_radps[..3]);
         assert_relative_eq!(v.y, -0.4, epsilon = 1e-12);
         assert_relative_eq!(v.z, 0.25, epsilon = 1e-12);
         let jc = m.cog_jacobian(&Vector3::from(q));

@@ -144,11 +144,7 @@ impl Chain {
             plant: exo_plant::Plant::new(&cfg.plant)?,
             acquisition: exo_acquisition::Acquisition::new(&cfg.acquisition)?,
             fusion: exo_fusion::Fusion::new(&cfg.fusion)?,
-            synergy: {
-                let model = exo_synergy::load_model(&cfg.synergy)
-                    .map_err(|e| anyhow::anyhow!("synergy.model = {:?}: {e}", cfg.synergy.model))?;
-                exo_synergy::Synergy::with_model(&cfg.synergy, model)?
-            },
+            synergy: exo_synergy::Synergy::from_config(&cfg.synergy)?,
             cartesian: Cartesian::new(&cfg.cartesian)?,
             joint: exo_joint::JointStage::new(&cfg.joint)?,
             command: None,

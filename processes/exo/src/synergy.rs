@@ -99,14 +99,14 @@ pub fn protocol(base: &ExoConfig, repetitions: usize, seed: u64) -> anyhow::Resu
             let duration = 1.0 + 2.0 * go_s + 1.5 + 1.5;
             ex.duration_s = duration;
             let mut pm = PatientMotion::default();
-            let mut plant_pm = exo_plant::PatientMotion::default();
             match joint {
-                0 => (pm.ankle, plant_pm.ankle) = (Some(motion), Some(motion)),
-                1 => (pm.knee, plant_pm.knee) = (Some(motion), Some(motion)),
-                _ => (pm.hip, plant_pm.hip) = (Some(motion), Some(motion)),
+                0 => pm.ankle = Some(motion),
+                1 => pm.knee = Some(motion),
+                _ => pm.hip = Some(motion),
             }
+            // The patient intends the motion (EMG) and the cartesian stage imposes it.
             cfg.cartesian.patient_motion = pm;
-            cfg.plant.patient.motion = plant_pm;
+            cfg.plant.patient.motion = pm;
             cfg.validate()
                 .with_context(|| format!("protocol task {scenario} round {rep}"))?;
             tasks.push(Task {
@@ -140,12 +140,17 @@ pub struct Recording {
     pub intent_radps: Vec<[f64; LOWER_LIMB_JOINTS]>,
     /// The intent source code per frame.
     pub source: Vec<u8>,
-    /// Trunk pitch (sum of the joint angles, the plant's truth), rad.
-    pub trunk_rad: Vec<f64>,
     /// Joint angles (the plant's truth), rad.
     pub angle_rad: Vec<[f64; LOWER_LIMB_JOINTS]>,
     /// The joint loop's mode at the end.
     pub final_mode: exo_types::JointMode,
+}
+
+impl Recording {
+    /// Trunk pitch per frame (the sum of the joint angles), rad.
+    pub fn trunk_rad(&self) -> impl Iterator<Item = f64> + '_ {
+        self.angle_rad.iter().map(|q| q.iter().sum())
+    }
 }
 
 /// Simulates `cfg` for `duration_s` and records every EMG frame.
@@ -160,7 +165,6 @@ pub fn record(cfg: &ExoConfig, duration_s: f64) -> anyhow::Result<Recording> {
         velocities: Vec::new(),
         intent_radps: Vec::new(),
         source: Vec::new(),
-        trunk_rad: Vec::new(),
         angle_rad: Vec::new(),
         final_mode: exo_types::JointMode::Inactive,
     };
@@ -180,7 +184,6 @@ pub fn record(cfg: &ExoConfig, duration_s: f64) -> anyhow::Result<Recording> {
             rec.intent_radps.push(v);
             rec.source.push(i.source);
             let q = chain.plant.truth().angle;
-            rec.trunk_rad.push(q.sum());
             rec.angle_rad.push([q[0], q[1], q[2]]);
         }
     }
@@ -210,12 +213,7 @@ pub fn record_protocol(
 /// output (the thesis's simulations) instead of decoded from EMG; no model.
 pub fn imposed(cfg: &ExoConfig) -> ExoConfig {
     let mut c = cfg.clone();
-    let pm = c.plant.patient.motion;
-    c.cartesian.patient_motion = PatientMotion {
-        ankle: pm.ankle,
-        knee: pm.knee,
-        hip: pm.hip,
-    };
+    c.cartesian.patient_motion = c.plant.patient.motion;
     c.synergy.model.clear();
     c
 }

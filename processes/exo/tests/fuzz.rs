@@ -306,26 +306,8 @@ fn mutated_emg_recordings_and_model_files_are_refused_with_the_reason_or_read() 
 
     // A model file: flipped, dropped, inserted bytes and truncations are all refused (the CRC
     // covers every content byte); edits to the header line are refused or read the same model.
-    use exo_models::mlp::{Activation, Mlp};
-    use exo_synergy::model::{SynergyModel, TrainingInfo};
-    let model = SynergyModel {
-        sample_rate_hz: 1000.0,
-        frame_rate_hz: 120.0,
-        chain: exo_models::emg::ChainConfig::default(),
-        channel_names: vec!["a".into(), "b".into()],
-        channel_map: vec![0, 1],
-        mvc_envelope_v: vec![1e-3; 2],
-        synergies: vec![vec![1.0, 0.2]],
-        history: 2,
-        joints: vec![1],
-        feature_mean: vec![0.0; 2],
-        feature_std: vec![1.0; 2],
-        feature_min: vec![0.0; 2],
-        feature_max: vec![1.0; 2],
-        target_scale_radps: vec![1.0],
-        network: Mlp::new(&[2, 3, 1], Activation::Tanh, 1).unwrap(),
-        training: TrainingInfo::default(),
-    };
+    use exo_synergy::model::SynergyModel;
+    let model = SynergyModel::untrained(vec![vec![1.0, 0.2]], 2, &[3], vec![1], 1).unwrap();
     let bytes = model.to_bytes().unwrap();
     let header_len = bytes.iter().position(|b| *b == b'\n').unwrap() + 1;
     for _ in 0..3000 {

@@ -33,35 +33,18 @@ fn every_stage_step_allocates_nothing_over_ten_thousand_ticks() {
 /// pass allocate nothing either.
 #[test]
 fn the_synergy_network_path_allocates_nothing() {
-    use exo_models::emg::ChainConfig;
-    use exo_models::mlp::{Activation, Mlp};
-    use exo_synergy::model::{SynergyModel, TrainingInfo};
+    use exo_synergy::model::SynergyModel;
     let mut cfg = ExoConfig::default();
     cfg.plant.patient.motion.knee = Some(exo_cartesian::Transition::arctan(0.0, -0.5, 2.0, 8.0));
-    let (k, history) = (3, 4);
-    let f = k * history;
-    let model = SynergyModel {
-        sample_rate_hz: 1000.0,
-        frame_rate_hz: 120.0,
-        chain: ChainConfig::default(),
-        channel_names: (0..6).map(|c| format!("m{c}")).collect(),
-        channel_map: (0..6).collect(),
-        mvc_envelope_v: vec![0.798e-3; 6],
-        synergies: vec![
-            vec![0.8, 0.6, 0.0, 0.0, 0.0, 0.0],
-            vec![0.0, 0.0, 0.6, 0.8, 0.0, 0.0],
-            vec![0.0, 0.0, 0.0, 0.0, 0.6, 0.8],
-        ],
-        history,
-        joints: vec![0, 1, 2],
-        feature_mean: vec![0.1; f],
-        feature_std: vec![0.1; f],
-        feature_min: vec![0.0; f],
-        feature_max: vec![100.0; f],
-        target_scale_radps: vec![0.01; 3],
-        network: Mlp::new(&[f, 16, 16, 3], Activation::Tanh, 5).unwrap(),
-        training: TrainingInfo::default(),
-    };
+    let synergies = vec![
+        vec![0.8, 0.6, 0.0, 0.0, 0.0, 0.0],
+        vec![0.0, 0.0, 0.6, 0.8, 0.0, 0.0],
+        vec![0.0, 0.0, 0.0, 0.0, 0.6, 0.8],
+    ];
+    let mut model = SynergyModel::untrained(synergies, 4, &[16, 16], vec![0, 1, 2], 5).unwrap();
+    // Stay on the network path (never out of range) and keep its velocities small.
+    model.feature_max = vec![100.0; model.features()];
+    model.target_scale_radps = vec![0.01; 3];
     let mut chain = Chain::new(&cfg).unwrap();
     chain.synergy = exo_synergy::Synergy::with_model(&cfg.synergy, Some(model)).unwrap();
     for _ in 0..2000 {

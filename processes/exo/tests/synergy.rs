@@ -207,26 +207,17 @@ fn the_network_trained_by_the_protocol_predicts_velocity_and_falls_back_when_it_
     model.save(&path).unwrap();
     assert_eq!(SynergyModel::load(&path).unwrap(), model);
 
-    // Fresh rounds (other noise seeds): the network's velocity against the encoders.
-    let fresh = sy::protocol(&base, 4, 99).unwrap();
-    let (mut se, mut ss, mut n) = ([0.0; 3], [0.0; 3], 0usize);
-    for t in &fresh {
-        let mut c = t.config.clone();
-        c.synergy.model = path.display().to_string();
-        let r = sy::record(&c, t.duration_s).unwrap();
-        assert!(network_frames(&r) as f64 > 0.95 * r.source.len() as f64);
-        for f in 0..r.t_s.len() {
-            n += 1;
-            for j in 0..3 {
-                se[j] += (r.intent_radps[f][j] - r.velocities[f][j]).powi(2);
-                ss[j] += r.velocities[f][j].powi(2);
-            }
-        }
+    // Fresh rounds (other noise seeds) and knees-then-hips, as `exo synergy evaluate` runs them.
+    let (e, fresh, _, net) =
+        exo::command::synergy::evaluate_model(&base, &path, 99, &mut |_, _| {}).unwrap();
+    assert_eq!(fresh.len(), 12);
+    for r in &fresh {
+        assert!(network_frames(r) as f64 > 0.95 * r.source.len() as f64);
     }
     for j in 0..3 {
-        let (rmse, rms) = ((se[j] / n as f64).sqrt(), (ss[j] / n as f64).sqrt());
+        let (rmse, rms) = (e.rmse_radps[j], e.rms_measured_radps[j]);
         // At least 64 % of the velocity's mean square explained, every joint (60 epochs here;
-        // `exo synergy train`'s 150 do better, see the README).
+        // `exo synergy train`, with its 150-epoch cap, does better: see the README).
         assert!(rmse < 0.6 * rms, "joint {j}: RMSE {rmse} against RMS {rms}");
     }
 
@@ -283,20 +274,21 @@ fn the_network_trained_by_the_protocol_predicts_velocity_and_falls_back_when_it_
     std::fs::write(dir.join("bad.exo"), &bytes).unwrap();
     let mut cfg = base.clone();
     cfg.synergy.model = dir.join("bad.exo").display().to_string();
-    let e = exo::sim::Chain::new(&cfg).err().unwrap().to_string();
-    assert!(e.contains("synergy.model") && e.contains("checksum"), "{e}");
+    let err = exo::sim::Chain::new(&cfg).err().unwrap().to_string();
+    assert!(
+        err.contains("synergy.model") && err.contains("checksum"),
+        "{err}"
+    );
     let mut cfg = base.clone();
     cfg.synergy.model = path.display().to_string();
     cfg.synergy.chain.envelope_hz = 4.0;
-    let e = exo::sim::Chain::new(&cfg).err().unwrap().to_string();
-    assert!(e.contains("other EMG chain settings"), "{e}");
+    let err = exo::sim::Chain::new(&cfg).err().unwrap().to_string();
+    assert!(err.contains("other EMG chain settings"), "{err}");
 
     // Knees then hips driven through the network (digest 003 §9): the network's learned
     // coordination keeps the trunk in a realistic range where the same motion imposed joint by
     // joint (the thesis's uncoordinated case) leans far back. Measured −7° … 20° against
     // −45° … 42° (README).
-    let (e, _, _, net) =
-        exo::command::synergy::evaluate_model(&base, &path, 1000, &mut |_, _| {}).unwrap();
     assert_eq!(net.final_mode, exo_types::JointMode::Track, "{e:?}");
     assert!(e.network_scenario_share > 0.9, "{e:?}");
     assert!(

@@ -33,7 +33,7 @@ pub use noise::Noise;
 
 use exo_models::G;
 use exo_models::filters::Biquad;
-use exo_models::reference::{Trajectory, Transition};
+use exo_models::reference::Trajectory;
 use exo_models::sagittal::{SagittalModel, SagittalParams};
 use exo_models::support::LOAD_CELL_POSITIONS;
 use exo_types::device;
@@ -111,24 +111,8 @@ pub struct PatientConfig {
     pub emg_faults: Vec<EmgFault>,
 }
 
-/// The patient's intended joint motion.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct PatientMotion {
-    /// Ankle.
-    pub ankle: Option<Transition>,
-    /// Knee.
-    pub knee: Option<Transition>,
-    /// Hip.
-    pub hip: Option<Transition>,
-}
-
-impl PatientMotion {
-    /// Per joint, the intended motion.
-    pub fn joints(&self) -> [Option<Transition>; LOWER_LIMB_JOINTS] {
-        [self.ankle, self.knee, self.hip]
-    }
-}
+/// The patient's intended joint motion (the type the cartesian stage imposes motion with).
+pub use exo_models::reference::PatientMotion;
 
 /// What a failing electrode does.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]

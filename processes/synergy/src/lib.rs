@@ -41,7 +41,7 @@ use exo_types::{
     EmgFrame, Header, IntentSource, LOWER_LIMB_JOINTS, MAX_EMG_CHANNELS, MAX_SYNERGIES, MonoTime,
     PatientIntent, Reject, Stage, StageCounters, Telemetry, flags,
 };
-use model::{ModelError, SynergyModel};
+use model::SynergyModel;
 use serde::{Deserialize, Serialize};
 
 /// Synergy-stage configuration (`[synergy]` in the run's TOML file).
@@ -224,17 +224,6 @@ pub struct Outputs {
     pub intent: Option<PatientIntent>,
 }
 
-/// Reads the model `cfg.model` names, checked against the stage's EMG set-up; `None` when no
-/// model is configured.
-pub fn load_model(cfg: &Config) -> Result<Option<SynergyModel>, ModelError> {
-    if cfg.model.is_empty() {
-        return Ok(None);
-    }
-    let m = SynergyModel::load(std::path::Path::new(&cfg.model))?;
-    m.check_against(cfg.sample_rate_hz, cfg.channels, &cfg.chain)?;
-    Ok(Some(m))
-}
-
 /// The synergy stage.
 #[derive(Clone, Debug)]
 pub struct Synergy {
@@ -244,7 +233,6 @@ pub struct Synergy {
     decoder: Option<Decoder>,
     source: IntentSource,
     good_frames: u32,
-    fallbacks: u64,
     /// The admittance's own deflection θ_p (integrates only the admittance's velocity, so a
     /// fallback starts from the admittance's state, not from where the network drove).
     adm_offset: [f64; LOWER_LIMB_JOINTS],
@@ -260,6 +248,21 @@ impl Synergy {
     /// Builds the stage without a network (admittance only); filters are designed here.
     pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
         Self::with_model(cfg, None)
+    }
+
+    /// Builds the stage from `cfg` alone: with the model file `cfg.model` names, if any, loaded
+    /// and checked against the EMG set-up (what the process and `exo simulate` do).
+    pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
+        let model = if cfg.model.is_empty() {
+            None
+        } else {
+            Some(
+                SynergyModel::load(std::path::Path::new(&cfg.model)).map_err(|e| {
+                    ConfigError::new(SECTION, "model", format!("{:?}", cfg.model), e.to_string())
+                })?,
+            )
+        };
+        Self::with_model(cfg, model)
     }
 
     /// Builds the stage with a trained model (checked against `cfg`), or without.
@@ -299,7 +302,6 @@ impl Synergy {
             },
             decoder,
             good_frames: 0,
-            fallbacks: 0,
             adm_offset: [0.0; LOWER_LIMB_JOINTS],
             offset: [0.0; LOWER_LIMB_JOINTS],
             last_frame_ns: None,
@@ -313,11 +315,6 @@ impl Synergy {
     /// Where the latest intent's velocities came from.
     pub fn source(&self) -> IntentSource {
         self.source
-    }
-
-    /// Times the stage fell back from the network to the admittance.
-    pub fn fallbacks(&self) -> u64 {
-        self.fallbacks
     }
 
     /// The loaded model, if any.
@@ -493,9 +490,6 @@ impl Synergy {
         };
         match verdict {
             Some(why) => {
-                if self.source == IntentSource::Network {
-                    self.fallbacks += 1;
-                }
                 self.source = why;
                 self.good_frames = 0;
             }

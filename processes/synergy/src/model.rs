@@ -153,6 +153,47 @@ impl SynergyModel {
         self.k() * self.history
     }
 
+    /// An untrained model of a given shape, for benchmarks and tests of the online path (whose
+    /// cost does not depend on the values): 1 kHz EMG, 120 Hz frames, the default chain, model
+    /// channel c read from frame channel c with an MVC envelope of 1 mV, identity
+    /// standardisation, training range [0, 1] per feature, unit output scale, and a tanh network
+    /// `k·history → hidden… → joints` with seeded Glorot weights.
+    pub fn untrained(
+        synergies: Vec<Vec<f64>>,
+        history: usize,
+        hidden: &[usize],
+        joints: Vec<u8>,
+        seed: u64,
+    ) -> Result<Self, ModelError> {
+        let m = synergies.first().map_or(0, |r| r.len());
+        let f = synergies.len() * history;
+        let mut sizes = vec![f];
+        sizes.extend_from_slice(hidden);
+        sizes.push(joints.len());
+        let network = Mlp::new(&sizes, exo_models::mlp::Activation::Tanh, seed)
+            .map_err(|e| invalid(e.to_string()))?;
+        let model = Self {
+            sample_rate_hz: 1000.0,
+            frame_rate_hz: 120.0,
+            chain: ChainConfig::default(),
+            channel_names: (0..m).map(|c| format!("m{c}")).collect(),
+            channel_map: (0..m as u8).collect(),
+            mvc_envelope_v: vec![1e-3; m],
+            synergies,
+            history,
+            target_scale_radps: vec![1.0; joints.len()],
+            joints,
+            feature_mean: vec![0.0; f],
+            feature_std: vec![1.0; f],
+            feature_min: vec![0.0; f],
+            feature_max: vec![1.0; f],
+            network,
+            training: TrainingInfo::default(),
+        };
+        model.validate()?;
+        Ok(model)
+    }
+
     /// Checks shapes and values.
     pub fn validate(&self) -> Result<(), ModelError> {
         let (k, m) = (self.k(), self.m());
@@ -352,30 +393,14 @@ impl SynergyModel {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use exo_models::mlp::Activation;
 
     pub(crate) fn small_model() -> SynergyModel {
-        let k = 2;
-        let history = 2;
-        let f = k * history;
-        SynergyModel {
-            sample_rate_hz: 1000.0,
-            frame_rate_hz: 120.0,
-            chain: ChainConfig::default(),
-            channel_names: (0..4).map(|c| format!("m{c}")).collect(),
-            channel_map: vec![0, 1, 2, 3],
-            mvc_envelope_v: vec![1e-3; 4],
-            synergies: vec![vec![0.8, 0.6, 0.0, 0.0], vec![0.0, 0.0, 0.6, 0.8]],
-            history,
-            joints: vec![1, 2],
-            feature_mean: vec![0.1; f],
-            feature_std: vec![0.2; f],
-            feature_min: vec![0.0; f],
-            feature_max: vec![1.0; f],
-            target_scale_radps: vec![1.0; 2],
-            network: Mlp::new(&[f, 5, 2], Activation::Tanh, 3).unwrap(),
-            training: TrainingInfo::default(),
-        }
+        let synergies = vec![vec![0.8, 0.6, 0.0, 0.0], vec![0.0, 0.0, 0.6, 0.8]];
+        let mut m = SynergyModel::untrained(synergies, 2, &[5], vec![1, 2], 3).unwrap();
+        // A standardisation that is not the identity, so that tests see it applied.
+        m.feature_mean = vec![0.1; 4];
+        m.feature_std = vec![0.2; 4];
+        m
     }
 
     #[test]

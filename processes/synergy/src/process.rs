@@ -17,9 +17,9 @@ pub fn main() -> ExitCode {
 pub fn run(args: StageArgs) -> ExitCode {
     run_stage(Stage::Synergy, args, |ctx| {
         let cfg: Config = ctx.section(|c: &Config| c.validate().map_err(|e| e.to_string()))?;
-        let model = crate::load_model(&cfg)
-            .map_err(|e| StageError::Invalid(format!("synergy.model = {:?}: {e}", cfg.model)))?;
-        if let Some(m) = &model {
+        let mut stage =
+            Synergy::from_config(&cfg).map_err(|e| StageError::Invalid(e.to_string()))?;
+        if let Some(m) = stage.model() {
             tracing::info!(
                 synergies = m.k(),
                 history = m.history,
@@ -28,8 +28,6 @@ pub fn run(args: StageArgs) -> ExitCode {
                 cfg.model
             );
         }
-        let mut stage =
-            Synergy::with_model(&cfg, model).map_err(|e| StageError::Invalid(e.to_string()))?;
         let mut source = stage.source();
         // Every frame carries samples the filters need: queue them.
         let emg = ctx.subscriber::<EmgFrame>(topics::EMG, Qos::Queue(16))?;

@@ -246,7 +246,7 @@ pub fn run_observed(
         // The children get the effective configuration, with the model's absolute path.
         let abs = std::fs::canonicalize(m).unwrap_or_else(|_| m.clone());
         cfg.synergy.model = abs.display().to_string();
-        if let Err(e) = exo_synergy::load_model(&cfg.synergy) {
+        if let Err(e) = exo_synergy::Synergy::from_config(&cfg.synergy) {
             eprintln!("error: --model {}: {e}", m.display());
             return Ok((exit::CONFIG, None));
         }
@@ -399,7 +399,7 @@ pub fn run_observed(
     let mut chain_up: Option<MonoTime> = None;
     let run_for = args.duration.unwrap_or(cfg.cartesian.exercise.duration_s);
     let mut stop_reason = String::new();
-    let mut failed_at: Option<MonoTime> = None;
+    let mut failure_recorded = false;
     let mut failed = false;
     let mut next = clock::now();
 
@@ -673,10 +673,10 @@ pub fn run_observed(
         // One more tick after a failure, so that what the drive side did about it (the plant
         // disables within 4 ms of the joint stage's last command) reaches the recorder.
         if failed {
-            if failed_at.is_some() {
+            if failure_recorded {
                 break;
             }
-            failed_at = Some(now);
+            failure_recorded = true;
         }
 
         // Re-arm the joint loop once the whole chain is alive again.

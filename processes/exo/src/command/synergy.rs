@@ -9,7 +9,7 @@ use crate::imu::progress_bar;
 use crate::plot::{Figure, PALETTE, Panel, Series};
 use crate::synergy::{self as sy, Recording};
 use anyhow::{Context, bail};
-use exo_models::emg::{ChainConfig, Channel};
+use exo_models::emg::{self, ChainConfig};
 use exo_models::nmf::{self, Solver};
 use exo_synergy::model::SynergyModel;
 use exo_synergy::train::{Progress, Settings};
@@ -35,14 +35,7 @@ fn causal_envelopes(
     fs: f64,
     channels: &[Vec<f64>],
 ) -> anyhow::Result<Vec<Vec<f64>>> {
-    channels
-        .iter()
-        .map(|col| {
-            let mut ch = Channel::new(chain, fs)
-                .map_err(|e| anyhow::anyhow!("EMG chain at {fs} Hz: {e}"))?;
-            Ok(col.iter().map(|v| ch.step(*v, false).envelope_v).collect())
-        })
-        .collect()
+    emg::envelopes(chain, fs, channels).map_err(|e| anyhow::anyhow!("EMG chain at {fs} Hz: {e}"))
 }
 
 fn peak_after_settling(env: &[Vec<f64>], fs: f64) -> Vec<f64> {
@@ -533,10 +526,9 @@ pub fn evaluate_model(
     progress(total, total);
     let range = |r: &Recording| {
         let (lo, hi) = r
-            .trunk_rad
-            .iter()
+            .trunk_rad()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-                (l.min(*v), h.max(*v))
+                (l.min(v), h.max(v))
             });
         [lo.to_degrees(), hi.to_degrees()]
     };
@@ -650,7 +642,7 @@ fn evaluate(cli: &Cli, a: &SynergyEvaluateArgs) -> anyhow::Result<()> {
         let trunk = |r: &Recording| {
             r.t_s
                 .iter()
-                .zip(&r.trunk_rad)
+                .zip(r.trunk_rad())
                 .map(|(t, v)| (*t, v.to_degrees()))
                 .collect::<Vec<_>>()
         };
