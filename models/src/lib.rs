@@ -2,6 +2,9 @@
 //!
 //! Pure numerics: no I/O, no clock, no allocation in anything a stage calls per cycle.
 //!
+//! - [`arm`]: the 5-DoF upper-limb model of digest 000 (FASTRAK sensors, FK, both IKs).
+//! - [`arm_calibration`]: the analytic and curve-fitting calibrations of digest 000 §4.
+//! - [`fit`]: sphere, plane and circle fits and a bounded Levenberg–Marquardt (calibration).
 //! - [`sagittal`]: the planar sagittal model of the lower-limb exoskeleton with its patient
 //!   (digest 003 §2.4–2.5): COG kinematics and Jacobian, nonlinear rigid-body dynamics, the ZMP of
 //!   the moving chain and the kinematics of a trunk-mounted IMU.
@@ -19,10 +22,13 @@
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+pub mod arm;
+pub mod arm_calibration;
 pub mod attitude;
 pub mod butterworth;
 pub mod emg;
 pub mod filters;
+pub mod fit;
 pub mod lsq;
 pub mod madgwick;
 pub mod mlp;

@@ -221,6 +221,16 @@ pub mod rt {
     pub const AFFINITY: u16 = 1 << 2;
 }
 
+code_enum! {
+    /// State of a device's serial link, as acquisition sees it.
+    LinkState: u8 {
+        /// Records are arriving.
+        Up = 0,
+        /// The device is gone (end of file, unplugged, silent past the deadline); retrying.
+        Down = 1,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

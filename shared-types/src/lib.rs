@@ -211,22 +211,61 @@ wire! {
 }
 
 wire! {
-    /// One FASTRAK frame: position and orientation of up to four stations (receivers).
-    #[type_name("exo.TrackerFrame.v1")]
+    /// The newest FASTRAK record of every active station (receiver), published by acquisition
+    /// each time a record arrives (the 120 Hz shared among the stations).
+    #[type_name("exo.TrackerFrame.v2")]
     pub struct TrackerFrame {
-        /// Common header; `origin_ns` is the arrival time of the first station's record.
+        /// Common header; `origin_ns` is the arrival time of the record that triggered it.
         pub header: Header,
-        /// Receiver position, m, transmitter frame (x, y, z), per station.
+        /// Receiver position, m, transmitter frame (x, y, z), per station slot.
         pub position_m: [[f64; 3]; MAX_STATIONS],
         /// Receiver orientation as a unit quaternion (w, x, y, z), receiver to transmitter frame.
         pub orientation_wxyz: [[f64; 4]; MAX_STATIONS],
+        /// Arrival time of each slot's record, ns (CLOCK_MONOTONIC); 0: none yet.
+        pub arrival_ns: [u64; MAX_STATIONS],
         /// Station number (1..=4) of each slot.
         pub station_id: [u8; MAX_STATIONS],
-        /// Number of valid stations (≤ [`MAX_STATIONS`]).
+        /// Number of valid slots (≤ [`MAX_STATIONS`]).
         pub count: u8,
+        /// Slot of the record that triggered this frame.
+        pub newest: u8,
+        /// Serial link state code ([`LinkState`]).
+        pub link: u8,
         /// Explicit padding, always zero.
-        pub _reserved: [u8; 3],
+        pub _reserved: [u8; 1],
     }
+}
+
+wire! {
+    /// The five arm joint angles of the upper-limb model (digest 000), published by fusion at the
+    /// tracker rate; the plant publishes the simulated truth with the same type.
+    #[type_name("exo.ArmState.v1")]
+    pub struct ArmState {
+        /// Common header; `origin_ns` is the arrival (plant: sample) time of the newest record used.
+        pub header: Header,
+        /// Joint angles θ1..θ5, rad (digest 000 §3.3 signs); the rest zero.
+        pub angle_rad: [f64; MAX_JOINTS],
+        /// Online length estimates (G_b, L_av, L_b), m (eqs 2.15–2.17); zero when undefined.
+        pub lengths_m: [f64; 3],
+        /// Age of the sensor-1 and sensor-2 records at the estimate, ns.
+        pub record_age_ns: [u64; 2],
+        /// Number of valid joints (5).
+        pub count: u8,
+        /// Status bits ([`arm_status`]).
+        pub status: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 6],
+    }
+}
+
+/// [`ArmState::status`] bits.
+pub mod arm_status {
+    /// θ2 below the singular threshold: θ1 carries θ1 − θ3, θ3 = 0.
+    pub const SHOULDER_SINGULAR: u8 = 1 << 0;
+    /// `lengths_m` holds the online estimates.
+    pub const LENGTHS_VALID: u8 = 1 << 1;
+    /// A sensor record was older than the freshness deadline: the angles are held, not new.
+    pub const STALE: u8 = 1 << 2;
 }
 
 wire! {
@@ -627,7 +666,8 @@ mod tests {
         assert_eq!(size_of::<Header>(), 104);
         assert_eq!(size_of::<RawImu>(), 128);
         assert_eq!(size_of::<ImuSample>(), 184);
-        assert_eq!(size_of::<TrackerFrame>(), 336);
+        assert_eq!(size_of::<TrackerFrame>(), 368);
+        assert_eq!(size_of::<ArmState>(), 208);
         assert_eq!(size_of::<RawEmg>(), 632);
         assert_eq!(size_of::<EmgFrame>(), 2168);
         assert_eq!(size_of::<RawFootLoad>(), 136);
@@ -652,6 +692,7 @@ mod tests {
                 RawImu::type_name(),
                 ImuSample::type_name(),
                 TrackerFrame::type_name(),
+                ArmState::type_name(),
                 RawEmg::type_name(),
                 EmgFrame::type_name(),
                 RawFootLoad::type_name(),
@@ -722,6 +763,7 @@ impl_message!(
     RawImu,
     ImuSample,
     TrackerFrame,
+    ArmState,
     RawEmg,
     EmgFrame,
     RawFootLoad,

@@ -16,6 +16,10 @@ pub const FOOT: &str = "acq/foot";
 pub const EMG: &str = "acq/emg";
 /// Validated FASTRAK frames, acquisition to fusion.
 pub const TRACKER: &str = "acq/tracker";
+/// Arm joint angles from the tracker, fusion to cartesian (upper-limb profile).
+pub const ARM: &str = "fusion/arm";
+/// The simulated arm's true joint angles, plant to the supervisor (upper-limb profile).
+pub const ARM_TRUTH: &str = "sim/arm_truth";
 /// Joint encoder states, plant/drives to joint, fusion and cartesian.
 pub const JOINT_STATE: &str = "drive/joint_state";
 /// Body state, fusion to cartesian.

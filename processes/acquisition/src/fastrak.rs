@@ -212,6 +212,11 @@ impl Parser {
         &self.counters
     }
 
+    /// Carries counters over to a fresh parser (after the port was reopened).
+    pub fn restore_counters(&mut self, c: Counters) {
+        self.counters = c;
+    }
+
     /// Feeds `bytes`; calls `out` for every record completed.
     pub fn push(&mut self, bytes: &[u8], out: &mut dyn FnMut(Record)) {
         for &b in bytes {

@@ -20,8 +20,11 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod fastrak;
+pub mod fastrak_driver;
 #[cfg(feature = "process")]
 pub mod process;
+#[cfg(feature = "process")]
+pub mod serial;
 
 use exo_types::validate::{SeqCheck, SeqTracker, all_finite, check_times};
 use exo_types::{
@@ -56,6 +59,8 @@ pub struct Config {
     pub load_range_n: [f64; 2],
     /// Clock tolerance for samples stamped in the future, ms.
     pub clock_tolerance_ms: f64,
+    /// The FASTRAK on a serial port (upper-limb profile); off unless `port` is set.
+    pub fastrak: fastrak_driver::FastrakConfig,
 }
 
 impl Default for Config {
@@ -72,6 +77,7 @@ impl Default for Config {
             max_gyro_radps: 35.0,
             load_range_n: [-3000.0, 5000.0],
             clock_tolerance_ms: 1.0,
+            fastrak: fastrak_driver::FastrakConfig::default(),
         }
     }
 }
@@ -120,7 +126,7 @@ impl Config {
                 "must be [lower, upper] with lower < upper",
             ));
         }
-        Ok(())
+        self.fastrak.validate()
     }
 }
 

@@ -50,6 +50,18 @@ pub enum Command {
     /// recording, train in simulation, evaluate.
     #[command(display_order = 4, subcommand)]
     Synergy(SynergyCommand),
+    /// Simulated FASTRAK recordings of the `[plant.arm]` phantom: the calibration movements or
+    /// an exercise, with the device's noise (input for `exo calibrate` and `exo track`).
+    #[command(display_order = 5)]
+    Phantom(PhantomArgs),
+    /// Calibrate the upper-limb model from a FASTRAK recording (digest 000 §4): prints the
+    /// parameter table, writes the calibration file fusion and `exo track` load.
+    #[command(display_order = 5)]
+    Calibrate(CalibrateArgs),
+    /// Arm joint angles from a FASTRAK recording and a calibration (offline tracking), with a
+    /// PNG of the angles.
+    #[command(display_order = 5)]
+    Track(TrackArgs),
     /// Measure every hop of the multi-process chain against the 120 Hz and 1 kHz budgets, and
     /// the raw iceoryx2 hop in the same run.
     #[command(display_order = 6)]
@@ -209,6 +221,108 @@ pub struct SimulateArgs {
     /// Print the summary as JSON instead of a table.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
+}
+
+/// What `exo phantom` records.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PhantomProtocol {
+    /// Every calibration movement (curve-fitting and analytic), labelled in the `movement` column.
+    Calibration,
+    /// The `[plant.arm.motion]` exercise.
+    Exercise,
+}
+
+/// `exo phantom`.
+#[derive(Debug, clap::Args)]
+pub struct PhantomArgs {
+    /// What the phantom does.
+    #[arg(long, value_enum, default_value_t = PhantomProtocol::Calibration)]
+    pub protocol: PhantomProtocol,
+    /// The recording (CSV: time_s, movement, station, x_m, y_m, z_m, qw, qx, qy, qz).
+    #[arg(long)]
+    pub output: PathBuf,
+    /// Also write the true joint angles of every record (CSV).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Also write the phantom's true calibration (a calibration file).
+    #[arg(long)]
+    pub true_calibration: Option<PathBuf>,
+    /// Exercise length, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub duration: f64,
+    /// Noise seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// Calibration method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CalibrationMethod {
+    /// Chapter 4: static rest and extended poses, the antenna aligned with the shoulder at a
+    /// hand-measured offset (`--antenna-x`). Phantom only.
+    Analytic,
+    /// Chapter 5: sphere, plane and circle fits over the calibration movements.
+    Fit,
+}
+
+/// `exo calibrate`.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// The method.
+    #[arg(long, value_enum)]
+    pub method: CalibrationMethod,
+    /// The recording (see `exo phantom --help` for the columns).
+    #[arg(long)]
+    pub input: PathBuf,
+    /// The calibration file to write (nothing is written if the calibration fails).
+    #[arg(long, default_value = "calibration.json")]
+    pub output: PathBuf,
+    /// Analytic: the transmitter's offset from the shoulder along x_S, m (measured by hand).
+    #[arg(long, allow_hyphen_values = true)]
+    pub antenna_x: Option<f64>,
+    /// Fit: the hand-measured upper-arm length L_b, m (start of the elbow-sphere fit) [default:
+    /// a linear sphere fit needs no start].
+    #[arg(long)]
+    pub upper_arm: Option<f64>,
+    /// Fit: minimise the thesis's algebraic sphere residual |x−c|²−r² instead of the distance.
+    #[arg(long)]
+    pub algebraic: bool,
+    /// A known calibration (a phantom's) to print beside the estimate, with the thesis's
+    /// Diff. [%] column.
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+}
+
+/// Inverse kinematics for `exo track`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum IkChoice {
+    /// From orientations: all five joints.
+    Orientation,
+    /// From positions: θ1..θ4, θ5 = 0.
+    Position,
+}
+
+/// `exo track`.
+#[derive(Debug, clap::Args)]
+pub struct TrackArgs {
+    /// The recording.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// The calibration file (`exo calibrate`).
+    #[arg(long)]
+    pub calibration: PathBuf,
+    /// The angles (CSV: time_s, theta1_rad..theta5_rad, stale, singular, g_b_m, l_av_m, l_b_m).
+    #[arg(long)]
+    pub output: PathBuf,
+    /// The angles plot [default: the output with .png].
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// True angles to compare with (`exo phantom --truth`): prints RMS and maximum errors.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Inverse kinematics.
+    #[arg(long, value_enum, default_value_t = IkChoice::Orientation)]
+    pub ik: IkChoice,
 }
 
 /// `exo synergy ...`.

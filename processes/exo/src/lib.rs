@@ -5,6 +5,7 @@
 //! `exo stage NAME` is how `exo run` starts each child (one binary, six processes, each named
 //! on its command line).
 
+pub mod arm;
 pub mod bench;
 pub mod cli;
 pub mod command;
@@ -52,6 +53,9 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
         Command::Imu(cli::ImuCommand::Fuse(a)) => command::imu::execute(a),
         Command::Imu(cli::ImuCommand::Sts(a)) => command::sts::execute(a),
         Command::Synergy(c) => command::synergy::execute(&cli, c),
+        Command::Phantom(a) => command::arm::phantom(&cli, a),
+        Command::Calibrate(a) => command::arm::calibrate(a),
+        Command::Track(a) => command::arm::track(&cli, a),
     };
     match result {
         Ok(()) => ExitCode::from(exit::OK),

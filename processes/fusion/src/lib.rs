@@ -24,6 +24,7 @@
 //! Source: digest 003 §2.5, §3.5, §5.3; digest 004 (IMU).
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+pub mod arm;
 #[cfg(feature = "process")]
 pub mod process;
 
@@ -63,6 +64,8 @@ pub struct Config {
     pub cell_positions_m: [[f64; 2]; LOAD_CELLS],
     /// COG–ZMP observer tuning (digest 003 §5.3; design in `exo_models::observer`).
     pub observer: ObserverConfig,
+    /// Arm tracking from the FASTRAK (upper-limb profile); off unless a calibration is set.
+    pub arm: arm::ArmConfig,
 }
 
 /// COG–ZMP observer tuning (`[fusion.observer]`), SI units.
@@ -117,6 +120,7 @@ impl Default for Config {
             min_load_n: 50.0,
             cell_positions_m: LOAD_CELL_POSITIONS,
             observer: ObserverConfig::default(),
+            arm: arm::ArmConfig::default(),
         }
     }
 }
@@ -186,7 +190,7 @@ impl Config {
                 "must be finite",
             ));
         }
-        Ok(())
+        self.arm.validate()
     }
 }
 

@@ -27,6 +27,7 @@
 #[cfg(feature = "process")]
 pub mod process;
 
+pub mod arm;
 mod noise;
 
 pub use noise::Noise;
@@ -172,6 +173,22 @@ pub struct Config {
     pub noise: NoiseConfig,
     /// Patient muscles.
     pub patient: PatientConfig,
+    /// What the plant simulates.
+    pub profile: Profile,
+    /// The simulated arm and its FASTRAK (upper-limb profile).
+    pub arm: arm::ArmConfig,
+}
+
+/// What the plant simulates.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Profile {
+    /// The lower-limb exoskeleton with its patient (digest 003), at 1 kHz.
+    #[default]
+    LowerLimb,
+    /// The upper limb tracked by the FASTRAK (digest 000): the arm's motion and the emulated
+    /// tracker on a pseudo-terminal.
+    UpperLimb,
 }
 
 impl Default for Config {
@@ -225,6 +242,8 @@ impl Default for Config {
                 motion: PatientMotion::default(),
                 emg_faults: Vec::new(),
             },
+            profile: Profile::LowerLimb,
+            arm: arm::ArmConfig::default(),
         }
     }
 }
@@ -427,6 +446,9 @@ impl Config {
                 f.channel,
                 "channel must be 0..6 and start_s < end_s",
             )?;
+        }
+        if let Err(e) = self.arm.validate() {
+            return Err(ConfigError::new(SECTION, "arm", "invalid", e));
         }
         Ok(())
     }

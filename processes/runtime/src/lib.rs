@@ -9,6 +9,7 @@
 //! - [`clock`]: the monotonic clock, absolute-deadline sleeps and the periodic loop.
 //! - [`signals`]: SIGINT/SIGTERM end a process cleanly within 100 ms.
 //! - [`status`]: heartbeats ([`exo_types::ProcessStatus`]) and latency stamps.
+//! - [`pty`]: pseudo-terminals for the emulated serial devices.
 //! - [`rt`]: SCHED_FIFO, mlockall and CPU affinity, applied when permitted, reported when not.
 //! - [`config`]: `[runtime]` and loading a stage's section; [`args`]: the stage command line.
 #![deny(missing_docs)]
@@ -19,6 +20,7 @@ pub mod config;
 pub mod domain;
 pub mod event_loop;
 pub mod process;
+pub mod pty;
 pub mod rt;
 pub use exo_types::MonoTime;
 pub mod signals;

@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod arm;
 pub mod bench;
 pub mod config;
 pub mod imu;

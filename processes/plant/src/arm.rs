@@ -1,0 +1,824 @@
+//! The simulated upper limb and its FASTRAK (the upper-limb profile, digest 000).
+//!
+//! - [`ArmMotion`]: the arm's joint trajectory — a multi-joint exercise, or the movements of
+//!   the calibration protocols ([`protocol`]).
+//! - [`TrackerNoise`]: the device's static accuracy as noise on each record (0.08 cm and
+//!   0.15° RMS per axis, digest 000 §2.1).
+//! - [`Emulator`]: the FASTRAK's serial behaviour — commands (output list, units, ASCII or
+//!   binary, continuous or polled, stations on/off, reinitialise), records at 120 Hz shared
+//!   among the active stations, and optional corruption (flipped, dropped bytes, cut records,
+//!   silence). It is pure logic; the plant process connects it to a pseudo-terminal.
+
+use crate::Noise;
+use exo_acquisition::fastrak::{self, Item, Layout, Record};
+use exo_models::arm::{self, ArmParams, JOINTS, transform};
+use exo_models::arm_calibration::{Calibration, Movement};
+use nalgebra::{Matrix4, Vector3};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{FRAC_PI_2, TAU};
+
+/// Device noise per record (one standard deviation per axis).
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackerNoise {
+    /// Position noise, m (FASTRAK static accuracy 0.08 cm RMS).
+    pub position_m: f64,
+    /// Orientation noise, rad, about each axis (0.15° RMS).
+    pub orientation_rad: f64,
+}
+
+impl Default for TrackerNoise {
+    fn default() -> Self {
+        Self {
+            position_m: 0.0008,
+            orientation_rad: 0.15f64.to_radians(),
+        }
+    }
+}
+
+impl TrackerNoise {
+    /// `pose` with noise added.
+    pub fn apply(&self, pose: &Matrix4<f64>, n: &mut Noise) -> Matrix4<f64> {
+        let mut g = || n.gaussian();
+        let dp = Vector3::new(g(), g(), g()) * self.position_m;
+        let dr = Vector3::new(g(), g(), g()) * self.orientation_rad;
+        transform(
+            &(arm::rotation(pose) * arm::small_rotation(&dr)),
+            &(arm::translation(pose) + dp),
+        )
+    }
+}
+
+/// A joint-space exercise: each joint `centre + amplitude·sin(2π t/period + phase)`, rad and s.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmMotion {
+    /// Centre angle per joint, rad.
+    pub centre_rad: [f64; JOINTS],
+    /// Amplitude per joint, rad.
+    pub amplitude_rad: [f64; JOINTS],
+    /// Period per joint, s.
+    pub period_s: [f64; JOINTS],
+    /// Phase per joint, rad.
+    pub phase_rad: [f64; JOINTS],
+}
+
+impl Default for ArmMotion {
+    fn default() -> Self {
+        let d = f64::to_radians;
+        // Reaching-like motion kept above θ2 = 25° (the θ1/θ3 singularity is below ~10°).
+        Self {
+            centre_rad: [d(20.0), d(60.0), d(0.0), d(20.0), d(0.0)],
+            amplitude_rad: [d(25.0), d(30.0), d(30.0), d(40.0), d(45.0)],
+            period_s: [7.0, 5.0, 9.0, 4.0, 6.0],
+            phase_rad: [0.0, 0.5, 1.0, 1.5, 2.0],
+        }
+    }
+}
+
+impl ArmMotion {
+    /// Joint angles at `t_s`, rad.
+    pub fn at(&self, t_s: f64) -> [f64; JOINTS] {
+        std::array::from_fn(|k| {
+            self.centre_rad[k]
+                + self.amplitude_rad[k] * (TAU * t_s / self.period_s[k] + self.phase_rad[k]).sin()
+        })
+    }
+
+    /// Whether the periods are positive and every value finite.
+    pub fn is_valid(&self) -> bool {
+        self.period_s.iter().all(|p| p.is_finite() && *p > 0.0)
+            && self
+                .centre_rad
+                .iter()
+                .chain(&self.amplitude_rad)
+                .chain(&self.phase_rad)
+                .all(|v| v.is_finite())
+    }
+}
+
+/// One step of a calibration protocol: a movement, its duration and its joint trajectory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProtocolStep {
+    /// The movement.
+    pub movement: Movement,
+    /// Duration, s.
+    pub duration_s: f64,
+}
+
+/// The movements of the curve-fitting protocol (digest 000 §4.2) and of the analytic one
+/// (§4.1), with durations, s.
+pub fn protocol() -> Vec<ProtocolStep> {
+    [
+        (Movement::ShoulderSphere, 20.0),
+        (Movement::FrontalPlane, 8.0),
+        (Movement::Straight, 1.0),
+        (Movement::UpperArmCircle, 8.0),
+        (Movement::ForearmCircle, 8.0),
+        (Movement::ElbowSphere, 20.0),
+        (Movement::EulerUpperArm, 8.0),
+        (Movement::EulerUpperArmZero, 1.0),
+        (Movement::EulerForearm, 8.0),
+        (Movement::EulerForearmZero, 1.0),
+        (Movement::Rest, 1.0),
+        (Movement::Extended, 1.0),
+    ]
+    .into_iter()
+    .map(|(movement, duration_s)| ProtocolStep {
+        movement,
+        duration_s,
+    })
+    .collect()
+}
+
+/// Joint angles during a protocol movement, `u ∈ [0, 1]` its progress (rad). The phantom moves
+/// as the thesis asks: one joint at a time where the step needs it.
+pub fn protocol_pose(m: Movement, u: f64) -> [f64; JOINTS] {
+    let d = f64::to_radians;
+    let s = |cycles: f64| (TAU * cycles * u).sin();
+    let c = |cycles: f64| (TAU * cycles * u).cos();
+    match m {
+        // Circumductions and ab-/adductions covering the reachable cap.
+        Movement::ShoulderSphere => [
+            d(45.0) * s(3.0),
+            d(65.0) - d(55.0) * c(5.0),
+            d(40.0) * s(2.0),
+            0.0,
+            0.0,
+        ],
+        // Ab-/adduction with the arm straight: θ2 only.
+        Movement::FrontalPlane => [0.0, d(60.0) - d(55.0) * c(2.0), 0.0, -FRAC_PI_2, 0.0],
+        Movement::Straight | Movement::Extended => [0.0, 0.0, 0.0, -FRAC_PI_2, 0.0],
+        // Upper-arm prono-supination, 200° of arc on the phantom.
+        Movement::UpperArmCircle => [0.0, 0.0, d(100.0) * s(2.0), 0.0, 0.0],
+        Movement::ForearmCircle => [0.0, 0.0, 0.0, 0.0, d(100.0) * s(2.0)],
+        // Elbow flexion/extension at several upper-arm rotations, elbow on the flank; it starts
+        // with the forearm at 90°, pointing forward.
+        Movement::ElbowSphere => [0.0, 0.0, d(40.0) * s(1.0), -d(40.0) + d(40.0) * c(6.0), 0.0],
+        Movement::EulerUpperArm => [d(20.0), d(50.0), d(60.0) * s(2.0), 0.0, 0.0],
+        Movement::EulerUpperArmZero => [d(20.0), d(50.0), 0.0, 0.0, 0.0],
+        Movement::EulerForearm => [d(20.0), d(50.0), 0.0, 0.0, d(80.0) * s(2.0)],
+        Movement::EulerForearmZero => [d(20.0), d(50.0), 0.0, 0.0, 0.0],
+        Movement::Rest => [0.0; JOINTS],
+    }
+}
+
+/// One simulated tracker record of a recording: time, movement, station and its pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimRecord {
+    /// Sample time, s.
+    pub t_s: f64,
+    /// The movement (None: an exercise, not a calibration movement).
+    pub movement: Option<Movement>,
+    /// Station 1 (upper arm) or 2 (forearm).
+    pub station: u8,
+    /// `T_{s,W}` with noise, m.
+    pub pose: Matrix4<f64>,
+    /// The true joint angles at the sample, rad.
+    pub truth_rad: [f64; JOINTS],
+}
+
+/// Records of the whole calibration protocol at `rate_hz` shared by the two stations (the
+/// FASTRAK's 120 Hz: 60 Hz per sensor), with noise.
+pub fn simulate_protocol(
+    truth: &Calibration,
+    noise: &TrackerNoise,
+    rate_hz: f64,
+    seed: u64,
+) -> Vec<SimRecord> {
+    let mut n = Noise::new(seed);
+    let t_sw = truth.t_sw();
+    let mut out = Vec::new();
+    let mut t0 = 0.0;
+    let mut k = 0u64;
+    for step in protocol() {
+        let records = (step.duration_s * rate_hz).round() as u64;
+        for i in 0..records {
+            let u = i as f64 / records.saturating_sub(1).max(1) as f64;
+            let q = protocol_pose(step.movement, u);
+            let station = 1 + (k % 2) as u8;
+            let poses = arm::sensors(&q, &truth.params, &t_sw);
+            out.push(SimRecord {
+                t_s: t0 + i as f64 / rate_hz,
+                movement: Some(step.movement),
+                station,
+                pose: noise.apply(&poses[usize::from(station - 1)], &mut n),
+                truth_rad: q,
+            });
+            k += 1;
+        }
+        t0 += step.duration_s;
+    }
+    out
+}
+
+/// Records of an exercise, as [`simulate_protocol`] does for the calibration.
+pub fn simulate_exercise(
+    truth: &Calibration,
+    motion: &ArmMotion,
+    noise: &TrackerNoise,
+    rate_hz: f64,
+    duration_s: f64,
+    seed: u64,
+) -> Vec<SimRecord> {
+    let mut n = Noise::new(seed);
+    let t_sw = truth.t_sw();
+    let records = (duration_s * rate_hz).round() as u64;
+    (0..records)
+        .map(|k| {
+            let t_s = k as f64 / rate_hz;
+            let q = motion.at(t_s);
+            let station = 1 + (k % 2) as u8;
+            let poses = arm::sensors(&q, &truth.params, &t_sw);
+            SimRecord {
+                t_s,
+                movement: None,
+                station,
+                pose: noise.apply(&poses[usize::from(station - 1)], &mut n),
+                truth_rad: q,
+            }
+        })
+        .collect()
+}
+
+/// The simulated arm and its place in front of the transmitter (`[plant.arm]`).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmConfig {
+    /// The subject's and sensors' true parameters (default: the thesis's wooden phantom).
+    pub params: ArmParams,
+    /// Shoulder centre in the transmitter frame, m.
+    pub shoulder_in_transmitter_m: [f64; 3],
+    /// Orientation of the shoulder frame in the transmitter frame, ZYZ, rad (z_S must stay
+    /// vertical for the curve-fitting calibration: only the first angle is free).
+    pub shoulder_orientation_zyz_rad: [f64; 3],
+    /// The exercise the arm performs in `exo run --profile upper-limb`.
+    pub motion: ArmMotion,
+    /// Device noise.
+    pub noise: TrackerNoise,
+    /// The emulated FASTRAK.
+    pub fastrak: EmulatorConfig,
+}
+
+impl Default for ArmConfig {
+    fn default() -> Self {
+        Self {
+            params: ArmParams::phantom(),
+            shoulder_in_transmitter_m: [0.40, 0.10, -0.05],
+            shoulder_orientation_zyz_rad: [FRAC_PI_2, 0.0, 0.0],
+            motion: ArmMotion::default(),
+            noise: TrackerNoise::default(),
+            fastrak: EmulatorConfig::default(),
+        }
+    }
+}
+
+impl ArmConfig {
+    /// The true calibration of the simulated arm.
+    pub fn truth(&self) -> Calibration {
+        Calibration {
+            params: self.params,
+            shoulder_in_transmitter_m: self.shoulder_in_transmitter_m,
+            shoulder_orientation_zyz_rad: self.shoulder_orientation_zyz_rad,
+        }
+    }
+
+    /// Checks the values a run needs.
+    pub fn validate(&self) -> Result<(), String> {
+        if !self.truth().is_valid() {
+            return Err("plant.arm: a parameter is not finite or a length is not positive".into());
+        }
+        if !self.motion.is_valid() {
+            return Err("plant.arm.motion: periods must be > 0 and values finite".into());
+        }
+        if !(self.noise.position_m >= 0.0 && self.noise.orientation_rad >= 0.0) {
+            return Err("plant.arm.noise: must be ≥ 0".into());
+        }
+        self.fastrak.validate()
+    }
+}
+
+/// Byte-level faults of the emulated serial line.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Corruption {
+    /// Probability that a byte is replaced by a random one.
+    pub flip_probability: f64,
+    /// Probability that a byte is dropped.
+    pub drop_probability: f64,
+    /// Probability that a record is cut short (its tail lost).
+    pub cut_probability: f64,
+    /// Intervals `[start_s, end_s]` (since the emulator started) with no output at all.
+    pub silence_s: Vec<[f64; 2]>,
+}
+
+/// The emulated FASTRAK's line settings.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmulatorConfig {
+    /// Measurement rate shared by the active stations, Hz (120 for the FASTRAK).
+    pub rate_hz: f64,
+    /// Baud rate: a record is written when its last byte would have arrived.
+    pub baud: u32,
+    /// Measurement-to-output latency before transmission, s (digest 000 §2.1: 4 ms in all).
+    pub latency_s: f64,
+    /// Where the plant links the pseudo-terminal (`@domain/` means the run's domain folder).
+    pub link: String,
+    /// Line faults.
+    pub corruption: Corruption,
+    /// Seed of the noise and the corruption.
+    pub seed: u64,
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 120.0,
+            baud: 115_200,
+            latency_s: 0.001,
+            link: "@domain/fastrak".into(),
+            corruption: Corruption::default(),
+            seed: 11,
+        }
+    }
+}
+
+impl EmulatorConfig {
+    /// Checks the settings.
+    pub fn validate(&self) -> Result<(), String> {
+        let p = |v: f64| (0.0..=1.0).contains(&v);
+        let c = &self.corruption;
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1000.0) {
+            return Err(format!(
+                "plant.arm.fastrak.rate_hz = {} (0 < rate ≤ 1000)",
+                self.rate_hz
+            ));
+        }
+        if self.baud < 1200 {
+            return Err(format!("plant.arm.fastrak.baud = {} (≥ 1200)", self.baud));
+        }
+        if !(self.latency_s.is_finite() && self.latency_s >= 0.0) {
+            return Err("plant.arm.fastrak.latency_s must be ≥ 0".into());
+        }
+        if !(p(c.flip_probability) && p(c.drop_probability) && p(c.cut_probability)) {
+            return Err("plant.arm.fastrak.corruption: probabilities must be in [0, 1]".into());
+        }
+        if c.silence_s
+            .iter()
+            .any(|[a, b]| !(a.is_finite() && b.is_finite() && a <= b))
+        {
+            return Err(
+                "plant.arm.fastrak.corruption.silence_s: each [start, end] needs start ≤ end"
+                    .into(),
+            );
+        }
+        if self.link.is_empty() {
+            return Err("plant.arm.fastrak.link must name a path".into());
+        }
+        Ok(())
+    }
+}
+
+/// Position unit of the output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Units {
+    /// Inches (the factory default).
+    Inch,
+    /// Centimetres (`u`).
+    Centimetre,
+}
+
+/// What the emulator counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EmulatorCounters {
+    /// Commands understood.
+    pub commands: u64,
+    /// Commands not understood (ignored, as the device does).
+    pub unknown_commands: u64,
+    /// Records produced.
+    pub records: u64,
+    /// Bytes flipped.
+    pub flipped: u64,
+    /// Bytes dropped.
+    pub dropped: u64,
+    /// Records cut short.
+    pub cut: u64,
+    /// Records not sent during a silence.
+    pub silenced: u64,
+}
+
+/// The FASTRAK's command interpreter and record writer.
+#[derive(Clone, Debug)]
+pub struct Emulator {
+    layouts: [Layout; 4],
+    units: Units,
+    binary: bool,
+    continuous: bool,
+    active: [bool; 4],
+    /// Stations with a receiver plugged in.
+    present: [bool; 4],
+    line: Vec<u8>,
+    next: usize,
+    polls: u32,
+    counters: EmulatorCounters,
+    rng: Noise,
+}
+
+impl Emulator {
+    /// A device with receivers on `present` stations, in its factory state: ASCII, inches,
+    /// output list `2,4,1`, continuous output, every present station active.
+    pub fn new(present: [bool; 4], seed: u64) -> Self {
+        Self {
+            layouts: [Layout::factory_ascii(); 4],
+            units: Units::Inch,
+            binary: false,
+            continuous: true,
+            active: present,
+            present,
+            line: Vec::new(),
+            next: 0,
+            polls: 0,
+            counters: EmulatorCounters::default(),
+            rng: Noise::new(seed),
+        }
+    }
+
+    /// The counters.
+    pub fn counters(&self) -> EmulatorCounters {
+        self.counters
+    }
+
+    /// Whether output is continuous.
+    pub fn continuous(&self) -> bool {
+        self.continuous
+    }
+
+    /// The position unit.
+    pub fn units(&self) -> Units {
+        self.units
+    }
+
+    /// Length of the next record, bytes (for the line timing).
+    pub fn record_len(&self, station: u8) -> usize {
+        let i = usize::from(station.clamp(1, 4) - 1);
+        self.layout(i).record_len()
+    }
+
+    fn layout(&self, i: usize) -> Layout {
+        let l = self.layouts[i];
+        Layout::new(self.binary, l.items()).unwrap_or(l)
+    }
+
+    /// Takes bytes from the host. Returns the number of single-record polls (`P`) received.
+    pub fn input(&mut self, bytes: &[u8]) -> u32 {
+        for &b in bytes {
+            if self.line.is_empty() {
+                // Single-character commands act at once.
+                let known = match b {
+                    b'c' => {
+                        self.continuous = false;
+                        true
+                    }
+                    b'C' => {
+                        self.continuous = true;
+                        true
+                    }
+                    b'F' => {
+                        self.binary = false;
+                        true
+                    }
+                    b'f' => {
+                        self.binary = true;
+                        true
+                    }
+                    b'u' => {
+                        self.units = Units::Centimetre;
+                        true
+                    }
+                    b'U' => {
+                        self.units = Units::Inch;
+                        true
+                    }
+                    b'P' => {
+                        self.polls += 1;
+                        true
+                    }
+                    0x19 => {
+                        // ^Y: reinitialise to the factory state.
+                        let (present, rng, counters) =
+                            (self.present, self.rng.clone(), self.counters);
+                        *self = Self::new(present, 0);
+                        self.rng = rng;
+                        self.counters = counters;
+                        true
+                    }
+                    b'\r' | b'\n' => continue,
+                    _ => {
+                        self.line.push(b);
+                        continue;
+                    }
+                };
+                if known {
+                    self.counters.commands += 1;
+                }
+                continue;
+            }
+            if b == b'\r' || b == b'\n' {
+                let line = std::mem::take(&mut self.line);
+                if self.command(&line) {
+                    self.counters.commands += 1;
+                } else {
+                    self.counters.unknown_commands += 1;
+                }
+            } else if self.line.len() < 256 {
+                self.line.push(b);
+            }
+        }
+        std::mem::take(&mut self.polls)
+    }
+
+    /// A parameterised command (without its CR): `O<st>,items` or `l<st>,<0|1>`.
+    fn command(&mut self, line: &[u8]) -> bool {
+        let Ok(s) = std::str::from_utf8(line) else {
+            return false;
+        };
+        let (cmd, rest) = s.split_at(1.min(s.len()));
+        let args: Vec<&str> = rest.split(',').map(str::trim).collect();
+        let station = args
+            .first()
+            .and_then(|a| a.parse::<usize>().ok())
+            .filter(|s| (1..=4).contains(s));
+        match (cmd, station) {
+            ("O", Some(st)) => {
+                let mut items = Vec::new();
+                for a in &args[1..] {
+                    let item = match *a {
+                        "0" => Item::Space,
+                        "1" => Item::CrLf,
+                        "2" => Item::Position,
+                        "4" => Item::Euler,
+                        "11" => Item::Quaternion,
+                        _ => return false,
+                    };
+                    items.push(item);
+                }
+                match Layout::new(self.binary, &items) {
+                    Ok(l) => {
+                        self.layouts[st - 1] = l;
+                        true
+                    }
+                    Err(_) => false,
+                }
+            }
+            ("l", Some(st)) => match args.get(1) {
+                Some(&"1") => {
+                    self.active[st - 1] = self.present[st - 1];
+                    true
+                }
+                Some(&"0") => {
+                    self.active[st - 1] = false;
+                    true
+                }
+                _ => false,
+            },
+            // Hemisphere, filters, boresight, serial settings: accepted, no effect here.
+            ("H" | "x" | "v" | "o", _) => true,
+            _ => false,
+        }
+    }
+
+    /// The station the next measurement cycle samples (round robin over the active ones), or
+    /// `None` when none is active.
+    pub fn next_station(&mut self) -> Option<u8> {
+        for k in 0..4 {
+            let i = (self.next + k) % 4;
+            if self.active[i] {
+                self.next = (i + 1) % 4;
+                return Some(i as u8 + 1);
+            }
+        }
+        None
+    }
+
+    /// Every active station, for a poll.
+    pub fn active_stations(&self) -> impl Iterator<Item = u8> + '_ {
+        (0..4).filter(|i| self.active[*i]).map(|i| i as u8 + 1)
+    }
+
+    /// Encodes the record of `station` for `pose` (`T_{s,W}`, m) in the current settings.
+    pub fn record(&mut self, station: u8, pose: &Matrix4<f64>, out: &mut Vec<u8>) {
+        let scale = match self.units {
+            Units::Inch => 1.0 / 0.0254,
+            Units::Centimetre => 100.0,
+        };
+        let p = arm::translation(pose) * scale;
+        let r = arm::rotation(pose);
+        let aer = arm::matrix_to_aer(&r).map(f64::to_degrees);
+        let rec = Record {
+            station,
+            error: b' ',
+            position: Some([p.x, p.y, p.z]),
+            euler_deg: Some(aer),
+            quaternion: Some(arm::matrix_to_quat(&r)),
+        };
+        let i = usize::from(station.clamp(1, 4) - 1);
+        fastrak::encode(&self.layout(i), &rec, out);
+        self.counters.records += 1;
+    }
+
+    /// Applies the line faults to one record's bytes; `silent` drops the record entirely.
+    pub fn corrupt(&mut self, bytes: &mut Vec<u8>, c: &Corruption, silent: bool) {
+        if silent {
+            self.counters.silenced += 1;
+            bytes.clear();
+            return;
+        }
+        if c.cut_probability > 0.0 && self.rng.uniform() < c.cut_probability && bytes.len() > 4 {
+            let keep = 3 + (self.rng.next_u64() as usize) % (bytes.len() - 4);
+            bytes.truncate(keep);
+            self.counters.cut += 1;
+        }
+        if c.flip_probability > 0.0 || c.drop_probability > 0.0 {
+            let mut out = Vec::with_capacity(bytes.len());
+            for &b in bytes.iter() {
+                if self.rng.uniform() < c.drop_probability {
+                    self.counters.dropped += 1;
+                    continue;
+                }
+                if self.rng.uniform() < c.flip_probability {
+                    self.counters.flipped += 1;
+                    out.push((self.rng.next_u64() & 0xff) as u8);
+                } else {
+                    out.push(b);
+                }
+            }
+            *bytes = out;
+        }
+    }
+}
+
+/// Whether `t_s` falls in one of the silences.
+pub fn silent_at(c: &Corruption, t_s: f64) -> bool {
+    c.silence_s.iter().any(|[a, b]| (*a..*b).contains(&t_s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use exo_acquisition::fastrak::Parser;
+    use exo_models::arm_calibration::{self, CalibrationRecording, FitOptions, PosePair};
+
+    fn recording(records: &[SimRecord]) -> CalibrationRecording {
+        let mut rec = CalibrationRecording::default();
+        let mut last: [Option<Matrix4<f64>>; 2] = [None, None];
+        let mut movement = None;
+        for r in records {
+            if r.movement != movement {
+                last = [None, None];
+                movement = r.movement;
+            }
+            last[usize::from(r.station - 1)] = Some(r.pose);
+            if r.station == 2
+                && let (Some(s1), Some(s2), Some(m)) = (last[0], last[1], r.movement)
+            {
+                rec.push(m, PosePair { s1, s2 });
+            }
+        }
+        rec
+    }
+
+    fn pct(got: f64, want: f64) -> f64 {
+        100.0 * (got - want).abs() / want.abs()
+    }
+
+    #[test]
+    fn curve_fitting_recovers_the_phantom_within_the_thesis_figures() {
+        // Digest 000 §6.3: lengths within 1.13 %, angles within 5.76 % on the phantom.
+        let cfg = ArmConfig::default();
+        let truth = cfg.truth();
+        let records = simulate_protocol(&truth, &cfg.noise, 120.0, 5);
+        let rec = recording(&records);
+        let fit = arm_calibration::calibrate_fit(&rec, &FitOptions::default()).unwrap();
+        let (p, t) = (fit.calibration.params, truth.params);
+        let lengths = [
+            ("L_b", p.upper_arm_m, t.upper_arm_m),
+            ("L_av", p.forearm_m, t.forearm_m),
+            ("d1", p.sensor1.d_m, t.sensor1.d_m),
+            ("r1", p.sensor1.r_m, t.sensor1.r_m),
+            ("r2", p.sensor2.r_m, t.sensor2.r_m),
+        ];
+        for (name, got, want) in lengths {
+            assert!(
+                pct(got, want) < 1.13,
+                "{name}: {got} vs {want} ({:.2} %)",
+                pct(got, want)
+            );
+        }
+        let angles = [
+            ("alpha1", p.sensor1.alpha_rad, t.sensor1.alpha_rad),
+            ("alpha2", p.sensor2.alpha_rad, t.sensor2.alpha_rad),
+            (
+                "phi1",
+                p.sensor1.euler_zyz_rad[0],
+                t.sensor1.euler_zyz_rad[0],
+            ),
+            (
+                "psi1",
+                p.sensor1.euler_zyz_rad[1],
+                t.sensor1.euler_zyz_rad[1],
+            ),
+            (
+                "xi1",
+                p.sensor1.euler_zyz_rad[2],
+                t.sensor1.euler_zyz_rad[2],
+            ),
+            (
+                "phi2",
+                p.sensor2.euler_zyz_rad[0],
+                t.sensor2.euler_zyz_rad[0],
+            ),
+            (
+                "psi2",
+                p.sensor2.euler_zyz_rad[1],
+                t.sensor2.euler_zyz_rad[1],
+            ),
+            (
+                "xi2",
+                p.sensor2.euler_zyz_rad[2],
+                t.sensor2.euler_zyz_rad[2],
+            ),
+        ];
+        for (name, got, want) in angles {
+            let e = 100.0 * arm::wrap(got - want).abs() / want.abs();
+            assert!(
+                e < 5.76,
+                "{name}: {} vs {} ({e:.2} %)",
+                got.to_degrees(),
+                want.to_degrees()
+            );
+        }
+        let ps = Vector3::from(fit.calibration.shoulder_in_transmitter_m);
+        assert!((ps - Vector3::from(truth.shoulder_in_transmitter_m)).norm() < 0.003);
+    }
+
+    #[test]
+    fn emulator_follows_the_drivers_commands() {
+        let mut e = Emulator::new([true, true, false, false], 1);
+        assert_eq!(e.record_len(1), 47);
+        assert_eq!(e.input(b"cuO1,2,11,1\rO2,2,11,1\rl3,1\rfC"), 0);
+        assert!(e.continuous());
+        assert_eq!(e.units(), Units::Centimetre);
+        assert_eq!(e.record_len(1), 3 + 12 + 16 + 2);
+        assert_eq!(e.counters().commands, 7);
+        // Station 3 has no receiver: it stays off.
+        let order: Vec<u8> = (0..4).filter_map(|_| e.next_station()).collect();
+        assert_eq!(order, vec![1, 2, 1, 2]);
+        assert_eq!(e.input(b"l2,0\rPP"), 2);
+        assert_eq!(e.active_stations().collect::<Vec<_>>(), vec![1]);
+        assert_eq!(e.input(b"Zq\rO9,2\r"), 0);
+        assert_eq!(e.counters().unknown_commands, 2);
+        // A record in cm, binary, parsed back by the driver's parser.
+        let pose = transform(&arm::zyz(0.3, 1.0, -0.4), &Vector3::new(0.25, -0.1, 0.3));
+        let mut bytes = Vec::new();
+        e.record(1, &pose, &mut bytes);
+        let l = Layout::new(true, &[Item::Position, Item::Quaternion, Item::CrLf]).unwrap();
+        let mut p = Parser::new(l, [true, true, false, false], 300.0);
+        let mut got = Vec::new();
+        p.push(&bytes, &mut |r| got.push(r));
+        let pos = got[0].position.unwrap();
+        assert!((pos[0] - 25.0).abs() < 1e-4 && (pos[2] - 30.0).abs() < 1e-4);
+        let r = arm::quat_to_matrix(got[0].quaternion.unwrap()).unwrap();
+        assert!((r - arm::rotation(&pose)).norm() < 1e-6);
+        // ^Y: back to the factory state.
+        e.input(&[0x19]);
+        assert_eq!(e.record_len(1), 47);
+        assert_eq!(e.units(), Units::Inch);
+    }
+
+    #[test]
+    fn corruption_is_counted() {
+        let mut e = Emulator::new([true, true, false, false], 3);
+        let c = Corruption {
+            flip_probability: 0.05,
+            drop_probability: 0.05,
+            cut_probability: 0.1,
+            silence_s: vec![[1.0, 2.0]],
+        };
+        let pose = Matrix4::identity();
+        let mut total = 0usize;
+        for _ in 0..200 {
+            let mut b = Vec::new();
+            e.record(1, &pose, &mut b);
+            total += b.len();
+            e.corrupt(&mut b, &c, false);
+        }
+        let k = e.counters();
+        assert!(k.flipped > 0 && k.dropped > 0 && k.cut > 0);
+        assert!((k.flipped as f64) < 0.1 * total as f64);
+        assert!(silent_at(&c, 1.5) && !silent_at(&c, 2.5));
+        let mut b = vec![1, 2, 3];
+        e.corrupt(&mut b, &c, true);
+        assert!(b.is_empty());
+        assert_eq!(e.counters().silenced, 1);
+    }
+}
