@@ -72,6 +72,14 @@ pub struct FastrakConfig {
     pub reopen_ms: f64,
     /// Pause after stopping continuous output, before configuring, ms.
     pub settle_ms: f64,
+    /// Continuity gate, speed: with one earlier record, a station's record that moved faster
+    /// than this is rejected, m/s. Records carry no checksum: a flipped sign or exponent byte
+    /// of a binary float is still a plausible number, and only continuity can catch it.
+    pub max_speed_mps: f64,
+    /// Continuity gate, acceleration: with two earlier records, a record further than
+    /// `max_accel·dt² + 10 mm` from the constant-velocity prediction is rejected, m/s². After
+    /// three rejections in a row the new position is taken as real (a moved sensor).
+    pub max_accel_mps2: f64,
 }
 
 impl Default for FastrakConfig {
@@ -87,6 +95,8 @@ impl Default for FastrakConfig {
             silence_timeout_ms: 100.0,
             reopen_ms: 250.0,
             settle_ms: 30.0,
+            max_speed_mps: 10.0,
+            max_accel_mps2: 100.0,
         }
     }
 }
@@ -127,6 +137,8 @@ impl FastrakConfig {
             (self.max_position_m, "max_position_m"),
             (self.silence_timeout_ms, "silence_timeout_ms"),
             (self.reopen_ms, "reopen_ms"),
+            (self.max_speed_mps, "max_speed_mps"),
+            (self.max_accel_mps2, "max_accel_mps2"),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ConfigError::new(SECTION, f, v, "must be finite and > 0"));
@@ -243,10 +255,14 @@ pub struct Driver {
     cfg: FastrakConfig,
     parser: Parser,
     slots: [Option<(Pose, MonoTime)>; MAX_STATIONS],
+    before: [Option<([f64; 3], MonoTime)>; MAX_STATIONS],
+    jumps_in_a_row: [u8; MAX_STATIONS],
     seq: u64,
     link: LinkState,
     /// Link-down events.
     pub link_losses: u64,
+    /// Records rejected by the continuity gate.
+    pub jumps: u64,
 }
 
 impl Driver {
@@ -258,9 +274,12 @@ impl Driver {
             parser: Parser::new(cfg.layout(), cfg.active(), max),
             cfg: cfg.clone(),
             slots: [None; MAX_STATIONS],
+            before: [None; MAX_STATIONS],
+            jumps_in_a_row: [0; MAX_STATIONS],
             seq: 0,
             link: LinkState::Down,
             link_losses: 0,
+            jumps: 0,
         })
     }
 
@@ -301,6 +320,40 @@ impl Driver {
     fn accept(&mut self, r: &Record, at: MonoTime) -> Option<TrackerFrame> {
         let pose = to_si(r, self.cfg.unit)?;
         let slot = self.cfg.stations.iter().position(|s| *s == r.station)?;
+        if let Some((prev, t)) = self.slots[slot]
+            && self.link == LinkState::Up
+        {
+            let dt = at.0.saturating_sub(t.0) as f64 * 1e-9;
+            let (predicted, allowed) = match self.before[slot] {
+                Some((p0, t0)) if t.0 > t0.0 => {
+                    let r = dt / (t.0 - t0.0) as f64 * 1e9;
+                    let v: [f64; 3] = std::array::from_fn(|k| {
+                        prev.position_m[k] + (prev.position_m[k] - p0[k]) * r
+                    });
+                    (v, self.cfg.max_accel_mps2 * dt * dt + 0.010)
+                }
+                _ => (prev.position_m, self.cfg.max_speed_mps * dt + 0.010),
+            };
+            let d = predicted
+                .iter()
+                .zip(pose.position_m)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt();
+            if d > allowed && self.jumps_in_a_row[slot] < 3 {
+                self.jumps_in_a_row[slot] += 1;
+                self.jumps += 1;
+                return None;
+            }
+            self.before[slot] = if self.jumps_in_a_row[slot] < 3 {
+                Some((prev.position_m, t))
+            } else {
+                None
+            };
+        } else {
+            self.before[slot] = None;
+        }
+        self.jumps_in_a_row[slot] = 0;
         self.slots[slot] = Some((pose, at));
         self.link = LinkState::Up;
         Some(self.frame(slot, at))
@@ -348,15 +401,16 @@ impl Driver {
 }
 
 /// The parser's counters as heartbeat rejections: malformed records and device error codes as
-/// bad codes, implausible values as out of range, inactive stations as bad counts.
-pub fn rejections(c: &Counters, into: &mut StageCounters) {
+/// bad codes, implausible values and continuity-gate jumps as out of range, inactive stations as
+/// bad counts.
+pub fn rejections(c: &Counters, jumps: u64, into: &mut StageCounters) {
     let mut set = |r: Reject, v: u64| {
         if let Some(x) = into.rejections.get_mut(r as usize) {
             *x += v;
         }
     };
     set(Reject::BadCode, c.malformed + c.device_errors);
-    set(Reject::OutOfRange, c.implausible);
+    set(Reject::OutOfRange, c.implausible + jumps);
     set(Reject::BadCount, c.inactive_station);
 }
 
@@ -467,6 +521,42 @@ mod tests {
         assert_eq!(down.arrival_ns, f.arrival_ns);
         assert!(d.link_down(MonoTime(2_100_000_000)).is_none());
         assert_eq!(d.link_losses, 1);
+    }
+
+    #[test]
+    fn the_continuity_gate_drops_jumps_and_yields_to_a_real_move() {
+        let cfg = FastrakConfig {
+            port: "x".into(),
+            ..FastrakConfig::default()
+        };
+        let mut d = Driver::new(&cfg).unwrap();
+        let rec = |x: f64| Record {
+            station: 1,
+            error: b' ',
+            position: Some([x, 0.0, 0.0]),
+            euler_deg: None,
+            quaternion: Some([1.0, 0.0, 0.0, 0.0]),
+        };
+        let mut n = 0;
+        let mut feed = |d: &mut Driver, x: f64, ms: u64| {
+            let mut b = Vec::new();
+            encode(&cfg.layout(), &rec(x), &mut b);
+            d.push(&b, MonoTime(ms * 1_000_000), &mut |_| n += 1);
+        };
+        feed(&mut d, 30.0, 1000);
+        feed(&mut d, 30.5, 1017); // 5 mm in 17 ms: fine (speed gate)
+        feed(&mut d, -30.5, 1034); // a flipped sign: 0.61 m in 17 ms
+        assert_eq!(d.jumps, 1);
+        feed(&mut d, 31.0, 1034); // on the constant-velocity line: fine
+        feed(&mut d, 37.0, 1051); // 5.5 cm off the prediction (the acceleration gate: 3.9 cm)
+        assert_eq!(d.jumps, 2);
+        // Three in a row at a new place, then taken as real (a moved sensor, not a glitch).
+        for k in 0..4 {
+            feed(&mut d, 90.0, 1068 + 17 * k);
+        }
+        assert_eq!(d.jumps, 4); // the 37 cm one counts toward the three
+        drop(feed);
+        assert_eq!(n, 5);
     }
 
     #[test]

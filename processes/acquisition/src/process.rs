@@ -116,7 +116,7 @@ pub fn run(args: StageArgs) -> ExitCode {
                     status.cycle(now, 0);
                 }
                 frames_seen = t.frames;
-                crate::fastrak_driver::rejections(&t.counters, &mut combined.0);
+                crate::fastrak_driver::rejections(&t.counters, t.jumps, &mut combined.0);
             }
             status.tick(done, &combined);
             Flow::Continue
@@ -128,7 +128,7 @@ pub fn run(args: StageArgs) -> ExitCode {
             if let Ok(t) = tracker.lock() {
                 let c = t.counters;
                 tracing::info!(
-                    "fastrak: {} records, {} frames, {} skipped bytes, {} malformed, {} implausible, {} inactive station, {} device errors, {} link losses, {} opens",
+                    "fastrak: {} records, {} frames, {} skipped bytes, {} malformed, {} implausible, {} inactive station, {} device errors, {} continuity jumps, {} link losses, {} opens",
                     c.records,
                     t.frames,
                     c.skipped_bytes,
@@ -136,6 +136,7 @@ pub fn run(args: StageArgs) -> ExitCode {
                     c.implausible,
                     c.inactive_station,
                     c.device_errors,
+                    t.jumps,
                     t.link_losses,
                     t.opens
                 );

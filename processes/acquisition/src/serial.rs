@@ -27,6 +27,8 @@ pub struct TrackerStats {
     pub frames: u64,
     /// Times the link went down.
     pub link_losses: u64,
+    /// Records rejected by the continuity gate.
+    pub jumps: u64,
     /// Times the port was (re)opened.
     pub opens: u64,
     /// Whether records are arriving.
@@ -66,6 +68,20 @@ fn run(
     let d = Domain::new(domain)?;
     let node = d.node("exo-acquisition-fastrak")?;
     let mut publisher = PublisherPort::<TrackerFrame>::new(&node, topics::TRACKER)?;
+    read_loop(cfg, port, &signals::requested, stats, &mut |f| {
+        publisher.publish(f, clock::now());
+    })
+}
+
+/// The reader: open, configure, read, reopen, until `stop()`. Every frame goes to `out`, and
+/// `stats` follows the driver's counters.
+pub fn read_loop(
+    cfg: &FastrakConfig,
+    port: &Path,
+    stop: &dyn Fn() -> bool,
+    stats: &Mutex<TrackerStats>,
+    out: &mut dyn FnMut(TrackerFrame),
+) -> anyhow::Result<()> {
     let mut driver = Driver::new(cfg)?;
     let silence = Duration::from_secs_f64(cfg.silence_timeout_ms * 1e-3);
     let reopen = Duration::from_secs_f64(cfg.reopen_ms * 1e-3);
@@ -75,11 +91,12 @@ fn run(
             s.counters = driver.counters();
             s.frames += frames;
             s.link_losses = driver.link_losses;
+            s.jumps = driver.jumps;
             s.opens += u64::from(opened);
             s.up = driver.link() == LinkState::Up;
         }
     };
-    while !signals::requested() {
+    while !stop() {
         let opened = serialport::new(port.to_string_lossy(), cfg.baud)
             .timeout(silence.min(Duration::from_millis(50)))
             .open_native();
@@ -95,7 +112,7 @@ fn run(
                     warned = true;
                 }
                 if let Some(f) = driver.link_down(clock::now()) {
-                    publisher.publish(f, clock::now());
+                    out(f);
                 }
                 update(&driver, 0, false);
                 clock::sleep_until(MonoTime(clock::now().0 + reopen.as_nanos() as u64));
@@ -107,12 +124,13 @@ fn run(
         update(&driver, 0, true);
         if let Err(e) = configure(&mut tty, cfg) {
             tracing::warn!("fastrak: start-up sequence failed: {e}");
+            clock::sleep_until(MonoTime(clock::now().0 + reopen.as_nanos() as u64));
             continue;
         }
         driver.reset_line();
         let mut buf = [0u8; 512];
         let mut last_data = clock::now();
-        while !signals::requested() {
+        while !stop() {
             match tty.read(&mut buf) {
                 Ok(0) => {
                     tracing::warn!("fastrak: {} ended (EOF)", port.display());
@@ -123,7 +141,7 @@ fn run(
                     last_data = now;
                     let mut frames = 0;
                     driver.push(&buf[..n], now, &mut |f| {
-                        publisher.publish(f, clock::now());
+                        out(f);
                         frames += 1;
                     });
                     update(&driver, frames, false);
@@ -134,7 +152,7 @@ fn run(
                         && let Some(f) = driver.link_down(now)
                     {
                         tracing::warn!("fastrak: silent for {:?}: link down", silence);
-                        publisher.publish(f, now);
+                        out(f);
                         update(&driver, 0, false);
                     }
                 }
@@ -146,7 +164,7 @@ fn run(
             }
         }
         if let Some(f) = driver.link_down(clock::now()) {
-            publisher.publish(f, clock::now());
+            out(f);
         }
         update(&driver, 0, false);
     }

@@ -198,6 +198,23 @@ pub struct RunArgs {
     /// Print the summary as JSON instead of a table.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
+    /// Which chain: the lower-limb exoskeleton (six processes), or upper-limb tracking (plant
+    /// with the emulated FASTRAK on a pseudo-terminal, acquisition, fusion).
+    #[arg(long, value_enum, default_value_t = RunProfile::LowerLimb)]
+    pub profile: RunProfile,
+    /// Upper limb: the calibration file fusion loads [default: a curve-fitting calibration of
+    /// a simulated protocol of the same phantom, made before the run].
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+}
+
+/// The chains `exo run` can launch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RunProfile {
+    /// The lower-limb exoskeleton (digest 003).
+    LowerLimb,
+    /// Upper-limb tracking with the FASTRAK (digest 000).
+    UpperLimb,
 }
 
 /// `exo simulate`.

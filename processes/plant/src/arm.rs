@@ -405,6 +405,8 @@ pub struct EmulatorCounters {
     pub cut: u64,
     /// Records not sent during a silence.
     pub silenced: u64,
+    /// Records with at least one byte flipped, dropped or cut.
+    pub damaged: u64,
 }
 
 /// The FASTRAK's command interpreter and record writer.
@@ -638,6 +640,11 @@ impl Emulator {
             bytes.truncate(keep);
             self.counters.cut += 1;
         }
+        let before = (
+            self.counters.cut,
+            self.counters.flipped,
+            self.counters.dropped,
+        );
         if c.flip_probability > 0.0 || c.drop_probability > 0.0 {
             let mut out = Vec::with_capacity(bytes.len());
             for &b in bytes.iter() {
@@ -653,6 +660,15 @@ impl Emulator {
                 }
             }
             *bytes = out;
+        }
+        if before
+            != (
+                self.counters.cut,
+                self.counters.flipped,
+                self.counters.dropped,
+            )
+        {
+            self.counters.damaged += 1;
         }
     }
 }

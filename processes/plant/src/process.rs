@@ -72,12 +72,10 @@ pub fn run(args: StageArgs) -> ExitCode {
 }
 
 /// The upper-limb profile: the arm follows its exercise and the emulated FASTRAK writes its
-/// records to a pseudo-terminal, one per measurement cycle, when their last byte would have
-/// crossed the line; the true joint angles of every record go to `sim/arm_truth`.
+/// records to a pseudo-terminal; the true joint angles of every record go to `sim/arm_truth`.
 fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageError> {
-    use crate::arm::{Emulator, silent_at};
     use exo_runtime::pty::PtyMaster;
-    use exo_types::{ArmState, Header, StageCounters, Telemetry};
+    use exo_types::{ArmState, StageCounters, Telemetry};
 
     struct Counts(StageCounters);
     impl Telemetry for Counts {
@@ -86,8 +84,7 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
         }
     }
 
-    let a = &cfg.arm;
-    let f = &a.fastrak;
+    let f = &cfg.arm.fastrak;
     let master = PtyMaster::open()
         .map_err(|e| StageError::Runtime(format!("cannot open a pseudo-terminal: {e}")))?;
     let link = match f.link.strip_prefix("@domain/") {
@@ -104,37 +101,85 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
     );
     let mut truth_pub = ctx.publisher::<ArmState>(topics::ARM_TRUTH)?;
     let mut status = ctx.status()?;
+    let mut counts = Counts(StageCounters::default());
+    let k = serve_fastrak(
+        &master,
+        &cfg.arm,
+        &signals::requested,
+        &mut |m| {
+            truth_pub.publish(m, clock::now());
+        },
+        &mut |cycle| {
+            status.cycle(cycle.woke, cycle.done.0.saturating_sub(cycle.woke.0));
+            status.set_periodic(cycle.late_wakeups, cycle.overruns);
+            counts.0.outputs = cycle.counters.records;
+            counts.0.stale_inputs = cycle.unread;
+            status.tick(cycle.done, &counts);
+        },
+    )
+    .map_err(|e| StageError::Runtime(format!("pseudo-terminal: {e}")))?;
+    tracing::info!(
+        "FASTRAK emulator: {} records, {} commands ({} unknown), {} flipped, {} dropped bytes, {} cut, {} silenced",
+        k.records,
+        k.commands,
+        k.unknown_commands,
+        k.flipped,
+        k.dropped,
+        k.cut,
+        k.silenced
+    );
+    status.finish(clock::now(), &counts);
+    let _ = std::fs::remove_file(&link);
+    Ok(())
+}
+
+/// One measurement cycle of [`serve_fastrak`], for the caller's heartbeat.
+#[derive(Clone, Copy, Debug)]
+pub struct EmulatorCycle {
+    /// When the cycle woke.
+    pub woke: MonoTime,
+    /// When it finished.
+    pub done: MonoTime,
+    /// Late wake-ups so far.
+    pub late_wakeups: u64,
+    /// Overruns so far.
+    pub overruns: u64,
+    /// The emulator's counters.
+    pub counters: crate::arm::EmulatorCounters,
+    /// Records nobody read (the line's buffer was full).
+    pub unread: u64,
+}
+
+/// Runs the emulated FASTRAK on `master` until `stop()`: each measurement cycle (absolute
+/// deadlines at `rate_hz`) samples the next active station at the arm's pose and queues its
+/// record, written when its last byte would have crossed the line (`latency_s` plus the bytes
+/// at `baud`); commands from the host are read every cycle. `truth` gets the true angles of
+/// every record (`status` = station, origin = sample time); `cycle` is called once per cycle.
+pub fn serve_fastrak(
+    master: &exo_runtime::pty::PtyMaster,
+    a: &crate::arm::ArmConfig,
+    stop: &dyn Fn() -> bool,
+    truth: &mut dyn FnMut(exo_types::ArmState),
+    cycle: &mut dyn FnMut(EmulatorCycle),
+) -> std::io::Result<crate::arm::EmulatorCounters> {
+    use crate::arm::{Emulator, silent_at};
+    use exo_types::{ArmState, Header};
+
+    let f = &a.fastrak;
     let mut emu = Emulator::new([true, true, false, false], f.seed);
     let mut noise = crate::Noise::new(f.seed ^ 0x5eed);
-    let truth = a.truth();
-    let t_sw = truth.t_sw();
+    let cal = a.truth();
+    let t_sw = cal.t_sw();
     let period_ns = (1e9 / f.rate_hz).round() as u64;
     let ns_per_byte = 1e10 / f64::from(f.baud);
     let start = clock::now();
     let mut periodic = Periodic::new(MonoTime(start.0 + period_ns), period_ns, period_ns / 2);
-    let mut counts = Counts(StageCounters::default());
     let mut input = [0u8; 256];
     let mut bytes = Vec::with_capacity(128);
     let mut seq = 0u64;
-    let mut unsent = 0u64;
-    // Records wait for the line: written when their last byte would have arrived.
+    let mut unread = 0u64;
     let mut pending: std::collections::VecDeque<(u64, Vec<u8>)> = std::collections::VecDeque::new();
-    let mut sample = |station: u8, t_ns: u64, emu: &mut Emulator, out: &mut Vec<u8>| -> ArmState {
-        let t_s = MonoTime(t_ns).secs_since(start);
-        let q = a.motion.at(t_s);
-        let poses = exo_models::arm::sensors(&q, &truth.params, &t_sw);
-        let pose = a.noise.apply(&poses[usize::from(station - 1)], &mut noise);
-        emu.record(station, &pose, out);
-        let mut m = ArmState::zeroed();
-        m.header = Header::new(Stage::Plant, 0, t_ns);
-        m.header.flags |= exo_types::flags::SIMULATED;
-        m.angle_rad[..5].copy_from_slice(&q);
-        m.count = 5;
-        m.status = station;
-        m
-    };
-    while !signals::requested() {
-        // Sleep to the earlier of the next measurement and the next record's line time.
+    while !stop() {
         let next = pending.front().map_or(periodic.next_deadline(), |(t, _)| {
             MonoTime((*t).min(periodic.next_deadline().0))
         });
@@ -142,21 +187,18 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
             continue;
         }
         let now = clock::now();
-        while let Some((t, _)) = pending.front() {
-            if *t > now.0 {
+        while pending.front().is_some_and(|(t, _)| *t <= now.0) {
+            let Some((_, rec)) = pending.pop_front() else {
                 break;
-            }
-            if let Some((_, rec)) = pending.pop_front() {
-                let mut off = 0;
-                while off < rec.len() {
-                    match master.write(&rec[off..]) {
-                        Ok(0) => {
-                            unsent += 1; // nobody reads the line: the record is lost, as on a wire
-                            break;
-                        }
-                        Ok(n) => off += n,
-                        Err(e) => return Err(StageError::Runtime(format!("pseudo-terminal: {e}"))),
+            };
+            let mut off = 0;
+            while off < rec.len() {
+                match master.write(&rec[off..])? {
+                    0 => {
+                        unread += 1; // nobody reads the line: lost, as on a wire
+                        break;
                     }
+                    n => off += n,
                 }
             }
         }
@@ -164,7 +206,6 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
             continue;
         }
         let tick = periodic.woke(now);
-        // Commands from the driver.
         let polls = match master.read(&mut input, std::time::Duration::ZERO) {
             Ok(n) => emu.input(&input[..n]),
             Err(_) => 0,
@@ -179,37 +220,34 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
         }
         for st in stations {
             bytes.clear();
-            let mut m = sample(st, tick.0, &mut emu, &mut bytes);
+            let q = a.motion.at(t_s);
+            let poses = exo_models::arm::sensors(&q, &cal.params, &t_sw);
+            let pose = a.noise.apply(&poses[usize::from(st - 1)], &mut noise);
+            emu.record(st, &pose, &mut bytes);
             emu.corrupt(&mut bytes, &f.corruption, silent_at(&f.corruption, t_s));
             seq += 1;
-            m.header.seq = seq;
-            truth_pub.publish(m, clock::now());
+            let mut m = ArmState::zeroed();
+            m.header = Header::new(Stage::Plant, seq, tick.0);
+            m.header.flags |= exo_types::flags::SIMULATED;
+            m.angle_rad[..5].copy_from_slice(&q);
+            m.count = 5;
+            m.status = st;
+            truth(m);
             if !bytes.is_empty() {
                 let line = (f.latency_s * 1e9 + bytes.len() as f64 * ns_per_byte) as u64;
                 pending.push_back((tick.0 + line, bytes.clone()));
             }
         }
         let done = clock::now();
-        status.cycle(now, done.0.saturating_sub(now.0));
         periodic.done(done, 5);
-        status.set_periodic(periodic.late_wakeups, periodic.overruns);
-        counts.0.outputs = emu.counters().records;
-        counts.0.stale_inputs = unsent;
-        status.tick(done, &counts);
+        cycle(EmulatorCycle {
+            woke: now,
+            done,
+            late_wakeups: periodic.late_wakeups,
+            overruns: periodic.overruns,
+            counters: emu.counters(),
+            unread,
+        });
     }
-    let k = emu.counters();
-    tracing::info!(
-        "FASTRAK emulator: {} records, {} commands ({} unknown), {} flipped, {} dropped bytes, {} cut, {} silenced, {} unread",
-        k.records,
-        k.commands,
-        k.unknown_commands,
-        k.flipped,
-        k.dropped,
-        k.cut,
-        k.silenced,
-        unsent
-    );
-    status.finish(clock::now(), &counts);
-    let _ = std::fs::remove_file(&link);
-    Ok(())
+    Ok(emu.counters())
 }

@@ -302,6 +302,8 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
         report: None,
         model: None,
         format: Format::Table,
+        profile: crate::cli::RunProfile::LowerLimb,
+        calibration: None,
     };
     let mut obs = Observer {
         exe: std::env::current_exe().context("cannot locate the exo executable")?,

@@ -6,6 +6,7 @@ pub mod config;
 pub mod imu;
 pub mod inject;
 pub mod run;
+pub mod run_arm;
 pub mod set;
 pub mod simulate;
 pub mod stage;

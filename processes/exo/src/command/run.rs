@@ -32,36 +32,51 @@ use std::process::{Child, ExitCode, Stdio};
 
 const TICK_NS: u64 = 20_000_000;
 
-struct Running {
-    child: Child,
-    pid: u32,
+pub(crate) struct Running {
+    pub(crate) child: Child,
+    pub(crate) pid: u32,
     started: MonoTime,
 }
 
-struct StageSlot {
-    stage: Stage,
-    running: Option<Running>,
+pub(crate) struct StageSlot {
+    pub(crate) stage: Stage,
+    pub(crate) running: Option<Running>,
     restarts: u32,
-    pids: Vec<u32>,
+    pub(crate) pids: Vec<u32>,
     /// Newest status per pid.
-    status: BTreeMap<u32, ProcessStatus>,
-    status_seen_at: Option<MonoTime>,
+    pub(crate) status: BTreeMap<u32, ProcessStatus>,
+    pub(crate) status_seen_at: Option<MonoTime>,
     /// Index in `faults` of the freeze being handled (the process was killed for it).
     frozen: Option<usize>,
 }
 
-struct Supervisor {
-    exe: PathBuf,
-    domain: String,
-    config: Option<PathBuf>,
-    verbose: u8,
-    slots: Vec<StageSlot>,
-    faults: Vec<Fault>,
-    t0: MonoTime,
+pub(crate) struct Supervisor {
+    pub(crate) exe: PathBuf,
+    pub(crate) domain: String,
+    pub(crate) config: Option<PathBuf>,
+    pub(crate) verbose: u8,
+    pub(crate) slots: Vec<StageSlot>,
+    pub(crate) faults: Vec<Fault>,
+    pub(crate) t0: MonoTime,
+}
+
+impl StageSlot {
+    /// A slot for `stage`, nothing started yet.
+    pub(crate) fn new(stage: Stage) -> Self {
+        Self {
+            stage,
+            running: None,
+            restarts: 0,
+            pids: Vec::new(),
+            status: BTreeMap::new(),
+            status_seen_at: None,
+            frozen: None,
+        }
+    }
 }
 
 impl Supervisor {
-    fn spawn(&mut self, i: usize, now: MonoTime) -> anyhow::Result<()> {
+    pub(crate) fn spawn(&mut self, i: usize, now: MonoTime) -> anyhow::Result<()> {
         let stage = self.slots[i].stage;
         let mut cmd = std::process::Command::new(&self.exe);
         cmd.arg("stage")
@@ -105,14 +120,14 @@ impl Supervisor {
     }
 }
 
-fn signal(pid: u32, sig: i32) {
+pub(crate) fn signal(pid: u32, sig: i32) {
     // SAFETY: plain syscall; a stale pid only yields ESRCH.
     unsafe {
         libc::kill(pid as i32, sig);
     }
 }
 
-fn describe(status: std::process::ExitStatus) -> String {
+pub(crate) fn describe(status: std::process::ExitStatus) -> String {
     match (status.code(), status.signal()) {
         (Some(c), _) => format!("exited with status {c}"),
         (None, Some(s)) => format!("killed by signal {s}"),
@@ -121,6 +136,10 @@ fn describe(status: std::process::ExitStatus) -> String {
 }
 
 fn nominal_hz(cfg: &ExoConfig, stage: Stage) -> f64 {
+    if cfg.plant.profile == exo_plant::Profile::UpperLimb {
+        // Every stage of the upper-limb chain runs at the tracker's record rate.
+        return cfg.plant.arm.fastrak.rate_hz;
+    }
     match stage {
         Stage::Plant => cfg.plant.rate_hz,
         Stage::Joint => cfg.joint.rate_hz,
@@ -128,7 +147,7 @@ fn nominal_hz(cfg: &ExoConfig, stage: Stage) -> f64 {
     }
 }
 
-fn process_summary(cfg: &ExoConfig, slot: &StageSlot) -> ProcessSummary {
+pub(crate) fn process_summary(cfg: &ExoConfig, slot: &StageSlot) -> ProcessSummary {
     let mut p = ProcessSummary {
         stage: slot.stage.lower().to_string(),
         pids: slot.pids.clone(),
@@ -209,6 +228,9 @@ struct Quiet;
 impl RunObserver for Quiet {}
 
 fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
+    if args.profile == crate::cli::RunProfile::UpperLimb {
+        return super::run_arm::run(cli, args);
+    }
     let (code, summary) = run_observed(cli, args, &mut Quiet)?;
     if let Some(summary) = summary {
         match args.format {
@@ -308,15 +330,7 @@ pub fn run_observed(
         verbose: cli.verbose,
         slots: Stage::PROCESSES
             .iter()
-            .map(|&stage| StageSlot {
-                stage,
-                running: None,
-                restarts: 0,
-                pids: Vec::new(),
-                status: BTreeMap::new(),
-                status_seen_at: None,
-                frozen: None,
-            })
+            .map(|&s| StageSlot::new(s))
             .collect(),
         faults: Vec::new(),
         t0: clock::now(),
