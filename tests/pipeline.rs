@@ -349,3 +349,63 @@ fn exo_bench_over_threads_measures_the_same_hops_in_one_process() {
     assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 1000);
     assert_eq!(b["dropped_messages"].as_u64(), Some(0));
 }
+
+#[test]
+fn upper_limb_tracks_through_the_pseudo_terminal_and_survives_the_tracker_vanishing() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = domain("arm");
+    let dir = report_dir("arm");
+    let mut child = exo()
+        .args([
+            "run",
+            "--profile",
+            "upper-limb",
+            "--duration",
+            "6",
+            "--domain",
+            &d,
+            "--format",
+            "json",
+            "--report",
+        ])
+        .arg(&dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // The plant (and with it the emulated FASTRAK's pseudo-terminal) dies mid-run.
+    let t0 = std::time::Instant::now();
+    let plant = loop {
+        if let Some(p) = stage_pid("plant", &d) {
+            break p;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "no plant process");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_millis(3000));
+    // SAFETY: plain syscall on a child process of ours.
+    assert_eq!(unsafe { libc::kill(plant, libc::SIGKILL) }, 0);
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "exit status {st}");
+    let s = summary(&dir);
+    // Reported, restarted, and the driver reconnected: the estimates went stale (never old
+    // data passed off as new), then resumed.
+    assert_eq!(s["restarts"].as_u64(), Some(1), "{s}");
+    assert!(s["faults"][0].as_str().unwrap().starts_with("plant"));
+    assert!(s["link_down_frames"].as_u64().unwrap() >= 1);
+    assert!(s["stale"].as_u64().unwrap() >= 1);
+    // 120 Hz shared by two stations, less the gap of the reconnection (well under a second).
+    let rate = s["tracker_rate_hz"].as_f64().unwrap();
+    assert!(rate > 100.0 && rate < 121.0, "{rate}");
+    for st in s["station_rate_hz"].as_array().unwrap() {
+        assert!(st[1].as_f64().unwrap() > 50.0, "{st}");
+    }
+    assert!(s["compared"].as_u64().unwrap() > 400);
+    // The device's noise (0.08 cm, 0.15°) through a fitted calibration: well under a degree.
+    for e in s["errors"].as_array().unwrap() {
+        assert!(e["rms_deg"].as_f64().unwrap() < 1.0, "{e}");
+        assert!(e["max_deg"].as_f64().unwrap() < 5.0, "{e}");
+    }
+    assert!(dir.join("angles.csv").exists() && dir.join("angles.png").exists());
+    assert!(shm_files(&d).is_empty());
+}

@@ -468,6 +468,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::approx_constant)] // the digest's printed 4-decimal values, as printed
     fn digest_oracle_matrices() {
         // Digest 000 §3.6: phantom parameters, the [DERIVED] oracle values (mm, 4 decimals).
         let p = ArmParams::phantom();
@@ -645,8 +646,8 @@ mod tests {
             let [s1, s2] = sensors(&q, &p, &t_sw);
             let g = frames_from_sensors(&s1, &s2, &p, &t_sw);
             let o2 = ik_orientation(&g, &opts);
-            for k in 0..5 {
-                assert!(wrap(o2.q[k] - q[k]).abs() < 1e-9);
+            for (a, b) in o2.q.iter().zip(&q) {
+                assert!(wrap(a - b).abs() < 1e-9);
             }
         }
     }

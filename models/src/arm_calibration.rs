@@ -651,7 +651,7 @@ pub fn calibrate_analytic(
         return Err(CalibrationError::Geometry {
             step,
             why: format!(
-                "|z(0)| + |y(0)| = {:.1} mm but |z(−90°)| = {:.1} mm (eq. 4.24, K = {:.0} mm): the pose was not held",
+                "|z(0)| + |y(0)| = {:.1} mm but |z(−90°)| = {:.1} mm (eq. 4.24, K = {:.0} mm): the poses were not held, or the transmitter is not aligned with the shoulder as the method assumes",
                 (z0 + y0) * 1e3,
                 z_ext * 1e3,
                 tolerance_m * 1e3

@@ -193,7 +193,7 @@ pub fn levenberg_marquardt(
     let at_bound = (0..n)
         .map(|i| {
             let span = (bounds.upper[i] - bounds.lower[i]).abs();
-            let tol = 1e-9 * span.min(1.0).max(1e-12);
+            let tol = 1e-9 * span.clamp(1e-12, 1.0);
             if (p[i] - bounds.lower[i]).abs() <= tol {
                 -1
             } else if (bounds.upper[i] - p[i]).abs() <= tol {

@@ -554,8 +554,7 @@ mod tests {
         for k in 0..4 {
             feed(&mut d, 90.0, 1068 + 17 * k);
         }
-        assert_eq!(d.jumps, 4); // the 37 cm one counts toward the three
-        drop(feed);
+        assert_eq!(d.jumps, 4); // the 37 cm reading counts toward the three
         assert_eq!(n, 5);
     }
 

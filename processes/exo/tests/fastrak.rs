@@ -106,8 +106,7 @@ fn one_percent_corrupted_bytes_lose_only_damaged_records() {
         let station = f.station_id[slot];
         let Some(t) = truth
             .iter()
-            .filter(|m| m.status == station && m.header.origin_ns <= f.arrival_ns[slot])
-            .next_back()
+            .rfind(|m| m.status == station && m.header.origin_ns <= f.arrival_ns[slot])
         else {
             continue;
         };

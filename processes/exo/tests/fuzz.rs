@@ -331,3 +331,52 @@ fn mutated_emg_recordings_and_model_files_are_refused_with_the_reason_or_read() 
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn mutated_tracker_recordings_and_calibration_files_are_refused_or_read_valid() {
+    let dir = std::env::temp_dir().join(format!("exo-fuzz-arm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = exo_plant::arm::ArmConfig::default();
+    let recs =
+        exo_plant::arm::simulate_exercise(&cfg.truth(), &cfg.motion, &cfg.noise, 120.0, 0.5, 3);
+    let rec = dir.join("rec.csv");
+    exo::arm::write_recording(&rec, &recs).unwrap();
+    let base = std::fs::read_to_string(&rec).unwrap();
+    let mut rng = Rng(0xA53C_0000_0000_0021);
+    let (mut ok, mut refused) = (0, 0);
+    for _ in 0..1500 {
+        std::fs::write(&rec, mutate(&base, &mut rng)).unwrap();
+        match exo::arm::read_recording(&rec) {
+            Ok(rows) => {
+                for r in &rows {
+                    assert!(r.pose().is_some() && (1..=4).contains(&r.station));
+                    assert!(r.time_s.is_finite());
+                }
+                // Whatever was read tracks without panicking, finite or flagged.
+                let track_cfg = exo_fusion::arm::ArmConfig::default();
+                for t in exo::arm::track(&rows, &cfg.truth(), &track_cfg).unwrap() {
+                    assert!(t.state.angle_rad.iter().all(|v| v.is_finite()));
+                }
+                ok += 1;
+            }
+            Err(e) => {
+                assert!(format!("{e:#}").contains("rec.csv"), "{e:#}");
+                refused += 1;
+            }
+        }
+    }
+    assert!(ok > 100 && refused > 100, "{ok} read, {refused} refused");
+    let file = exo_fusion::arm::CalibrationFile {
+        method: "fit".into(),
+        source: "x".into(),
+        calibration: cfg.truth(),
+        residuals_m: vec![],
+    };
+    let text = file.to_text();
+    for _ in 0..1500 {
+        if let Ok(f) = exo_fusion::arm::CalibrationFile::parse(&mutate(&text, &mut rng), "cal") {
+            assert!(f.calibration.is_valid());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

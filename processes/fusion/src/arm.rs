@@ -367,8 +367,8 @@ mod tests {
         let out = t
             .step(&frame(&q, 1_000_000_000, 1_008_000_000), now)
             .unwrap();
-        for k in 0..5 {
-            assert!((out.angle_rad[k] - q[k]).abs() < 1e-9);
+        for (a, b) in out.angle_rad.iter().zip(&q) {
+            assert!((a - b).abs() < 1e-9);
         }
         assert_eq!(out.status & arm_status::STALE, 0);
         assert_ne!(out.status & arm_status::LENGTHS_VALID, 0);

@@ -1,0 +1,349 @@
+//! The upper-limb tools end to end through the CLI: a simulated phantom's recordings,
+//! both calibrations against its known parameters (digest 000 §6.3's figures), offline
+//! tracking against the true angles, and the errors a user gets for bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("exo-arm-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn exo(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_exo"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+fn ok(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "status {}: {}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn refused(o: &Output, want: &str) {
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains(want), "{e}");
+}
+
+/// The "largest difference: lengths X %, angles Y %" line.
+fn largest(out: &str) -> (f64, f64) {
+    let l = out
+        .lines()
+        .find(|l| l.starts_with("largest difference"))
+        .unwrap();
+    let nums: Vec<f64> = l
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .filter_map(|t| t.parse().ok())
+        .collect();
+    (nums[0], nums[1])
+}
+
+#[test]
+fn curve_fitting_beats_the_thesis_phantom_figures_and_tracking_follows_the_truth() {
+    let d = tmp("fit");
+    ok(&exo(
+        &[
+            "phantom",
+            "--output",
+            "rec.csv",
+            "--true-calibration",
+            "true.json",
+            "--seed",
+            "4",
+        ],
+        &d,
+    ));
+    let out = ok(&exo(
+        &[
+            "calibrate",
+            "--method",
+            "fit",
+            "--input",
+            "rec.csv",
+            "--output",
+            "cal.json",
+            "--reference",
+            "true.json",
+        ],
+        &d,
+    ));
+    // Digest 000 §6.3 (the wooden phantom): lengths within 1.13 %, angles within 5.76 %.
+    let (len, ang) = largest(&out);
+    assert!(len < 1.13 && ang < 5.76, "{len} % {ang} %\n{out}");
+    for step in [
+        "1 shoulder sphere",
+        "4 upper-arm radius",
+        "5 elbow sphere",
+        "6 sensor-2 Euler angles",
+    ] {
+        assert!(out.contains(step), "{out}");
+    }
+    // The thesis's algebraic residual also meets them.
+    let out = ok(&exo(
+        &[
+            "calibrate",
+            "--method",
+            "fit",
+            "--algebraic",
+            "--input",
+            "rec.csv",
+            "--output",
+            "cal_alg.json",
+            "--reference",
+            "true.json",
+        ],
+        &d,
+    ));
+    let (len, ang) = largest(&out);
+    assert!(len < 1.13 && ang < 5.76, "{len} % {ang} %");
+
+    ok(&exo(
+        &[
+            "phantom",
+            "--protocol",
+            "exercise",
+            "--duration",
+            "10",
+            "--output",
+            "ex.csv",
+            "--truth",
+            "truth.csv",
+            "--seed",
+            "5",
+        ],
+        &d,
+    ));
+    let out = ok(&exo(
+        &[
+            "track",
+            "--input",
+            "ex.csv",
+            "--calibration",
+            "cal.json",
+            "--output",
+            "angles.csv",
+            "--truth",
+            "truth.csv",
+        ],
+        &d,
+    ));
+    // Five joints, RMS and max in degrees: the device's noise through the fitted calibration.
+    let rows: Vec<Vec<f64>> = out
+        .lines()
+        .filter(|l| l.starts_with("theta"))
+        .map(|l| {
+            l.split_whitespace()
+                .skip(1)
+                .map(|v| v.parse().unwrap())
+                .collect()
+        })
+        .collect();
+    assert_eq!(rows.len(), 5);
+    for r in &rows {
+        assert!(r[0] < 1.0 && r[1] < 4.0, "{out}");
+    }
+    let angles = std::fs::read_to_string(d.join("angles.csv")).unwrap();
+    assert!(angles.starts_with(
+        "time_s,theta1_rad,theta2_rad,theta3_rad,theta4_rad,theta5_rad,stale,singular"
+    ));
+    assert!(angles.lines().count() > 1000);
+    assert!(d.join("angles.png").exists());
+    // The position IK: θ1..θ4 as well, θ5 pinned at 0.
+    ok(&exo(
+        &[
+            "track",
+            "--ik",
+            "position",
+            "--input",
+            "ex.csv",
+            "--calibration",
+            "cal.json",
+            "--output",
+            "pos.csv",
+        ],
+        &d,
+    ));
+    let pos = std::fs::read_to_string(d.join("pos.csv")).unwrap();
+    let theta5: Vec<f64> = pos
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
+        .collect();
+    assert!(theta5.iter().all(|v| *v == 0.0));
+    let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn analytic_calibration_needs_the_aligned_antenna_and_its_offset() {
+    let d = tmp("analytic");
+    // The analytic method's set-up: transmitter aligned with S, offset only along x.
+    std::fs::write(
+        d.join("aligned.toml"),
+        "[plant.arm]\nshoulder_in_transmitter_m = [0.455, 0.0, 0.0]\nshoulder_orientation_zyz_rad = [0.0, 0.0, 0.0]\n",
+    )
+    .unwrap();
+    ok(&exo(
+        &[
+            "--config",
+            "aligned.toml",
+            "phantom",
+            "--output",
+            "rec.csv",
+            "--true-calibration",
+            "true.json",
+        ],
+        &d,
+    ));
+    refused(
+        &exo(
+            &[
+                "calibrate",
+                "--method",
+                "analytic",
+                "--input",
+                "rec.csv",
+                "--output",
+                "a.json",
+            ],
+            &d,
+        ),
+        "--antenna-x",
+    );
+    let out = ok(&exo(
+        &[
+            "calibrate",
+            "--method",
+            "analytic",
+            "--input",
+            "rec.csv",
+            "--antenna-x",
+            "0.455",
+            "--output",
+            "a.json",
+            "--reference",
+            "true.json",
+        ],
+        &d,
+    ));
+    assert!(out.contains("eq. 4.24 mismatch"), "{out}");
+    // Exact poses but the device's noise on one static reading each: lengths close, the
+    // Euler angles from a single orientation within a few degrees.
+    let (len, ang) = largest(&out);
+    assert!(len < 5.0 && ang < 10.0, "{len} % {ang} %\n{out}");
+    assert!(d.join("a.json").exists());
+    let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn bad_recordings_are_refused_and_nothing_is_written() {
+    let d = tmp("bad");
+    ok(&exo(&["phantom", "--output", "rec.csv"], &d));
+    let text = std::fs::read_to_string(d.join("rec.csv")).unwrap();
+    // Only the first movement: the fit names what is missing and writes nothing.
+    let head: String = text.lines().take(400).collect::<Vec<_>>().join("\n");
+    std::fs::write(d.join("short.csv"), head + "\n").unwrap();
+    refused(
+        &exo(
+            &[
+                "calibrate",
+                "--method",
+                "fit",
+                "--input",
+                "short.csv",
+                "--output",
+                "c.json",
+            ],
+            &d,
+        ),
+        "frontal_plane",
+    );
+    assert!(!d.join("c.json").exists());
+    // A malformed row names its line.
+    let bad = text.replacen(",shoulder_sphere,1,", ",shoulder_sphere,1,x", 1);
+    std::fs::write(d.join("bad.csv"), bad).unwrap();
+    refused(
+        &exo(
+            &[
+                "calibrate",
+                "--method",
+                "fit",
+                "--input",
+                "bad.csv",
+                "--output",
+                "c.json",
+            ],
+            &d,
+        ),
+        "line 2",
+    );
+    // A degenerate movement: the shoulder sphere recorded with the arm still.
+    let still: String = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i > 0 && l.contains(",shoulder_sphere,") {
+                let f: Vec<&str> = l.split(',').collect();
+                let first: Vec<&str> = text
+                    .lines()
+                    .nth(if f[2] == "1" { 1 } else { 2 })
+                    .unwrap()
+                    .split(',')
+                    .collect();
+                format!("{},{},{}", f[0], f[1], first[2..].join(","))
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(d.join("still.csv"), still + "\n").unwrap();
+    refused(
+        &exo(
+            &[
+                "calibrate",
+                "--method",
+                "fit",
+                "--input",
+                "still.csv",
+                "--output",
+                "c.json",
+            ],
+            &d,
+        ),
+        "1 shoulder sphere",
+    );
+    assert!(!d.join("c.json").exists());
+    // Tracking with a file that is not a calibration.
+    refused(
+        &exo(
+            &[
+                "track",
+                "--input",
+                "rec.csv",
+                "--calibration",
+                "rec.csv",
+                "--output",
+                "a.csv",
+            ],
+            &d,
+        ),
+        "not an exo arm calibration",
+    );
+    let _ = std::fs::remove_dir_all(d);
+}
