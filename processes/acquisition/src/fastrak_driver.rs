@@ -318,6 +318,10 @@ impl Driver {
     }
 
     fn accept(&mut self, r: &Record, at: MonoTime) -> Option<TrackerFrame> {
+        // A record with a system error code (counted by the parser) is not used.
+        if r.error != b' ' {
+            return None;
+        }
         let pose = to_si(r, self.cfg.unit)?;
         let slot = self.cfg.stations.iter().position(|s| *s == r.station)?;
         if let Some((prev, t)) = self.slots[slot]
