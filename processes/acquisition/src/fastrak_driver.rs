@@ -47,6 +47,18 @@ pub enum Orientation {
     Euler,
 }
 
+/// How the tracker sends records.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Continuous output (`C`): the device's 120 Hz shared by the stations.
+    #[default]
+    Continuous,
+    /// Polled (`c`, then `P` per request): one record per active station per poll, at
+    /// `poll_hz` on absolute deadlines.
+    Polled,
+}
+
 /// `[acquisition.fastrak]`: the tracker on a serial port. An empty `port` disables it.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -62,6 +74,10 @@ pub struct FastrakConfig {
     pub unit: Unit,
     /// Orientation item requested.
     pub orientation: Orientation,
+    /// Continuous or polled output.
+    pub mode: Mode,
+    /// Polled mode: polls per second (each returns every active station).
+    pub poll_hz: f64,
     /// Stations (receivers) to activate, 1..=4; the others are switched off.
     pub stations: Vec<u8>,
     /// Plausibility limit on each position component, m (the FASTRAK's range is ≤ 4.6 m).
@@ -90,6 +106,8 @@ impl Default for FastrakConfig {
             binary: true,
             unit: Unit::Centimetre,
             orientation: Orientation::Quaternion,
+            mode: Mode::Continuous,
+            poll_hz: 60.0,
             stations: vec![1, 2],
             max_position_m: 4.6,
             silence_timeout_ms: 100.0,
@@ -139,6 +157,7 @@ impl FastrakConfig {
             (self.reopen_ms, "reopen_ms"),
             (self.max_speed_mps, "max_speed_mps"),
             (self.max_accel_mps2, "max_accel_mps2"),
+            (self.poll_hz, "poll_hz"),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ConfigError::new(SECTION, f, v, "must be finite and > 0"));
@@ -187,7 +206,7 @@ impl FastrakConfig {
 
     /// The start-up sequence, in order: stop continuous output (`c`), units, every station on
     /// or off (`l`), the output list of each active station (`O`), ASCII or binary, then
-    /// continuous output (`C`). The process pauses `settle_ms` after the first command and
+    /// continuous output (`C`; none in polled mode, where the reader sends `P`). The process pauses `settle_ms` after the first command and
     /// discards what arrived before configuring.
     pub fn startup_commands(&self) -> Vec<Vec<u8>> {
         let mut v: Vec<Vec<u8>> = vec![b"c".to_vec()];
@@ -208,7 +227,9 @@ impl FastrakConfig {
         } else {
             b"F".to_vec()
         });
-        v.push(b"C".to_vec());
+        if self.mode == Mode::Continuous {
+            v.push(b"C".to_vec());
+        }
         v
     }
 }
@@ -450,6 +471,14 @@ mod tests {
             ]
         );
         assert_eq!(cfg.layout().record_len(), 33);
+        let polled = FastrakConfig {
+            mode: Mode::Polled,
+            ..cfg
+        };
+        assert_eq!(
+            polled.startup_commands().last().map(Vec::as_slice),
+            Some(&b"f"[..])
+        );
     }
 
     #[test]

@@ -130,7 +130,29 @@ pub fn read_loop(
         driver.reset_line();
         let mut buf = [0u8; 512];
         let mut last_data = clock::now();
+        let poll_ns = (1e9 / cfg.poll_hz) as u64;
+        let mut next_poll = clock::now();
+        let polled = cfg.mode == crate::fastrak_driver::Mode::Polled;
         while !stop() {
+            if polled {
+                let now = clock::now();
+                if now >= next_poll {
+                    if let Err(e) = tty.write_all(b"P") {
+                        tracing::warn!("fastrak: poll failed: {e}");
+                        break;
+                    }
+                    next_poll = MonoTime(next_poll.0 + poll_ns);
+                    if next_poll < now {
+                        next_poll = MonoTime(now.0 + poll_ns); // fell behind: no burst
+                    }
+                }
+                let wait =
+                    Duration::from_nanos(next_poll.0.saturating_sub(clock::now().0).max(100_000));
+                let _ = serialport::SerialPort::set_timeout(
+                    &mut tty,
+                    wait.min(Duration::from_millis(50)),
+                );
+            }
             match tty.read(&mut buf) {
                 Ok(0) => {
                     tracing::warn!("fastrak: {} ended (EOF)", port.display());

@@ -207,3 +207,45 @@ fn silence_and_a_vanished_device_are_reported_and_survived() {
     assert!(after > 60, "{after} records after reconnecting");
     let _ = std::fs::remove_dir_all(link.parent().unwrap());
 }
+
+#[test]
+fn polled_mode_gets_every_station_per_poll_at_the_drivers_rate() {
+    let link = link_path("polled");
+    let stop_emu = Arc::new(AtomicBool::new(false));
+    let emu = serve(ArmConfig::default(), link.clone(), Arc::clone(&stop_emu));
+    let stats = Mutex::new(TrackerStats::default());
+    let cfg = FastrakConfig {
+        mode: exo_acquisition::fastrak_driver::Mode::Polled,
+        poll_hz: 30.0,
+        ..driver_cfg(&link)
+    };
+    let t0 = Instant::now();
+    let mut frames: Vec<TrackerFrame> = Vec::new();
+    read_loop(
+        &cfg,
+        &link,
+        &|| t0.elapsed() > Duration::from_secs(2),
+        &stats,
+        &mut |f| frames.push(f),
+    )
+    .unwrap();
+    stop_emu.store(true, Ordering::Relaxed);
+    let (k, _) = emu.join().unwrap();
+    let up: Vec<&TrackerFrame> = frames
+        .iter()
+        .filter(|f| f.link == LinkState::Up as u8)
+        .collect();
+    // No continuous output: every record answers a poll, both stations each time.
+    let per_station = |st: u8| {
+        up.iter()
+            .filter(|f| f.station_id[usize::from(f.newest)] == st)
+            .count()
+    };
+    let (a, b) = (per_station(1), per_station(2));
+    assert!(a.abs_diff(b) <= 1, "{a} vs {b}");
+    let span = (up[up.len() - 1].header.origin_ns - up[0].header.origin_ns) as f64 * 1e-9;
+    let rate = (a as f64 - 1.0) / span;
+    assert!((rate - 30.0).abs() < 3.0, "{rate} polls/s");
+    assert_eq!(k.records, (a + b) as u64, "{k:?}");
+    let _ = std::fs::remove_dir_all(link.parent().unwrap());
+}
