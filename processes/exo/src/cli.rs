@@ -62,6 +62,10 @@ pub enum Command {
     /// PNG of the angles.
     #[command(display_order = 5)]
     Track(TrackArgs),
+    /// The 7-DoF arm (digest 001): inverse kinematics with the swivel angle, its admissible set
+    /// and the human-like choice; sweeps over the thesis's workspace.
+    #[command(display_order = 5, subcommand)]
+    Arm(ArmCommand),
     /// Measure every hop of the multi-process chain against the 120 Hz and 1 kHz budgets, and
     /// the raw iceoryx2 hop in the same run.
     #[command(display_order = 6)]
@@ -340,6 +344,79 @@ pub struct TrackArgs {
     /// Inverse kinematics.
     #[arg(long, value_enum, default_value_t = IkChoice::Orientation)]
     pub ik: IkChoice,
+}
+
+/// `exo arm ...`.
+#[derive(Debug, Subcommand)]
+pub enum ArmCommand {
+    /// Joint angles for a hand pose: the elbow, the admissible swivel intervals, the predictor's
+    /// φ (eq. 6.3, clamped), the least-effort φ, and the seven joints at the chosen φ.
+    Ik(ArmIkArgs),
+    /// The admissible set and the predicted φ over the thesis's 500-point wrist grid for one hand
+    /// orientation: a CSV and a PNG.
+    Sweep(ArmSweepArgs),
+}
+
+/// Which arm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ArmSide {
+    /// Right arm (Table 4.1).
+    Right,
+    /// Left arm (Table 4.3, by the mirror map).
+    Left,
+}
+
+/// `exo arm ik`.
+#[derive(Debug, clap::Args)]
+pub struct ArmIkArgs {
+    /// Wrist centre in the shoulder frame S0, m (x toward the other shoulder, y out of the back,
+    /// z up).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        num_args = 1,
+        allow_hyphen_values = true,
+        required = true
+    )]
+    pub wrist: Vec<f64>,
+    /// Hand orientation R_7^0 as ZYZ Euler angles, degrees.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        num_args = 1,
+        allow_hyphen_values = true,
+        required = true
+    )]
+    pub euler: Vec<f64>,
+    /// Swivel angle, degrees [default: the predictor's choice].
+    #[arg(long, allow_hyphen_values = true)]
+    pub phi: Option<f64>,
+    /// Which arm.
+    #[arg(long, value_enum, default_value_t = ArmSide::Right)]
+    pub side: ArmSide,
+    /// Sampling step of the admissible set, degrees.
+    #[arg(long, default_value_t = 1.0)]
+    pub step: f64,
+    /// JSON instead of text.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+}
+
+/// `exo arm sweep`.
+#[derive(Debug, clap::Args)]
+pub struct ArmSweepArgs {
+    /// Hand orientation, ZYZ degrees.
+    #[arg(long, value_delimiter = ',', num_args = 1, allow_hyphen_values = true, default_values_t = [0.0, 0.0, 0.0])]
+    pub euler: Vec<f64>,
+    /// Which arm.
+    #[arg(long, value_enum, default_value_t = ArmSide::Right)]
+    pub side: ArmSide,
+    /// Sampling step of the admissible set, degrees.
+    #[arg(long, default_value_t = 1.0)]
+    pub step: f64,
+    /// Output folder (sweep.csv, sweep.png).
+    #[arg(long)]
+    pub output: PathBuf,
 }
 
 /// `exo synergy ...`.

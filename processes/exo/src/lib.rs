@@ -56,6 +56,8 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
         Command::Phantom(a) => command::arm::phantom(&cli, a),
         Command::Calibrate(a) => command::arm::calibrate(a),
         Command::Track(a) => command::arm::track(&cli, a),
+        Command::Arm(cli::ArmCommand::Ik(a)) => command::arm7::ik(a),
+        Command::Arm(cli::ArmCommand::Sweep(a)) => command::arm7::sweep(a),
     };
     match result {
         Ok(()) => ExitCode::from(exit::OK),

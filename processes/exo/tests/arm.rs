@@ -347,3 +347,92 @@ fn bad_recordings_are_refused_and_nothing_is_written() {
     );
     let _ = std::fs::remove_dir_all(d);
 }
+
+#[test]
+fn exo_arm_ik_and_sweep_report_the_swivel_choice() {
+    let d = tmp("arm7");
+    // Digest 001 §8.4, second vector: admissible [77°, 180°], eq. 6.3 = 149.96°.
+    let out = ok(&exo(
+        &[
+            "arm",
+            "ik",
+            "--wrist",
+            "-0.103202,-0.407379,-0.124392",
+            "--euler",
+            "6.842,41.62,51.847",
+            "--format",
+            "json",
+        ],
+        &d,
+    ));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let iv = v["admissible_deg"].as_array().unwrap();
+    assert_eq!(iv.len(), 1);
+    assert!((iv[0][0].as_f64().unwrap() - 77.0).abs() < 0.6);
+    assert!((iv[0][1].as_f64().unwrap() - 180.0).abs() < 0.6);
+    assert!((v["predicted_phi_deg"].as_f64().unwrap() - 149.96).abs() < 0.05);
+    assert!((v["elbow_flexion_deg"].as_f64().unwrap() - 70.0).abs() < 1e-3);
+    assert_eq!(v["within_limits"].as_bool(), Some(true));
+    // At the digest's own φ the joints are the digest's q.
+    let out = ok(&exo(
+        &[
+            "arm",
+            "ik",
+            "--wrist",
+            "-0.103202,-0.407379,-0.124392",
+            "--euler",
+            "6.842,41.62,51.847",
+            "--phi",
+            "158.3635",
+            "--format",
+            "json",
+        ],
+        &d,
+    ));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let q: Vec<f64> = v["joints_deg"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    for (a, b) in q.iter().zip([60.0, 45.0, 30.0, 70.0, 200.0, 100.0, 160.0]) {
+        assert!((a - b).abs() < 0.01, "{q:?}");
+    }
+    // Unreachable and inadmissible poses are refused with the reason.
+    refused(
+        &exo(
+            &["arm", "ik", "--wrist", "0,-0.6,0", "--euler", "0,0,0"],
+            &d,
+        ),
+        "reachable is 0.0474 to 0.5340 m",
+    );
+    refused(
+        &exo(
+            &[
+                "arm",
+                "ik",
+                "--wrist",
+                "0.05,-0.15,-0.1",
+                "--euler",
+                "0,0,0",
+            ],
+            &d,
+        ),
+        "no admissible swivel angle",
+    );
+    refused(
+        &exo(&["arm", "ik", "--wrist", "0,-0.3", "--euler", "0,0,0"], &d),
+        "--wrist needs three",
+    );
+    // The sweep: the thesis's 500-point grid.
+    let out = ok(&exo(
+        &["arm", "sweep", "--euler", "90,12.5,0", "--output", "sw"],
+        &d,
+    ));
+    assert!(out.starts_with("500 wrist points"), "{out}");
+    let csv = std::fs::read_to_string(d.join("sw/sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 501);
+    assert!(d.join("sw/sweep.png").exists());
+    let _ = std::fs::remove_dir_all(d);
+}

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod arm;
+pub mod arm7;
 pub mod bench;
 pub mod config;
 pub mod imu;

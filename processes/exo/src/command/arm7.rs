@@ -1,0 +1,306 @@
+//! `exo arm ik` and `exo arm sweep`: the 7-DoF arm of digest 001 from the command line.
+
+use crate::cli::{ArmIkArgs, ArmSide, ArmSweepArgs, Format};
+use crate::plot::{Figure, PALETTE, Panel, Series};
+use anyhow::{Context, bail};
+use exo_models::arm7::{
+    self, Arm7, GravityTorqueEffort, JOINTS, Limits, Side, SwivelIk, SwivelSet, human_like,
+    least_effort,
+};
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::io::Write;
+
+fn side(s: ArmSide) -> Side {
+    match s {
+        ArmSide::Right => Side::Right,
+        ArmSide::Left => Side::Left,
+    }
+}
+
+fn three(v: &[f64], what: &str) -> anyhow::Result<[f64; 3]> {
+    match v {
+        [a, b, c] if v.iter().all(|x| x.is_finite()) => Ok([*a, *b, *c]),
+        _ => bail!("{what} needs three finite numbers (got {v:?})"),
+    }
+}
+
+fn step_rad(step_deg: f64) -> anyhow::Result<f64> {
+    if !(step_deg.is_finite() && (0.05..=30.0).contains(&step_deg)) {
+        bail!("--step {step_deg}° (must be 0.05 to 30 degrees)");
+    }
+    Ok(step_deg.to_radians())
+}
+
+fn deg_intervals(set: &SwivelSet) -> Vec<[f64; 2]> {
+    set.intervals()
+        .iter()
+        .map(|[a, b]| [a.to_degrees(), b.to_degrees()])
+        .collect()
+}
+
+/// What `exo arm ik` reports.
+#[derive(Debug, Serialize)]
+struct IkReport {
+    side: String,
+    wrist_m: [f64; 3],
+    euler_zyz_deg: [f64; 3],
+    elbow_flexion_deg: f64,
+    reference_q1_q2_deg: [f64; 2],
+    admissible_deg: Vec<[f64; 2]>,
+    predicted_phi_deg: Option<f64>,
+    predicted_raw_deg: Option<f64>,
+    predicted_clamped: bool,
+    extrapolated: bool,
+    least_effort_phi_deg: Option<f64>,
+    phi_deg: Option<f64>,
+    joints_deg: Option<[f64; JOINTS]>,
+    within_limits: Option<bool>,
+}
+
+/// `exo arm ik`.
+pub fn ik(a: &ArmIkArgs) -> anyhow::Result<()> {
+    let wrist = Vector3::from(three(&a.wrist, "--wrist")?);
+    let e = three(&a.euler, "--euler")?;
+    let hand = arm7::hand_from_zyz(e.map(f64::to_radians));
+    let s = side(a.side);
+    let arm = Arm7::default();
+    let ik = SwivelIk::new(&arm, s, &wrist, &hand)
+        .context("no inverse kinematics for this hand pose")?;
+    let set = ik.admissible(step_rad(a.step)?);
+    let choice = human_like(s, &wrist, &hand, &set);
+    let effort = least_effort(&ik, &set, &GravityTorqueEffort::default());
+    let phi = a.phi.map(f64::to_radians).or(choice.map(|c| c.phi));
+    let joints = phi.map(|p| ik.q(p));
+    let r = IkReport {
+        side: format!("{s:?}").to_lowercase(),
+        wrist_m: [wrist.x, wrist.y, wrist.z],
+        euler_zyz_deg: e,
+        elbow_flexion_deg: ik.elbow().to_degrees(),
+        reference_q1_q2_deg: ik.reference.map(f64::to_degrees),
+        admissible_deg: deg_intervals(&set),
+        predicted_phi_deg: choice.map(|c| c.phi.to_degrees()),
+        predicted_raw_deg: choice.map(|c| c.raw.to_degrees()),
+        predicted_clamped: choice.is_some_and(|c| c.clamped),
+        extrapolated: choice.is_some_and(|c| c.extrapolated),
+        least_effort_phi_deg: effort.map(|(p, _)| p.to_degrees()),
+        phi_deg: phi.map(f64::to_degrees),
+        joints_deg: joints.map(|q| q.map(f64::to_degrees)),
+        within_limits: joints.map(|q| Limits::of(s).contain(&q)),
+    };
+    if a.format == Format::Json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "{} arm, wrist ({:.4}, {:.4}, {:.4}) m, hand ZYZ ({:.2}, {:.2}, {:.2})°",
+            r.side, wrist.x, wrist.y, wrist.z, e[0], e[1], e[2]
+        );
+        println!(
+            "elbow flexion q4 {:.3}°; reference configuration q1* {:.3}°, q2* {:.3}°",
+            r.elbow_flexion_deg, r.reference_q1_q2_deg[0], r.reference_q1_q2_deg[1]
+        );
+        if set.is_empty() {
+            println!(
+                "admissible φ ({}° grid): none — the hand pose is outside the arm's joint ranges",
+                a.step
+            );
+        } else {
+            let iv: Vec<String> = r
+                .admissible_deg
+                .iter()
+                .map(|[a, b]| format!("[{a:.1}°, {b:.1}°]"))
+                .collect();
+            println!("admissible φ ({}° grid): {}", a.step, iv.join(" ∪ "));
+        }
+        if let Some(c) = choice {
+            println!(
+                "human-like φ (eq. 6.3): {:.2}° (fit {:.2}°{}{})",
+                c.phi.to_degrees(),
+                c.raw.to_degrees(),
+                if c.clamped {
+                    ", clamped into the set"
+                } else {
+                    ""
+                },
+                if c.extrapolated {
+                    ", EXTRAPOLATED: the wrist is outside the fit's training box"
+                } else {
+                    ""
+                }
+            );
+        }
+        if let Some((p, _)) = effort {
+            println!("least gravity-torque effort: φ {:.2}°", p.to_degrees());
+        }
+        if let (Some(p), Some(q)) = (phi, joints) {
+            let qs: Vec<String> = q.iter().map(|v| format!("{:.3}", v.to_degrees())).collect();
+            println!(
+                "joints at φ = {:.2}° [deg]: {} ({})",
+                p.to_degrees(),
+                qs.join(", "),
+                if Limits::of(s).contain(&q) {
+                    "within the limits"
+                } else {
+                    "OUTSIDE the joint limits"
+                }
+            );
+        }
+    }
+    if set.is_empty() && a.phi.is_none() {
+        bail!(
+            "no admissible swivel angle for this hand pose (give --phi to see the joints anyway)"
+        );
+    }
+    Ok(())
+}
+
+/// `exo arm sweep`.
+pub fn sweep(a: &ArmSweepArgs) -> anyhow::Result<()> {
+    let e = three(&a.euler, "--euler")?;
+    let hand = arm7::hand_from_zyz(e.map(f64::to_radians));
+    let s = side(a.side);
+    let step = step_rad(a.step)?;
+    let arm = Arm7::default();
+    let model = GravityTorqueEffort::default();
+    std::fs::create_dir_all(&a.output)
+        .with_context(|| format!("{}: cannot create", a.output.display()))?;
+    let csv_path = a.output.join("sweep.csv");
+    let mut w = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
+    writeln!(
+        w,
+        "x_m,y_m,z_m,status,intervals,phi_l_deg,phi_u_deg,phi_fit_deg,phi_chosen_deg,phi_least_effort_deg,clamped,extrapolated"
+    )?;
+    // The thesis's grid (eq. 6.1): 15 points per axis, ends included, ‖x‖ ≤ 0.4806 m (eq. 6.2);
+    // for the left arm, mirrored in x.
+    let lin = |a: f64, b: f64, k: usize| a + (b - a) * k as f64 / 14.0;
+    let mx = if s == Side::Left { -1.0 } else { 1.0 };
+    let (mut points, mut empty, mut multi, mut inside, mut evaluated) = (0, 0, 0, 0, 0);
+    let (slice_y, slices) = (10usize, [13usize, 12, 11]);
+    let mut series: Vec<[Vec<(f64, f64)>; 4]> =
+        (0..slices.len()).map(|_| Default::default()).collect();
+    for i in 0..15 {
+        for j in 0..15 {
+            for k in 0..15 {
+                let x = Vector3::new(
+                    mx * lin(-0.5, 0.5, i),
+                    lin(-0.7, -0.1, j),
+                    lin(-0.7, -0.1, k),
+                );
+                if x.norm() > 0.4806 {
+                    continue;
+                }
+                points += 1;
+                let (status, set) = match SwivelIk::new(&arm, s, &x, &hand) {
+                    Ok(ik) => {
+                        let set = ik.admissible(step);
+                        let le = least_effort(&ik, &set, &model).map(|(p, _)| p);
+                        (
+                            if set.is_empty() { "inadmissible" } else { "ok" },
+                            Some((set, le)),
+                        )
+                    }
+                    Err(arm7::ArmError::Unreachable { .. }) => ("unreachable", None),
+                    Err(_) => ("undefined", None),
+                };
+                let mut row = vec![
+                    format!("{:.4}", x.x),
+                    format!("{:.4}", x.y),
+                    format!("{:.4}", x.z),
+                    status.into(),
+                ];
+                match &set {
+                    Some((set, le)) if !set.is_empty() => {
+                        let [l, u] = set.bounds().unwrap_or([f64::NAN; 2]);
+                        if set.intervals().len() > 1 {
+                            multi += 1;
+                        }
+                        let c = human_like(s, &x, &hand, set);
+                        if let Some(c) = c {
+                            evaluated += 1;
+                            if !c.clamped {
+                                inside += 1;
+                            }
+                        }
+                        row.extend([
+                            set.intervals().len().to_string(),
+                            format!("{:.2}", l.to_degrees()),
+                            format!("{:.2}", u.to_degrees()),
+                            c.map_or(String::new(), |c| format!("{:.2}", c.raw.to_degrees())),
+                            c.map_or(String::new(), |c| format!("{:.2}", c.phi.to_degrees())),
+                            le.map_or(String::new(), |p| format!("{:.2}", p.to_degrees())),
+                            c.map_or(String::new(), |c| u8::from(c.clamped).to_string()),
+                            c.map_or(String::new(), |c| u8::from(c.extrapolated).to_string()),
+                        ]);
+                        if let Some(si) = slices.iter().position(|z| *z == k)
+                            && j == slice_y
+                        {
+                            // Plotted in the interval's own turn (φ_L ≤ φ ≤ φ_U), so ±180° do not jump.
+                            let turn = |p: f64| {
+                                (l + (p - l).rem_euclid(std::f64::consts::TAU)).to_degrees()
+                            };
+                            let sr = &mut series[si];
+                            sr[0].push((x.x, l.to_degrees()));
+                            sr[1].push((x.x, u.to_degrees()));
+                            if let Some(c) = c {
+                                sr[2].push((x.x, turn(c.phi)));
+                            }
+                            if let Some(p) = le {
+                                sr[3].push((x.x, turn(*p)));
+                            }
+                        }
+                    }
+                    _ => {
+                        empty += 1;
+                        row.extend(std::iter::repeat_n(String::new(), 8));
+                    }
+                }
+                writeln!(w, "{}", row.join(","))?;
+            }
+        }
+    }
+    w.flush()?;
+    let labels = [
+        "PHI L",
+        "PHI U",
+        "HUMAN-LIKE (EQ. 6.3)",
+        "LEAST GRAVITY EFFORT",
+    ];
+    let panels = slices
+        .iter()
+        .zip(&series)
+        .map(|(k, sr)| Panel {
+            title: format!(
+                "SWIVEL [DEG] ALONG X, Y = {:.3} M, Z = {:.3} M",
+                lin(-0.7, -0.1, slice_y),
+                lin(-0.7, -0.1, *k)
+            ),
+            series: sr
+                .iter()
+                .enumerate()
+                .map(|(i, pts)| Series {
+                    label: labels[i].into(),
+                    points: pts.clone(),
+                    color: PALETTE[i],
+                    dashed: i < 2,
+                })
+                .collect(),
+            guides: vec![],
+        })
+        .collect();
+    let png = a.output.join("sweep.png");
+    Figure {
+        panels,
+        x_label: "WRIST X [M]".into(),
+    }
+    .save(&png)?;
+    println!(
+        "{points} wrist points; {empty} without an admissible φ; {multi} with several intervals; \
+         eq. 6.3 inside the set at {inside} of {evaluated} (the rest clamped)"
+    );
+    eprintln!(
+        "exo arm sweep: {} and {}",
+        csv_path.display(),
+        png.display()
+    );
+    Ok(())
+}
