@@ -694,6 +694,71 @@ pub fn hand_from_zyz(theta: [f64; 3]) -> Matrix3<f64> {
     zyz(theta[0], theta[1], theta[2])
 }
 
+/// A simulated 7-DoF arm (the exoskeleton's arm with the patient's, lumped): two point masses
+/// (upper arm, forearm with the hand) for gravity, a constant effective inertia and viscous
+/// friction per joint (the coupling terms of the full rigid-body model are left out: a first
+/// plant for the upper-limb chain, not a biomechanical model).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmDynamics {
+    /// Gravity model (masses and their centres).
+    pub masses: GravityTorqueEffort,
+    /// Effective inertia per joint, kg·m².
+    pub inertia: [f64; JOINTS],
+    /// Viscous friction per joint, N·m·s/rad.
+    pub damping: [f64; JOINTS],
+}
+
+impl Default for ArmDynamics {
+    fn default() -> Self {
+        Self {
+            masses: GravityTorqueEffort::default(),
+            inertia: [0.30, 0.30, 0.05, 0.12, 0.01, 0.005, 0.005],
+            damping: [1.0, 1.0, 0.3, 0.5, 0.1, 0.05, 0.05],
+        }
+    }
+}
+
+impl ArmDynamics {
+    /// The joint torques gravity loads the arm with at `q`, N·m (`G(q) = −Σ m_k J_kᵀ g`, central
+    /// differences of the mass positions): a controller holds the arm still by applying `G`.
+    pub fn gravity(&self, q: &[f64; JOINTS]) -> [f64; JOINTS] {
+        let m = &self.masses;
+        let centres = |q: &[f64; JOINTS]| {
+            let p = m.arm.forward(q);
+            (
+                p.elbow_m * m.upper.1,
+                p.elbow_m + (p.wrist_m - p.elbow_m) * m.fore.1,
+            )
+        };
+        let h = 1e-6;
+        std::array::from_fn(|i| {
+            let (mut a, mut b) = (*q, *q);
+            a[i] += h;
+            b[i] -= h;
+            let (ua, fa) = centres(&a);
+            let (ub, fb) = centres(&b);
+            // Potential energy V = g Σ m_k z_k; G_i = ∂V/∂q_i.
+            crate::G * (m.upper.0 * (ua.z - ub.z) + m.fore.0 * (fa.z - fb.z)) / (2.0 * h)
+        })
+    }
+
+    /// One semi-implicit Euler step of `dt` s under joint torques `tau` (N·m).
+    pub fn step(
+        &self,
+        q: &mut [f64; JOINTS],
+        qd: &mut [f64; JOINTS],
+        tau: &[f64; JOINTS],
+        dt: f64,
+    ) {
+        let g = self.gravity(q);
+        for i in 0..JOINTS {
+            let acc = (tau[i] - g[i] - self.damping[i] * qd[i]) / self.inertia[i];
+            qd[i] += acc * dt;
+            q[i] += qd[i] * dt;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1037,6 +1102,31 @@ mod tests {
         let set = ik.admissible(1f64.to_radians());
         let c = human_like(Side::Right, &p.wrist_m, &p.hand, &set).unwrap();
         assert!(c.extrapolated);
+    }
+
+    #[test]
+    fn gravity_is_the_gradient_of_the_potential_and_holds_the_arm() {
+        let d = ArmDynamics::default();
+        let q = deg([60.0, 45.0, 30.0, 70.0, 200.0, 100.0, 160.0]);
+        // Arm hanging straight down: no gravity torque on the shoulder.
+        let hang = d.gravity(&deg([0.0, 0.0, 0.0, 0.0, 180.0, 90.0, 180.0]));
+        assert!(hang.iter().all(|t| t.abs() < 1e-6), "{hang:?}");
+        // Horizontal upper arm: the shoulder carries both masses' moments.
+        let g = d.gravity(&deg([0.0, 90.0, 0.0, 0.0, 180.0, 90.0, 180.0]));
+        let m = &d.masses;
+        let want = crate::G
+            * (m.upper.0 * m.upper.1 * m.arm.d_se_m
+                + m.fore.0 * (m.arm.d_se_m + m.fore.1 * m.arm.d_ew_m));
+        assert!((g[1].abs() - want).abs() < 1e-5, "{} vs {want}", g[1]);
+        // Applying G holds the arm still.
+        let (mut qq, mut qd) = (q, [0.0; 7]);
+        for _ in 0..1000 {
+            let tau = d.gravity(&qq);
+            d.step(&mut qq, &mut qd, &tau, 1e-3);
+        }
+        for k in 0..7 {
+            assert!((qq[k] - q[k]).abs() < 1e-6);
+        }
     }
 
     #[test]

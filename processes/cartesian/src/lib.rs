@@ -25,6 +25,7 @@
 #[cfg(feature = "process")]
 pub mod process;
 
+pub mod arm;
 mod feasibility;
 mod inhibitor;
 mod score;

@@ -6,6 +6,7 @@
 //! on its command line).
 
 pub mod arm;
+pub mod arm7sim;
 pub mod bench;
 pub mod cli;
 pub mod command;
