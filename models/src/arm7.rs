@@ -405,6 +405,15 @@ impl SwivelIk {
     pub fn admissible(&self, step: f64) -> SwivelSet {
         SwivelSet::sample(step, |phi| self.admissible_at(phi))
     }
+
+    /// The admissible set with every interval's edges refined by bisection to 1e-5 rad: bounds
+    /// that move smoothly with the hand pose (the grid's bounds jump by a step, and eq. 6.3 with
+    /// them), for a controller.
+    pub fn admissible_refined(&self, step: f64) -> SwivelSet {
+        let mut set = self.admissible(step);
+        set.refine(|phi| self.admissible_at(phi));
+        set
+    }
 }
 
 /// A set of swivel angles: up to [`MAX_INTERVALS`] closed intervals `[lo, hi]` (rad), sorted,
@@ -474,6 +483,35 @@ impl SwivelSet {
         let hi = lo + (b - a) as f64 * self.step;
         self.intervals[self.n] = [lo, hi];
         self.n += 1;
+    }
+
+    /// Moves each interval's edges to where `ok` changes, by bisection within one step outside.
+    pub fn refine(&mut self, ok: impl Fn(f64) -> bool) {
+        let full =
+            self.n == 1 && self.intervals[0][1] - self.intervals[0][0] >= TAU - 1.5 * self.step;
+        if full {
+            return;
+        }
+        let bisect = |inside: f64, outside: f64| {
+            let (mut a, mut b) = (inside, outside);
+            while (a - b).abs() > 1e-5 {
+                let m = 0.5 * (a + b);
+                if ok(m) {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            a
+        };
+        for iv in &mut self.intervals[..self.n] {
+            let [lo, hi] = *iv;
+            let new_lo = bisect(lo, lo - self.step);
+            let new_hi = bisect(hi, hi + self.step);
+            let shift = wrap(new_lo) - new_lo;
+            *iv = [new_lo + shift, new_hi + shift];
+        }
+        self.intervals[..self.n].sort_by(|x, y| x[0].total_cmp(&y[0]));
     }
 
     /// The intervals.
@@ -1073,6 +1111,13 @@ mod tests {
         assert!((s.nearest(d(50.0)).unwrap().to_degrees() - 60.0).abs() < 1e-6);
         // The thesis's bounds: the widest interval.
         assert!((s.bounds().unwrap()[0].to_degrees() - 60.0).abs() < 1e-6);
+        // Refined edges: where the predicate changes, to 1e-5 rad.
+        let mut r = SwivelSet::sample(step, |p| (0.3001..=0.9123).contains(&p));
+        r.refine(|p| (0.3001..=0.9123).contains(&p));
+        assert!(
+            (r.intervals()[0][0] - 0.3001).abs() < 2e-5
+                && (r.intervals()[0][1] - 0.9123).abs() < 2e-5
+        );
         // Everything, nothing.
         assert_eq!(SwivelSet::sample(step, |_| true).intervals().len(), 1);
         assert!(SwivelSet::sample(step, |_| false).is_empty());

@@ -234,7 +234,7 @@ impl ArmTask {
                 return h;
             }
         };
-        let set = ik.admissible(self.cfg.swivel_step_rad);
+        let set = ik.admissible_refined(self.cfg.swivel_step_rad);
         let Some(choice) = human_like(self.cfg.side, &x, &r, &set) else {
             let h = hold(self.last, Refusal::Inadmissible { index: 0 });
             self.last = Some(h);

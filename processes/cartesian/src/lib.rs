@@ -161,6 +161,8 @@ pub struct Config {
     /// Refuse to start when the exercise's reference ZMP leaves the support polygon (default:
     /// warn and run, as the thesis ran A2 and B1).
     pub refuse_infeasible: bool,
+    /// The upper-limb reaching exercise (digest 001; `exo arm reach`).
+    pub arm: arm::ArmTaskConfig,
 }
 
 impl Default for Config {
@@ -193,6 +195,7 @@ impl Default for Config {
             use_observer: true,
             inhibitor: InhibitorConfig::default(),
             refuse_infeasible: false,
+            arm: arm::ArmTaskConfig::default(),
         }
     }
 }

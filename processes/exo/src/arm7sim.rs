@@ -163,9 +163,12 @@ mod tests {
             s.peak_torque_nm,
             s.torque_limited_cycles
         );
+        // Issue 8: the hand within 1 cm of its target, a human-like φ.
         assert!(s.max_error_m < 0.01, "{} m", s.max_error_m);
         assert!(s.final_error_m < 0.002);
         assert_eq!(s.holding_cycles, 0);
-        assert!(s.swivel_rms_deg < 10.0);
+        assert!(s.swivel_max_deg < 2.0);
+        // Smooth bounds (refined edges): eq. 6.3 does not jump, no torque saturates.
+        assert_eq!(s.torque_limited_cycles, 0);
     }
 }

@@ -355,6 +355,23 @@ pub enum ArmCommand {
     /// The admissible set and the predicted φ over the thesis's 500-point wrist grid for one hand
     /// orientation: a CSV and a PNG.
     Sweep(ArmSweepArgs),
+    /// The reaching exercise in lock-step (outer loop 120 Hz choosing φ, joint PD 1 kHz, the
+    /// simulated 7-DoF arm): hand error and swivel against the human-like choice.
+    Reach(ArmReachArgs),
+}
+
+/// `exo arm reach`.
+#[derive(Debug, clap::Args)]
+pub struct ArmReachArgs {
+    /// Simulated seconds [default: the exercise plus 0.5 s].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write reach.csv and reach.png here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// The summary as JSON.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
 }
 
 /// Which arm.

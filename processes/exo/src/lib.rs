@@ -59,6 +59,7 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
         Command::Track(a) => command::arm::track(&cli, a),
         Command::Arm(cli::ArmCommand::Ik(a)) => command::arm7::ik(a),
         Command::Arm(cli::ArmCommand::Sweep(a)) => command::arm7::sweep(a),
+        Command::Arm(cli::ArmCommand::Reach(a)) => command::arm7::reach(&cli, a),
     };
     match result {
         Ok(()) => ExitCode::from(exit::OK),

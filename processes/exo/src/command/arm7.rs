@@ -1,6 +1,6 @@
 //! `exo arm ik` and `exo arm sweep`: the 7-DoF arm of digest 001 from the command line.
 
-use crate::cli::{ArmIkArgs, ArmSide, ArmSweepArgs, Format};
+use crate::cli::{ArmIkArgs, ArmReachArgs, ArmSide, ArmSweepArgs, Cli, Format};
 use crate::plot::{Figure, PALETTE, Panel, Series};
 use anyhow::{Context, bail};
 use exo_models::arm7::{
@@ -302,5 +302,107 @@ pub fn sweep(a: &ArmSweepArgs) -> anyhow::Result<()> {
         csv_path.display(),
         png.display()
     );
+    Ok(())
+}
+
+/// `exo arm reach`.
+pub fn reach(cli: &Cli, a: &ArmReachArgs) -> anyhow::Result<()> {
+    let cfg = crate::config::ExoConfig::load(cli.config.as_deref())?;
+    if let Some(d) = a.duration
+        && !(d.is_finite() && d > 0.0 && d <= 600.0)
+    {
+        bail!("--duration {d} (must be in (0, 600] s)");
+    }
+    let s = crate::arm7sim::simulate_reach(&cfg.cartesian.arm, a.duration)
+        .map_err(|e| anyhow::anyhow!("the exercise is refused: {e}"))?;
+    if a.format == Format::Json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        println!(
+            "reaching, {:.1} s: wrist error max {:.2} mm, RMS {:.2} mm, final {:.2} mm; swivel against the \
+             human-like φ RMS {:.2}°, max {:.2}°; {} cycles holding; peak torque {:.1} N·m ({} joint cycles at a limit)",
+            s.duration_s,
+            s.max_error_m * 1e3,
+            s.rms_error_m * 1e3,
+            s.final_error_m * 1e3,
+            s.swivel_rms_deg,
+            s.swivel_max_deg,
+            s.holding_cycles,
+            s.peak_torque_nm,
+            s.torque_limited_cycles
+        );
+    }
+    if let Some(dir) = &a.report {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        let mut w = std::io::BufWriter::new(std::fs::File::create(dir.join("reach.csv"))?);
+        writeln!(
+            w,
+            "t_s,target_x_m,target_y_m,target_z_m,wrist_x_m,wrist_y_m,wrist_z_m,error_m,swivel_rad,human_like_rad,holding,q1_rad,q2_rad,q3_rad,q4_rad,q5_rad,q6_rad,q7_rad"
+        )?;
+        for r in &s.rows {
+            let q: Vec<String> = r.q_rad.iter().map(|v| format!("{v:.6}")).collect();
+            writeln!(
+                w,
+                "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.6},{:.5},{:.5},{},{}",
+                r.t_s,
+                r.target_m[0],
+                r.target_m[1],
+                r.target_m[2],
+                r.wrist_m[0],
+                r.wrist_m[1],
+                r.wrist_m[2],
+                r.error_m,
+                r.swivel_rad,
+                r.human_like_rad,
+                u8::from(r.holding),
+                q.join(",")
+            )?;
+        }
+        w.flush()?;
+        let t: Vec<f64> = s.rows.iter().map(|r| r.t_s).collect();
+        let line =
+            |label: &str, i: usize, f: &dyn Fn(&crate::arm7sim::ReachRow) -> f64, dashed| Series {
+                label: label.into(),
+                points: t.iter().zip(&s.rows).map(|(t, r)| (*t, f(r))).collect(),
+                color: PALETTE[i],
+                dashed,
+            };
+        Figure {
+            panels: vec![
+                Panel {
+                    title: "WRIST [M]: TARGET DASHED".into(),
+                    series: vec![
+                        line("X", 0, &|r| r.wrist_m[0], false),
+                        line("Y", 1, &|r| r.wrist_m[1], false),
+                        line("Z", 2, &|r| r.wrist_m[2], false),
+                        line("X REF", 0, &|r| r.target_m[0], true),
+                        line("Y REF", 1, &|r| r.target_m[1], true),
+                        line("Z REF", 2, &|r| r.target_m[2], true),
+                    ],
+                    guides: vec![],
+                },
+                Panel {
+                    title: "WRIST ERROR [MM]".into(),
+                    series: vec![line("ERROR", 3, &|r| r.error_m * 1e3, false)],
+                    guides: vec![10.0],
+                },
+                Panel {
+                    title: "SWIVEL [DEG]".into(),
+                    series: vec![
+                        line("ARM", 0, &|r| r.swivel_rad.to_degrees(), false),
+                        line("HUMAN-LIKE", 1, &|r| r.human_like_rad.to_degrees(), true),
+                    ],
+                    guides: vec![],
+                },
+            ],
+            x_label: "TIME [S]".into(),
+        }
+        .save(&dir.join("reach.png"))?;
+        eprintln!(
+            "exo arm reach: {} and reach.png",
+            dir.join("reach.csv").display()
+        );
+    }
     Ok(())
 }
