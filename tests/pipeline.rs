@@ -351,7 +351,7 @@ fn exo_bench_over_threads_measures_the_same_hops_in_one_process() {
 }
 
 #[test]
-fn upper_limb_tracks_through_the_pseudo_terminal_and_survives_the_tracker_vanishing() {
+fn upper_limb_tracks_reaches_and_survives_the_plant_and_tracker_vanishing() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let d = domain("arm");
     let dir = report_dir("arm");
@@ -407,5 +407,20 @@ fn upper_limb_tracks_through_the_pseudo_terminal_and_survives_the_tracker_vanish
         assert!(e["max_deg"].as_f64().unwrap() < 5.0, "{e}");
     }
     assert!(dir.join("angles.csv").exists() && dir.join("angles.png").exists());
+    // The reaching chain (digest 001): the 7-DoF arm driven by cartesian at 120 Hz and joint
+    // at 1 kHz keeps the hand within 1 cm of its reference with the human-like φ (outside the
+    // second after the plant's restart, when the arm starts over).
+    let r = &s["reach"];
+    assert!(r["compared"].as_u64().unwrap() > 400, "{r}");
+    assert!(r["hand_error_max_m"].as_f64().unwrap() < 0.01, "{r}");
+    assert!(r["swivel_max_deg"].as_f64().unwrap() < 5.0, "{r}");
+    assert_eq!(r["holding"].as_u64(), Some(0));
+    let joint = s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == "joint")
+        .unwrap();
+    assert!(joint["cycles"].as_u64().unwrap() > 4000, "{joint}");
     assert!(shm_files(&d).is_empty());
 }

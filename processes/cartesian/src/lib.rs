@@ -163,6 +163,10 @@ pub struct Config {
     pub refuse_infeasible: bool,
     /// The upper-limb reaching exercise (digest 001; `exo arm reach`).
     pub arm: arm::ArmTaskConfig,
+    /// Run the upper-limb outer loop (the reaching exercise at `rate_hz`) instead.
+    pub upper_limb: bool,
+    /// The upper-limb outer loop's rate, Hz.
+    pub arm_rate_hz: f64,
 }
 
 impl Default for Config {
@@ -196,6 +200,8 @@ impl Default for Config {
             inhibitor: InhibitorConfig::default(),
             refuse_infeasible: false,
             arm: arm::ArmTaskConfig::default(),
+            upper_limb: false,
+            arm_rate_hz: 120.0,
         }
     }
 }

@@ -436,3 +436,31 @@ fn exo_arm_ik_and_sweep_report_the_swivel_choice() {
     assert!(d.join("sw/sweep.png").exists());
     let _ = std::fs::remove_dir_all(d);
 }
+
+#[test]
+fn an_unreachable_reaching_target_is_refused_before_the_chain_starts() {
+    let d = tmp("unreach");
+    std::fs::write(
+        d.join("far.toml"),
+        "[[cartesian.arm.targets]]\nwrist_m = [0.0, -0.7, 0.0]\neuler_zyz_rad = [0.0, 0.0, 0.0]\nduration_s = 2.0\n",
+    )
+    .unwrap();
+    let o = exo(
+        &[
+            "--config",
+            "far.toml",
+            "run",
+            "--profile",
+            "upper-limb",
+            "--duration",
+            "1",
+        ],
+        &d,
+    );
+    refused(&o, "cartesian.arm: target 1");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("reachable is 0.0474 to 0.5340 m"), "{e}");
+    let out = exo(&["--config", "far.toml", "arm", "reach"], &d);
+    refused(&out, "the exercise is refused");
+    let _ = std::fs::remove_dir_all(d);
+}

@@ -79,6 +79,10 @@ pub struct Config {
     /// thesis: with it, the start-up position phase holds the exact upright singularity, from
     /// which the outer loop cannot lower the COG.
     pub gravity_feedforward: bool,
+    /// Run the upper-limb loop (the 7-DoF arm's PD with gravity compensation, [`arm`]) instead.
+    pub upper_limb: bool,
+    /// The upper-limb loop's gains and limits.
+    pub arm: arm::ArmPdConfig,
 }
 
 impl Default for Config {
@@ -98,6 +102,8 @@ impl Default for Config {
             reference_timeout_ms: 20.0,
             state_timeout_ms: 5.0,
             gravity_feedforward: false,
+            upper_limb: false,
+            arm: arm::ArmPdConfig::default(),
         }
     }
 }

@@ -258,6 +258,45 @@ pub struct ArmConfig {
     pub noise: TrackerNoise,
     /// The emulated FASTRAK.
     pub fastrak: EmulatorConfig,
+    /// The 7-DoF arm the upper-limb exoskeleton drives (digest 001), simulated at 1 kHz.
+    pub exo7: Exo7Config,
+}
+
+/// The simulated 7-DoF arm (`[plant.arm.exo7]`): [`exo_models::arm7::ArmDynamics`] under the
+/// joint stage's torques, with the drive side's watchdog.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Exo7Config {
+    /// Simulate it (the upper-limb profile with the reaching chain).
+    pub enabled: bool,
+    /// Initial joint angles, rad (the supervisor sets the reaching exercise's start).
+    pub initial_rad: [f64; 7],
+    /// Physics and joint-state rate, Hz.
+    pub rate_hz: f64,
+    /// The drives disable when the newest command is older than this, ms.
+    pub drive_timeout_ms: f64,
+    /// Fail-safe brake, viscous, N·m·s/rad.
+    pub brake_nms: f64,
+}
+
+impl Default for Exo7Config {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            initial_rad: [
+                FRAC_PI_2,
+                0.35,
+                0.0,
+                FRAC_PI_2,
+                std::f64::consts::PI,
+                1.7,
+                std::f64::consts::PI,
+            ],
+            rate_hz: 1000.0,
+            drive_timeout_ms: 2.5,
+            brake_nms: 5.0,
+        }
+    }
 }
 
 impl Default for ArmConfig {
@@ -269,6 +308,7 @@ impl Default for ArmConfig {
             motion: ArmMotion::default(),
             noise: TrackerNoise::default(),
             fastrak: EmulatorConfig::default(),
+            exo7: Exo7Config::default(),
         }
     }
 }
@@ -293,6 +333,19 @@ impl ArmConfig {
         }
         if !(self.noise.position_m >= 0.0 && self.noise.orientation_rad >= 0.0) {
             return Err("plant.arm.noise: must be ≥ 0".into());
+        }
+        let e = &self.exo7;
+        let ok = e.rate_hz.is_finite()
+            && (100.0..=20_000.0).contains(&e.rate_hz)
+            && e.drive_timeout_ms.is_finite()
+            && e.drive_timeout_ms > 0.0
+            && e.brake_nms.is_finite()
+            && e.brake_nms >= 0.0
+            && e.initial_rad.iter().all(|v| v.is_finite());
+        if !ok {
+            return Err(
+                "plant.arm.exo7: rate 100..20000 Hz, timeout > 0, brake ≥ 0, finite angles".into(),
+            );
         }
         self.fastrak.validate()
     }

@@ -99,6 +99,22 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
         master.slave_path().display(),
         link.display()
     );
+    // The 7-DoF arm under the joint stage's torques, in its own 1 kHz thread and node.
+    let exo7 = if cfg.arm.exo7.enabled {
+        let (e, domain) = (cfg.arm.exo7.clone(), ctx.domain.name().to_string());
+        Some(
+            std::thread::Builder::new()
+                .name("exo7".into())
+                .spawn(move || {
+                    if let Err(e) = serve_exo7(&e, &domain) {
+                        tracing::error!("7-DoF arm stopped: {e}");
+                    }
+                })
+                .map_err(|e| StageError::Runtime(format!("cannot start the 7-DoF arm: {e}")))?,
+        )
+    } else {
+        None
+    };
     let mut truth_pub = ctx.publisher::<ArmState>(topics::ARM_TRUTH)?;
     let mut status = ctx.status()?;
     let mut counts = Counts(StageCounters::default());
@@ -130,6 +146,92 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
     );
     status.finish(clock::now(), &counts);
     let _ = std::fs::remove_file(&link);
+    if let Some(t) = exo7 {
+        let _ = t.join();
+    }
+    Ok(())
+}
+
+/// The simulated 7-DoF arm: each millisecond, the newest torque command if the drives accept it
+/// (fresh, `Track` or `SafeHold`, seven finite torques), else zero torque and the brake; one
+/// dynamics step; the joint state published.
+fn serve_exo7(e: &crate::arm::Exo7Config, domain: &str) -> anyhow::Result<()> {
+    use exo_models::arm7::{ArmDynamics, JOINTS};
+    use exo_types::{Header, JointCommand, JointMode, JointState, drive};
+
+    let d = exo_runtime::domain::Domain::new(domain)?;
+    let node = d.node("exo-plant-exo7")?;
+    let command = exo_runtime::topic::SubscriberPort::<JointCommand>::new(
+        &node,
+        topics::JOINT_COMMAND,
+        Qos::Latest,
+    )?;
+    let mut state =
+        exo_runtime::topic::PublisherPort::<JointState>::new(&node, topics::JOINT_STATE)?;
+    let model = ArmDynamics::default();
+    let mut q = e.initial_rad;
+    let mut qd = [0.0; JOINTS];
+    let period_ns = (1e9 / e.rate_hz).round() as u64;
+    let dt = period_ns as f64 * 1e-9;
+    let start = clock::now();
+    let mut periodic = Periodic::new(MonoTime(start.0 + period_ns), period_ns, period_ns / 4);
+    let mut newest: Option<(JointCommand, MonoTime)> = None;
+    let timeout_ns = (e.drive_timeout_ms * 1e6) as u64;
+    let mut seq = 0u64;
+    while !signals::requested() {
+        if !clock::sleep_until(periodic.next_deadline()) {
+            continue;
+        }
+        let now = clock::now();
+        let tick = periodic.woke(now);
+        if let Some(c) = command.latest()
+            && newest.is_none_or(|(n, _)| n.header.seq != c.header.seq)
+        {
+            newest = Some((c, now));
+        }
+        let mut flags = 0u32;
+        let mut applied = [0.0; JOINTS];
+        let accepted = newest.filter(|(c, rx)| {
+            now.0.saturating_sub(rx.0) <= timeout_ns
+                && usize::from(c.count) == JOINTS
+                && matches!(
+                    JointMode::try_from(c.mode),
+                    Ok(JointMode::Track | JointMode::SafeHold)
+                )
+                && c.torque_nm[..JOINTS].iter().all(|t| t.is_finite())
+        });
+        match accepted {
+            Some((c, _)) => {
+                applied.copy_from_slice(&c.torque_nm[..JOINTS]);
+                flags |= drive::ENABLED;
+            }
+            None => {
+                flags |= drive::BRAKE;
+                if newest.is_some() {
+                    flags |= drive::COMMAND_TIMEOUT;
+                }
+                for i in 0..JOINTS {
+                    applied[i] = -e.brake_nms * qd[i];
+                }
+            }
+        }
+        model.step(&mut q, &mut qd, &applied, dt);
+        seq += 1;
+        let mut s = JointState::zeroed();
+        s.header = Header::new(Stage::Plant, seq, tick.0);
+        s.header.flags |= exo_types::flags::SIMULATED;
+        s.angle_rad[..JOINTS].copy_from_slice(&q);
+        s.velocity_radps[..JOINTS].copy_from_slice(&qd);
+        s.torque_nm[..JOINTS].copy_from_slice(&applied);
+        if let Some((c, rx)) = newest {
+            s.command_seq = c.header.seq;
+            s.command_rx_ns = rx.0;
+        }
+        s.drive_flags = flags;
+        s.count = JOINTS as u8;
+        state.publish(s, clock::now());
+        periodic.done(clock::now(), 50);
+    }
     Ok(())
 }
 

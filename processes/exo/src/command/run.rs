@@ -137,8 +137,12 @@ pub(crate) fn describe(status: std::process::ExitStatus) -> String {
 
 fn nominal_hz(cfg: &ExoConfig, stage: Stage) -> f64 {
     if cfg.plant.profile == exo_plant::Profile::UpperLimb {
-        // Every stage of the upper-limb chain runs at the tracker's record rate.
-        return cfg.plant.arm.fastrak.rate_hz;
+        // The tracker's stages at its record rate, the arm's loops at theirs.
+        return match stage {
+            Stage::Joint => cfg.plant.arm.exo7.rate_hz,
+            Stage::Cartesian => cfg.cartesian.arm_rate_hz,
+            _ => cfg.plant.arm.fastrak.rate_hz,
+        };
     }
     match stage {
         Stage::Plant => cfg.plant.rate_hz,

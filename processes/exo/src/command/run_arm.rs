@@ -33,7 +33,14 @@ use serde::Serialize;
 use std::collections::VecDeque;
 use std::io::Write;
 
-const STAGES: [Stage; 3] = [Stage::Fusion, Stage::Acquisition, Stage::Plant];
+/// In stop order: the outer loop first, the joint loop and the plant last.
+const STAGES: [Stage; 5] = [
+    Stage::Cartesian,
+    Stage::Fusion,
+    Stage::Acquisition,
+    Stage::Joint,
+    Stage::Plant,
+];
 
 /// Per-joint error against the simulated truth.
 #[derive(Clone, Debug, Serialize)]
@@ -83,6 +90,31 @@ pub struct ArmRunSummary {
     pub faults: Vec<String>,
     /// Stages restarted.
     pub restarts: u32,
+    /// The reaching exercise (digest 001): the 7-DoF arm driven by cartesian and joint.
+    pub reach: ReachSummary,
+}
+
+/// The reaching exercise as the supervisor saw it: the simulated arm against its references.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ReachSummary {
+    /// References compared (outside the second after a plant restart).
+    pub compared: usize,
+    /// Largest wrist distance from the reference's hand pose, m.
+    pub hand_error_max_m: f64,
+    /// RMS wrist distance, m.
+    pub hand_error_rms_m: f64,
+    /// The arm's swivel against the reference's (the human-like choice), RMS, degrees.
+    pub swivel_rms_deg: f64,
+    /// Largest swivel difference, degrees.
+    pub swivel_max_deg: f64,
+    /// The reference's swivel angle over the run, degrees (min, max).
+    pub swivel_range_deg: [f64; 2],
+    /// References flagged holding (a refused pose on the way).
+    pub holding: u64,
+    /// Joint states with the drives off after they were first on.
+    pub drive_off_states: u64,
+    /// Largest applied torque, N·m.
+    pub peak_torque_nm: f64,
 }
 
 impl ArmRunSummary {
@@ -152,6 +184,20 @@ impl ArmRunSummary {
                 p.max_work_us
             );
         }
+        let r = &self.reach;
+        println!(
+            "reaching (7-DoF arm): wrist error max {:.2} mm, RMS {:.2} mm over {} references; swivel against the human-like choice RMS {:.2}°, max {:.2}° (φ {:.1}° … {:.1}°); {} holding; {} states with the drives off; peak torque {:.1} N·m",
+            r.hand_error_max_m * 1e3,
+            r.hand_error_rms_m * 1e3,
+            r.compared,
+            r.swivel_rms_deg,
+            r.swivel_max_deg,
+            r.swivel_range_deg[0],
+            r.swivel_range_deg[1],
+            r.holding,
+            r.drive_off_states,
+            r.peak_torque_nm
+        );
         for f in &self.faults {
             println!("fault: {f}");
         }
@@ -265,6 +311,19 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             )
         }
     };
+    // The reaching chain: checked before anything starts; the arm starts at its first pose.
+    let arm7 = exo_models::arm7::Arm7::default();
+    let q0 = match exo_cartesian::arm::ArmTask::new(arm7, &cfg.cartesian.arm) {
+        Ok(mut t) => t.step(0.0, 0.0).angle_rad,
+        Err(e) => {
+            eprintln!("error: cartesian.arm: {e}");
+            return Ok(exit::CONFIG);
+        }
+    };
+    cfg.plant.arm.exo7.enabled = true;
+    cfg.plant.arm.exo7.initial_rad = q0;
+    cfg.cartesian.upper_limb = true;
+    cfg.joint.upper_limb = true;
     cfg.plant.profile = exo_plant::Profile::UpperLimb;
     if cfg.acquisition.fastrak.port.is_empty() {
         cfg.acquisition.fastrak.port = cfg.plant.arm.fastrak.link.clone();
@@ -285,6 +344,13 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     let arms = SubscriberPort::<ArmState>::new(&node, topics::ARM, Qos::Queue(256))?;
     let truths = SubscriberPort::<ArmState>::new(&node, topics::ARM_TRUTH, Qos::Queue(256))?;
     let frames = SubscriberPort::<TrackerFrame>::new(&node, topics::TRACKER, Qos::Queue(256))?;
+    let joint_states =
+        SubscriberPort::<exo_types::JointState>::new(&node, topics::JOINT_STATE, Qos::Queue(512))?;
+    let references = SubscriberPort::<exo_types::JointReference>::new(
+        &node,
+        topics::JOINT_REFERENCE,
+        Qos::Queue(64),
+    )?;
     let mut sup = Supervisor {
         exe: std::env::current_exe().context("cannot locate the exo executable")?,
         domain: domain_name.clone(),
@@ -299,6 +365,15 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     }
 
     let mut truth: VecDeque<ArmState> = VecDeque::with_capacity(1024);
+    let mut states: VecDeque<(u64, [f64; 7])> = VecDeque::with_capacity(2048);
+    let mut reach = ReachSummary {
+        swivel_range_deg: [f64::INFINITY, f64::NEG_INFINITY],
+        ..ReachSummary::default()
+    };
+    let (mut reach_sq, mut swivel_sq, mut swivel_n) = (0.0, 0.0, 0usize);
+    let mut drives_seen_on = false;
+    let mut settle_until = MonoTime(0);
+    let side = cfg.cartesian.arm.side;
     let mut sq = [0.0; 5];
     let mut max = [0.0f64; 5];
     let mut compared = 0usize;
@@ -350,6 +425,8 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 slot.running = None;
                 if restarts < cfg.runtime.max_restarts {
                     restarts += 1;
+                    // The restarted arm starts over from its first pose: a second to settle.
+                    settle_until = now.plus_secs(1.0);
                     faults.push(format!("{what}; restarted"));
                     sup.spawn(i, now)?;
                 } else {
@@ -416,6 +493,60 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 a.status,
             ));
         });
+        joint_states.drain(|j| {
+            if usize::from(j.count) != 7 {
+                return;
+            }
+            if j.drive_flags & exo_types::drive::ENABLED != 0 {
+                drives_seen_on = true;
+            } else if counting && drives_seen_on {
+                reach.drive_off_states += 1;
+            }
+            if counting {
+                reach.peak_torque_nm = j.torque_nm[..7]
+                    .iter()
+                    .fold(reach.peak_torque_nm, |m, t| m.max(t.abs()));
+            }
+            if states.len() == states.capacity() {
+                states.pop_front();
+            }
+            states.push_back((j.header.origin_ns, std::array::from_fn(|i| j.angle_rad[i])));
+        });
+        references.drain(|r| {
+            if !counting || usize::from(r.count) != 7 || now < settle_until {
+                return;
+            }
+            if r.header.has(exo_types::flags::DEGRADED) {
+                reach.holding += 1;
+                return;
+            }
+            // The arm's state at the reference's instant (the newest sample not after it).
+            let k = states.partition_point(|(t, _)| *t <= r.header.origin_ns);
+            let Some((_, q)) = k.checked_sub(1).and_then(|k| states.get(k)) else {
+                return;
+            };
+            let qr: [f64; 7] = std::array::from_fn(|i| r.angle_rad[i]);
+            let (wa, _) = exo_cartesian::arm::hand_of(&arm7, side, q);
+            let (wr, _) = exo_cartesian::arm::hand_of(&arm7, side, &qr);
+            let e = (wa - wr).norm();
+            reach.compared += 1;
+            reach_sq += e * e;
+            reach.hand_error_max_m = reach.hand_error_max_m.max(e);
+            if let (Some(pa), Some(pr)) = (
+                exo_cartesian::arm::swivel_of(&arm7, side, q),
+                exo_cartesian::arm::swivel_of(&arm7, side, &qr),
+            ) {
+                let d = exo_models::arm::wrap(pa - pr).abs().to_degrees();
+                swivel_sq += d * d;
+                swivel_n += 1;
+                reach.swivel_max_deg = reach.swivel_max_deg.max(d);
+                let pd = pr.to_degrees();
+                reach.swivel_range_deg = [
+                    reach.swivel_range_deg[0].min(pd),
+                    reach.swivel_range_deg[1].max(pd),
+                ];
+            }
+        });
         match chain_up {
             None => {
                 if sup.slots.iter().all(|s| s.status_seen_at.is_some()) && !arm_times.is_empty()
@@ -464,7 +595,15 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     }
     let processes: Vec<ProcessSummary> =
         sup.slots.iter().map(|s| process_summary(&cfg, s)).collect();
-    drop((status_subs, arms, truths, frames));
+    drop((status_subs, arms, truths, frames, joint_states, references));
+    if reach.compared > 0 {
+        reach.hand_error_rms_m = (reach_sq / reach.compared as f64).sqrt();
+    }
+    if swivel_n > 0 {
+        reach.swivel_rms_deg = (swivel_sq / swivel_n as f64).sqrt();
+    } else {
+        reach.swivel_range_deg = [f64::NAN; 2];
+    }
     drop(node);
     domain.remove_leftovers();
 
@@ -524,6 +663,7 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         processes,
         faults,
         restarts,
+        reach,
     };
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&summary)?),
