@@ -380,15 +380,27 @@ impl SwivelIk {
         };
         let sh = |i, j| e(&self.a_s, &self.b_s, &self.c_s, i, j);
         let wr = |i, j| e(&self.a_w, &self.b_w, &self.c_w, i, j);
-        let q_right = [
-            (-sh(1, 1)).atan2(-sh(0, 1)),
-            (-sh(2, 1)).clamp(-1.0, 1.0).acos(),
-            sh(2, 2).atan2(-sh(2, 0)),
-            self.q4,
-            wr(1, 2).atan2(wr(0, 2)),
-            wr(2, 2).clamp(-1.0, 1.0).acos(),
-            wr(2, 1).atan2(-wr(2, 0)),
-        ];
+        let c2 = (-sh(2, 1)).clamp(-1.0, 1.0);
+        let (q1, q3) = if sh(0, 1).hypot(sh(1, 1)) > 1e-9 {
+            ((-sh(1, 1)).atan2(-sh(0, 1)), sh(2, 2).atan2(-sh(2, 0)))
+        } else {
+            // Shoulder singularity (q2 = 0 or π: q1 and q3 about one axis): the documented
+            // fallback puts the whole rotation on q1, q3 = 0 (first column (c1c2, s1c2, 0)).
+            ((sh(1, 0) * c2).atan2(sh(0, 0) * c2), 0.0)
+        };
+        let c6 = wr(2, 2).clamp(-1.0, 1.0);
+        let q6 = c6.acos();
+        let (q5, q7) = if wr(0, 2).hypot(wr(1, 2)) > 1e-9 {
+            (wr(1, 2).atan2(wr(0, 2)), wr(2, 1).atan2(-wr(2, 0)))
+        } else {
+            // Wrist singularity (q6 = 0 or π, outside the limits): q5 at the middle of its
+            // range (π), q7 from what is left of R_7^4.
+            let r74 = self.a_w * s + self.b_w * c + self.c_w;
+            let m = rz_rx(PI, ALPHA[4]) * rz_rx(q6, ALPHA[5]);
+            let rest = m.transpose() * r74;
+            (PI, rest[(1, 0)].atan2(rest[(0, 0)]))
+        };
+        let q_right = [q1, c2.acos(), q3, self.q4, q5, q6, q7];
         let q = match self.side {
             Side::Right => q_right,
             Side::Left => mirror(&q_right),
@@ -445,20 +457,17 @@ impl SwivelSet {
             step,
             truncated: false,
         };
-        let flags: Vec<bool> = (0..n).map(|k| ok(at(k))).collect();
-        if flags.iter().all(|f| *f) {
+        // Allocation-free: find a rejected sample, then scan once round from just after it, so a
+        // run across ±π stays whole.
+        let Some(start) = (0..n).find(|k| !ok(at(*k))) else {
             set.intervals[0] = [at(0), at(0) + TAU - step];
             set.n = 1;
-            return set;
-        }
-        // Start the scan just after a rejected sample so a run across ±π stays whole.
-        let Some(start) = flags.iter().position(|f| !f) else {
             return set;
         };
         let mut run: Option<(usize, usize)> = None;
         for j in 1..=n {
             let k = (start + j) % n;
-            if flags[k] {
+            if j < n && ok(at(k)) {
                 run = Some(match run {
                     None => (start + j, start + j),
                     Some((a, _)) => (a, start + j),
@@ -1090,6 +1099,51 @@ mod tests {
         assert!(human_like(Side::Right, &Vector3::new(0.05, -0.15, -0.1), &id, &set).is_none());
         // Degenerate bounds: eq. 6.3 divides by φ_U − φ_L.
         assert!(eq_6_3(&Vector3::new(0.1, -0.3, -0.2), [0.0; 3], 1.0, 1.0).is_none());
+    }
+
+    #[test]
+    fn singular_shoulder_and_wrist_poses_still_give_the_hand_pose() {
+        let arm = Arm7::default();
+        // q2 = 0 (q1 and q3 about one axis) and q2 = π: the IK's configuration reaches the same
+        // hand pose even if it splits q1/q3 differently.
+        for q2 in [0.0, PI] {
+            let q = deg([30.0, 0.0, 40.0, 80.0, 180.0, 95.0, 170.0]);
+            let q = [q[0], q2, q[2], q[3], q[4], q[5], q[6]];
+            let p = arm.forward(&q);
+            let Ok(ik) = SwivelIk::new(&arm, Side::Right, &p.wrist_m, &p.hand) else {
+                continue; // the wrist on the vertical through the shoulder: reported
+            };
+            let phi = swivel(&p.elbow_m, &p.wrist_m).unwrap();
+            let back = arm.forward(&ik.q(phi));
+            assert!((back.wrist_m - p.wrist_m).norm() < 1e-9);
+            assert!((back.hand - p.hand).norm() < 1e-9);
+        }
+        // q6 at 0 or π (outside the limits, a wrist singularity): arccos clamped, finite joints,
+        // the same hand pose.
+        for q6 in [0.0, PI] {
+            let q = deg([60.0, 45.0, 30.0, 70.0, 200.0, 0.0, 160.0]);
+            let q = [q[0], q[1], q[2], q[3], q[4], q6, q[6]];
+            let p = arm.forward(&q);
+            let ik = SwivelIk::new(&arm, Side::Right, &p.wrist_m, &p.hand).unwrap();
+            let out = ik.q(swivel(&p.elbow_m, &p.wrist_m).unwrap());
+            assert!(out.iter().all(|v| v.is_finite()));
+            assert!((arm.forward(&out).hand - p.hand).norm() < 1e-6);
+            assert!(!Limits::right().contain(&out));
+        }
+        // A hand orientation in ZYZ gimbal lock (θ2 = 0): the convention puts the sum on θ1, the
+        // predictor stays finite.
+        let v = &vectors()[0];
+        let p = arm.forward(&deg(v.q));
+        let flat = hand_from_zyz([0.7, 0.0, 0.2]);
+        let (t, g) = zyz_angles(&flat);
+        assert!(g && (t[0] - 0.9).abs() < 1e-12 && t[2] == 0.0);
+        assert!(eq_6_3(&p.wrist_m, t, 2.0, 3.0).is_some_and(f64::is_finite));
+        // A set one sample wide: its only value, the fit not evaluated (it divides by φ_U − φ_L).
+        let one = SwivelSet::sample(1f64.to_radians(), |q| (q - 2.5).abs() < 0.008);
+        let [lo, hi] = one.bounds().unwrap();
+        assert!((hi - lo).abs() < 1e-12);
+        let c = human_like(Side::Right, &p.wrist_m, &p.hand, &one).unwrap();
+        assert!(c.degenerate && one.contains(c.phi));
     }
 
     #[test]

@@ -59,3 +59,46 @@ fn the_synergy_network_path_allocates_nothing() {
     assert_eq!(n, 0, "{n} allocations in 5 000 ticks");
     assert_eq!(chain.synergy.source(), exo_types::IntentSource::Network);
 }
+
+/// The upper-limb loops: the reaching task's cycle (IK, the refined admissible set, eq. 6.3),
+/// the arm tracker's frame, the arm PD and the arm's dynamics allocate nothing.
+#[test]
+fn the_upper_limb_paths_allocate_nothing() {
+    use exo_cartesian::arm::{ArmTask, ArmTaskConfig};
+    use exo_joint::arm::{ArmPd, ArmPdConfig};
+    use exo_models::arm7::{Arm7, ArmDynamics};
+    let mut task = ArmTask::new(Arm7::default(), &ArmTaskConfig::default()).unwrap();
+    let model = ArmDynamics::default();
+    let mut pd = ArmPd::new(ArmPdConfig::default(), model);
+    let first = task.step(0.0, 0.0);
+    let (mut q, mut qd) = (first.angle_rad, [0.0; 7]);
+    let cal = exo_plant::arm::ArmConfig::default().truth();
+    let mut tracker =
+        exo_fusion::arm::ArmTracker::new(&exo_fusion::arm::ArmConfig::default(), cal).unwrap();
+    let [s1, s2] = exo_models::arm::sensors(&[0.3, 0.9, -0.2, 0.4, 0.6], &cal.params, &cal.t_sw());
+    let mut frame = exo_types::TrackerFrame::zeroed();
+    frame.count = 2;
+    frame.station_id[..2].copy_from_slice(&[1, 2]);
+    for (i, s) in [s1, s2].iter().enumerate() {
+        let p = exo_models::arm::translation(s);
+        frame.position_m[i] = [p.x, p.y, p.z];
+        frame.orientation_wxyz[i] = exo_models::arm::matrix_to_quat(&exo_models::arm::rotation(s));
+        frame.arrival_ns[i] = 1_000_000_000;
+    }
+    let n = count_allocations(|| {
+        for k in 1..=600 {
+            let t = k as f64 / 120.0;
+            let r = task.step(t, 1.0 / 120.0);
+            for j in 0..8 {
+                let tau = pd.step(
+                    &q,
+                    &qd,
+                    Some((&r.angle_rad, &r.velocity_radps, j as f64 * 1e-3)),
+                );
+                model.step(&mut q, &mut qd, &tau, 1e-3);
+            }
+            std::hint::black_box(tracker.step(&frame, exo_types::MonoTime(1_001_000_000)));
+        }
+    });
+    assert_eq!(n, 0, "{n} allocations in 600 outer cycles");
+}
