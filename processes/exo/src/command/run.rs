@@ -108,6 +108,29 @@ impl Supervisor {
         Ok(())
     }
 
+    /// Stops the running stages in `order`: SIGTERM, then SIGKILL after 1 s.
+    pub(crate) fn stop_in_order(&mut self, order: &[Stage]) {
+        for st in order {
+            if let Some(slot) = self.slots.iter_mut().find(|s| s.stage == *st)
+                && let Some(mut r) = slot.running.take()
+            {
+                signal(r.pid, libc::SIGTERM);
+                let until = clock::now().plus_secs(1.0);
+                loop {
+                    if let Ok(Some(_)) = r.child.try_wait() {
+                        break;
+                    }
+                    if clock::now() > until {
+                        signal(r.pid, libc::SIGKILL);
+                        let _ = r.child.wait();
+                        break;
+                    }
+                    clock::sleep_until(clock::now().plus_secs(0.005));
+                }
+            }
+        }
+    }
+
     fn pids(&self) -> Vec<(Stage, u32)> {
         self.slots
             .iter()
@@ -751,25 +774,7 @@ pub fn run_observed(
         Stage::Joint,
         Stage::Plant,
     ];
-    for st in order {
-        if let Some(slot) = sup.slots.iter_mut().find(|s| s.stage == st)
-            && let Some(mut r) = slot.running.take()
-        {
-            signal(r.pid, libc::SIGTERM);
-            let until = clock::now().plus_secs(1.0);
-            loop {
-                if let Ok(Some(_)) = r.child.try_wait() {
-                    break;
-                }
-                if clock::now() > until {
-                    signal(r.pid, libc::SIGKILL);
-                    let _ = r.child.wait();
-                    break;
-                }
-                clock::sleep_until(clock::now().plus_secs(0.005));
-            }
-        }
-    }
+    sup.stop_in_order(&order);
     // Final heartbeats (each process publishes one as it exits).
     for (i, sub) in status_subs.iter().enumerate() {
         sub.drain(|s| {

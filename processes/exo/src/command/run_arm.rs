@@ -13,7 +13,7 @@
 //! shows the whole path: calibration, driver, tracking.
 
 use super::arm::print_table;
-use super::run::{StageSlot, Supervisor, describe, process_summary, signal};
+use super::run::{StageSlot, Supervisor, describe, process_summary};
 use crate::cli::{Cli, Format, RunArgs};
 use crate::config::ExoConfig;
 use crate::plot::{Figure, PALETTE, Panel, Series};
@@ -569,25 +569,7 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         }
     }
     let run_s = chain_up.map_or(0.0, |up| clock::now().secs_since(up));
-    for st in STAGES {
-        if let Some(slot) = sup.slots.iter_mut().find(|s| s.stage == st)
-            && let Some(mut r) = slot.running.take()
-        {
-            signal(r.pid, libc::SIGTERM);
-            let until = clock::now().plus_secs(1.0);
-            loop {
-                if let Ok(Some(_)) = r.child.try_wait() {
-                    break;
-                }
-                if clock::now() > until {
-                    signal(r.pid, libc::SIGKILL);
-                    let _ = r.child.wait();
-                    break;
-                }
-                clock::sleep_until(clock::now().plus_secs(0.005));
-            }
-        }
-    }
+    sup.stop_in_order(&STAGES);
     for (i, sub) in status_subs.iter().enumerate() {
         sub.drain(|s| {
             sup.slots[i].status.insert(s.pid, *s);
