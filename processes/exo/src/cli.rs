@@ -62,6 +62,10 @@ pub enum Command {
     /// PNG of the angles.
     #[command(display_order = 5)]
     Track(TrackArgs),
+    /// Record a FASTRAK on a serial port into a recording (one movement of a calibration
+    /// protocol at a time, or tracking), for `exo calibrate` and `exo track`.
+    #[command(display_order = 5, subcommand)]
+    Fastrak(FastrakCommand),
     /// The 7-DoF arm (digest 001): inverse kinematics with the swivel angle, its admissible set
     /// and the human-like choice; sweeps over the thesis's workspace.
     #[command(display_order = 5, subcommand)]
@@ -344,6 +348,34 @@ pub struct TrackArgs {
     /// Inverse kinematics.
     #[arg(long, value_enum, default_value_t = IkChoice::Orientation)]
     pub ik: IkChoice,
+}
+
+/// `exo fastrak ...`.
+#[derive(Debug, Subcommand)]
+pub enum FastrakCommand {
+    /// Configure the tracker (the driver's start-up sequence), record for a while, append the
+    /// records to a recording CSV.
+    Record(FastrakRecordArgs),
+}
+
+/// `exo fastrak record`.
+#[derive(Debug, clap::Args)]
+pub struct FastrakRecordArgs {
+    /// The serial device (`/dev/ttyUSB0`, a pseudo-terminal) [default: acquisition.fastrak.port].
+    #[arg(long)]
+    pub port: Option<PathBuf>,
+    /// The calibration movement being performed (see `exo calibrate`); none for tracking.
+    #[arg(long)]
+    pub movement: Option<String>,
+    /// How long to record, s.
+    #[arg(long)]
+    pub duration: f64,
+    /// The recording (created, or appended to with --append).
+    #[arg(long)]
+    pub output: PathBuf,
+    /// Append to an existing recording (its times continue after its last row).
+    #[arg(long)]
+    pub append: bool,
 }
 
 /// `exo arm ...`.

@@ -57,6 +57,7 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
         Command::Phantom(a) => command::arm::phantom(&cli, a),
         Command::Calibrate(a) => command::arm::calibrate(a),
         Command::Track(a) => command::arm::track(&cli, a),
+        Command::Fastrak(cli::FastrakCommand::Record(a)) => command::arm::record(&cli, a),
         Command::Arm(cli::ArmCommand::Ik(a)) => command::arm7::ik(a),
         Command::Arm(cli::ArmCommand::Sweep(a)) => command::arm7::sweep(a),
         Command::Arm(cli::ArmCommand::Reach(a)) => command::arm7::reach(&cli, a),

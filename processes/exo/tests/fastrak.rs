@@ -249,3 +249,73 @@ fn polled_mode_gets_every_station_per_poll_at_the_drivers_rate() {
     assert_eq!(k.records, (a + b) as u64, "{k:?}");
     let _ = std::fs::remove_dir_all(link.parent().unwrap());
 }
+
+#[test]
+fn exo_fastrak_record_writes_a_recording_the_calibration_reads() {
+    let link = link_path("record");
+    let stop_emu = Arc::new(AtomicBool::new(false));
+    let emu = serve(ArmConfig::default(), link.clone(), Arc::clone(&stop_emu));
+    let dir = link.parent().unwrap().to_path_buf();
+    let rec = dir.join("rec.csv");
+    let run = |movement: &str, append: bool| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_exo"));
+        c.args([
+            "fastrak",
+            "record",
+            "--movement",
+            movement,
+            "--duration",
+            "1",
+        ])
+        .arg("--port")
+        .arg(&link)
+        .arg("--output")
+        .arg(&rec);
+        if append {
+            c.arg("--append");
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let out = run("shoulder_sphere", false);
+    assert!(out.contains("records →"), "{out}");
+    run("frontal_plane", true);
+    stop_emu.store(true, Ordering::Relaxed);
+    let _ = emu.join().unwrap();
+    let rows = exo::arm::read_recording(&rec).unwrap();
+    use exo_models::arm_calibration::Movement;
+    let n1 = rows
+        .iter()
+        .filter(|r| r.movement == Some(Movement::ShoulderSphere))
+        .count();
+    let n2 = rows
+        .iter()
+        .filter(|r| r.movement == Some(Movement::FrontalPlane))
+        .count();
+    // About 120 records a second each, both stations.
+    assert!(n1 > 90 && n2 > 90, "{n1} {n2}");
+    assert!(rows.iter().any(|r| r.station == 1) && rows.iter().any(|r| r.station == 2));
+    // Positions in metres, in the transmitter's reach.
+    assert!(
+        rows.iter()
+            .all(|r| r.position_m.iter().all(|v| v.abs() < 1.5))
+    );
+    // A wrong movement name or a missing port is refused.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_exo"))
+        .args([
+            "fastrak",
+            "record",
+            "--movement",
+            "wave",
+            "--duration",
+            "1",
+            "--output",
+        ])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("shoulder_sphere"));
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -1,8 +1,10 @@
-//! `exo phantom`, `exo calibrate`, `exo track`: the upper-limb tools (digest 000).
+//! `exo phantom`, `exo calibrate`, `exo track`, `exo fastrak record`: the upper-limb tools
+//! (digest 000).
 
 use crate::arm::{self, Tracked};
 use crate::cli::{
-    CalibrateArgs, CalibrationMethod, Cli, IkChoice, PhantomArgs, PhantomProtocol, TrackArgs,
+    CalibrateArgs, CalibrationMethod, Cli, FastrakRecordArgs, IkChoice, PhantomArgs,
+    PhantomProtocol, TrackArgs,
 };
 use crate::config::ExoConfig;
 use crate::plot::{Figure, PALETTE, Panel, Series};
@@ -11,6 +13,7 @@ use exo_fusion::arm::{CalibrationFile, IkMethod};
 use exo_models::arm_calibration::{self, Calibration, FitOptions, Movement, StepReport};
 use exo_models::fit::SphereResidual;
 use exo_types::arm_status;
+use std::io::Write;
 use std::path::Path;
 
 /// `exo phantom`.
@@ -358,4 +361,125 @@ pub fn plot_angles(tracked: &[Tracked], path: &Path) -> anyhow::Result<()> {
 /// The movement names, for help texts.
 pub fn movement_names() -> String {
     Movement::ALL.map(Movement::name).join(", ")
+}
+
+/// `exo fastrak record`: the driver's reader loop, every accepted record appended as a row.
+pub fn record(cli: &Cli, a: &FastrakRecordArgs) -> anyhow::Result<()> {
+    use exo_acquisition::serial::{TrackerStats, read_loop};
+    use exo_types::LinkState;
+    let cfg = ExoConfig::load(cli.config.as_deref())?;
+    let movement = match &a.movement {
+        Some(m) => Some(
+            Movement::from_name(m)
+                .with_context(|| format!("--movement {m:?}: one of {}", movement_names()))?,
+        ),
+        None => None,
+    };
+    if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
+        bail!("--duration {} (must be in (0, 3600] s)", a.duration);
+    }
+    let mut fcfg = cfg.acquisition.fastrak.clone();
+    let port = match &a.port {
+        Some(p) => p.clone(),
+        None if !fcfg.port.is_empty() => std::path::PathBuf::from(&fcfg.port),
+        None => bail!("no port: give --port or set acquisition.fastrak.port"),
+    };
+    fcfg.port = port.display().to_string();
+    fcfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    // Times continue after an existing recording's last row.
+    let t_offset = if a.append && a.output.exists() {
+        arm::read_recording(&a.output)?
+            .last()
+            .map_or(0.0, |r| r.time_s + 1.0)
+    } else {
+        0.0
+    };
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(a.append)
+        .write(true)
+        .truncate(!a.append)
+        .open(&a.output)
+        .with_context(|| format!("{}: cannot open", a.output.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    if t_offset == 0.0 {
+        writeln!(w, "{}", arm::RECORDING_COLUMNS.join(","))?;
+    }
+    let stats = std::sync::Mutex::new(TrackerStats::default());
+    let start = std::time::Instant::now();
+    let mut first_ns: Option<u64> = None;
+    let mut rows = 0u64;
+    let mut last_progress = 0u64;
+    let mut io_error: Option<std::io::Error> = None;
+    exo_runtime::signals::install();
+    read_loop(
+        &fcfg,
+        &port,
+        &|| exo_runtime::signals::requested() || start.elapsed().as_secs_f64() >= a.duration,
+        &stats,
+        &mut |f| {
+            if f.link != LinkState::Up as u8 {
+                return;
+            }
+            let slot = usize::from(f.newest).min(3);
+            let at = f.arrival_ns[slot];
+            let t0 = *first_ns.get_or_insert(at);
+            let p = f.position_m[slot];
+            let q = f.orientation_wxyz[slot];
+            let r = writeln!(
+                w,
+                "{:.6},{},{},{:.7},{:.7},{:.7},{:.9},{:.9},{:.9},{:.9}",
+                t_offset + at.saturating_sub(t0) as f64 * 1e-9,
+                movement.map_or("", Movement::name),
+                f.station_id[slot],
+                p[0],
+                p[1],
+                p[2],
+                q[0],
+                q[1],
+                q[2],
+                q[3]
+            );
+            if let Err(e) = r {
+                io_error.get_or_insert(e);
+            }
+            rows += 1;
+            let s = start.elapsed().as_secs();
+            if s > last_progress {
+                last_progress = s;
+                eprint!(
+                    "\rexo fastrak record: {s} s / {:.0} s, {rows} records",
+                    a.duration
+                );
+            }
+        },
+    )?;
+    eprintln!();
+    if let Some(e) = io_error {
+        return Err(e).with_context(|| format!("{}: write failed", a.output.display()));
+    }
+    w.flush()?;
+    let s = *stats
+        .lock()
+        .map_err(|_| anyhow::anyhow!("statistics lock poisoned"))?;
+    let c = s.counters;
+    println!(
+        "{rows} records → {} ({} skipped bytes, {} malformed, {} implausible, {} continuity jumps, {} device errors, {} link losses)",
+        a.output.display(),
+        c.skipped_bytes,
+        c.malformed,
+        c.implausible,
+        s.jumps,
+        c.device_errors,
+        s.link_losses
+    );
+    if rows == 0 {
+        bail!(
+            "no records from {} in {} s: is the tracker on and at {} baud?",
+            port.display(),
+            a.duration,
+            fcfg.baud
+        );
+    }
+    Ok(())
 }
