@@ -406,7 +406,7 @@ pub fn record(cli: &Cli, a: &FastrakRecordArgs) -> anyhow::Result<()> {
         writeln!(w, "{}", arm::RECORDING_COLUMNS.join(","))?;
     }
     let stats = std::sync::Mutex::new(TrackerStats::default());
-    let start = std::time::Instant::now();
+    let start = exo_runtime::clock::now();
     let mut first_ns: Option<u64> = None;
     let mut rows = 0u64;
     let mut last_progress = 0u64;
@@ -415,7 +415,10 @@ pub fn record(cli: &Cli, a: &FastrakRecordArgs) -> anyhow::Result<()> {
     read_loop(
         &fcfg,
         &port,
-        &|| exo_runtime::signals::requested() || start.elapsed().as_secs_f64() >= a.duration,
+        &|| {
+            exo_runtime::signals::requested()
+                || exo_runtime::clock::now().secs_since(start) >= a.duration
+        },
         &stats,
         &mut |f| {
             if f.link != LinkState::Up as u8 {
@@ -444,7 +447,7 @@ pub fn record(cli: &Cli, a: &FastrakRecordArgs) -> anyhow::Result<()> {
                 io_error.get_or_insert(e);
             }
             rows += 1;
-            let s = start.elapsed().as_secs();
+            let s = exo_runtime::clock::now().secs_since(start) as u64;
             if s > last_progress {
                 last_progress = s;
                 eprint!(
