@@ -373,6 +373,7 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
     let (mut reach_sq, mut swivel_sq, mut swivel_n) = (0.0, 0.0, 0usize);
     let mut drives_seen_on = false;
     let mut settle_until = MonoTime(0);
+    let mut plant_restart = MonoTime(0);
     let side = cfg.cartesian.arm.side;
     let mut sq = [0.0; 5];
     let mut max = [0.0f64; 5];
@@ -425,8 +426,15 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 slot.running = None;
                 if restarts < cfg.runtime.max_restarts {
                     restarts += 1;
-                    // The restarted arm starts over from its first pose: a second to settle.
-                    settle_until = now.plus_secs(1.0);
+                    // A restarted plant's arm starts over from its first pose: nothing is
+                    // compared until it is back and has had a second to settle (from its first
+                    // joint state); another stage: a second from now.
+                    settle_until = if slot.stage == Stage::Plant {
+                        plant_restart = now;
+                        MonoTime(u64::MAX)
+                    } else {
+                        now.plus_secs(1.0)
+                    };
                     faults.push(format!("{what}; restarted"));
                     sup.spawn(i, now)?;
                 } else {
@@ -496,6 +504,9 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         joint_states.drain(|j| {
             if usize::from(j.count) != 7 {
                 return;
+            }
+            if settle_until == MonoTime(u64::MAX) && j.header.origin_ns > plant_restart.0 {
+                settle_until = now.plus_secs(1.0);
             }
             if j.drive_flags & exo_types::drive::ENABLED != 0 {
                 drives_seen_on = true;
