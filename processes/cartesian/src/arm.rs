@@ -326,6 +326,53 @@ mod tests {
     }
 
     #[test]
+    fn a_pose_refused_on_the_way_holds_the_last_reference() {
+        // Both ends admissible; the straight path passes 0.18 m from the shoulder, where the
+        // elbow would need more than its 130°.
+        let d = f64::to_radians;
+        let e = [d(90.0), d(30.0), 0.0];
+        let cfg = ArmTaskConfig {
+            start: ReachTarget {
+                wrist_m: [-0.26, -0.1, -0.15],
+                euler_zyz_rad: e,
+                duration_s: 0.0,
+            },
+            targets: vec![ReachTarget {
+                wrist_m: [0.26, -0.1, -0.15],
+                euler_zyz_rad: e,
+                duration_s: 2.0,
+            }],
+            ..ArmTaskConfig::default()
+        };
+        let mut task = ArmTask::new(Arm7::default(), &cfg).unwrap();
+        let dt = 1.0 / 120.0;
+        let (mut held, mut last_tracking): (usize, Option<ArmReference>) = (0, None);
+        for k in 0..=300 {
+            let r = task.step(k as f64 * dt, dt);
+            match r.status {
+                ArmStatus::Holding(why) => {
+                    held += 1;
+                    assert!(matches!(
+                        why,
+                        Refusal::Inadmissible { .. } | Refusal::Kinematics { .. }
+                    ));
+                    assert_eq!(r.velocity_radps, [0.0; JOINTS]);
+                    assert_eq!(r.angle_rad, last_tracking.unwrap().angle_rad);
+                }
+                _ => last_tracking = Some(r),
+            }
+        }
+        assert!(held > 10, "{held}");
+        // Past the refused stretch it tracks again and ends at the target.
+        let (x, _) = hand_of(
+            &Arm7::default(),
+            Side::Right,
+            &last_tracking.unwrap().angle_rad,
+        );
+        assert!((x - Vector3::new(0.26, -0.1, -0.15)).norm() < 1e-9);
+    }
+
+    #[test]
     fn unreachable_targets_are_refused_with_the_reason() {
         let arm = Arm7::default();
         let mut cfg = ArmTaskConfig::default();
