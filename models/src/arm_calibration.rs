@@ -129,6 +129,36 @@ impl CalibrationRecording {
     pub fn counts(&self) -> Vec<(Movement, usize)> {
         self.samples.iter().map(|(m, v)| (*m, v.len())).collect()
     }
+
+    /// Pairs a stream of tracker records `(time s, movement, station, T_{s,W})`, in time order,
+    /// into samples: at each record of station `s2`, with the newest record of station `s1`
+    /// of the same movement at most `max_gap_s` older (records of different movements or far
+    /// apart in time are never mixed; FASTRAK stations are sampled in turn). Returns the
+    /// recording and how many `s2` records of a movement found no partner.
+    pub fn pair(
+        records: impl IntoIterator<Item = (f64, Option<Movement>, u8, Matrix4<f64>)>,
+        s1: u8,
+        s2: u8,
+        max_gap_s: f64,
+    ) -> (Self, usize) {
+        let mut rec = Self::default();
+        let mut last1: Option<(f64, Matrix4<f64>, Option<Movement>)> = None;
+        let mut unpaired = 0;
+        for (t, movement, station, pose) in records {
+            if station == s1 {
+                last1 = Some((t, pose, movement));
+            } else if station == s2 {
+                match (last1, movement) {
+                    (Some((t1, p1, m1)), Some(m)) if m1 == Some(m) && t - t1 <= max_gap_s => {
+                        rec.push(m, PosePair { s1: p1, s2: pose });
+                    }
+                    (_, Some(_)) => unpaired += 1,
+                    _ => {}
+                }
+            }
+        }
+        (rec, unpaired)
+    }
 }
 
 /// A calibration: the model parameters and the shoulder's pose in the transmitter frame.

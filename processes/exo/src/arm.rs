@@ -18,7 +18,7 @@
 use anyhow::{Context, bail};
 use exo_fusion::arm::{ArmConfig as TrackConfig, ArmTracker};
 use exo_models::arm::{self, JOINTS, transform};
-use exo_models::arm_calibration::{Calibration, CalibrationRecording, Movement, PosePair};
+use exo_models::arm_calibration::{Calibration, CalibrationRecording, Movement};
 use exo_plant::arm::SimRecord;
 use exo_types::{ArmState, MonoTime, TrackerFrame, arm_status};
 use nalgebra::{Matrix4, Vector3};
@@ -206,28 +206,15 @@ pub fn read_recording(path: &Path) -> anyhow::Result<Vec<Row>> {
     Ok(rows)
 }
 
-/// Pairs the two sensors' records into calibration samples: at each sensor-2 record, with the
-/// newest sensor-1 record of the same movement at most `max_gap_s` older (records of different
-/// movements or far apart in time are never mixed).
+/// The recording's records as calibration samples ([`CalibrationRecording::pair`]).
 pub fn pair(rows: &[Row], s1: u8, s2: u8, max_gap_s: f64) -> (CalibrationRecording, usize) {
-    let mut rec = CalibrationRecording::default();
-    let mut last1: Option<(f64, Matrix4<f64>, Option<Movement>)> = None;
-    let mut unpaired = 0;
-    for r in rows {
-        let Some(p) = r.pose() else { continue };
-        if r.station == s1 {
-            last1 = Some((r.time_s, p, r.movement));
-        } else if r.station == s2 {
-            match (last1, r.movement) {
-                (Some((t1, p1, m1)), Some(m)) if m1 == Some(m) && r.time_s - t1 <= max_gap_s => {
-                    rec.push(m, PosePair { s1: p1, s2: p });
-                }
-                (_, Some(_)) => unpaired += 1,
-                _ => {}
-            }
-        }
-    }
-    (rec, unpaired)
+    CalibrationRecording::pair(
+        rows.iter()
+            .filter_map(|r| Some((r.time_s, r.movement, r.station, r.pose()?))),
+        s1,
+        s2,
+        max_gap_s,
+    )
 }
 
 /// One tracked sample.

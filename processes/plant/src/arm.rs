@@ -735,24 +735,17 @@ pub fn silent_at(c: &Corruption, t_s: f64) -> bool {
 mod tests {
     use super::*;
     use exo_acquisition::fastrak::Parser;
-    use exo_models::arm_calibration::{self, CalibrationRecording, FitOptions, PosePair};
+    use exo_models::arm_calibration::{self, CalibrationRecording, FitOptions};
 
     fn recording(records: &[SimRecord]) -> CalibrationRecording {
-        let mut rec = CalibrationRecording::default();
-        let mut last: [Option<Matrix4<f64>>; 2] = [None, None];
-        let mut movement = None;
-        for r in records {
-            if r.movement != movement {
-                last = [None, None];
-                movement = r.movement;
-            }
-            last[usize::from(r.station - 1)] = Some(r.pose);
-            if r.station == 2
-                && let (Some(s1), Some(s2), Some(m)) = (last[0], last[1], r.movement)
-            {
-                rec.push(m, PosePair { s1, s2 });
-            }
-        }
+        let (rec, _) = CalibrationRecording::pair(
+            records
+                .iter()
+                .map(|r| (r.t_s, r.movement, r.station, r.pose)),
+            1,
+            2,
+            0.025,
+        );
         rec
     }
 

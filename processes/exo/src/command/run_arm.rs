@@ -20,7 +20,7 @@ use crate::plot::{Figure, PALETTE, Panel, Series};
 use crate::summary::{Latency, ProcessSummary};
 use anyhow::Context;
 use exo_fusion::arm::CalibrationFile;
-use exo_models::arm_calibration::{self, FitOptions};
+use exo_models::arm_calibration::{self, CalibrationRecording, FitOptions};
 use exo_runtime::clock;
 use exo_runtime::domain::Domain;
 use exo_runtime::process::exit;
@@ -264,22 +264,14 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 cfg.plant.arm.fastrak.rate_hz,
                 seed,
             );
-            let rows: Vec<crate::arm::Row> = records
-                .iter()
-                .map(|r| {
-                    let p = exo_models::arm::translation(&r.pose);
-                    crate::arm::Row {
-                        time_s: r.t_s,
-                        movement: r.movement,
-                        station: r.station,
-                        position_m: [p.x, p.y, p.z],
-                        quat_wxyz: exo_models::arm::matrix_to_quat(&exo_models::arm::rotation(
-                            &r.pose,
-                        )),
-                    }
-                })
-                .collect();
-            let (rec, _) = crate::arm::pair(&rows, 1, 2, 0.025);
+            let (rec, _) = CalibrationRecording::pair(
+                records
+                    .iter()
+                    .map(|r| (r.t_s, r.movement, r.station, r.pose)),
+                1,
+                2,
+                0.025,
+            );
             let fit = match arm_calibration::calibrate_fit(&rec, &FitOptions::default()) {
                 Ok(f) => f,
                 Err(e) => {
