@@ -178,38 +178,66 @@ pub struct SimRecord {
     pub truth_rad: [f64; JOINTS],
 }
 
-/// Records of the whole calibration protocol at `rate_hz` shared by the two stations (the
+/// The noisy pose `T_{s,W}` station `station` (1 or 2) reports with the arm at `q`.
+pub fn sensor_pose(
+    truth: &Calibration,
+    t_sw: &Matrix4<f64>,
+    q: &[f64; JOINTS],
+    station: u8,
+    noise: &TrackerNoise,
+    n: &mut Noise,
+) -> Matrix4<f64> {
+    let poses = arm::sensors(q, &truth.params, t_sw);
+    noise.apply(&poses[usize::from(station.clamp(1, 2) - 1)], n)
+}
+
+/// One record per `(time, movement, joint angles)` sample, the two stations in turn (the
 /// FASTRAK's 120 Hz: 60 Hz per sensor), with noise.
+fn simulate(
+    truth: &Calibration,
+    noise: &TrackerNoise,
+    seed: u64,
+    samples: impl Iterator<Item = (f64, Option<Movement>, [f64; JOINTS])>,
+) -> Vec<SimRecord> {
+    let mut n = Noise::new(seed);
+    let t_sw = truth.t_sw();
+    samples
+        .enumerate()
+        .map(|(k, (t_s, movement, q))| {
+            let station = 1 + (k % 2) as u8;
+            SimRecord {
+                t_s,
+                movement,
+                station,
+                pose: sensor_pose(truth, &t_sw, &q, station, noise, &mut n),
+                truth_rad: q,
+            }
+        })
+        .collect()
+}
+
+/// Records of the whole calibration protocol at `rate_hz` shared by the two stations.
 pub fn simulate_protocol(
     truth: &Calibration,
     noise: &TrackerNoise,
     rate_hz: f64,
     seed: u64,
 ) -> Vec<SimRecord> {
-    let mut n = Noise::new(seed);
-    let t_sw = truth.t_sw();
-    let mut out = Vec::new();
     let mut t0 = 0.0;
-    let mut k = 0u64;
-    for step in protocol() {
+    let samples = protocol().into_iter().flat_map(move |step| {
         let records = (step.duration_s * rate_hz).round() as u64;
-        for i in 0..records {
-            let u = i as f64 / records.saturating_sub(1).max(1) as f64;
-            let q = protocol_pose(step.movement, u);
-            let station = 1 + (k % 2) as u8;
-            let poses = arm::sensors(&q, &truth.params, &t_sw);
-            out.push(SimRecord {
-                t_s: t0 + i as f64 / rate_hz,
-                movement: Some(step.movement),
-                station,
-                pose: noise.apply(&poses[usize::from(station - 1)], &mut n),
-                truth_rad: q,
-            });
-            k += 1;
-        }
+        let start = t0;
         t0 += step.duration_s;
-    }
-    out
+        (0..records).map(move |i| {
+            let u = i as f64 / records.saturating_sub(1).max(1) as f64;
+            (
+                start + i as f64 / rate_hz,
+                Some(step.movement),
+                protocol_pose(step.movement, u),
+            )
+        })
+    });
+    simulate(truth, noise, seed, samples)
 }
 
 /// Records of an exercise, as [`simulate_protocol`] does for the calibration.
@@ -221,24 +249,12 @@ pub fn simulate_exercise(
     duration_s: f64,
     seed: u64,
 ) -> Vec<SimRecord> {
-    let mut n = Noise::new(seed);
-    let t_sw = truth.t_sw();
     let records = (duration_s * rate_hz).round() as u64;
-    (0..records)
-        .map(|k| {
-            let t_s = k as f64 / rate_hz;
-            let q = motion.at(t_s);
-            let station = 1 + (k % 2) as u8;
-            let poses = arm::sensors(&q, &truth.params, &t_sw);
-            SimRecord {
-                t_s,
-                movement: None,
-                station,
-                pose: noise.apply(&poses[usize::from(station - 1)], &mut n),
-                truth_rad: q,
-            }
-        })
-        .collect()
+    let samples = (0..records).map(|k| {
+        let t_s = k as f64 / rate_hz;
+        (t_s, None, motion.at(t_s))
+    });
+    simulate(truth, noise, seed, samples)
 }
 
 /// The simulated arm and its place in front of the transmitter (`[plant.arm]`).

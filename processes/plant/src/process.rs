@@ -323,8 +323,7 @@ pub fn serve_fastrak(
         for st in stations {
             bytes.clear();
             let q = a.motion.at(t_s);
-            let poses = exo_models::arm::sensors(&q, &cal.params, &t_sw);
-            let pose = a.noise.apply(&poses[usize::from(st - 1)], &mut noise);
+            let pose = crate::arm::sensor_pose(&cal, &t_sw, &q, st, &a.noise, &mut noise);
             emu.record(st, &pose, &mut bytes);
             emu.corrupt(&mut bytes, &f.corruption, silent_at(&f.corruption, t_s));
             seq += 1;
