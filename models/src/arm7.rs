@@ -209,6 +209,26 @@ pub fn mirror_pose(p: &Pose7) -> Pose7 {
     }
 }
 
+/// A hand pose of `side` in the right arm's frame (the left arm's mirrored, §4.10), where the
+/// IK, its limits and eq. 6.3 are defined.
+fn right_arm_frame(
+    side: Side,
+    wrist: &Vector3<f64>,
+    hand: &Matrix3<f64>,
+) -> (Vector3<f64>, Matrix3<f64>) {
+    match side {
+        Side::Right => (*wrist, *hand),
+        Side::Left => {
+            let p = mirror_pose(&Pose7 {
+                elbow_m: Vector3::zeros(),
+                wrist_m: *wrist,
+                hand: *hand,
+            });
+            (p.wrist_m, p.hand)
+        }
+    }
+}
+
 /// Why a swivel angle or an inverse kinematics has no answer.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum ArmError {
@@ -303,17 +323,7 @@ impl SwivelIk {
         {
             return Err(ArmError::BadPose);
         }
-        let (x, r70) = match side {
-            Side::Right => (*wrist, *hand),
-            Side::Left => {
-                let p = mirror_pose(&Pose7 {
-                    elbow_m: Vector3::zeros(),
-                    wrist_m: *wrist,
-                    hand: *hand,
-                });
-                (p.wrist_m, p.hand)
-            }
-        };
+        let (x, r70) = right_arm_frame(side, wrist, hand);
         let (dse, dew) = (arm.d_se_m, arm.d_ew_m);
         let dist = x.norm();
         // Law of cosines with the factor 2 (erratum 2).
@@ -627,16 +637,10 @@ pub fn human_like(
 ) -> Option<SwivelChoice> {
     let [lo, hi] = set.bounds()?;
     // Everything in the right-arm frame; the left arm's φ is the negated mirrored one.
-    let (x, r, sign) = match side {
-        Side::Right => (*wrist, *hand, 1.0),
-        Side::Left => {
-            let p = mirror_pose(&Pose7 {
-                elbow_m: Vector3::zeros(),
-                wrist_m: *wrist,
-                hand: *hand,
-            });
-            (p.wrist_m, p.hand, -1.0)
-        }
+    let (x, r) = right_arm_frame(side, wrist, hand);
+    let sign = match side {
+        Side::Right => 1.0,
+        Side::Left => -1.0,
     };
     let extrapolated = !in_training_box(&x);
     // The bounds in the right-arm frame, represented as the thesis does: φ_L in (−π, π].

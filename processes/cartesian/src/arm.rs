@@ -241,10 +241,7 @@ impl ArmTask {
             return h;
         };
         // Rate-limit φ toward the human-like choice, staying in the set.
-        let phi = match self
-            .last
-            .filter(|l| l.status != ArmStatus::Holding(Refusal::Invalid { index: 0 }))
-        {
+        let phi = match self.last {
             Some(l) if dt > 0.0 => {
                 let max = self.cfg.max_swivel_rate_radps * dt;
                 let d = wrap(choice.phi - l.swivel_rad).clamp(-max, max);
