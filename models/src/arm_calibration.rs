@@ -282,6 +282,25 @@ pub struct StepReport {
     pub notes: Vec<String>,
 }
 
+impl StepReport {
+    /// The report of a nonlinear fit step.
+    fn fitted(
+        step: &'static str,
+        points: usize,
+        rms_m: f64,
+        lm: &LmReport,
+        notes: Vec<String>,
+    ) -> Self {
+        Self {
+            step,
+            points,
+            rms_m,
+            lm: Some(lm.clone()),
+            notes,
+        }
+    }
+}
+
 /// A curve-fitting calibration with its step reports.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitResult {
@@ -382,13 +401,7 @@ fn sphere_step(
     )
     .map_err(wrap)?;
     let notes = bound_notes(&["centre x", "centre y", "centre z", "radius"], &f.report);
-    let rep = StepReport {
-        step,
-        points: points.len(),
-        rms_m: f.rms_distance,
-        lm: Some(f.report.clone()),
-        notes,
-    };
+    let rep = StepReport::fitted(step, points.len(), f.rms_distance, &f.report, notes);
     Ok((f, rep))
 }
 
@@ -407,13 +420,7 @@ fn circle_step(
             f.start.radius * 1e3
         ));
     }
-    let rep = StepReport {
-        step,
-        points: points.len(),
-        rms_m: f.rms_distance,
-        lm: Some(f.report.clone()),
-        notes,
-    };
+    let rep = StepReport::fitted(step, points.len(), f.rms_distance, &f.report, notes);
     Ok((f, rep))
 }
 

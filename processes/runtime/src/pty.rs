@@ -25,6 +25,19 @@ fn cvt(r: libc::c_int) -> io::Result<libc::c_int> {
     }
 }
 
+/// A read(2)/write(2) result on the non-blocking master: bytes moved, 0 for "would block".
+fn nonblocking(r: isize) -> io::Result<usize> {
+    if r >= 0 {
+        return Ok(r as usize);
+    }
+    let e = io::Error::last_os_error();
+    if e.kind() == io::ErrorKind::WouldBlock {
+        Ok(0)
+    } else {
+        Err(e)
+    }
+}
+
 impl PtyMaster {
     /// Opens a new pseudo-terminal pair; the slave is put in raw mode (no echo, no line
     /// discipline), as a serial device is.
@@ -84,15 +97,7 @@ impl PtyMaster {
     /// Writes what the line takes now; returns the bytes written (0 when the buffer is full).
     pub fn write(&self, bytes: &[u8]) -> io::Result<usize> {
         // SAFETY: writes from a valid slice to a descriptor this struct owns.
-        let r = unsafe { libc::write(self.fd.as_raw_fd(), bytes.as_ptr().cast(), bytes.len()) };
-        if r < 0 {
-            let e = io::Error::last_os_error();
-            if e.kind() == io::ErrorKind::WouldBlock {
-                return Ok(0);
-            }
-            return Err(e);
-        }
-        Ok(r as usize)
+        nonblocking(unsafe { libc::write(self.fd.as_raw_fd(), bytes.as_ptr().cast(), bytes.len()) })
     }
 
     /// Reads what the host sent, waiting at most `timeout` (poll(2), no spinning).
@@ -109,15 +114,7 @@ impl PtyMaster {
             return Ok(0);
         }
         // SAFETY: reads into a valid buffer from a descriptor this struct owns.
-        let r = unsafe { libc::read(self.fd.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len()) };
-        if r < 0 {
-            let e = io::Error::last_os_error();
-            if e.kind() == io::ErrorKind::WouldBlock {
-                return Ok(0);
-            }
-            return Err(e);
-        }
-        Ok(r as usize)
+        nonblocking(unsafe { libc::read(self.fd.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len()) })
     }
 
     /// The raw descriptor (for a WaitSet or poll).

@@ -108,8 +108,23 @@ impl Supervisor {
         Ok(())
     }
 
+    /// Stops the running stages in `order` and takes each one's last heartbeat from
+    /// `status_subs` (one per slot, in slot order).
+    pub(crate) fn stop_and_collect(
+        &mut self,
+        order: &[Stage],
+        status_subs: &[SubscriberPort<ProcessStatus>],
+    ) {
+        self.stop_in_order(order);
+        for (i, sub) in status_subs.iter().enumerate() {
+            sub.drain(|s| {
+                self.slots[i].status.insert(s.pid, *s);
+            });
+        }
+    }
+
     /// Stops the running stages in `order`: SIGTERM, then SIGKILL after 1 s.
-    pub(crate) fn stop_in_order(&mut self, order: &[Stage]) {
+    fn stop_in_order(&mut self, order: &[Stage]) {
         for st in order {
             if let Some(slot) = self.slots.iter_mut().find(|s| s.stage == *st)
                 && let Some(mut r) = slot.running.take()
@@ -774,13 +789,8 @@ pub fn run_observed(
         Stage::Joint,
         Stage::Plant,
     ];
-    sup.stop_in_order(&order);
-    // Final heartbeats (each process publishes one as it exits).
-    for (i, sub) in status_subs.iter().enumerate() {
-        sub.drain(|s| {
-            sup.slots[i].status.insert(s.pid, *s);
-        });
-    }
+    // With the final heartbeats (each process publishes one as it exits).
+    sup.stop_and_collect(&order, &status_subs);
     let processes: Vec<ProcessSummary> =
         sup.slots.iter().map(|s| process_summary(&cfg, s)).collect();
     drop((

@@ -572,12 +572,7 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         }
     }
     let run_s = chain_up.map_or(0.0, |up| clock::now().secs_since(up));
-    sup.stop_in_order(&STAGES);
-    for (i, sub) in status_subs.iter().enumerate() {
-        sub.drain(|s| {
-            sup.slots[i].status.insert(s.pid, *s);
-        });
-    }
+    sup.stop_and_collect(&STAGES, &status_subs);
     let processes: Vec<ProcessSummary> =
         sup.slots.iter().map(|s| process_summary(&cfg, s)).collect();
     drop((status_subs, arms, truths, frames, joint_states, references));
