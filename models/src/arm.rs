@@ -284,10 +284,34 @@ pub fn frames_from_sensors(
     p: &ArmParams,
     t_sw: &Matrix4<f64>,
 ) -> ArmFrames {
-    let tws = inverse(t_sw);
-    ArmFrames {
-        t3s: tws * ts1w * inverse(&p.sensor1.transform()),
-        t6s: tws * ts2w * inverse(&p.sensor2.transform()),
+    Mounting::new(p, t_sw).frames(ts1w, ts2w)
+}
+
+/// The constant transforms of eqs 2.3–2.4 (`T_{W,S}`, `T_{s1,3}⁻¹`, `T_{s2,6}⁻¹`), computed once
+/// per calibration for a tracker that converts every frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Mounting {
+    t_ws: Matrix4<f64>,
+    s1_inv: Matrix4<f64>,
+    s2_inv: Matrix4<f64>,
+}
+
+impl Mounting {
+    /// From the parameters and `T_{S,W}`.
+    pub fn new(p: &ArmParams, t_sw: &Matrix4<f64>) -> Self {
+        Self {
+            t_ws: inverse(t_sw),
+            s1_inv: inverse(&p.sensor1.transform()),
+            s2_inv: inverse(&p.sensor2.transform()),
+        }
+    }
+
+    /// Model frames 3 and 6 in S from `T_{s1,W}` and `T_{s2,W}`.
+    pub fn frames(&self, ts1w: &Matrix4<f64>, ts2w: &Matrix4<f64>) -> ArmFrames {
+        ArmFrames {
+            t3s: self.t_ws * ts1w * self.s1_inv,
+            t6s: self.t_ws * ts2w * self.s2_inv,
+        }
     }
 }
 

@@ -204,7 +204,7 @@ impl CalibrationFile {
 pub struct ArmTracker {
     cfg: ArmConfig,
     cal: Calibration,
-    t_sw: Matrix4<f64>,
+    mounting: arm::Mounting,
     singular: bool,
     last: Option<[f64; 5]>,
     seq: u64,
@@ -232,7 +232,7 @@ impl ArmTracker {
         }
         Ok(Self {
             cfg: cfg.clone(),
-            t_sw: cal.t_sw(),
+            mounting: arm::Mounting::new(&cal.params, &cal.t_sw()),
             cal,
             singular: false,
             last: None,
@@ -298,7 +298,7 @@ impl ArmTracker {
             self.counters.reject(Reject::NonFinite);
             return None;
         };
-        let frames = arm::frames_from_sensors(&s1, &s2, &self.cal.params, &self.t_sw);
+        let frames = self.mounting.frames(&s1, &s2);
         let mut threshold = self.cfg.singular_theta2_deg;
         if self.singular {
             threshold += self.cfg.singular_hysteresis_deg;
