@@ -329,25 +329,87 @@ fn exo_bench_measures_every_hop_and_the_raw_hop_and_writes_bench_json() {
 }
 
 #[test]
-fn exo_bench_over_threads_measures_the_same_hops_in_one_process() {
+fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = report_dir("t");
-    let st = exo()
-        .args(["bench", "--transport", "threads", "--seconds", "3", "--out"])
+    let dir = report_dir("cmp");
+    let log = std::env::temp_dir().join(format!("exo-compare-{}.log", std::process::id()));
+    let mut child = exo()
+        .args(["bench", "--compare", "--seconds", "2.5", "--out"])
         .arg(&dir)
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
         .unwrap();
-    assert!(st.success(), "{st}");
-    let b: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("bench.json")).unwrap()).unwrap();
-    assert_eq!(b["transport"], "threads");
-    let hops = b["hops"].as_array().unwrap();
-    assert!(hops[4]["samples"].as_u64().unwrap() > 300, "{}", hops[4]);
-    assert!(hops[6]["samples"].as_u64().unwrap() > 2500, "{}", hops[6]);
-    assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 1000);
-    assert_eq!(b["dropped_messages"].as_u64(), Some(0));
+    let st = wait_with_timeout(&mut child, Duration::from_secs(90));
+    let stderr = std::fs::read_to_string(&log).unwrap_or_default();
+    let _ = std::fs::remove_file(&log);
+    assert!(st.success(), "{st}\n{stderr}");
+    let c: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("compare.json")).unwrap()).unwrap();
+    let names = ["iceoryx2-events", "iceoryx2-poll", "uds", "threads"];
+    for (name, transport) in names.iter().zip(["iceoryx2", "iceoryx2", "uds", "threads"]) {
+        let b: Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(name).join("bench.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(b["transport"], transport, "{name}");
+        let hops = b["hops"].as_array().unwrap();
+        // 2.5 s of 120 Hz references and 1 kHz commands, whatever carries them.
+        assert!(
+            hops[4]["samples"].as_u64().unwrap() > 250,
+            "{name}: {}",
+            hops[4]
+        );
+        assert!(
+            hops[6]["samples"].as_u64().unwrap() > 2000,
+            "{name}: {}",
+            hops[6]
+        );
+        assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 500, "{name}");
+        if *name == "uds" || *name == "threads" {
+            // Nothing lost between the stages (the monitor's copies aside).
+            assert_eq!(
+                b["dropped_messages"].as_u64(),
+                Some(0),
+                "{name}: {}\n{stderr}",
+                b["processes"]
+            );
+        }
+        if *name == "uds" {
+            // Six stage processes, each reporting what it counted.
+            let procs = b["processes"].as_array().unwrap();
+            assert_eq!(procs.len(), 6);
+            for p in procs {
+                assert_eq!(p["rejected_datagrams"].as_u64(), Some(0), "{p}");
+                assert_eq!(p["unexpected"].as_u64(), Some(0), "{p}");
+            }
+        }
+    }
+    // The side-by-side table: every hop, every transport, ratios to the default.
+    let rows = c["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 9);
+    for r in rows {
+        let t = r["transports"].as_array().unwrap();
+        assert_eq!(t.len(), 4, "{r}");
+        assert!(
+            (t[0]["p50_ratio"].as_f64().unwrap() - 1.0).abs() < 1e-12,
+            "{r}"
+        );
+        for x in t {
+            assert!(x["p50_us"].as_f64().unwrap() > 0.0, "{r}");
+        }
+    }
+    // No UDS socket folder is left behind.
+    let left: Vec<_> = std::fs::read_dir(std::env::temp_dir())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with(&format!("exo-uds-{}", child.id()))
+        })
+        .collect();
+    assert!(left.is_empty());
 }
 
 #[test]

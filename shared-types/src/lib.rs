@@ -85,6 +85,39 @@ macro_rules! wire {
                 Self::zeroed()
             }
         }
+        impl $name {
+            /// The value's bytes, as they lie in memory (for byte transports such as Unix
+            /// sockets; iceoryx2 needs none of this).
+            pub fn as_bytes(&self) -> &[u8] {
+                // SAFETY: `#[repr(C)]` with no implicit padding (asserted above), so every
+                // byte of the value is initialised.
+                unsafe {
+                    core::slice::from_raw_parts(
+                        (self as *const Self).cast::<u8>(),
+                        core::mem::size_of::<Self>(),
+                    )
+                }
+            }
+            /// A value from exactly `size_of::<Self>()` bytes; `None` for any other length.
+            /// Any byte pattern of the right length is a value (integers and floats only);
+            /// whether it makes sense is the validators' question.
+            pub fn from_bytes(bytes: &[u8]) -> Option<Self> {
+                if bytes.len() != core::mem::size_of::<Self>() {
+                    return None;
+                }
+                let mut v = Self::zeroed();
+                // SAFETY: lengths equal; every byte pattern is a valid value (see `zeroed`);
+                // the copy is unaligned-safe because it writes into `v` byte by byte.
+                unsafe {
+                    core::ptr::copy_nonoverlapping(
+                        bytes.as_ptr(),
+                        (&mut v as *mut Self).cast::<u8>(),
+                        bytes.len(),
+                    );
+                }
+                Some(v)
+            }
+        }
     };
 }
 
@@ -661,6 +694,41 @@ mod tests {
     use core::mem::{align_of, size_of};
 
     #[test]
+    fn bytes_round_trip_and_wrong_lengths_are_refused() {
+        let mut r = JointReference::zeroed();
+        r.header = Header::new(Stage::Cartesian, 7, 123_456_789);
+        r.velocity_radps[..3].copy_from_slice(&[0.25, -1.5, f64::NAN]);
+        let b = r.as_bytes();
+        assert_eq!(b.len(), size_of::<JointReference>());
+        // The sequence number is the first field, little-endian on the targets we build for.
+        assert_eq!(u64::from_ne_bytes(b[..8].try_into().unwrap()), 7);
+        let back = JointReference::from_bytes(b).unwrap();
+        assert_eq!(back.header, r.header);
+        assert_eq!(back.velocity_radps[..2], r.velocity_radps[..2]);
+        assert!(back.velocity_radps[2].is_nan());
+        assert!(JointReference::from_bytes(&b[1..]).is_none());
+        let mut long = b.to_vec();
+        long.push(0);
+        assert!(JointReference::from_bytes(&long).is_none());
+        // Through the trait, as the transports use it.
+        let s = JointState::zeroed();
+        assert_eq!(
+            <JointState as Message>::parse_bytes(Message::bytes(&s)),
+            Some(s)
+        );
+        // Unaligned input is fine.
+        let mut shifted = vec![0u8; 1];
+        shifted.extend_from_slice(b);
+        assert_eq!(
+            JointReference::from_bytes(&shifted[1..])
+                .unwrap()
+                .header
+                .seq,
+            7
+        );
+    }
+
+    #[test]
     fn wire_sizes_are_pinned_so_a_layout_change_needs_a_version_bump() {
         // If one of these changes, bump the `.vN` of that type's name.
         assert_eq!(size_of::<Header>(), 104);
@@ -748,6 +816,10 @@ pub trait Message: Copy + core::fmt::Debug + ZeroCopySend + Send + 'static {
     fn header(&self) -> &Header;
     /// The header, to stamp.
     fn header_mut(&mut self) -> &mut Header;
+    /// The message's bytes (see the `wire!` types' `as_bytes`).
+    fn bytes(&self) -> &[u8];
+    /// A message from its bytes; `None` on a wrong length.
+    fn parse_bytes(bytes: &[u8]) -> Option<Self>;
 }
 
 macro_rules! impl_message {
@@ -755,6 +827,8 @@ macro_rules! impl_message {
         $(impl Message for $t {
             fn header(&self) -> &Header { &self.header }
             fn header_mut(&mut self) -> &mut Header { &mut self.header }
+            fn bytes(&self) -> &[u8] { self.as_bytes() }
+            fn parse_bytes(bytes: &[u8]) -> Option<Self> { Self::from_bytes(bytes) }
         })*
     };
 }

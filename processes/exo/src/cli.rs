@@ -83,7 +83,10 @@ pub enum Command {
     Stage(StageCommand),
     /// The receiving end of `exo bench`'s raw hop (started by it).
     #[command(hide = true)]
-    BenchPeer,
+    BenchPeer(BenchPeerArgs),
+    /// One stage as a process on Unix-domain sockets (started by `exo bench --transport uds`).
+    #[command(hide = true)]
+    UdsStage(UdsStageArgs),
     /// A CPU hog for `exo bench --load` (started by it; spins until killed).
     #[command(hide = true)]
     BenchHog,
@@ -134,6 +137,8 @@ pub struct InjectArgs {
 pub enum Transport {
     /// Six processes, iceoryx2 zero-copy shared memory.
     Iceoryx2,
+    /// Six processes, Unix-domain datagram sockets (a copy per message, a kernel wake-up).
+    Uds,
     /// Six threads, crossbeam channels.
     Threads,
 }
@@ -153,10 +158,17 @@ pub struct BenchArgs {
     /// Rate of the raw-hop pings, Hz.
     #[arg(long, default_value_t = 500.0)]
     pub raw_hz: f64,
-    /// How the stages talk: six processes over iceoryx2 (wait mode from `[runtime] wait`), or
-    /// six threads of this process over crossbeam channels (the same stage code).
+    /// How the stages talk: six processes over iceoryx2 (wait mode from `[runtime] wait`), six
+    /// processes over Unix-domain sockets, or six threads of this process over crossbeam
+    /// channels (the same stage code).
     #[arg(long, value_enum, default_value_t = Transport::Iceoryx2)]
     pub transport: Transport,
+    /// Measure every transport in turn (iceoryx2 with event wake-up, iceoryx2 busy-polling,
+    /// Unix-domain sockets, threads), `--seconds` each, and print them side by side as ratios
+    /// to the default; each run's files go to `OUT/<transport>/`, the table to
+    /// `OUT/compare.json`.
+    #[arg(long, conflicts_with = "transport")]
+    pub compare: bool,
     /// Where bench.json and hops.png go.
     #[arg(long, default_value = "bench-out")]
     pub out: PathBuf,
@@ -602,6 +614,24 @@ pub enum ConfigCommand {
 pub struct StageCommand {
     /// acquisition, fusion, synergy, cartesian, joint or plant.
     pub name: String,
+}
+
+/// `exo bench-peer`.
+#[derive(Debug, clap::Args)]
+pub struct BenchPeerArgs {
+    /// Receive the pings on this Unix-domain datagram socket instead of iceoryx2.
+    #[arg(long)]
+    pub uds: Option<PathBuf>,
+}
+
+/// `exo uds-stage`.
+#[derive(Debug, clap::Args)]
+pub struct UdsStageArgs {
+    /// acquisition, fusion, synergy, cartesian, joint or plant.
+    pub name: String,
+    /// The folder holding every stage's socket.
+    #[arg(long)]
+    pub dir: PathBuf,
 }
 
 /// `exo imu ...`.

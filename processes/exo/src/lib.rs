@@ -20,6 +20,7 @@ pub mod sts;
 pub mod summary;
 pub mod synergy;
 pub mod threads;
+pub mod transport;
 
 use exo_runtime::process::exit;
 use std::process::ExitCode;
@@ -29,7 +30,11 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
     use cli::Command;
     if !matches!(
         cli.command,
-        Command::Stage(_) | Command::BenchPeer | Command::BenchHog | Command::Inject(_)
+        Command::Stage(_)
+            | Command::BenchPeer(_)
+            | Command::UdsStage(_)
+            | Command::BenchHog
+            | Command::Inject(_)
     ) {
         exo_runtime::args::init_logging(cli.verbose);
     }
@@ -37,7 +42,8 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
         Command::Run(a) => return command::run::execute(&cli, a),
         Command::Stage(s) => return command::stage::execute(&cli, s),
         Command::Bench(a) => return command::bench::execute(&cli, a),
-        Command::BenchPeer => return command::bench::peer(&cli),
+        Command::BenchPeer(a) => return command::bench::peer(&cli, a),
+        Command::UdsStage(a) => return command::bench::uds_stage(&cli, a),
         Command::BenchHog => return command::bench::hog(),
         Command::Inject(a) => return command::inject::execute(&cli, a),
         Command::Set(a) => {

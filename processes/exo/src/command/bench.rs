@@ -4,10 +4,11 @@
 //! hogs on every core, CPU per process; a table, `bench.json`, `hops.png` and `cycle.png`.
 
 use crate::bench::{HopRecorder, SENSOR_BUDGET_US, cpu_seconds, hop, new_histogram};
-use crate::cli::{BenchArgs, Cli, Format, RunArgs};
+use crate::cli::{BenchArgs, BenchPeerArgs, Cli, Format, RunArgs, Transport, UdsStageArgs};
 use crate::command::run::{RunObserver, run_observed};
 use crate::plot::{Figure, PALETTE, Panel, Series};
 use crate::summary::Latency;
+use crate::transport::{self, Dest, Envelope, Port};
 use anyhow::Context;
 use exo_runtime::clock;
 use exo_runtime::domain::Domain;
@@ -190,18 +191,38 @@ impl RunObserver for Observer {
 }
 
 /// `exo bench-peer`: the receiving end of the raw hop. Waits on the ping topic's event like a
-/// stage, records `now − publish_ns` per message, and prints the histogram's summary (JSON) on
+/// stage (or, with `--uds`, blocks on a Unix-domain datagram socket like the UDS stages),
+/// records `now − publish_ns` per message, and prints the histogram's summary (JSON) on
 /// standard output when stopped.
-pub fn peer(cli: &Cli) -> ExitCode {
+pub fn peer(cli: &Cli, a: &BenchPeerArgs) -> ExitCode {
     exo_runtime::signals::install();
     let run = || -> anyhow::Result<Latency> {
+        let mut h = new_histogram();
+        if let Some(path) = &a.uds {
+            let _ = std::fs::remove_file(path);
+            let sock = std::os::unix::net::UnixDatagram::bind(path)
+                .with_context(|| format!("{}: cannot bind", path.display()))?;
+            sock.set_read_timeout(Some(transport::POLL))?;
+            let mut buf = vec![0u8; transport::MAX_ENCODED];
+            while !exo_runtime::signals::requested() {
+                let Ok(n) = sock.recv(&mut buf) else { continue };
+                let now = clock::now().0;
+                if let Ok(Envelope::Reference(m)) = Envelope::decode(&buf[..n]) {
+                    let _ = h.record(now.saturating_sub(m.header.publish_ns).max(1));
+                }
+            }
+            return Ok(Latency::from_histogram(
+                "raw Unix-socket hop (send -> blocked recv returns)",
+                &h,
+                1000.0,
+            ));
+        }
         // The same wait mode as the stages (`[runtime] wait`).
         let rt = exo_runtime::load_runtime(cli.config.as_deref())?;
         event_loop::set_mode(rt.wait);
         let domain = Domain::new(cli.domain.as_deref().unwrap_or("default"))?;
         let node = domain.node("exo-bench-peer")?;
         let sub = SubscriberPort::<JointReference>::new(&node, PING_TOPIC, Qos::Queue(64))?;
-        let mut h = new_histogram();
         event_loop::run(
             &[sub.listener()],
             core::time::Duration::from_secs(1),
@@ -228,6 +249,71 @@ pub fn peer(cli: &Cli) -> ExitCode {
         Err(e) => {
             eprintln!("error: bench-peer: {e:#}");
             ExitCode::from(exit::IPC)
+        }
+    }
+}
+
+/// `exo uds-stage NAME --dir D`: one stage of [`crate::transport`] as a process on
+/// Unix-domain sockets, until SIGTERM (or its parent's death); then prints what it counted
+/// (JSON) on standard output. The stage's `[runtime.realtime]` settings apply as in `exo stage`.
+pub fn uds_stage(cli: &Cli, a: &UdsStageArgs) -> ExitCode {
+    // SAFETY: plain prctl: deliver SIGTERM to this process when the bench that started it dies.
+    unsafe {
+        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+    }
+    exo_runtime::signals::install();
+    let Some(which) = Dest::ALL[..Dest::Monitor as usize]
+        .iter()
+        .copied()
+        .find(|d| d.name() == a.name)
+    else {
+        eprintln!(
+            "error: unknown stage {:?} (acquisition, fusion, synergy, cartesian, joint, plant)",
+            a.name
+        );
+        return ExitCode::from(exit::CONFIG);
+    };
+    let cfg = match crate::config::ExoConfig::load(cli.config.as_deref()) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(exit::CONFIG);
+        }
+    };
+    let rt = exo_runtime::rt::apply(&cfg.runtime.realtime, which.name());
+    let mut port = match transport::UdsPort::bind(&a.dir, which) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!(
+                "error: {}: cannot bind its socket in {}: {e}",
+                which.name(),
+                a.dir.display()
+            );
+            return ExitCode::from(exit::IPC);
+        }
+    };
+    let counts = transport::Counts::default();
+    let running = || !exo_runtime::signals::requested();
+    let result = transport::run_stage(which, &cfg, &mut port, &counts, &running);
+    transport::UdsPort::unlink(&a.dir, which);
+    println!(
+        "{}",
+        serde_json::json!({
+            "stage": which.name(),
+            "dropped": counts.dropped.load(Ordering::Relaxed),
+            "unexpected": counts.unexpected.load(Ordering::Relaxed),
+            "late_cycles": counts.late.load(Ordering::Relaxed),
+            "rejected_datagrams": port.rejected,
+            "last_rejection": port.last_error.map(|e| e.to_string()),
+            "realtime_applied": rt.applied,
+            "realtime_refused": rt.refused,
+        })
+    );
+    match result {
+        Ok(()) => ExitCode::from(exit::OK),
+        Err(e) => {
+            eprintln!("error: {}: {e:#}", which.name());
+            ExitCode::from(exit::CONFIG)
         }
     }
 }
@@ -283,9 +369,32 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
         eprintln!("error: --raw-hz {} (1 to 5000)", args.raw_hz);
         return Ok(exit::CONFIG);
     }
-    if args.transport == crate::cli::Transport::Threads {
-        return bench_threads(cli, args);
+    if args.compare {
+        return compare(cli, args);
     }
+    Ok(bench_one(cli, args, args.transport, true)?.0)
+}
+
+/// One measured run on transport `t`: its exit code and bench.json (none when the chain did
+/// not start).
+fn bench_one(
+    cli: &Cli,
+    args: &BenchArgs,
+    t: Transport,
+    print: bool,
+) -> anyhow::Result<(u8, Option<serde_json::Value>)> {
+    match t {
+        Transport::Iceoryx2 => bench_iceoryx2(cli, args, print),
+        Transport::Uds => bench_uds(cli, args, print),
+        Transport::Threads => bench_threads(cli, args, print),
+    }
+}
+
+fn bench_iceoryx2(
+    cli: &Cli,
+    args: &BenchArgs,
+    print: bool,
+) -> anyhow::Result<(u8, Option<serde_json::Value>)> {
     let domain = cli
         .domain
         .clone()
@@ -324,7 +433,7 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
         error: None,
     };
     eprintln!(
-        "exo bench: {} s{} (after {WARM_UP_S} s of warm-up), raw hop at {} Hz",
+        "exo bench: six processes over iceoryx2, {} s{} (after {WARM_UP_S} s of warm-up), raw hop at {} Hz",
         args.seconds,
         if args.load {
             " under load (a CPU hog per core)"
@@ -335,7 +444,7 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
     );
     let (code, summary) = run_observed(&run_cli, &run_args, &mut obs)?;
     let Some(summary) = summary else {
-        return Ok(code);
+        return Ok((code, None));
     };
     if let Some(e) = &obs.error {
         eprintln!("exo bench: {e}");
@@ -355,67 +464,103 @@ fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
         faults: serde_json::to_value(&summary.faults)?,
         dropped: 0,
     };
-    report(cli, args, code, &obs.hops, &r)
+    let (code, json) = report(cli, args, code, &obs.hops, &r, print)?;
+    Ok((code, Some(json)))
+}
+
+/// The run's configuration: the scenario's, or the `--config` file's (or the defaults).
+fn effective_config(cli: &Cli, args: &BenchArgs) -> anyhow::Result<crate::config::ExoConfig> {
+    match &args.scenario {
+        Some(name) => crate::scenario::load(name),
+        None => crate::config::ExoConfig::load(cli.config.as_deref()),
+    }
+}
+
+/// A CPU hog per core (`--load`); killed when the returned guard drops.
+struct Hogs(Vec<Child>);
+
+impl Hogs {
+    fn start(load: bool) -> anyhow::Result<Hogs> {
+        let mut hogs = Hogs(Vec::new());
+        if load {
+            let exe = std::env::current_exe().context("cannot locate the exo executable")?;
+            for _ in 0..std::thread::available_parallelism().map_or(2, |n| n.get()) {
+                hogs.0.push(
+                    std::process::Command::new(&exe)
+                        .arg("bench-hog")
+                        .stdin(Stdio::null())
+                        .spawn()?,
+                );
+            }
+        }
+        Ok(hogs)
+    }
+}
+
+impl Drop for Hogs {
+    fn drop(&mut self) {
+        for h in &mut self.0 {
+            let _ = h.kill();
+            let _ = h.wait();
+        }
+    }
+}
+
+/// Feeds the monitor's copies to the recorder until `until` (or a signal), dropping what was
+/// published before `warm_ns`.
+fn record_until<P: Port>(monitor: &mut P, rec: &mut HopRecorder, warm_ns: u64, until: MonoTime) {
+    while clock::now() < until && !exo_runtime::signals::requested() {
+        match monitor.recv() {
+            Some(Envelope::Reference(r)) if r.header.origin_ns >= warm_ns => rec.on_reference(&r),
+            Some(Envelope::Command(c)) if c.header.publish_ns >= warm_ns => rec.on_command(&c),
+            Some(Envelope::State(s)) if s.header.publish_ns >= warm_ns => rec.on_state(&s),
+            Some(Envelope::Intent(i)) if i.header.publish_ns >= warm_ns => rec.on_intent(&i),
+            Some(Envelope::Task(t)) if t.header.publish_ns >= warm_ns => rec.on_task(&t),
+            _ => {}
+        }
+    }
 }
 
 /// `exo bench --transport threads`: the chain as threads ([`crate::threads`]), the raw hop
 /// between two threads over a crossbeam channel in the same run.
-fn bench_threads(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
-    let cfg = match &args.scenario {
-        Some(name) => crate::scenario::load(name),
-        None => crate::config::ExoConfig::load(cli.config.as_deref()),
-    };
-    let cfg = match cfg {
+fn bench_threads(
+    cli: &Cli,
+    args: &BenchArgs,
+    print: bool,
+) -> anyhow::Result<(u8, Option<serde_json::Value>)> {
+    let cfg = match effective_config(cli, args) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e:#}");
-            return Ok(exit::CONFIG);
+            return Ok((exit::CONFIG, None));
         }
     };
     exo_runtime::signals::install();
     eprintln!(
-        "exo bench: threads over crossbeam, {} s (after {WARM_UP_S} s of warm-up){}",
+        "exo bench: six threads over crossbeam, {} s (after {WARM_UP_S} s of warm-up){}",
         args.seconds,
         if args.load { " under load" } else { "" }
     );
-    let mut hogs = Vec::new();
-    if args.load {
-        let exe = std::env::current_exe().context("cannot locate the exo executable")?;
-        for _ in 0..std::thread::available_parallelism().map_or(2, |n| n.get()) {
-            hogs.push(std::process::Command::new(&exe).arg("bench-hog").spawn()?);
-        }
-    }
+    let hogs = Hogs::start(args.load)?;
     let total = WARM_UP_S + args.seconds;
     let raw_hz = args.raw_hz;
     let raw = std::thread::spawn(move || crate::threads::raw_hop(raw_hz, total));
-    let (chain, monitor) = crate::threads::start(&cfg)?;
+    let (chain, mut monitor) = crate::threads::start(&cfg)?;
     let start = clock::now();
-    let warm = start.plus_secs(WARM_UP_S).0;
     let cpu0 = cpu_seconds(std::process::id()).unwrap_or(0.0);
     let mut rec = HopRecorder::new();
-    let until = start.plus_secs(total);
-    while clock::now() < until && !exo_runtime::signals::requested() {
-        let Ok(seen) = monitor.recv_timeout(core::time::Duration::from_millis(50)) else {
-            continue;
-        };
-        use crate::threads::Seen;
-        match seen {
-            Seen::Reference(r) if r.header.origin_ns >= warm => rec.on_reference(&r),
-            Seen::Command(c) if c.header.publish_ns >= warm => rec.on_command(&c),
-            Seen::State(s) if s.header.publish_ns >= warm => rec.on_state(&s),
-            Seen::Intent(i) if i.header.publish_ns >= warm => rec.on_intent(&i),
-            Seen::Task(t) if t.header.publish_ns >= warm => rec.on_task(&t),
-            _ => {}
-        }
-    }
+    record_until(
+        &mut monitor,
+        &mut rec,
+        start.plus_secs(WARM_UP_S).0,
+        start.plus_secs(total),
+    );
     let wall = clock::now().secs_since(start);
     let cpu = cpu_seconds(std::process::id()).map_or(0.0, |c| (c - cpu0) / wall * 100.0);
-    let dropped = chain.dropped.load(std::sync::atomic::Ordering::Relaxed);
+    let dropped = chain.counts.dropped.load(Ordering::Relaxed);
+    let late = chain.counts.late.load(Ordering::Relaxed);
     drop(chain);
-    for mut h in hogs {
-        let _ = h.kill();
-        let _ = h.wait();
-    }
+    drop(hogs);
     let raw_h = raw.join().unwrap_or_else(|_| new_histogram());
     let r = Run {
         transport: "threads",
@@ -426,12 +571,409 @@ fn bench_threads(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
             1000.0,
         )),
         cpu: vec![("exo (all six stages)".to_string(), cpu)],
-        plant_overruns: 0,
+        plant_overruns: late,
         processes: serde_json::Value::Null,
         faults: serde_json::Value::Null,
         dropped,
     };
-    report(cli, args, exit::OK, &rec, &r)
+    let (code, json) = report(cli, args, exit::OK, &rec, &r, print)?;
+    Ok((code, Some(json)))
+}
+
+/// The UDS run's child processes; killed (and the socket folder removed) when dropped.
+struct UdsChildren {
+    dir: std::path::PathBuf,
+    children: Vec<(String, Child)>,
+}
+
+impl Drop for UdsChildren {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+impl UdsChildren {
+    fn spawn(&mut self, name: &str, args: &[std::ffi::OsString]) -> anyhow::Result<()> {
+        use std::os::unix::process::CommandExt;
+        let exe = std::env::current_exe().context("cannot locate the exo executable")?;
+        let c = std::process::Command::new(exe)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .process_group(0)
+            .spawn()
+            .with_context(|| format!("cannot start {name}"))?;
+        self.children.push((name.to_string(), c));
+        Ok(())
+    }
+
+    /// Waits until every named socket exists (the processes bind them at start).
+    fn wait_for(&mut self, socks: &[std::path::PathBuf]) -> anyhow::Result<()> {
+        let until = clock::now().plus_secs(10.0);
+        while !socks.iter().all(|p| p.exists()) {
+            for (name, c) in &mut self.children {
+                if let Ok(Some(st)) = c.try_wait() {
+                    anyhow::bail!("{name} exited at start ({st})");
+                }
+            }
+            if clock::now() > until {
+                anyhow::bail!("the UDS stages did not bind their sockets within 10 s");
+            }
+            clock::sleep_until(clock::now().plus_secs(0.005));
+        }
+        Ok(())
+    }
+
+    /// SIGTERM to each (the plant first, so no stage's exit shows up as a drop), then each
+    /// one's JSON line from standard output.
+    fn stop(&mut self) -> Vec<(String, Option<serde_json::Value>)> {
+        self.children.sort_by_key(|(n, _)| n != "plant");
+        let mut out = Vec::new();
+        for (name, mut c) in self.children.drain(..) {
+            // SAFETY: plain syscall on our own child.
+            unsafe {
+                libc::kill(c.id() as i32, libc::SIGTERM);
+            }
+            let mut text = String::new();
+            if let Some(mut so) = c.stdout.take() {
+                let _ = so.read_to_string(&mut text);
+            }
+            let _ = c.wait();
+            out.push((name, serde_json::from_str(text.trim()).ok()));
+        }
+        out
+    }
+}
+
+/// `rate_hz` stamped joint references to the raw-hop peer's socket until `stop`; returns how
+/// many were sent.
+fn uds_pinger(path: std::path::PathBuf, hz: f64, stop: Arc<AtomicBool>) -> u64 {
+    let Ok(tx) = std::os::unix::net::UnixDatagram::unbound() else {
+        return 0;
+    };
+    let _ = tx.set_nonblocking(true);
+    let mut buf = Box::new([0u8; transport::MAX_ENCODED]);
+    let period = (1e9 / hz) as u64;
+    let mut next = clock::now();
+    let mut seq = 0;
+    while !stop.load(Ordering::Relaxed) {
+        next = MonoTime(next.0 + period);
+        clock::sleep_until(next);
+        seq += 1;
+        let mut m = JointReference::zeroed();
+        let now = clock::now();
+        m.header = Header::new(Stage::Supervisor, seq, now.0);
+        m.header.stamp_publish(clock::now().0);
+        let _ = tx.send_to(Envelope::Reference(m).encode(&mut buf), &path);
+    }
+    seq
+}
+
+/// `exo bench --transport uds`: the same stage loops as the threads, each stage its own
+/// process (`exo uds-stage`) on Unix-domain datagram sockets in a private folder; the raw hop
+/// to `exo bench-peer --uds` in the same run.
+fn bench_uds(
+    cli: &Cli,
+    args: &BenchArgs,
+    print: bool,
+) -> anyhow::Result<(u8, Option<serde_json::Value>)> {
+    let cfg = match effective_config(cli, args) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return Ok((exit::CONFIG, None));
+        }
+    };
+    exo_runtime::signals::install();
+    let dir = std::env::temp_dir().join(format!("exo-uds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let mut kids = UdsChildren {
+        dir: dir.clone(),
+        children: Vec::new(),
+    };
+    let cfg_path = dir.join("config.toml");
+    std::fs::write(&cfg_path, cfg.to_toml()?)?;
+    let mut monitor = transport::UdsPort::bind(&dir, Dest::Monitor)?;
+    eprintln!(
+        "exo bench: six processes over Unix-domain sockets, {} s (after {WARM_UP_S} s of warm-up){}",
+        args.seconds,
+        if args.load { " under load" } else { "" }
+    );
+    let os = |s: &str| std::ffi::OsString::from(s);
+    let stage_args = |d: Dest| {
+        vec![
+            os("--config"),
+            cfg_path.clone().into_os_string(),
+            os("uds-stage"),
+            os(d.name()),
+            os("--dir"),
+            dir.clone().into_os_string(),
+        ]
+    };
+    let peer_sock = dir.join("peer.sock");
+    // The plant last, once the others listen (as the supervisor starts it).
+    for d in [
+        Dest::Acquisition,
+        Dest::Fusion,
+        Dest::Synergy,
+        Dest::Cartesian,
+        Dest::Joint,
+    ] {
+        kids.spawn(d.name(), &stage_args(d))?;
+    }
+    let peer_args = vec![
+        os("bench-peer"),
+        os("--uds"),
+        peer_sock.clone().into_os_string(),
+    ];
+    kids.spawn("peer", &peer_args)?;
+    let mut socks: Vec<_> = [
+        Dest::Acquisition,
+        Dest::Fusion,
+        Dest::Synergy,
+        Dest::Cartesian,
+        Dest::Joint,
+    ]
+    .iter()
+    .map(|&d| transport::UdsPort::path(&dir, d))
+    .collect();
+    socks.push(peer_sock.clone());
+    kids.wait_for(&socks)?;
+    kids.spawn("plant", &stage_args(Dest::Plant))?;
+    kids.wait_for(&[transport::UdsPort::path(&dir, Dest::Plant)])?;
+    let hogs = Hogs::start(args.load)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let (ps, hz, st) = (peer_sock.clone(), args.raw_hz, stop.clone());
+    let pinger = std::thread::spawn(move || uds_pinger(ps, hz, st));
+    let start = clock::now();
+    let pids: Vec<(String, u32)> = kids
+        .children
+        .iter()
+        .filter(|(n, _)| n != "peer")
+        .map(|(n, c)| (n.clone(), c.id()))
+        .collect();
+    let cpu0: Vec<f64> = pids
+        .iter()
+        .map(|(_, p)| cpu_seconds(*p).unwrap_or(0.0))
+        .collect();
+    let mut rec = HopRecorder::new();
+    record_until(
+        &mut monitor,
+        &mut rec,
+        start.plus_secs(WARM_UP_S).0,
+        start.plus_secs(WARM_UP_S + args.seconds),
+    );
+    let wall = clock::now().secs_since(start);
+    let cpu: Vec<(String, f64)> = pids
+        .iter()
+        .zip(&cpu0)
+        .filter_map(|((n, p), c0)| cpu_seconds(*p).map(|c1| (n.clone(), (c1 - c0) / wall * 100.0)))
+        .collect();
+    drop(hogs);
+    stop.store(true, Ordering::Relaxed);
+    let pings = pinger.join().unwrap_or(0);
+    let reports = kids.stop();
+    let mut raw = None;
+    let mut processes = Vec::new();
+    let (mut dropped, mut late) = (0, 0);
+    for (name, v) in reports {
+        let Some(v) = v else {
+            eprintln!("exo bench: {name} reported nothing at exit");
+            continue;
+        };
+        if name == "peer" {
+            raw = serde_json::from_value::<Latency>(v).ok();
+            continue;
+        }
+        dropped += v["dropped"].as_u64().unwrap_or(0);
+        if name == "plant" {
+            late = v["late_cycles"].as_u64().unwrap_or(0);
+        }
+        processes.push(v);
+    }
+    drop(kids);
+    let r = Run {
+        transport: "uds",
+        raw,
+        pings,
+        cpu,
+        plant_overruns: late,
+        processes: serde_json::Value::Array(processes),
+        faults: serde_json::Value::Null,
+        dropped,
+    };
+    let (code, json) = report(cli, args, exit::OK, &rec, &r, print)?;
+    Ok((code, Some(json)))
+}
+
+/// The hops `--compare` puts side by side (indices into [`crate::bench::HOPS`]).
+const COMPARED: [usize; 8] = [
+    hop::PLANT_TO_ACQ,
+    hop::ACQ_TO_FUSION,
+    hop::FUSION_TO_CART,
+    hop::SENSOR_TO_REFERENCE,
+    hop::STATE_TO_COMMAND,
+    hop::END_TO_END,
+    hop::EMG_TO_ACQ,
+    hop::ACQ_TO_SYNERGY,
+];
+
+/// `exo bench --compare`: every transport in turn with the same stage code and settings, side
+/// by side as ratios to the default (iceoryx2 with event wake-up).
+fn compare(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
+    use exo_runtime::event_loop::WaitMode;
+    let base = match effective_config(cli, args) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return Ok(exit::CONFIG);
+        }
+    };
+    let runs = [
+        ("iceoryx2-events", Transport::Iceoryx2, WaitMode::Events),
+        ("iceoryx2-poll", Transport::Iceoryx2, WaitMode::Poll),
+        ("uds", Transport::Uds, WaitMode::Events),
+        ("threads", Transport::Threads, WaitMode::Events),
+    ];
+    let mut results: Vec<(&str, serde_json::Value)> = Vec::new();
+    let mut worst = exit::OK;
+    for (i, (name, t, wait)) in runs.iter().enumerate() {
+        if exo_runtime::signals::requested() {
+            break;
+        }
+        let dir = args.out.join(name);
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        let mut cfg = base.clone();
+        cfg.runtime.wait = *wait;
+        let cfg_path = dir.join("config.toml");
+        std::fs::write(&cfg_path, cfg.to_toml()?)?;
+        eprintln!("exo bench --compare: {} of {}: {name}", i + 1, runs.len());
+        let sub_args = BenchArgs {
+            scenario: None,
+            out: dir,
+            compare: false,
+            transport: *t,
+            ..args.clone()
+        };
+        let sub_cli = Cli {
+            domain: Some(format!("bench{}x{i}", std::process::id())),
+            config: Some(cfg_path),
+            verbose: cli.verbose,
+            command: crate::cli::Command::Bench(sub_args.clone()),
+        };
+        let (code, json) = bench_one(&sub_cli, &sub_args, *t, false)?;
+        worst = worst.max(code);
+        match json {
+            Some(j) => results.push((name, j)),
+            None => eprintln!("exo bench --compare: {name} gave no result (exit {code})"),
+        }
+    }
+    let cell = |j: &serde_json::Value, k: Option<usize>| -> (f64, f64) {
+        let l = match k {
+            Some(k) => &j["hops"][k],
+            None => &j["raw_hop"],
+        };
+        (
+            l["p50_us"].as_f64().unwrap_or(f64::NAN),
+            l["p99_us"].as_f64().unwrap_or(f64::NAN),
+        )
+    };
+    let base_json = results
+        .iter()
+        .find(|(n, _)| *n == "iceoryx2-events")
+        .map(|(_, j)| j.clone());
+    let mut rows = Vec::new();
+    let keys: Vec<Option<usize>> = COMPARED.iter().map(|&k| Some(k)).chain([None]).collect();
+    for k in &keys {
+        let label = match k {
+            Some(k) => crate::bench::HOPS[*k].0.to_string(),
+            None => "raw hop of the transport".to_string(),
+        };
+        let b = base_json.as_ref().map(|j| cell(j, *k));
+        let cols: Vec<serde_json::Value> = results
+            .iter()
+            .map(|(n, j)| {
+                let (p50, p99) = cell(j, *k);
+                serde_json::json!({
+                    "transport": n,
+                    "p50_us": p50,
+                    "p99_us": p99,
+                    "p50_ratio": b.map(|b| p50 / b.0),
+                    "p99_ratio": b.map(|b| p99 / b.1),
+                })
+            })
+            .collect();
+        rows.push(serde_json::json!({"hop": label, "transports": cols}));
+    }
+    let misses: Vec<serde_json::Value> = results
+        .iter()
+        .map(|(n, j)| {
+            serde_json::json!({
+                "transport": n,
+                "sensor_within_budget_percent": j["hops"][hop::SENSOR_TO_REFERENCE]["within_budget_percent"],
+                "joint_deadline_miss_percent": j["joint"]["deadline_miss_percent"],
+                "cpu_percent": j["cpu_percent"],
+                "dropped_messages": j["dropped_messages"],
+            })
+        })
+        .collect();
+    let json = serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "machine": machine(),
+        "seconds_each": args.seconds,
+        "load": args.load,
+        "baseline": "iceoryx2-events",
+        "rows": rows,
+        "budgets": misses,
+    });
+    std::fs::create_dir_all(&args.out)?;
+    std::fs::write(
+        args.out.join("compare.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    match args.format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&json)?),
+        Format::Table => {
+            print!("{:<46}", "hop (µs, p50 / p99, p50 ÷ default)");
+            for (n, _) in &results {
+                print!(" {n:>24}");
+            }
+            println!();
+            for (row, k) in rows.iter().zip(&keys) {
+                print!("{:<46}", row["hop"].as_str().unwrap_or(""));
+                for (_, j) in &results {
+                    let (p50, p99) = cell(j, *k);
+                    let r = base_json.as_ref().map_or(f64::NAN, |b| p50 / cell(b, *k).0);
+                    print!(" {:>24}", format!("{p50:.0} / {p99:.0} ({r:.2}×)"));
+                }
+                println!();
+            }
+            for m in &misses {
+                println!(
+                    "{}: sensor -> reference {:.2} % inside 8.33 ms, joint misses {:.3} %, dropped {}",
+                    m["transport"].as_str().unwrap_or(""),
+                    m["sensor_within_budget_percent"]
+                        .as_f64()
+                        .unwrap_or(f64::NAN),
+                    m["joint_deadline_miss_percent"]
+                        .as_f64()
+                        .unwrap_or(f64::NAN),
+                    m["dropped_messages"]
+                );
+            }
+            println!(
+                "wrote {}/compare.json and each run's files in {}/<transport>/",
+                args.out.display(),
+                args.out.display()
+            );
+        }
+    }
+    Ok(worst)
 }
 
 /// What one measured run gives besides its hops.
@@ -447,7 +989,14 @@ struct Run {
 }
 
 /// The table, bench.json and the histograms.
-fn report(cli: &Cli, args: &BenchArgs, code: u8, rec: &HopRecorder, r: &Run) -> anyhow::Result<u8> {
+fn report(
+    cli: &Cli,
+    args: &BenchArgs,
+    code: u8,
+    rec: &HopRecorder,
+    r: &Run,
+    print: bool,
+) -> anyhow::Result<(u8, serde_json::Value)> {
     let raw = r.raw.clone();
     let hops = rec.latencies();
     let overhead: Vec<serde_json::Value> = hop::PROCESS_HOPS
@@ -523,6 +1072,9 @@ fn report(cli: &Cli, args: &BenchArgs, code: u8, rec: &HopRecorder, r: &Run) -> 
             hop::END_TO_END,
         ],
     )?;
+    if !print {
+        return Ok((code, json));
+    }
     match args.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&json)?),
         Format::Table => {
@@ -590,7 +1142,7 @@ fn report(cli: &Cli, args: &BenchArgs, code: u8, rec: &HopRecorder, r: &Run) -> 
             );
         }
     }
-    Ok(code)
+    Ok((code, json))
 }
 
 fn write_histograms(
