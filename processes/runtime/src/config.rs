@@ -7,10 +7,18 @@ use std::path::Path;
 
 /// Real-time settings, applied when permitted and reported when not; never required.
 ///
-/// By default the 1 kHz pair (joint stage and plant/drive side) asks for SCHED_FIFO 60: on the
-/// two-core development VM, without it, a stage restart or the chain's start-up stalled the
-/// joint loop past the drives' 2.5 ms command timeout in about one run in five (the fault tests
-/// caught it); with it, in none. An empty `[runtime.realtime.fifo_priority]` turns it off.
+/// By default every stage asks for SCHED_FIFO: the 1 kHz pair (joint stage and plant/drive
+/// side) at 60, the 120 Hz sensor chain (acquisition, fusion, synergy, cartesian) at 50, so a
+/// 1 kHz cycle preempts the sensor chain and nothing that is not real-time preempts either.
+/// On the two-core development VM, without it for the pair, a stage restart or the chain's
+/// start-up stalled the joint loop past the drives' 2.5 ms command timeout in about one run in
+/// five (the fault tests caught it); for the sensor chain it cut sensor → reference p99 from
+/// 253–265 µs to 207–240 µs and p99.9 from 0.4–1.05 ms to 0.35–0.44 ms (4 runs each, `exo
+/// bench --seconds 20..30`), and under `--load` p99 from 1.1 ms to 0.15 ms. Every stage is
+/// event-driven and uses under 1 % of a core, so its priority starves nothing; with `[runtime]
+/// wait = "poll"` it would (a spinning SCHED_FIFO process leaves a core only the kernel's
+/// real-time throttling share), which [`RuntimeConfig::validate`] refuses. An empty
+/// `[runtime.realtime.fifo_priority]` turns it all off.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealTime {
@@ -25,9 +33,17 @@ pub struct RealTime {
 impl Default for RealTime {
     fn default() -> Self {
         Self {
-            fifo_priority: [("joint".to_string(), 60), ("plant".to_string(), 60)]
-                .into_iter()
-                .collect(),
+            fifo_priority: [
+                ("joint", 60),
+                ("plant", 60),
+                ("acquisition", 50),
+                ("fusion", 50),
+                ("synergy", 50),
+                ("cartesian", 50),
+            ]
+            .into_iter()
+            .map(|(s, p)| (s.to_string(), p))
+            .collect(),
             mlockall: false,
             cpus: BTreeMap::new(),
         }
@@ -122,6 +138,28 @@ impl RuntimeConfig {
                 ));
             }
         }
+        if self.wait == crate::event_loop::WaitMode::Poll {
+            // Every stage but the plant (periodic, it sleeps) spins when polling.
+            let spinning: Vec<&str> = self
+                .realtime
+                .fifo_priority
+                .keys()
+                .map(String::as_str)
+                .filter(|s| *s != "plant")
+                .collect();
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            if !spinning.is_empty() && spinning.len() >= cores {
+                return Err(format!(
+                    "runtime.wait = \"poll\" with SCHED_FIFO for {} polling stages ({}) on {cores} \
+                     cores: each would spin on a core of its own and leave the rest only the \
+                     kernel's real-time throttling share; use a machine with more than {} cores \
+                     or remove their runtime.realtime.fifo_priority entries",
+                    spinning.len(),
+                    spinning.join(", "),
+                    spinning.len()
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -189,4 +227,38 @@ pub fn load_section<T: DeserializeOwned + Default>(
         message,
     })?;
     Ok(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::event_loop::WaitMode;
+
+    #[test]
+    fn polling_with_more_real_time_spinners_than_cores_is_refused_by_name() {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let mut c = RuntimeConfig::default();
+        assert!(c.validate().is_ok(), "the defaults are valid");
+        c.wait = WaitMode::Poll;
+        // One SCHED_FIFO spinner per core, plus the plant (it sleeps, so it does not count).
+        c.realtime.fifo_priority = (0..cores)
+            .map(|i| (format!("stage{i}"), 50))
+            .chain([("plant".to_string(), 60)])
+            .collect();
+        let e = c.validate().unwrap_err();
+        assert!(
+            e.contains("runtime.wait = \"poll\"") && e.contains("stage0"),
+            "{e}"
+        );
+        assert!(e.contains(&format!("{cores} polling stages")), "{e}");
+        // One fewer spinner than cores is allowed, and so is polling without SCHED_FIFO.
+        c.realtime.fifo_priority.remove("stage0");
+        assert!(c.validate().is_ok());
+        c.realtime.fifo_priority.clear();
+        assert!(c.validate().is_ok());
+        // Event wake-up with every stage at SCHED_FIFO is the default and fine.
+        c.wait = WaitMode::Events;
+        c.realtime = RealTime::default();
+        assert!(c.validate().is_ok());
+    }
 }

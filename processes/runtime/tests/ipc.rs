@@ -143,12 +143,19 @@ fn config_sections_are_checked_and_errors_name_file_section_and_key() {
 
 #[test]
 fn realtime_settings_that_are_not_asked_for_are_not_applied() {
-    // The defaults ask for SCHED_FIFO for the 1 kHz pair only (not applied here: this is the
-    // test process).
+    // The defaults ask for SCHED_FIFO for every stage, the 1 kHz pair above the sensor chain
+    // (not applied here: this is the test process).
     let defaults = exo_runtime::config::RealTime::default();
     assert_eq!(
-        defaults.fifo_priority.keys().collect::<Vec<_>>(),
-        vec!["joint", "plant"]
+        defaults.fifo_priority.iter().collect::<Vec<_>>(),
+        vec![
+            (&"acquisition".to_string(), &50),
+            (&"cartesian".to_string(), &50),
+            (&"fusion".to_string(), &50),
+            (&"joint".to_string(), &60),
+            (&"plant".to_string(), &60),
+            (&"synergy".to_string(), &50),
+        ]
     );
     let nothing = exo_runtime::config::RealTime {
         fifo_priority: Default::default(),
@@ -157,8 +164,8 @@ fn realtime_settings_that_are_not_asked_for_are_not_applied() {
     let rep = exo_runtime::rt::apply(&nothing, "joint");
     assert_eq!(rep.applied, 0);
     assert!(rep.refused.is_empty());
-    // A stage the defaults do not name gets nothing either.
-    let rep = exo_runtime::rt::apply(&defaults, "fusion");
+    // A process the defaults do not name gets nothing either.
+    let rep = exo_runtime::rt::apply(&defaults, "supervisor");
     assert_eq!(rep.applied, 0);
     assert!(rep.refused.is_empty());
 }

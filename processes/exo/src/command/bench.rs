@@ -199,6 +199,7 @@ pub fn peer(cli: &Cli, a: &BenchPeerArgs) -> ExitCode {
     let run = || -> anyhow::Result<Latency> {
         let mut h = new_histogram();
         if let Some(path) = &a.uds {
+            woken_like_acquisition(&exo_runtime::load_runtime(cli.config.as_deref())?);
             let _ = std::fs::remove_file(path);
             let sock = std::os::unix::net::UnixDatagram::bind(path)
                 .with_context(|| format!("{}: cannot bind", path.display()))?;
@@ -220,6 +221,7 @@ pub fn peer(cli: &Cli, a: &BenchPeerArgs) -> ExitCode {
         // The same wait mode as the stages (`[runtime] wait`).
         let rt = exo_runtime::load_runtime(cli.config.as_deref())?;
         event_loop::set_mode(rt.wait);
+        woken_like_acquisition(&rt);
         let domain = Domain::new(cli.domain.as_deref().unwrap_or("default"))?;
         let node = domain.node("exo-bench-peer")?;
         let sub = SubscriberPort::<JointReference>::new(&node, PING_TOPIC, Qos::Queue(64))?;
@@ -250,6 +252,14 @@ pub fn peer(cli: &Cli, a: &BenchPeerArgs) -> ExitCode {
             eprintln!("error: bench-peer: {e:#}");
             ExitCode::from(exit::IPC)
         }
+    }
+}
+
+/// The raw hop's receiver gets the real-time settings of acquisition, the receiver of the
+/// chain's first hop, so the raw hop and the stage hops are woken alike.
+fn woken_like_acquisition(rt: &exo_runtime::RuntimeConfig) {
+    for r in exo_runtime::rt::apply(&rt.realtime, "acquisition").refused {
+        eprintln!("exo bench-peer: real-time setting not applied: {r}");
     }
 }
 
@@ -850,6 +860,18 @@ fn compare(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {
             .with_context(|| format!("{}: cannot create", dir.display()))?;
         let mut cfg = base.clone();
         cfg.runtime.wait = *wait;
+        if cfg.runtime.validate().is_err() {
+            // Too many SCHED_FIFO spinners for this machine's cores (see
+            // `RuntimeConfig::validate`): poll with real-time priority for the 1 kHz pair only.
+            cfg.runtime
+                .realtime
+                .fifo_priority
+                .retain(|s, _| s == "joint" || s == "plant");
+            eprintln!(
+                "exo bench --compare: {name}: SCHED_FIFO for the joint stage and the plant only \
+                 (more spinning real-time stages than cores would starve the machine)"
+            );
+        }
         let cfg_path = dir.join("config.toml");
         std::fs::write(&cfg_path, cfg.to_toml()?)?;
         eprintln!("exo bench --compare: {} of {}: {name}", i + 1, runs.len());
