@@ -255,6 +255,10 @@ pub struct SimulateArgs {
     /// A trained synergy model (`exo synergy train`; overrides synergy.model).
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Override one setting of the scenario, `KEY=VALUE` with a dotted key and a TOML value
+    /// (`--set cartesian.lambda=0.05 --set joint.gravity_feedforward=true`); repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
     /// Print the summary as JSON instead of a table.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,

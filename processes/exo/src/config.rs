@@ -52,6 +52,48 @@ impl ExoConfig {
         Ok(toml::to_string(self)?)
     }
 
+    /// This configuration with `KEY=VALUE` overrides applied in order (`exo simulate --set`):
+    /// KEY is a dotted path to an existing setting (`cartesian.lambda`,
+    /// `joint.gravity_feedforward`, `cartesian.exercise.cog_z.end_s`), VALUE a TOML value
+    /// (`0.05`, `true`, `[true, false, true]`, `"events"`). A key that does not exist, a value
+    /// that does not parse or has the wrong type, and a result that fails validation are errors
+    /// naming the override; nothing is applied then.
+    pub fn with_overrides(&self, sets: &[String]) -> anyhow::Result<ExoConfig> {
+        let mut table: toml::Table = toml::from_str(&self.to_toml()?)?;
+        for set in sets {
+            let Some((key, value)) = set.split_once('=') else {
+                anyhow::bail!("--set {set:?}: expected KEY=VALUE");
+            };
+            let (key, value) = (key.trim(), value.trim());
+            let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
+                .map_err(|e| anyhow::anyhow!("--set {key}: {value:?} is not a TOML value ({e})"))?;
+            let Some(v) = parsed.get("v").cloned() else {
+                anyhow::bail!("--set {key}: no value");
+            };
+            let mut node = &mut table;
+            let parts: Vec<&str> = key.split('.').collect();
+            let (last, path) = parts
+                .split_last()
+                .filter(|(l, _)| !l.is_empty())
+                .ok_or_else(|| anyhow::anyhow!("--set {set:?}: empty key"))?;
+            for (i, part) in path.iter().enumerate() {
+                node = match node.get_mut(*part) {
+                    Some(toml::Value::Table(t)) => t,
+                    _ => anyhow::bail!(
+                        "--set {key}: no section `{}` in the configuration",
+                        parts[..=i].join(".")
+                    ),
+                };
+            }
+            match node.get_mut(*last) {
+                Some(slot) => *slot = v,
+                None => anyhow::bail!("--set {key}: no setting `{key}` in the configuration"),
+            }
+        }
+        let text = toml::to_string(&table)?;
+        Self::parse(&text, &format!("--set {}", sets.join(" --set ")))
+    }
+
     /// Checks every section.
     pub fn validate(&self) -> anyhow::Result<()> {
         self.runtime.validate().map_err(anyhow::Error::msg)?;
@@ -90,6 +132,51 @@ mod tests {
         let text = include_str!("../../../config/default.toml");
         let parsed = ExoConfig::parse(text, "config/default.toml").unwrap();
         assert_eq!(parsed, ExoConfig::default());
+    }
+
+    #[test]
+    fn overrides_set_existing_keys_and_refuse_everything_else_by_name() {
+        let base = ExoConfig::default();
+        let set =
+            |v: &[&str]| base.with_overrides(&v.iter().map(|s| s.to_string()).collect::<Vec<_>>());
+        let c = set(&[
+            "cartesian.lambda = 0.05",
+            "joint.gravity_feedforward=true",
+            "cartesian.automatic_tasks=[true, false, true]",
+            "cartesian.exercise.cog_z.end_s = 10.0",
+        ])
+        .unwrap();
+        assert_eq!(c.cartesian.lambda, 0.05);
+        assert!(c.joint.gravity_feedforward);
+        assert_eq!(c.cartesian.automatic_tasks, [true, false, true]);
+        assert_eq!(c.cartesian.exercise.cog_z.end_s, 10.0);
+        // Everything else unchanged.
+        let mut expected = base.clone();
+        expected.cartesian.lambda = 0.05;
+        expected.joint.gravity_feedforward = true;
+        expected.cartesian.automatic_tasks = [true, false, true];
+        expected.cartesian.exercise.cog_z.end_s = 10.0;
+        assert_eq!(c, expected);
+        // Later overrides win.
+        assert_eq!(
+            set(&["cartesian.lambda=0.1", "cartesian.lambda=0.3"])
+                .unwrap()
+                .cartesian
+                .lambda,
+            0.3
+        );
+        let err = |v: &[&str]| set(v).unwrap_err().to_string();
+        assert!(err(&["cartesian.lambdaa=0.1"]).contains("no setting `cartesian.lambdaa`"));
+        assert!(err(&["cartesain.lambda=0.1"]).contains("no section `cartesain`"));
+        assert!(err(&["cartesian.lambda"]).contains("expected KEY=VALUE"));
+        assert!(err(&["cartesian.lambda=zero"]).contains("not a TOML value"));
+        assert!(
+            err(&["cartesian.lambda=\"x\""]).contains("invalid type"),
+            "{}",
+            err(&["cartesian.lambda=\"x\""])
+        );
+        assert!(err(&["cartesian.beta=2.0"]).contains("cartesian.beta = 2"));
+        assert!(err(&["cartesian.lambda.x=1"]).contains("no section `cartesian.lambda`"));
     }
 
     #[test]

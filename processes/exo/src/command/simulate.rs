@@ -14,6 +14,9 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
         (Some(name), None) => crate::scenario::load(name)?,
         (None, c) => ExoConfig::load(c.as_deref())?,
     };
+    if !args.set.is_empty() {
+        cfg = cfg.with_overrides(&args.set)?;
+    }
     if let Some(seed) = args.seed {
         cfg.plant.noise.seed = seed;
     }
