@@ -315,6 +315,7 @@ fn plant<P: Port>(
 ) -> anyhow::Result<()> {
     let mut plant = exo_plant::Plant::new(&cfg.plant)?;
     let period_ns = (1e9 / cfg.plant.rate_hz).round() as u64;
+    let offset_ns = (cfg.plant.sensor_offset_ms * 1e6).round() as u64;
     let mut next = MonoTime(clock::now().0 + period_ns);
     let mut cmd: Option<JointCommand> = None;
     while running() {
@@ -322,6 +323,7 @@ fn plant<P: Port>(
         if clock::now().0 > next.0 + period_ns / 2 {
             counts.late.fetch_add(1, Ordering::Relaxed);
         }
+        let deadline = next;
         next = MonoTime(next.0 + period_ns);
         while let Some(e) = port.try_side() {
             match e {
@@ -329,22 +331,12 @@ fn plant<P: Port>(
                 _ => unexpected(counts),
             }
         }
-        let out = plant.step(
+        let out = plant.step_deferred(
             &exo_plant::Inputs {
                 command: cmd.as_ref(),
             },
             clock::now(),
         );
-        // The IMU first, as the process does: it starts the sensor chain.
-        if let Some(m) = out.imu {
-            fan_out(
-                port,
-                counts,
-                &[Dest::Acquisition],
-                Envelope::RawImu(stamp(m)),
-                false,
-            );
-        }
         if let Some(s) = out.joint_state {
             fan_out(
                 port,
@@ -352,6 +344,23 @@ fn plant<P: Port>(
                 &[Dest::Joint, Dest::Fusion],
                 Envelope::State(stamp(s)),
                 true,
+            );
+        }
+        // The sensors at their phase of the period, the IMU first, as the process does.
+        if !plant.sensors_due() {
+            continue;
+        }
+        if offset_ns > 0 {
+            clock::sleep_until(MonoTime(deadline.0 + offset_ns));
+        }
+        let out = plant.sensors(clock::now());
+        if let Some(m) = out.imu {
+            fan_out(
+                port,
+                counts,
+                &[Dest::Acquisition],
+                Envelope::RawImu(stamp(m)),
+                false,
             );
         }
         if let Some(m) = out.foot {

@@ -151,6 +151,13 @@ pub struct Config {
     pub substeps: u32,
     /// IMU and load-cell rate, Hz.
     pub sensor_rate_hz: f64,
+    /// Where in the physics period the plant *process* samples and publishes the sensor
+    /// streams due at a tick, ms after the joint state (0 to 90 % of the period). Real 120 Hz
+    /// sensors are not phase-locked to the 1 kHz drive cycle; sampling them half a period after
+    /// it keeps the sensor chain's wake-ups off the joint loop's (see the README's `exo bench`).
+    /// The samples carry the tick's integrated state and the time they are taken. Lock-step
+    /// simulation samples at the tick (virtual time has no phase to spare).
+    pub sensor_offset_ms: f64,
     /// Initial joint angles, rad (ankle, knee, hip).
     pub initial_angle_rad: [f64; LOWER_LIMB_JOINTS],
     /// Viscous joint friction, lumped, N·m·s/rad.
@@ -197,6 +204,7 @@ impl Default for Config {
             rate_hz: 1000.0,
             substeps: 2,
             sensor_rate_hz: 120.0,
+            sensor_offset_ms: 0.5,
             initial_angle_rad: [0.0; 3],
             friction_nms: [5.0; 3],
             drive_timeout_ms: 2.5,
@@ -297,6 +305,12 @@ impl Config {
             "sensor_rate_hz",
             self.sensor_rate_hz,
             "must be > 0 and <= rate_hz",
+        )?;
+        check(
+            self.sensor_offset_ms >= 0.0 && self.sensor_offset_ms <= 0.9e3 / self.rate_hz,
+            "sensor_offset_ms",
+            self.sensor_offset_ms,
+            "must be in 0..=0.9 of the period (1000 / rate_hz ms)",
         )?;
         check(
             self.rate_hz / self.sensor_rate_hz <= MAX_EMG_BATCH as f64 - 1.0,
@@ -498,6 +512,8 @@ pub struct Plant {
     model: SagittalModel,
     dt: f64,
     tick: u64,
+    /// Sensor streams are due at the last tick and not yet taken.
+    sensors_due: bool,
     q: Vector3<f64>,
     w: Vector3<f64>,
     acc: Vector3<f64>,
@@ -551,6 +567,7 @@ impl Plant {
             model: SagittalModel::new(params),
             dt: 1.0 / cfg.rate_hz,
             tick: 0,
+            sensors_due: false,
             q,
             w: Vector3::zeros(),
             acc: Vector3::zeros(),
@@ -860,8 +877,37 @@ impl Plant {
     }
 
     /// One millisecond (one `1/rate_hz`) of simulated time: take the command, integrate, and
-    /// emit the sensor streams due at this tick.
+    /// emit the joint state and the sensor streams due at this tick (lock-step use).
     pub fn step(&mut self, inputs: &Inputs<'_>, now: MonoTime) -> Outputs {
+        let mut out = self.step_deferred(inputs, now);
+        let s = self.sensors(now);
+        (out.imu, out.foot, out.emg) = (s.imu, s.foot, s.emg);
+        out
+    }
+
+    /// Whether sensor streams are due and not yet taken ([`Plant::sensors`]).
+    pub fn sensors_due(&self) -> bool {
+        self.sensors_due
+    }
+
+    /// The sensor streams due since the last [`Plant::step_deferred`], sampled at `now` from
+    /// the tick's state (all `None` when none is due); a process calls it
+    /// `sensor_offset_ms` after the tick.
+    pub fn sensors(&mut self, now: MonoTime) -> Outputs {
+        if !std::mem::take(&mut self.sensors_due) {
+            return Outputs::default();
+        }
+        Outputs {
+            imu: Some(self.imu(now)),
+            foot: Some(self.foot(now)),
+            emg: Some(self.emg_batch()),
+            joint_state: None,
+        }
+    }
+
+    /// [`Plant::step`] without the sensor streams: the tick's physics and joint state; the
+    /// sensors due at this tick wait for [`Plant::sensors`].
+    pub fn step_deferred(&mut self, inputs: &Inputs<'_>, now: MonoTime) -> Outputs {
         if let Some(c) = inputs.command {
             self.take_command(c, now);
         }
@@ -878,17 +924,13 @@ impl Plant {
         let ratio = self.cfg.sensor_rate_hz / self.cfg.rate_hz;
         let sensor_tick =
             k == 0 || ((k as f64 * ratio).floor() != ((k - 1) as f64 * ratio).floor());
-        let mut out = Outputs {
+        // A due sample not taken before the next tick is taken late, not lost.
+        self.sensors_due |= sensor_tick;
+        self.counters.outputs += 1;
+        Outputs {
             joint_state: Some(self.joint_state(now)),
             ..Outputs::default()
-        };
-        if sensor_tick {
-            out.imu = Some(self.imu(now));
-            out.foot = Some(self.foot(now));
-            out.emg = Some(self.emg_batch());
         }
-        self.counters.outputs += 1;
-        out
     }
 }
 

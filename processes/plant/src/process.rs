@@ -28,6 +28,7 @@ pub fn run(args: StageArgs) -> ExitCode {
         let mut emg = ctx.publisher::<RawEmg>(topics::RAW_EMG)?;
         let mut status = ctx.status()?;
         let period_ns = (1e9 / cfg.rate_hz).round() as u64;
+        let offset_ns = (cfg.sensor_offset_ms * 1e6).round() as u64;
         let start = clock::now();
         let mut periodic = Periodic::new(MonoTime(start.0 + period_ns), period_ns, period_ns / 4);
         while !signals::requested() {
@@ -35,33 +36,41 @@ pub fn run(args: StageArgs) -> ExitCode {
                 continue; // interrupted by a signal: the loop condition decides
             }
             let now = clock::now();
-            periodic.woke(now);
+            let deadline = periodic.woke(now);
             let cmd = command.latest();
-            let out = plant.step(
+            let out = plant.step_deferred(
                 &Inputs {
                     command: cmd.as_ref(),
                 },
                 now,
             );
-            // The IMU first (the 120 Hz chain has four hops to go), then the joint state (the
-            // joint loop has a millisecond of slack), then foot and EMG. On two cores, `exo
-            // bench` measured sensor -> reference p50 about 145 µs with the joint state first
-            // and about 120 µs in this order, the joint hop's p99 going from 54 to about 90 µs.
-            let t = clock::now();
-            if let Some(m) = out.imu {
-                imu.publish(m, t);
-            }
             if let Some(s) = out.joint_state {
                 joint_state.publish(s, clock::now());
             }
-            if let Some(m) = out.foot {
-                foot.publish(m, clock::now());
-            }
-            if let Some(m) = out.emg {
-                emg.publish(m, clock::now());
+            // The sensors `sensor_offset_ms` into the period (an absolute deadline), so the
+            // 120 Hz chain and the 1 kHz joint cycle do not wake at the same instant; the IMU
+            // first (the sensor chain has four hops to go), then foot and EMG.
+            let mut idle_ns = 0;
+            if plant.sensors_due() {
+                if offset_ns > 0 {
+                    let t = clock::now();
+                    clock::sleep_until(MonoTime(deadline.0 + offset_ns));
+                    idle_ns = clock::now().0.saturating_sub(t.0);
+                }
+                let s = plant.sensors(clock::now());
+                if let Some(m) = s.imu {
+                    imu.publish(m, clock::now());
+                }
+                if let Some(m) = s.foot {
+                    foot.publish(m, clock::now());
+                }
+                if let Some(m) = s.emg {
+                    emg.publish(m, clock::now());
+                }
             }
             let done = clock::now();
-            status.cycle(now, done.0.saturating_sub(now.0));
+            // The work, not the wait for the sensor phase.
+            status.cycle(now, done.0.saturating_sub(now.0).saturating_sub(idle_ns));
             periodic.done(done, 50);
             status.set_periodic(periodic.late_wakeups, periodic.overruns);
             status.tick(done, &plant);

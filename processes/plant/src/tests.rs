@@ -253,3 +253,66 @@ fn braked_chain_without_commands_sinks_slowly_not_freely() {
     let t = p.truth();
     assert!(t.velocity.norm() < 0.5, "{}", t.velocity);
 }
+
+#[test]
+fn deferred_sensors_are_the_same_samples_taken_later_and_none_is_lost() {
+    // A process steps, publishes the joint state, and takes the sensors half a period later;
+    // lock-step takes them at the tick. Same physics, same samples, later stamps.
+    let mut lock = Plant::new(&Config::default()).unwrap();
+    let mut proc = Plant::new(&Config::default()).unwrap();
+    let (mut imus, mut emg_samples) = (0, 0);
+    for k in 0..1000u64 {
+        let a = lock.step(&Inputs::default(), MonoTime(k * MS));
+        let b = proc.step_deferred(&Inputs::default(), MonoTime(k * MS));
+        assert!(b.imu.is_none() && b.foot.is_none() && b.emg.is_none());
+        assert_eq!(a.joint_state, b.joint_state);
+        assert_eq!(proc.sensors_due(), a.imu.is_some(), "tick {k}");
+        let s = proc.sensors(MonoTime(k * MS + MS / 2));
+        assert!(!proc.sensors_due());
+        match (a.imu, s.imu) {
+            (Some(x), Some(y)) => {
+                imus += 1;
+                assert_eq!(x.gyro_counts, y.gyro_counts);
+                assert_eq!(x.accel_counts, y.accel_counts);
+                assert_eq!(y.header.origin_ns, x.header.origin_ns + MS / 2);
+            }
+            (None, None) => {}
+            other => panic!("tick {k}: {other:?}"),
+        }
+        if let (Some(x), Some(y)) = (a.emg, s.emg) {
+            assert_eq!(x.samples, y.samples);
+            assert_eq!(x.counts, y.counts);
+            emg_samples += y.samples as u64;
+        }
+        assert_eq!(a.foot.is_some(), s.foot.is_some());
+    }
+    assert_eq!(imus, 120);
+    // Every 1 kHz EMG sample is in some batch (the last batch may still be open).
+    assert!((990..=1000).contains(&emg_samples), "{emg_samples}");
+    // Nothing due: nothing comes.
+    assert!(proc.sensors(MonoTime(2000 * MS)).imu.is_none());
+    // A sample not taken before the next tick is still taken, not dropped.
+    let mut p = Plant::new(&Config::default()).unwrap();
+    let _ = p.step_deferred(&Inputs::default(), MonoTime(0));
+    assert!(p.sensors_due());
+    let _ = p.step_deferred(&Inputs::default(), MonoTime(MS));
+    assert!(p.sensors(MonoTime(MS + MS / 2)).imu.is_some());
+}
+
+#[test]
+fn the_sensor_offset_must_leave_the_period_room() {
+    for ok in [0.0, 0.5, 0.9] {
+        let c = Config {
+            sensor_offset_ms: ok,
+            ..Config::default()
+        };
+        assert!(c.validate().is_ok(), "{ok}");
+    }
+    for bad in [-0.1, 0.95, f64::NAN] {
+        let c = Config {
+            sensor_offset_ms: bad,
+            ..Config::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "sensor_offset_ms", "{bad}");
+    }
+}
