@@ -9,7 +9,9 @@
 //!   [`RawFootLoad`] (four load cells per foot) at the sensor rate (120 Hz); [`RawEmg`] batches
 //!   of the 1 kHz EMG of the six muscles of digest 003 §7.2, one batch per sensor tick.
 //! - **Rate**: one step per millisecond of simulated time (the process sleeps to absolute
-//!   deadlines; `exo simulate` calls it in lock-step).
+//!   deadlines; `exo simulate` calls it in lock-step). The process publishes the joint state
+//!   at the tick and the sensor streams `sensor_offset_ms` later ([`Plant::step_deferred`],
+//!   [`Plant::sensors`]), as sensors not phase-locked to the drive cycle would arrive.
 //! - **Drive side (safety layer 2)**: torque is applied only while commands keep arriving and
 //!   say `Hold`, `Track` or `SafeHold`. When the newest command is older than
 //!   `drive_timeout_ms`, the drives disable (zero motor torque) and the fail-safe brakes engage
