@@ -307,6 +307,29 @@ fn unexpected(counts: &Counts) {
     counts.unexpected.fetch_add(1, Ordering::Relaxed);
 }
 
+/// The next message in the trigger box if `pick` takes it; anything else is counted.
+fn trigger<P: Port, T>(
+    port: &mut P,
+    counts: &Counts,
+    pick: impl Fn(Envelope) -> Option<T>,
+) -> Option<T> {
+    let t = pick(port.recv()?);
+    if t.is_none() {
+        unexpected(counts);
+    }
+    t
+}
+
+/// Empties the side box into `keep`, which says whether it took each message (the rest are
+/// counted).
+fn drain_side<P: Port>(port: &mut P, counts: &Counts, mut keep: impl FnMut(Envelope) -> bool) {
+    while let Some(e) = port.try_side() {
+        if !keep(e) {
+            unexpected(counts);
+        }
+    }
+}
+
 fn plant<P: Port>(
     cfg: &ExoConfig,
     port: &mut P,
@@ -325,12 +348,13 @@ fn plant<P: Port>(
         }
         let deadline = next;
         next = MonoTime(next.0 + period_ns);
-        while let Some(e) = port.try_side() {
-            match e {
-                Envelope::Command(c) => cmd = Some(c),
-                _ => unexpected(counts),
+        drain_side(port, counts, |e| match e {
+            Envelope::Command(c) => {
+                cmd = Some(c);
+                true
             }
-        }
+            _ => false,
+        });
         let out = plant.step_deferred(
             &exo_plant::Inputs {
                 command: cmd.as_ref(),
@@ -443,23 +467,25 @@ fn fusion<P: Port>(
 ) -> anyhow::Result<()> {
     let mut fusion = exo_fusion::Fusion::new(&cfg.fusion)?;
     while running() {
-        let imu = match port.recv() {
-            Some(Envelope::Imu(m)) => m,
-            Some(_) => {
-                unexpected(counts);
-                continue;
-            }
-            None => continue,
+        let Some(imu) = trigger(port, counts, |e| match e {
+            Envelope::Imu(m) => Some(m),
+            _ => None,
+        }) else {
+            continue;
         };
         // Only what arrived since the last step, as the process's latest-value subscribers.
         let (mut js, mut foot) = (None, None);
-        while let Some(e) = port.try_side() {
-            match e {
-                Envelope::State(s) => js = Some(s),
-                Envelope::Foot(f) => foot = Some(f),
-                _ => unexpected(counts),
+        drain_side(port, counts, |e| match e {
+            Envelope::State(s) => {
+                js = Some(s);
+                true
             }
-        }
+            Envelope::Foot(f) => {
+                foot = Some(f);
+                true
+            }
+            _ => false,
+        });
         let out = fusion.step(
             &exo_fusion::Inputs {
                 imu: Some(&imu),
@@ -489,13 +515,11 @@ fn synergy<P: Port>(
 ) -> anyhow::Result<()> {
     let mut synergy = exo_synergy::Synergy::new(&cfg.synergy)?;
     while running() {
-        let e = match port.recv() {
-            Some(Envelope::Emg(e)) => e,
-            Some(_) => {
-                unexpected(counts);
-                continue;
-            }
-            None => continue,
+        let Some(e) = trigger(port, counts, |e| match e {
+            Envelope::Emg(e) => Some(e),
+            _ => None,
+        }) else {
+            continue;
         };
         let out = synergy.step(&exo_synergy::Inputs { emg: Some(&e) }, clock::now());
         if let Some(i) = out.intent {
@@ -520,20 +544,19 @@ fn cartesian<P: Port>(
     let mut cart = exo_cartesian::Cartesian::new(&cfg.cartesian)?;
     let mut intent = None;
     while running() {
-        let b = match port.recv() {
-            Some(Envelope::Body(b)) => b,
-            Some(_) => {
-                unexpected(counts);
-                continue;
-            }
-            None => continue,
+        let Some(b) = trigger(port, counts, |e| match e {
+            Envelope::Body(b) => Some(b),
+            _ => None,
+        }) else {
+            continue;
         };
-        while let Some(e) = port.try_side() {
-            match e {
-                Envelope::Intent(i) => intent = Some(i),
-                _ => unexpected(counts),
+        drain_side(port, counts, |e| match e {
+            Envelope::Intent(i) => {
+                intent = Some(i);
+                true
             }
-        }
+            _ => false,
+        });
         let out = cart.step(
             &exo_cartesian::Inputs {
                 body: Some(&b),
@@ -566,20 +589,19 @@ fn joint<P: Port>(
     let mut joint = exo_joint::JointStage::new(&cfg.joint)?;
     let mut reference = None;
     while running() {
-        let s = match port.recv() {
-            Some(Envelope::State(s)) => s,
-            Some(_) => {
-                unexpected(counts);
-                continue;
-            }
-            None => continue,
+        let Some(s) = trigger(port, counts, |e| match e {
+            Envelope::State(s) => Some(s),
+            _ => None,
+        }) else {
+            continue;
         };
-        while let Some(e) = port.try_side() {
-            match e {
-                Envelope::Reference(r) => reference = Some(r),
-                _ => unexpected(counts),
+        drain_side(port, counts, |e| match e {
+            Envelope::Reference(r) => {
+                reference = Some(r);
+                true
             }
-        }
+            _ => false,
+        });
         let out = joint.step(
             &exo_joint::Inputs {
                 state: Some(&s),

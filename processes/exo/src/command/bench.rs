@@ -395,8 +395,21 @@ fn bench_one(
 ) -> anyhow::Result<(u8, Option<serde_json::Value>)> {
     match t {
         Transport::Iceoryx2 => bench_iceoryx2(cli, args, print),
-        Transport::Uds => bench_uds(cli, args, print),
-        Transport::Threads => bench_threads(cli, args, print),
+        Transport::Uds | Transport::Threads => {
+            let cfg = match effective_config(cli, args) {
+                Ok(c) => c,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    return Ok((exit::CONFIG, None));
+                }
+            };
+            exo_runtime::signals::install();
+            if t == Transport::Uds {
+                bench_uds(cli, args, &cfg, print)
+            } else {
+                bench_threads(cli, args, &cfg, print)
+            }
+        }
     }
 }
 
@@ -536,16 +549,9 @@ fn record_until<P: Port>(monitor: &mut P, rec: &mut HopRecorder, warm_ns: u64, u
 fn bench_threads(
     cli: &Cli,
     args: &BenchArgs,
+    cfg: &crate::config::ExoConfig,
     print: bool,
 ) -> anyhow::Result<(u8, Option<serde_json::Value>)> {
-    let cfg = match effective_config(cli, args) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            return Ok((exit::CONFIG, None));
-        }
-    };
-    exo_runtime::signals::install();
     eprintln!(
         "exo bench: six threads over crossbeam, {} s (after {WARM_UP_S} s of warm-up){}",
         args.seconds,
@@ -555,7 +561,7 @@ fn bench_threads(
     let total = WARM_UP_S + args.seconds;
     let raw_hz = args.raw_hz;
     let raw = std::thread::spawn(move || crate::threads::raw_hop(raw_hz, total));
-    let (chain, mut monitor) = crate::threads::start(&cfg)?;
+    let (chain, mut monitor) = crate::threads::start(cfg)?;
     let start = clock::now();
     let cpu0 = cpu_seconds(std::process::id()).unwrap_or(0.0);
     let mut rec = HopRecorder::new();
@@ -689,16 +695,9 @@ fn uds_pinger(path: std::path::PathBuf, hz: f64, stop: Arc<AtomicBool>) -> u64 {
 fn bench_uds(
     cli: &Cli,
     args: &BenchArgs,
+    cfg: &crate::config::ExoConfig,
     print: bool,
 ) -> anyhow::Result<(u8, Option<serde_json::Value>)> {
-    let cfg = match effective_config(cli, args) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            return Ok((exit::CONFIG, None));
-        }
-    };
-    exo_runtime::signals::install();
     let dir = std::env::temp_dir().join(format!("exo-uds-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let mut kids = UdsChildren {
