@@ -76,20 +76,8 @@ pub fn run(args: StageArgs) -> ExitCode {
                     produced = true;
                 }
             });
-            raw_foot.drain(|m| {
-                if let Some(s) = stage
-                    .step(
-                        &Inputs {
-                            foot: Some(m),
-                            ..Inputs::default()
-                        },
-                        now,
-                    )
-                    .foot
-                {
-                    foot.publish(s, clock::now());
-                }
-            });
+            // What wakes a stage first (IMU: fusion, EMG: synergy), the load cells last: fusion
+            // reads them as a latest value.
             raw_emg.drain(|m| {
                 if let Some(s) = stage
                     .step(
@@ -102,6 +90,20 @@ pub fn run(args: StageArgs) -> ExitCode {
                     .emg
                 {
                     emg.publish(s, clock::now());
+                }
+            });
+            raw_foot.drain(|m| {
+                if let Some(s) = stage
+                    .step(
+                        &Inputs {
+                            foot: Some(m),
+                            ..Inputs::default()
+                        },
+                        now,
+                    )
+                    .foot
+                {
+                    foot.publish(s, clock::now());
                 }
             });
             let done = clock::now();

@@ -370,7 +370,7 @@ fn plant<P: Port>(
                 true,
             );
         }
-        // The sensors at their phase of the period, the IMU first, as the process does.
+        // The sensors at their phase of the period in the process's order: IMU, EMG, loads.
         if !plant.sensors_due() {
             continue;
         }
@@ -387,21 +387,21 @@ fn plant<P: Port>(
                 false,
             );
         }
-        if let Some(m) = out.foot {
-            fan_out(
-                port,
-                counts,
-                &[Dest::Acquisition],
-                Envelope::RawFoot(stamp(m)),
-                false,
-            );
-        }
         if let Some(m) = out.emg {
             fan_out(
                 port,
                 counts,
                 &[Dest::Acquisition],
                 Envelope::RawEmg(stamp(m)),
+                false,
+            );
+        }
+        if let Some(m) = out.foot {
+            fan_out(
+                port,
+                counts,
+                &[Dest::Acquisition],
+                Envelope::RawFoot(stamp(m)),
                 false,
             );
         }

@@ -49,7 +49,8 @@ pub fn run(args: StageArgs) -> ExitCode {
             }
             // The sensors `sensor_offset_ms` into the period (an absolute deadline), so the
             // 120 Hz chain and the 1 kHz joint cycle do not wake at the same instant; the IMU
-            // first (the sensor chain has four hops to go), then foot and EMG.
+            // first (the sensor chain has four hops to go), then EMG (synergy's trigger), then
+            // the load cells (fusion reads them as a latest value).
             let mut idle_ns = 0;
             if plant.sensors_due() {
                 if offset_ns > 0 {
@@ -61,11 +62,11 @@ pub fn run(args: StageArgs) -> ExitCode {
                 if let Some(m) = s.imu {
                     imu.publish(m, clock::now());
                 }
-                if let Some(m) = s.foot {
-                    foot.publish(m, clock::now());
-                }
                 if let Some(m) = s.emg {
                     emg.publish(m, clock::now());
+                }
+                if let Some(m) = s.foot {
+                    foot.publish(m, clock::now());
                 }
             }
             let done = clock::now();

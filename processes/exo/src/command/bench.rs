@@ -27,6 +27,8 @@ pub const PING_TOPIC: &str = "bench/ping";
 const WARM_UP_S: f64 = 1.0;
 
 struct Observer {
+    /// The run's real-time settings (the raw hop's ends take the first hop's).
+    realtime: exo_runtime::config::RealTime,
     exe: std::path::PathBuf,
     domain: String,
     raw_hz: f64,
@@ -70,7 +72,13 @@ impl Drop for Observer {
     }
 }
 
-fn pinger(domain: String, hz: f64, stop: Arc<AtomicBool>) -> u64 {
+fn pinger(
+    domain: String,
+    hz: f64,
+    stop: Arc<AtomicBool>,
+    realtime: exo_runtime::config::RealTime,
+) -> u64 {
+    sent_like_plant(&realtime);
     let Ok(d) = Domain::new(&domain) else {
         return 0;
     };
@@ -139,7 +147,8 @@ impl RunObserver for Observer {
             Err(e) => self.error = Some(format!("cannot start the raw-hop peer: {e}")),
         }
         let (domain, hz, stop) = (self.domain.clone(), self.raw_hz, self.ping_stop.clone());
-        self.ping = Some(std::thread::spawn(move || pinger(domain, hz, stop)));
+        let rt = self.realtime.clone();
+        self.ping = Some(std::thread::spawn(move || pinger(domain, hz, stop, rt)));
         if self.load {
             let n = std::thread::available_parallelism().map_or(2, |n| n.get());
             for _ in 0..n {
@@ -260,6 +269,16 @@ pub fn peer(cli: &Cli, a: &BenchPeerArgs) -> ExitCode {
 fn woken_like_acquisition(rt: &exo_runtime::RuntimeConfig) {
     for r in exo_runtime::rt::apply(&rt.realtime, "acquisition").refused {
         eprintln!("exo bench-peer: real-time setting not applied: {r}");
+    }
+}
+
+/// The raw hop's sending thread gets the plant's settings, the sender of the chain's first
+/// hop. It matters: a receiver of higher priority than its sender is woken on the sender's
+/// own CPU (it preempts it, no inter-processor wake-up), while a sender of higher priority
+/// keeps its CPU and the receiver is woken on the other one, as every stage hop is.
+fn sent_like_plant(rt: &exo_runtime::config::RealTime) {
+    for r in exo_runtime::rt::apply(rt, "plant").refused {
+        eprintln!("exo bench: raw-hop pinger: real-time setting not applied: {r}");
     }
 }
 
@@ -450,6 +469,9 @@ fn bench_iceoryx2(
         peer: None,
         hogs: Vec::new(),
         ping_stop: Arc::new(AtomicBool::new(false)),
+        realtime: effective_config(cli, args)
+            .map(|c| c.runtime.realtime)
+            .unwrap_or_default(),
         ping: None,
         raw: None,
         pings_sent: 0,
@@ -667,7 +689,13 @@ impl UdsChildren {
 
 /// `rate_hz` stamped joint references to the raw-hop peer's socket until `stop`; returns how
 /// many were sent.
-fn uds_pinger(path: std::path::PathBuf, hz: f64, stop: Arc<AtomicBool>) -> u64 {
+fn uds_pinger(
+    path: std::path::PathBuf,
+    hz: f64,
+    stop: Arc<AtomicBool>,
+    realtime: exo_runtime::config::RealTime,
+) -> u64 {
+    sent_like_plant(&realtime);
     let Ok(tx) = std::os::unix::net::UnixDatagram::unbound() else {
         return 0;
     };
@@ -757,7 +785,8 @@ fn bench_uds(
     let hogs = Hogs::start(args.load)?;
     let stop = Arc::new(AtomicBool::new(false));
     let (ps, hz, st) = (peer_sock.clone(), args.raw_hz, stop.clone());
-    let pinger = std::thread::spawn(move || uds_pinger(ps, hz, st));
+    let rt = cfg.runtime.realtime.clone();
+    let pinger = std::thread::spawn(move || uds_pinger(ps, hz, st, rt));
     let start = clock::now();
     let pids: Vec<(String, u32)> = kids
         .children
