@@ -666,8 +666,9 @@ impl UdsChildren {
         Ok(())
     }
 
-    /// SIGTERM to each (the plant first, so no stage's exit shows up as a drop), then each
-    /// one's JSON line from standard output.
+    /// SIGTERM to each (the plant first, so no stage's exit shows up as a drop), SIGKILL to
+    /// one that has not exited 2 s later (a frozen process reports nothing), then each one's
+    /// JSON line from standard output.
     fn stop(&mut self) -> Vec<(String, Option<serde_json::Value>)> {
         self.children.sort_by_key(|(n, _)| n != "plant");
         let mut out = Vec::new();
@@ -675,6 +676,15 @@ impl UdsChildren {
             // SAFETY: plain syscall on our own child.
             unsafe {
                 libc::kill(c.id() as i32, libc::SIGTERM);
+            }
+            let until = clock::now().plus_secs(2.0);
+            while matches!(c.try_wait(), Ok(None)) {
+                if clock::now() > until {
+                    eprintln!("exo bench: {name} did not stop within 2 s of SIGTERM; killed");
+                    let _ = c.kill();
+                    break;
+                }
+                clock::sleep_until(clock::now().plus_secs(0.005));
             }
             let mut text = String::new();
             if let Some(mut so) = c.stdout.take() {
