@@ -6,6 +6,7 @@
 mod common;
 use common::*;
 use serde_json::Value;
+use std::io::Read;
 use std::path::PathBuf;
 use std::process::Stdio;
 use std::time::Duration;
@@ -410,6 +411,61 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
         })
         .collect();
     assert!(left.is_empty());
+}
+
+#[test]
+fn exo_bench_over_sockets_names_a_frozen_stage_and_leaves_nothing_behind() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = report_dir("udsfreeze");
+    let mut child = exo()
+        .args(["bench", "--transport", "uds", "--seconds", "4", "--out"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let sockets = format!("exo-uds-{}", child.id());
+    let t0 = std::time::Instant::now();
+    let fusion = loop {
+        let want = format!(
+            "uds-stage\0fusion\0--dir\0{}",
+            std::env::temp_dir().join(&sockets).display()
+        );
+        if let Some(p) = cmdline_pid(&want) {
+            break p;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "fusion never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_millis(2500));
+    // SAFETY: plain syscall on a process this test's child started.
+    unsafe {
+        libc::kill(fusion, libc::SIGSTOP);
+    }
+    let st = wait_with_timeout(&mut child, Duration::from_secs(30));
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    // The run completes, says which stage gave no report, and fails.
+    assert_eq!(st.code(), Some(1), "{err}");
+    assert!(
+        err.contains("fusion did not stop within 2 s of SIGTERM; killed"),
+        "{err}"
+    );
+    assert!(err.contains("fusion reported nothing at exit"), "{err}");
+    // Every stage process gone, the socket folder removed.
+    assert!(
+        cmdline_pid(&sockets).is_none(),
+        "a UDS stage outlived the bench"
+    );
+    assert!(!std::env::temp_dir().join(&sockets).exists());
 }
 
 #[test]

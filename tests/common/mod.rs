@@ -94,7 +94,11 @@ pub fn run_and_find(args: &[&str], dir: &std::path::Path, stage: &str) -> (Child
 /// The pid of the running `exo stage NAME --domain D` process, from /proc (it changes when the
 /// supervisor restarts a stage).
 pub fn stage_pid(stage: &str, domain: &str) -> Option<i32> {
-    let want = format!("stage\0{stage}\0--domain\0{domain}\0");
+    cmdline_pid(&format!("stage\0{stage}\0--domain\0{domain}\0"))
+}
+
+/// The pid of a process whose command line (NUL-separated) contains `want`.
+pub fn cmdline_pid(want: &str) -> Option<i32> {
     std::fs::read_dir("/proc")
         .ok()?
         .filter_map(|e| e.ok())
@@ -102,6 +106,6 @@ pub fn stage_pid(stage: &str, domain: &str) -> Option<i32> {
             let pid: i32 = e.file_name().to_str()?.parse().ok()?;
             let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
             let cmd = String::from_utf8_lossy(&cmd);
-            cmd.contains(&want).then_some(pid)
+            cmd.contains(want).then_some(pid)
         })
 }

@@ -828,9 +828,12 @@ fn bench_uds(
     let mut raw = None;
     let mut processes = Vec::new();
     let (mut dropped, mut late) = (0, 0);
+    let mut code = exit::OK;
     for (name, v) in reports {
         let Some(v) = v else {
-            eprintln!("exo bench: {name} reported nothing at exit");
+            // Died or froze during the run: its hops are missing from the figures.
+            eprintln!("exo bench: {name} reported nothing at exit (it died or froze)");
+            code = exit::STAGE_FAILED;
             continue;
         };
         if name == "peer" {
@@ -854,7 +857,7 @@ fn bench_uds(
         faults: serde_json::Value::Null,
         dropped,
     };
-    let (code, json) = report(cli, args, exit::OK, &rec, &r, print)?;
+    let (code, json) = report(cli, args, code, &rec, &r, print)?;
     Ok((code, Some(json)))
 }
 
