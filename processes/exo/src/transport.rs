@@ -17,7 +17,7 @@ use crate::config::ExoConfig;
 use exo_runtime::clock;
 use exo_types::{
     BodyState, EmgFrame, FootLoad, ImuSample, JointCommand, JointReference, JointState, Message,
-    MonoTime, PatientIntent, RawEmg, RawFootLoad, RawImu, Stage, TaskState,
+    MonoTime, PatientIntent, RawEmg, RawFootLoad, RawImu, TaskState,
 };
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -58,19 +58,6 @@ impl Dest {
         Dest::Joint,
         Dest::Monitor,
     ];
-
-    /// The mailbox of stage `s`, if it is one of the six.
-    pub fn of(s: Stage) -> Option<Dest> {
-        Some(match s {
-            Stage::Plant => Dest::Plant,
-            Stage::Acquisition => Dest::Acquisition,
-            Stage::Fusion => Dest::Fusion,
-            Stage::Synergy => Dest::Synergy,
-            Stage::Cartesian => Dest::Cartesian,
-            Stage::Joint => Dest::Joint,
-            _ => return None,
-        })
-    }
 
     /// Lower-case name (socket file names).
     pub fn name(self) -> &'static str {
@@ -223,15 +210,29 @@ pub trait Port {
     fn recv(&mut self) -> Option<Envelope>;
     /// The next message in this stage's side box, if one is waiting (never waits).
     fn try_side(&mut self) -> Option<Envelope>;
-    /// Sends without blocking to the box [`wakes`] picks; `false` when not delivered.
-    fn send(&mut self, to: Dest, e: &Envelope) -> bool;
+    /// Sends without blocking to the box [`wakes`] picks.
+    fn send(&mut self, to: Dest, e: &Envelope) -> Sent;
+}
+
+/// What became of a message sent.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sent {
+    /// In the receiver's mailbox.
+    Delivered,
+    /// The receiver's mailbox is full (it does not keep up): the message is lost.
+    Full,
+    /// Nobody receives at that mailbox (not started yet, or gone: a dead stage, or the chain
+    /// shutting down).
+    NoReceiver,
 }
 
 /// What a stage loop counts.
 #[derive(Debug, Default)]
 pub struct Counts {
-    /// Messages to a stage that could not be delivered (a full or missing mailbox).
+    /// Messages lost to a full mailbox: a receiver that does not keep up.
     pub dropped: AtomicU64,
+    /// Messages to a mailbox nobody receives at (a stage not started or gone).
+    pub no_receiver: AtomicU64,
     /// Messages a stage received that it does not consume (a wrong destination).
     pub unexpected: AtomicU64,
     /// Plant cycles that woke more than half a period after their deadline.
@@ -248,8 +249,14 @@ fn stamp<T: Message>(mut m: T) -> T {
 /// monitor when `monitor` (a full monitor only thins the measurement, it is not a drop).
 fn fan_out<P: Port>(port: &mut P, counts: &Counts, to: &[Dest], e: Envelope, monitor: bool) {
     for &d in to {
-        if !port.send(d, &e) {
-            counts.dropped.fetch_add(1, Ordering::Relaxed);
+        match port.send(d, &e) {
+            Sent::Delivered => {}
+            Sent::Full => {
+                counts.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            Sent::NoReceiver => {
+                counts.no_receiver.fetch_add(1, Ordering::Relaxed);
+            }
         }
     }
     if monitor {
@@ -661,13 +668,17 @@ impl Port for ChannelPort {
     fn try_side(&mut self) -> Option<Envelope> {
         self.side.try_recv().ok()
     }
-    fn send(&mut self, to: Dest, e: &Envelope) -> bool {
+    fn send(&mut self, to: Dest, e: &Envelope) -> Sent {
         let boxes = if wakes(to, e) {
             &self.to_trigger
         } else {
             &self.to_side
         };
-        boxes[to as usize].try_send(*e).is_ok()
+        match boxes[to as usize].try_send(*e) {
+            Ok(()) => Sent::Delivered,
+            Err(crossbeam::channel::TrySendError::Full(_)) => Sent::Full,
+            Err(crossbeam::channel::TrySendError::Disconnected(_)) => Sent::NoReceiver,
+        }
     }
 }
 
@@ -760,21 +771,34 @@ impl Port for UdsPort {
             }
         }
     }
-    fn send(&mut self, to: Dest, e: &Envelope) -> bool {
+    fn send(&mut self, to: Dest, e: &Envelope) -> Sent {
         let path = if wakes(to, e) {
             &self.paths[to as usize]
         } else {
             &self.side_paths[to as usize]
         };
         let bytes = e.encode(&mut self.out);
-        self.tx.send_to(bytes, path).is_ok()
+        match self.tx.send_to(bytes, path) {
+            Ok(_) => Sent::Delivered,
+            // No socket file, or one nobody has bound.
+            Err(err)
+                if matches!(
+                    err.kind(),
+                    std::io::ErrorKind::NotFound | std::io::ErrorKind::ConnectionRefused
+                ) =>
+            {
+                Sent::NoReceiver
+            }
+            // EAGAIN (the receive queue is full), or anything else the kernel refuses.
+            Err(_) => Sent::Full,
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exo_types::Header;
+    use exo_types::{Header, Stage};
 
     fn reference(seq: u64) -> JointReference {
         let mut r = JointReference::zeroed();
@@ -858,11 +882,17 @@ mod tests {
         assert!(joint.try_side().is_none());
         // References wait in the joint stage's side box, in order; a joint state wakes it.
         for s in 1..=5 {
-            assert!(cart.send(Dest::Joint, &Envelope::Reference(reference(s))));
+            assert_eq!(
+                cart.send(Dest::Joint, &Envelope::Reference(reference(s))),
+                Sent::Delivered
+            );
         }
         let mut state = JointState::zeroed();
         state.header.seq = 42;
-        assert!(cart.send(Dest::Joint, &Envelope::State(state)));
+        assert_eq!(
+            cart.send(Dest::Joint, &Envelope::State(state)),
+            Sent::Delivered
+        );
         assert!(matches!(joint.recv(), Some(Envelope::State(s)) if s.header.seq == 42));
         for s in 1..=5 {
             match joint.try_side() {
@@ -878,8 +908,28 @@ mod tests {
         assert!(joint.recv().is_none());
         assert_eq!(joint.rejected, 1);
         assert_eq!(joint.last_error, Some(DecodeError::Short));
-        // Nobody bound at the plant's path: not delivered, no error raised.
-        assert!(!cart.send(Dest::Plant, &Envelope::Command(JointCommand::zeroed())));
+        // Nobody bound at the plant's path: no receiver (not a loss to a full mailbox).
+        assert_eq!(
+            cart.send(Dest::Plant, &Envelope::Command(JointCommand::zeroed())),
+            Sent::NoReceiver
+        );
+        // A full receive queue is a loss: fill the joint's side box without reading it.
+        let mut sent = 0;
+        while cart.send(Dest::Joint, &Envelope::Reference(reference(7))) == Sent::Delivered {
+            sent += 1;
+            assert!(sent < 100_000, "the queue never filled");
+        }
+        assert_eq!(
+            cart.send(Dest::Joint, &Envelope::Reference(reference(8))),
+            Sent::Full
+        );
+        // A mailbox whose owner has gone (its socket file removed) has no receiver.
+        drop(joint);
+        UdsPort::unlink(&dir, Dest::Joint);
+        assert_eq!(
+            cart.send(Dest::Joint, &Envelope::Reference(reference(9))),
+            Sent::NoReceiver
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -889,12 +939,21 @@ mod tests {
         let (left, right) = ports.split_at_mut(Dest::Joint as usize);
         let cart = &mut left[Dest::Cartesian as usize];
         let joint = &mut right[0];
-        assert!(cart.send(Dest::Joint, &Envelope::Reference(reference(9))));
+        assert_eq!(
+            cart.send(Dest::Joint, &Envelope::Reference(reference(9))),
+            Sent::Delivered
+        );
         assert!(matches!(joint.try_side(), Some(Envelope::Reference(r)) if r.header.seq == 9));
         for s in 0..4 {
-            assert!(cart.send(Dest::Joint, &Envelope::Reference(reference(s))));
+            assert_eq!(
+                cart.send(Dest::Joint, &Envelope::Reference(reference(s))),
+                Sent::Delivered
+            );
         }
         // A full mailbox refuses: the loops count it as a drop.
-        assert!(!cart.send(Dest::Joint, &Envelope::Reference(reference(5))));
+        assert_eq!(
+            cart.send(Dest::Joint, &Envelope::Reference(reference(5))),
+            Sent::Full
+        );
     }
 }

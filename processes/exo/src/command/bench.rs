@@ -330,6 +330,7 @@ pub fn uds_stage(cli: &Cli, a: &UdsStageArgs) -> ExitCode {
         serde_json::json!({
             "stage": which.name(),
             "dropped": counts.dropped.load(Ordering::Relaxed),
+            "no_receiver": counts.no_receiver.load(Ordering::Relaxed),
             "unexpected": counts.unexpected.load(Ordering::Relaxed),
             "late_cycles": counts.late.load(Ordering::Relaxed),
             "rejected_datagrams": port.rejected,
