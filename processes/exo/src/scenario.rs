@@ -57,6 +57,19 @@ pub fn load(name: &str) -> anyhow::Result<ExoConfig> {
     ExoConfig::parse(&t, &origin)
 }
 
+/// A command's configuration: scenario `name`, or the `--config` file (or the defaults);
+/// both at once is an error.
+pub fn load_either(
+    scenario: Option<&str>,
+    config: Option<&std::path::Path>,
+) -> anyhow::Result<ExoConfig> {
+    match (scenario, config) {
+        (Some(_), Some(_)) => anyhow::bail!("give either a scenario or --config, not both"),
+        (Some(name), None) => load(name),
+        (None, c) => ExoConfig::load(c),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -80,5 +93,11 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("missing field `cog_x`"), "{e}");
+        let e = load_either(Some("a1"), Some(std::path::Path::new("x.toml")))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not both"), "{e}");
+        assert_eq!(load_either(Some("a1"), None).unwrap(), load("a1").unwrap());
+        assert_eq!(load_either(None, None).unwrap(), ExoConfig::default());
     }
 }

@@ -39,7 +39,7 @@ struct Observer {
     cpu: Vec<(String, f64)>,
     wall_start: MonoTime,
     peer: Option<Child>,
-    hogs: Vec<Child>,
+    hogs: Option<Hogs>,
     ping_stop: Arc<AtomicBool>,
     ping: Option<std::thread::JoinHandle<u64>>,
     raw: Option<Latency>,
@@ -51,19 +51,11 @@ impl Observer {
     fn fresh(&self, publish_ns: u64) -> bool {
         self.warm_until_ns != 0 && publish_ns >= self.warm_until_ns
     }
-
-    fn kill_helpers(&mut self) {
-        for h in &mut self.hogs {
-            let _ = h.kill();
-            let _ = h.wait();
-        }
-        self.hogs.clear();
-    }
 }
 
 impl Drop for Observer {
     fn drop(&mut self) {
-        self.kill_helpers();
+        self.hogs = None;
         self.ping_stop.store(true, Ordering::Relaxed);
         if let Some(mut p) = self.peer.take() {
             let _ = p.kill();
@@ -149,14 +141,9 @@ impl RunObserver for Observer {
         let (domain, hz, stop) = (self.domain.clone(), self.raw_hz, self.ping_stop.clone());
         let rt = self.realtime.clone();
         self.ping = Some(std::thread::spawn(move || pinger(domain, hz, stop, rt)));
-        if self.load {
-            let n = std::thread::available_parallelism().map_or(2, |n| n.get());
-            for _ in 0..n {
-                match spawn(&["bench-hog"], Stdio::null()) {
-                    Ok(c) => self.hogs.push(c),
-                    Err(e) => self.error = Some(format!("cannot start a CPU hog: {e}")),
-                }
-            }
+        match Hogs::start(self.load) {
+            Ok(h) => self.hogs = Some(h),
+            Err(e) => self.error = Some(format!("cannot start a CPU hog: {e:#}")),
         }
         // CPU from the end of the warm-up would be exact; from here it includes 1 s of it.
         self.wall_start = now;
@@ -174,7 +161,7 @@ impl RunObserver for Observer {
                 cpu_seconds(p).map(|c1| (s.lower().to_string(), (c1 - c0) / wall * 100.0))
             })
             .collect();
-        self.kill_helpers();
+        self.hogs = None;
         self.ping_stop.store(true, Ordering::Relaxed);
         if let Some(h) = self.ping.take() {
             self.pings_sent = h.join().unwrap_or(0);
@@ -468,7 +455,7 @@ fn bench_iceoryx2(
         cpu: Vec::new(),
         wall_start: clock::now(),
         peer: None,
-        hogs: Vec::new(),
+        hogs: None,
         ping_stop: Arc::new(AtomicBool::new(false)),
         realtime: effective_config(cli, args)
             .map(|c| c.runtime.realtime)
@@ -516,17 +503,15 @@ fn bench_iceoryx2(
 
 /// The run's configuration: the scenario's, or the `--config` file's (or the defaults).
 fn effective_config(cli: &Cli, args: &BenchArgs) -> anyhow::Result<crate::config::ExoConfig> {
-    match &args.scenario {
-        Some(name) => crate::scenario::load(name),
-        None => crate::config::ExoConfig::load(cli.config.as_deref()),
-    }
+    crate::scenario::load_either(args.scenario.as_deref(), cli.config.as_deref())
 }
 
-/// A CPU hog per core (`--load`); killed when the returned guard drops.
+/// A CPU hog per core (`--load`; none without it); killed when the guard drops.
 struct Hogs(Vec<Child>);
 
 impl Hogs {
     fn start(load: bool) -> anyhow::Result<Hogs> {
+        use std::os::unix::process::CommandExt;
         let mut hogs = Hogs(Vec::new());
         if load {
             let exe = std::env::current_exe().context("cannot locate the exo executable")?;
@@ -535,6 +520,8 @@ impl Hogs {
                     std::process::Command::new(&exe)
                         .arg("bench-hog")
                         .stdin(Stdio::null())
+                        .stdout(Stdio::null())
+                        .process_group(0)
                         .spawn()?,
                 );
             }

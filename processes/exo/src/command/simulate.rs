@@ -1,7 +1,6 @@
 //! `exo simulate`: the chain in lock-step, one process, virtual clock.
 
 use crate::cli::{Cli, Format, SimulateArgs};
-use crate::config::ExoConfig;
 use crate::report::{write_csv, write_plots};
 use crate::sim::simulate;
 use crate::summary::print_score;
@@ -9,11 +8,7 @@ use anyhow::Context;
 
 /// Runs the subcommand.
 pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
-    let mut cfg = match (&args.scenario, &cli.config) {
-        (Some(_), Some(_)) => anyhow::bail!("give either a scenario or --config, not both"),
-        (Some(name), None) => crate::scenario::load(name)?,
-        (None, c) => ExoConfig::load(c.as_deref())?,
-    };
+    let mut cfg = crate::scenario::load_either(args.scenario.as_deref(), cli.config.as_deref())?;
     if !args.set.is_empty() {
         cfg = cfg.with_overrides(&args.set)?;
     }
