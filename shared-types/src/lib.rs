@@ -710,12 +710,9 @@ mod tests {
         let mut long = b.to_vec();
         long.push(0);
         assert!(JointReference::from_bytes(&long).is_none());
-        // Through the trait, as the transports use it.
+        // Another wire type, as the transports use them.
         let s = JointState::zeroed();
-        assert_eq!(
-            <JointState as Message>::parse_bytes(Message::bytes(&s)),
-            Some(s)
-        );
+        assert_eq!(JointState::from_bytes(s.as_bytes()), Some(s));
         // Unaligned input is fine.
         let mut shifted = vec![0u8; 1];
         shifted.extend_from_slice(b);
@@ -816,10 +813,6 @@ pub trait Message: Copy + core::fmt::Debug + ZeroCopySend + Send + 'static {
     fn header(&self) -> &Header;
     /// The header, to stamp.
     fn header_mut(&mut self) -> &mut Header;
-    /// The message's bytes (see the `wire!` types' `as_bytes`).
-    fn bytes(&self) -> &[u8];
-    /// A message from its bytes; `None` on a wrong length.
-    fn parse_bytes(bytes: &[u8]) -> Option<Self>;
 }
 
 macro_rules! impl_message {
@@ -827,8 +820,6 @@ macro_rules! impl_message {
         $(impl Message for $t {
             fn header(&self) -> &Header { &self.header }
             fn header_mut(&mut self) -> &mut Header { &mut self.header }
-            fn bytes(&self) -> &[u8] { self.as_bytes() }
-            fn parse_bytes(bytes: &[u8]) -> Option<Self> { Self::from_bytes(bytes) }
         })*
     };
 }

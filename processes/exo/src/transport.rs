@@ -140,18 +140,18 @@ impl core::fmt::Display for DecodeError {
 impl Envelope {
     fn tag_and_bytes(&self) -> (u8, &[u8]) {
         match self {
-            Envelope::RawImu(m) => (1, m.bytes()),
-            Envelope::RawFoot(m) => (2, m.bytes()),
-            Envelope::RawEmg(m) => (3, m.bytes()),
-            Envelope::Imu(m) => (4, m.bytes()),
-            Envelope::Foot(m) => (5, m.bytes()),
-            Envelope::Emg(m) => (6, m.bytes()),
-            Envelope::Body(m) => (7, m.bytes()),
-            Envelope::Intent(m) => (8, m.bytes()),
-            Envelope::Reference(m) => (9, m.bytes()),
-            Envelope::Task(m) => (10, m.bytes()),
-            Envelope::Command(m) => (11, m.bytes()),
-            Envelope::State(m) => (12, m.bytes()),
+            Envelope::RawImu(m) => (1, m.as_bytes()),
+            Envelope::RawFoot(m) => (2, m.as_bytes()),
+            Envelope::RawEmg(m) => (3, m.as_bytes()),
+            Envelope::Imu(m) => (4, m.as_bytes()),
+            Envelope::Foot(m) => (5, m.as_bytes()),
+            Envelope::Emg(m) => (6, m.as_bytes()),
+            Envelope::Body(m) => (7, m.as_bytes()),
+            Envelope::Intent(m) => (8, m.as_bytes()),
+            Envelope::Reference(m) => (9, m.as_bytes()),
+            Envelope::Task(m) => (10, m.as_bytes()),
+            Envelope::Command(m) => (11, m.as_bytes()),
+            Envelope::State(m) => (12, m.as_bytes()),
         }
     }
 
@@ -173,18 +173,18 @@ impl Envelope {
         let (tag, p) = (bytes[0], &bytes[TAG_BYTES..]);
         let len = DecodeError::Length { tag, got: p.len() };
         let e = match tag {
-            1 => RawImu::parse_bytes(p).map(Envelope::RawImu),
-            2 => RawFootLoad::parse_bytes(p).map(Envelope::RawFoot),
-            3 => RawEmg::parse_bytes(p).map(Envelope::RawEmg),
-            4 => ImuSample::parse_bytes(p).map(Envelope::Imu),
-            5 => FootLoad::parse_bytes(p).map(Envelope::Foot),
-            6 => EmgFrame::parse_bytes(p).map(Envelope::Emg),
-            7 => BodyState::parse_bytes(p).map(Envelope::Body),
-            8 => PatientIntent::parse_bytes(p).map(Envelope::Intent),
-            9 => JointReference::parse_bytes(p).map(Envelope::Reference),
-            10 => TaskState::parse_bytes(p).map(Envelope::Task),
-            11 => JointCommand::parse_bytes(p).map(Envelope::Command),
-            12 => JointState::parse_bytes(p).map(Envelope::State),
+            1 => RawImu::from_bytes(p).map(Envelope::RawImu),
+            2 => RawFootLoad::from_bytes(p).map(Envelope::RawFoot),
+            3 => RawEmg::from_bytes(p).map(Envelope::RawEmg),
+            4 => ImuSample::from_bytes(p).map(Envelope::Imu),
+            5 => FootLoad::from_bytes(p).map(Envelope::Foot),
+            6 => EmgFrame::from_bytes(p).map(Envelope::Emg),
+            7 => BodyState::from_bytes(p).map(Envelope::Body),
+            8 => PatientIntent::from_bytes(p).map(Envelope::Intent),
+            9 => JointReference::from_bytes(p).map(Envelope::Reference),
+            10 => TaskState::from_bytes(p).map(Envelope::Task),
+            11 => JointCommand::from_bytes(p).map(Envelope::Command),
+            12 => JointState::from_bytes(p).map(Envelope::State),
             t => return Err(DecodeError::Tag(t)),
         };
         e.ok_or(len)
