@@ -245,6 +245,30 @@ impl SagittalModel {
         )
     }
 
+    /// The highest COG the body can hold with its trunk at absolute pitch `trunk_rad` and its
+    /// COG at `cog_x_m` ahead of the ankle, m (world z); `None` when no pose puts the COG there.
+    ///
+    /// With the trunk fixed, `M·COG_x − b₃ sin φ_b = b₁ sin φ_s + b₂ sin φ_t = R sin(θ_a + ψ)`
+    /// with `R² = b₁² + b₂² + 2 b₁ b₂ cos θ_k`, and the legs' share of `M·COG_z` is
+    /// `√(R² − r²)`: both grow with `cos θ_k`, so the highest pose has the knee straight
+    /// (`θ_k = 0`, the extension limit) and the ankle at `asin(r/R)`. The ankle's and hip's
+    /// ranges are not applied, so a reference above this bound is out of reach whatever the
+    /// stops.
+    pub fn highest_cog_z(&self, trunk_rad: f64, cog_x_m: f64) -> Option<f64> {
+        let r = self.m_total * cog_x_m - self.b.z * trunk_rad.sin();
+        let reach = self.b.x + self.b.y;
+        if !(r.abs() <= reach) {
+            return None;
+        }
+        let feet = 2.0 * self.p.foot_kg;
+        let h = self.p.ankle_height_m;
+        let legs = (reach * reach - r * r).sqrt();
+        Some(
+            (feet * h / 2.0 + (self.m_total - feet) * h + legs + self.b.z * trunk_rad.cos())
+                / self.m_total,
+        )
+    }
+
     /// COG Jacobian `∂(COG_x, COG_z)/∂θ`, m/rad (digest 003 §2.5).
     pub fn cog_jacobian(&self, theta: &Vector3<f64>) -> Matrix2x3<f64> {
         let phi = absolute_angles(theta);
@@ -406,6 +430,41 @@ mod tests {
         for c in 0..3 {
             assert_eq!(j[(1, c)], 0.0);
         }
+    }
+
+    #[test]
+    fn highest_cog_is_the_upright_pose_and_bounds_every_pose_on_a_grid() {
+        let m = model();
+        // Trunk upright, COG over the ankle: standing straight, 0.907 m (the calibration).
+        assert_relative_eq!(m.highest_cog_z(0.0, 0.0).unwrap(), 0.907, epsilon = 1e-9);
+        // Brute force, independent of the closed form: every pose (ankle, knee ≤ 0) with the
+        // hip chosen to put the trunk at φ_b; those whose COG_x lands within 1 mm of the target
+        // never stand higher than the bound, and the best of them comes within 2 mm of it.
+        for (phi_b, x) in [
+            (60f64.to_radians(), 0.0),
+            (30f64.to_radians(), 0.05),
+            (0.3, -0.02),
+        ] {
+            let bound = m.highest_cog_z(phi_b, x).unwrap();
+            let mut best = f64::NEG_INFINITY;
+            for i in 0..=400 {
+                let a = -0.9 + 1.8 * f64::from(i) / 400.0;
+                for k in 0..=300 {
+                    let kn = -2.4 * f64::from(k) / 300.0;
+                    let c = m.cog(&Vector3::new(a, kn, phi_b - a - kn));
+                    if (c.x - x).abs() < 1e-3 {
+                        assert!(c.y <= bound + 1e-3, "{phi_b} {x}: {c} above {bound}");
+                        best = best.max(c.y);
+                    }
+                }
+            }
+            assert!(
+                bound - best < 2e-3,
+                "{phi_b} {x}: best {best}, bound {bound}"
+            );
+        }
+        // A COG 2 m ahead of the ankle: no pose.
+        assert!(m.highest_cog_z(0.0, 2.0).is_none());
     }
 
     #[test]

@@ -31,7 +31,7 @@ mod inhibitor;
 mod score;
 mod settings;
 
-pub use feasibility::Feasibility;
+pub use feasibility::{Feasibility, Unreachable};
 pub use inhibitor::InhibitorConfig;
 pub use score::{ExerciseScore, ScoreSummary};
 pub use settings::{
@@ -117,6 +117,17 @@ impl Exercise {
 /// is the rate of the transition instead of the synergy stage's estimate.
 pub use exo_models::reference::PatientMotion;
 
+/// Where λ goes in `J_ext`'s knee row (digest 003 §5.5, "[U] Where λ goes").
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum KneeRow {
+    /// Eq. 2.34, `λ·u_Ginocchio = λ·I·θ̇_ref`: weighted least squares, the knee targets `u_k`.
+    Equation,
+    /// Eqs 2.36/2.38 and every listing: `[0 λ 0]` in the matrix and a bare `u_Ginocchio` in
+    /// the task vector, so the knee targets `u_k/λ`.
+    Listing,
+}
+
 /// Cartesian configuration (`[cartesian]` in the run's TOML file).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -127,6 +138,10 @@ pub struct Config {
     pub gains: Gains,
     /// Knee-task weight λ (thesis: 0.2, range 0.2–0.5); 0 removes the knee task (square J).
     pub lambda: f64,
+    /// Where λ goes in the knee row (digest 003 §5.5 [U]): `equation` (eq. 2.34, both sides:
+    /// the row is `λ(θ̇_k − u_k)`) or `listing` (eqs 2.36/2.38 and the thesis's code: `λ θ̇_k =
+    /// u_k`, i.e. the knee targets `u_k/λ` with the same weight).
+    pub knee_row: KneeRow,
     /// Damped least squares: singular-value floor below which damping acts.
     pub sigma_floor: f64,
     /// Damped least squares: damping at σ = 0.
@@ -185,6 +200,7 @@ impl Default for Config {
                 kv4: 0.0001,
             },
             lambda: 0.2,
+            knee_row: KneeRow::Equation,
             sigma_floor: 0.02,
             max_damping: 0.02,
             automatic_tasks: [true; 3],
@@ -526,22 +542,31 @@ pub fn mask_bits(m: u8) -> [bool; 3] {
 
 impl Cartesian {
     /// Builds the stage. With `refuse_infeasible`, an exercise whose reference ZMP leaves the
-    /// support polygon is refused; otherwise [`Cartesian::feasibility`] says so and it runs.
+    /// support polygon, or whose references ask for a COG height out of reach, is refused;
+    /// otherwise [`Cartesian::feasibility`] says so and it runs.
     pub fn new(cfg: &Config) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let refs = References::new(&cfg.exercise)?;
-        let feasibility = Feasibility::check(&refs, &cfg.exercise, cfg.support_x_m);
+        let model = SagittalModel::new(SagittalParams::thesis());
+        let feasibility = Feasibility::check(
+            &refs,
+            &cfg.exercise,
+            cfg.support_x_m,
+            cfg.automatic_tasks,
+            &model,
+        );
         if cfg.refuse_infeasible && !feasibility.feasible() {
             return Err(err(
                 "exercise",
                 feasibility.to_string(),
-                "the reference ZMP must stay inside the support polygon (refuse_infeasible)",
+                "references within reach whose ZMP stays inside the support polygon \
+                 (refuse_infeasible)",
             ));
         }
         Ok(Self {
             refs,
             feasibility,
-            model: SagittalModel::new(SagittalParams::thesis()),
+            model,
             dls: Dls {
                 sigma_floor: cfg.sigma_floor,
                 max_damping: cfg.max_damping,
@@ -761,8 +786,12 @@ impl Cartesian {
                 lambda,
                 0.0,
             );
-            // Eq. 2.34: λ on both sides of the knee row.
-            let rhs = Vector4::new(u_p.x, u_p.y, u_p.z, lambda * u_knee);
+            // Eq. 2.34: λ on both sides of the knee row; the listings: λ in the matrix only.
+            let knee_rhs = match self.cfg.knee_row {
+                KneeRow::Equation => lambda * u_knee,
+                KneeRow::Listing => u_knee,
+            };
+            let rhs = Vector4::new(u_p.x, u_p.y, u_p.z, knee_rhs);
             if exclusive {
                 let rows = [
                     roles.automatic[0],
@@ -824,7 +853,15 @@ impl Cartesian {
         task.trunk_est_rad = trunk;
         task.knee_set_rad = rk;
         task.knee_est_rad = q.y;
-        task.task_velocity = [u_p.x, u_p.y, u_p.z, lambda * u_knee];
+        task.task_velocity = [
+            u_p.x,
+            u_p.y,
+            u_p.z,
+            match self.cfg.knee_row {
+                KneeRow::Equation => lambda * u_knee,
+                KneeRow::Listing => u_knee,
+            },
+        ];
         task.condition_number = report.condition;
         task.min_singular_value = report.min_singular;
         // The intent this cycle used (intent_velocity dropped it if stale).

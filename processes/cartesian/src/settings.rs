@@ -4,6 +4,7 @@
 
 use crate::{Cartesian, Config, Exercise, Feasibility, Gains, References, Roles, Transition};
 use crate::{ConfigError, TransitionShape, mask, mask_bits as bits};
+use exo_models::sagittal::{SagittalModel, SagittalParams};
 use exo_types::setting::{self, Refusal};
 use exo_types::{Header, Stage, TaskState, TherapistSetting};
 
@@ -160,7 +161,8 @@ pub fn check(
     if m.fields & setting::EXERCISE != 0 {
         let refs = References::new(&c.exercise)
             .map_err(|e| refuse(Refusal::InvalidExercise, e.to_string()))?;
-        let f = Feasibility::check(&refs, &c.exercise, c.support_x_m);
+        let model = SagittalModel::new(SagittalParams::thesis());
+        let f = Feasibility::check(&refs, &c.exercise, c.support_x_m, c.automatic_tasks, &model);
         if c.refuse_infeasible && !f.feasible() {
             return Err(refuse(Refusal::Infeasible, f.to_string()));
         }
@@ -221,11 +223,18 @@ impl Cartesian {
                 if m.fields & setting::EXERCISE != 0 {
                     // `check` built these from the same exercise without error.
                     if let Ok(refs) = References::new(&c.exercise) {
-                        self.feasibility = Feasibility::check(&refs, &c.exercise, c.support_x_m);
                         self.refs = refs;
                         self.start_ns = None;
                     }
                 }
+                // Which tasks are automatic decides whether the reach is checked.
+                self.feasibility = Feasibility::check(
+                    &self.refs,
+                    &c.exercise,
+                    c.support_x_m,
+                    c.automatic_tasks,
+                    &self.model,
+                );
                 self.roles = Roles::new(c.automatic_tasks, c.patient_joints, c.beta);
                 self.cfg = c;
                 self.settings_seq = m.header.seq;

@@ -306,6 +306,26 @@ fn upright_start_is_singular_and_the_solver_damps_it() {
 }
 
 #[test]
+fn the_knee_row_targets_u_knee_by_eq_2_34_and_u_knee_over_lambda_by_the_listings() {
+    // Upright, every Cartesian task on its reference, the knee set at −90°: the COG_z row is
+    // zero, so the COG_x, trunk and knee rows fix the solution exactly, and the knee row alone
+    // sets the knee: λ v_k = λ u_k (eq. 2.34) or λ v_k = u_k (eqs 2.36/2.38, the listings).
+    let mut c = matched([0.0; 3]);
+    c.exercise.knee = Transition::constant(-90f64.to_radians());
+    c.sigma_floor = 0.0;
+    let u_k = c.gains.kp4 * -90f64.to_radians();
+    let v = velocity_reference_at_rest(&c, [0.0; 3], [0.0; 3]);
+    assert_relative_eq!(v.y, u_k, epsilon = 1e-12);
+    c.knee_row = KneeRow::Listing;
+    let v = velocity_reference_at_rest(&c, [0.0; 3], [0.0; 3]);
+    assert_relative_eq!(v.y, u_k / c.lambda, epsilon = 1e-12);
+    // Either way the trunk and COG_x rows hold: trunk rate 0, COG_x rate 0.
+    let j = SagittalModel::new(SagittalParams::thesis()).cog_jacobian(&Vector3::zeros());
+    assert_relative_eq!(v.sum(), 0.0, epsilon = 1e-12);
+    assert_relative_eq!((j * v).x, 0.0, epsilon = 1e-12);
+}
+
+#[test]
 fn config_checks_beta_and_mixed_control_consistency() {
     let mut c = Config::default();
     c.beta = 1.5;
@@ -424,6 +444,48 @@ fn choi_conditions_and_infeasible_references_are_checked() {
     c.refuse_infeasible = false;
     c.exercise.cog_x.shape = TransitionShape::Step;
     assert!(Cartesian::new(&c).unwrap().feasibility().impulsive);
+}
+
+#[test]
+fn references_above_the_reachable_cog_are_flagged_only_when_they_are_the_whole_pose() {
+    // A1's references (digest 003 §6.2 in this model's frame): trunk 0 → 60° and COG_z
+    // 0.907 → 0.8 m with COG_x at 0. With the trunk at 60° the straight-legged body holds its
+    // COG at most at (c₀ + √((b₁+b₂)² − (b₃ sin 60°)²) + b₃ cos 60°)/M = 0.735 m.
+    let mut c = Config::default();
+    c.gains.kp1 = 12.0;
+    c.gains.kz1 = 0.5;
+    c.exercise.trunk = Transition::arctan(0.0, 60f64.to_radians(), 6.0, 13.0);
+    let stage = Cartesian::new(&c).unwrap();
+    let f = stage.feasibility();
+    assert!(!f.feasible(), "{f}");
+    assert!(
+        f.first_exit_s.is_none(),
+        "the ZMP reference itself stays inside: {f:?}"
+    );
+    let u = f.reach.unwrap();
+    assert!((u.highest_m.unwrap() - 0.737).abs() < 0.003, "{u:?}");
+    assert!(
+        u.asked_m > 0.8 && u.first_s > 9.0 && u.first_s < 10.0,
+        "{u:?}"
+    );
+    assert!(f.to_string().contains("at most 0.73"), "{f}");
+    c.refuse_infeasible = true;
+    let e = Cartesian::new(&c).err().unwrap();
+    assert_eq!(e.field, "exercise");
+    assert!(e.to_string().contains("out of reach"), "{e}");
+    // The trunk given up to the patient: its reference is no longer asked for.
+    c.refuse_infeasible = false;
+    c.automatic_tasks = [true, true, false];
+    c.patient_joints = [false, false, true];
+    c.beta = 1.0;
+    assert!(Cartesian::new(&c).unwrap().feasibility().reach.is_none());
+    // Stand-to-sit (trunk upright) is within reach all the way down.
+    assert!(
+        Cartesian::new(&Config::default())
+            .unwrap()
+            .feasibility()
+            .feasible()
+    );
 }
 
 #[test]

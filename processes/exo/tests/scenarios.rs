@@ -27,6 +27,30 @@ fn a2_and_b1_lose_balance_and_their_references_are_flagged_infeasible() {
 }
 
 #[test]
+fn a1_and_a2_ask_for_more_height_than_the_body_has_with_the_trunk_at_60_degrees() {
+    // Digest 003 §6.2/§6.3 end at trunk 60°, COG_z 0.8 m and COG_x 0 (A1) or 0.15 m (A2). With
+    // straight legs this body holds its COG at most at 0.737 m / 0.777 m there, so the end of
+    // both exercises is out of reach for any controller (the thesis's A1 heights are printed
+    // in another frame, 0.587 → 0.48 m; its body model is not printed).
+    for (name, highest) in [("a1", 0.737), ("a2", 0.777)] {
+        let r = run(name);
+        let u = r
+            .feasibility
+            .reach
+            .unwrap_or_else(|| panic!("{name}: {:?}", r.feasibility));
+        let h = u.highest_m.unwrap();
+        assert!((h - highest).abs() < 0.003, "{name}: {u:?}");
+        assert!(u.asked_m - h > 0.02, "{name}: {u:?}");
+        assert!(r.score.cog_z_max_error_m > 0.02, "{name}: {:?}", r.score);
+    }
+    // The other automatic exercises stay within reach.
+    for name in ["stand_to_sit", "sts_cycle"] {
+        let r = run(name);
+        assert!(r.feasibility.reach.is_none(), "{name}: {}", r.feasibility);
+    }
+}
+
+#[test]
 fn knees_then_hips_is_uncoordinated_and_the_simultaneous_variant_is_not() {
     // Digest 003 §8.3: the trunk runs to ≈ −80° while the knees move (the thesis's
     // uncoordinated motion); moving knees and hips together avoids it (Fig. 3.16).

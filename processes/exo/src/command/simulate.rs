@@ -33,6 +33,15 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
             "first_exit_s": r.feasibility.first_exit_s,
             "time_outside_s": r.feasibility.time_outside_s,
             "impulsive": r.feasibility.impulsive,
+            "unreachable": r.feasibility.reach.map(|u| serde_json::json!({
+                "first_s": u.first_s,
+                "time_s": u.time_s,
+                "worst_s": u.worst_s,
+                "asked_cog_z_m": u.asked_m,
+                "highest_cog_z_m": u.highest_m,
+                "trunk_ref_rad": u.trunk_rad,
+                "cog_x_ref_m": u.cog_x_m,
+            })),
         },
         "stages": r.stages.iter().map(|s| serde_json::json!({
             "stage": s.stage.lower(),
