@@ -1,0 +1,107 @@
+#!/usr/bin/env python3
+"""Sensitivity of the thesis scenarios to the settings the thesis leaves open.
+
+Runs `exo simulate` for every scenario of digest 003 under every combination of the settings the
+thesis does not pin down (gravity feed-forward, where λ goes in the knee row, the admittance
+inhibitor, λ itself, whether the automatic loop may move the patient's joints) and counts, per
+combination, how many of the behaviours the thesis reports hold at once. The README's scenario
+section quotes its result.
+
+    cargo build --release -p exo
+    python3 scripts/scenario_grid.py [--exo target/release/exo] [--out DIR] [--top N]
+
+Standard library only; about 20 s on two cores.
+"""
+import argparse
+import itertools
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+
+# The behaviour each thesis run reports (digest 003 §6, §8), as a test on summary.json's
+# "exercise" object. Lengths in m, angles in rad.
+REPORTED = {
+    "stand_to_sit": ("COG_z ≤ 15 mm, ZMP inside",
+                     lambda e: e["cog_z_max_error_after_settle_m"] <= 0.015 and e["zmp_inside_polygon"]),
+    "a1": ("ZMP inside", lambda e: e["zmp_inside_polygon"]),
+    "a2": ("ZMP leaves", lambda e: not e["zmp_inside_polygon"]),
+    "b1": ("ZMP leaves, COG_x ≤ 15 mm",
+           lambda e: not e["zmp_inside_polygon"] and e["cog_x_max_error_m"] <= 0.015),
+    "b2": ("ZMP inside, COG_x ≤ 20 mm, COG_z ≤ 50 mm",
+           lambda e: e["zmp_inside_polygon"] and e["cog_x_max_error_m"] <= 0.02
+           and e["cog_z_max_error_after_settle_m"] <= 0.05),
+    "b3": ("ZMP inside, COG_z ≤ 15 mm, trunk ≤ 2°",
+           lambda e: e["zmp_inside_polygon"] and e["cog_z_max_error_after_settle_m"] <= 0.015
+           and e["trunk_max_error_rad"] <= 0.035),
+    "knees_then_hips": ("trunk < −40°, ZMP leaves",
+                        lambda e: e["trunk_min_rad"] < -0.7 and not e["zmp_inside_polygon"]),
+    "knees_and_hips_together": ("trunk > −5°", lambda e: e["trunk_min_rad"] > -0.087),
+}
+
+KNOBS = {
+    "joint.gravity_feedforward": ["false", "true"],
+    "cartesian.knee_row": ['"equation"', '"listing"'],
+    "cartesian.inhibitor.enabled": ["false", "true"],
+    "cartesian.lambda": ["0.2", "0.1", "0.05"],
+    "cartesian.automatic_on_patient_joints": ["true", "false"],
+}
+
+
+def simulate(exo, out, scenario, sets):
+    name = scenario + "_" + "_".join(v.strip('"') for _, v in sets)
+    d = os.path.join(out, name)
+    args = [exo, "simulate", scenario, "--report", d]
+    for k, v in sets:
+        # B1 has no knee task (square J⁻¹, λ = 0): λ stays as its scenario file has it.
+        if scenario == "b1" and k == "cartesian.lambda":
+            continue
+        args += ["--set", f"{k}={v}"]
+    p = subprocess.run(args, capture_output=True, text=True)
+    if p.returncode != 0:
+        return None, p.stderr.strip().splitlines()[-1] if p.stderr else "failed"
+    with open(os.path.join(d, "summary.json")) as f:
+        return json.load(f)["exercise"], None
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--exo", default="target/release/exo")
+    ap.add_argument("--out", default=None, help="folder for the runs (default: a temporary one)")
+    ap.add_argument("--top", type=int, default=10, help="combinations to print")
+    a = ap.parse_args()
+    if not os.access(a.exo, os.X_OK):
+        sys.exit(f"{a.exo}: not an executable; build it with cargo build --release -p exo")
+    out = a.out or tempfile.mkdtemp(prefix="scenario-grid-")
+    combos = [list(zip(KNOBS, vals)) for vals in itertools.product(*KNOBS.values())]
+
+    def job(sets):
+        held = {}
+        for sc, (_, test) in REPORTED.items():
+            e, err = simulate(a.exo, out, sc, sets)
+            if err:
+                sys.exit(f"{sc} {sets}: {err}")
+            held[sc] = test(e)
+        return sets, held
+
+    with ThreadPoolExecutor(os.cpu_count() or 2) as ex:
+        results = list(ex.map(job, combos))
+    results.sort(key=lambda r: -sum(r[1].values()))
+    print(f"{len(combos)} combinations × {len(REPORTED)} scenarios; runs in {out}")
+    print("held  " + "  ".join(f"{k.split('.')[-1]}" for k in KNOBS) + "  | " +
+          " ".join(REPORTED))
+    for sets, held in results[: a.top]:
+        print(f"{sum(held.values())}/{len(held)}  " + "  ".join(v for _, v in sets) + "  | " +
+              " ".join("yes" if held[s] else " - " for s in REPORTED))
+    best = max(sum(h.values()) for _, h in results)
+    never = [s for s in REPORTED if not any(h[s] for _, h in results)]
+    print(f"at most {best} of {len(REPORTED)} hold at once; never held: {', '.join(never) or 'none'}")
+    for s, (what, _) in REPORTED.items():
+        n = sum(1 for _, h in results if h[s])
+        print(f"  {s}: {what}: held in {n} of {len(results)}")
+
+
+if __name__ == "__main__":
+    main()
