@@ -770,6 +770,13 @@ impl Cartesian {
         let beta = roles.beta;
         let u_p = (roles.r_u + roles.n_u * (1.0 - beta)) * u - roles.r_u * j3 * theta_p * beta;
         let lambda = self.cfg.lambda;
+        // The knee row's task slot: eq. 2.34 puts λ on both sides, the listings in the matrix
+        // only (0 without a knee row).
+        let knee_rhs = match self.cfg.knee_row {
+            _ if lambda <= 0.0 => 0.0,
+            KneeRow::Equation => lambda * u_knee,
+            KneeRow::Listing => u_knee,
+        };
         let exclusive = !self.cfg.automatic_on_patient_joints && roles.patient.iter().any(|p| *p);
         let solved = if lambda > 0.0 {
             let j_ext = Matrix4x3::new(
@@ -786,11 +793,6 @@ impl Cartesian {
                 lambda,
                 0.0,
             );
-            // Eq. 2.34: λ on both sides of the knee row; the listings: λ in the matrix only.
-            let knee_rhs = match self.cfg.knee_row {
-                KneeRow::Equation => lambda * u_knee,
-                KneeRow::Listing => u_knee,
-            };
             let rhs = Vector4::new(u_p.x, u_p.y, u_p.z, knee_rhs);
             if exclusive {
                 let rows = [
@@ -853,15 +855,7 @@ impl Cartesian {
         task.trunk_est_rad = trunk;
         task.knee_set_rad = rk;
         task.knee_est_rad = q.y;
-        task.task_velocity = [
-            u_p.x,
-            u_p.y,
-            u_p.z,
-            match self.cfg.knee_row {
-                KneeRow::Equation => lambda * u_knee,
-                KneeRow::Listing => u_knee,
-            },
-        ];
+        task.task_velocity = [u_p.x, u_p.y, u_p.z, knee_rhs];
         task.condition_number = report.condition;
         task.min_singular_value = report.min_singular;
         // The intent this cycle used (intent_velocity dropped it if stale).

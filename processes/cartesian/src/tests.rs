@@ -450,7 +450,8 @@ fn choi_conditions_and_infeasible_references_are_checked() {
 fn references_above_the_reachable_cog_are_flagged_only_when_they_are_the_whole_pose() {
     // A1's references (digest 003 §6.2 in this model's frame): trunk 0 → 60° and COG_z
     // 0.907 → 0.8 m with COG_x at 0. With the trunk at 60° the straight-legged body holds its
-    // COG at most at (c₀ + √((b₁+b₂)² − (b₃ sin 60°)²) + b₃ cos 60°)/M = 0.735 m.
+    // COG at most at (c₀ + √((b₁+b₂)² − (b₃ sin 60°)²) + b₃ cos 60°)/M = 0.735 m; the worst
+    // sample is at the end, where the arctan trunk is still at 59.6° (0.737 m).
     let mut c = Config::default();
     c.gains.kp1 = 12.0;
     c.gains.kz1 = 0.5;
