@@ -7,7 +7,7 @@
 
 use exo_cartesian::{Cartesian, Config as CartesianConfig};
 use exo_joint::{Config as JointConfig, JointStage};
-use exo_models::sagittal::{SagittalModel, SagittalParams};
+use exo_models::body::sagittal::{SagittalModel, SagittalParams};
 use exo_types::{BodyState, Header, JointReference, JointState, MonoTime, Stage};
 use hdrhistogram::Histogram;
 use std::time::Instant;

@@ -1,7 +1,7 @@
 //! Butterworth filters against scipy.signal: `butter(..., output='sos')` then `sosfilt` and
 //! `sosfiltfilt`, on the vectors `tests/data/butterworth_reference.py` wrote (scipy's version is
 //! recorded in the JSON). Every sample must agree to 1e-9.
-use exo_models::butterworth::{BandType, butter};
+use exo_models::signal::butterworth::{BandType, butter};
 use serde_json::Value;
 
 fn floats(v: &Value) -> Vec<f64> {

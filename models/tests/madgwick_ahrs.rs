@@ -1,6 +1,6 @@
 //! The Madgwick filter against the `ahrs` package's per-sample updates (the 2010 paper's
 //! equations) on seeded synthetic data (`tests/data/madgwick_reference.py`).
-use exo_models::madgwick::Madgwick;
+use exo_models::orientation::madgwick::Madgwick;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde_json::Value;
 

@@ -1,9 +1,9 @@
 //! The EMG chain, NMF, NNLS and the MLP forward pass against scipy and scikit-learn, on the
 //! vectors `tests/data/synergy_reference.py` wrote (versions recorded in the JSON).
-use exo_models::emg::{ChainConfig, Channel, iirnotch};
-use exo_models::mlp::{Activation, Layer, Mlp};
-use exo_models::nmf::mu_step;
-use exo_models::nnls::Nnls;
+use exo_models::learning::mlp::{Activation, Layer, Mlp};
+use exo_models::learning::nmf::mu_step;
+use exo_models::learning::nnls::Nnls;
+use exo_models::signal::emg::{ChainConfig, Channel, iirnotch};
 use nalgebra::DMatrix;
 use serde_json::Value;
 

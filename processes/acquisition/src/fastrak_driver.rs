@@ -6,7 +6,7 @@
 //! when the device goes silent or away.
 
 use crate::fastrak::{Counters, Item, Layout, Parser, Record};
-use exo_models::arm;
+use exo_models::kinematics::arm;
 use exo_types::{
     ConfigError, Header, LinkState, MAX_STATIONS, MonoTime, Reject, Stage, StageCounters,
     TrackerFrame,

@@ -73,7 +73,7 @@ pub fn run(args: StageArgs) -> ExitCode {
 /// pose refused on the way holds (logged once per refusal).
 fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageError> {
     use crate::arm::{ArmStatus, ArmTask};
-    use exo_models::arm7::{Arm7, JOINTS};
+    use exo_models::kinematics::arm7::{Arm7, JOINTS};
     use exo_runtime::clock::Periodic;
     use exo_types::{Header, StageCounters, Telemetry};
 

@@ -17,8 +17,8 @@
 
 use anyhow::{Context, bail};
 use exo_fusion::arm::{ArmConfig as TrackConfig, ArmTracker};
-use exo_models::arm::{self, JOINTS, transform};
-use exo_models::arm_calibration::{Calibration, CalibrationRecording, Movement};
+use exo_models::kinematics::arm::{self, JOINTS, transform};
+use exo_models::kinematics::arm_calibration::{Calibration, CalibrationRecording, Movement};
 use exo_plant::arm::SimRecord;
 use exo_types::{ArmState, MonoTime, TrackerFrame, arm_status};
 use nalgebra::{Matrix4, Vector3};

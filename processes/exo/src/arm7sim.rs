@@ -5,8 +5,8 @@
 
 use exo_cartesian::arm::{ArmStatus, ArmTask, ArmTaskConfig, Refusal, hand_of, swivel_of};
 use exo_joint::arm::{ArmPd, ArmPdConfig};
-use exo_models::arm::wrap;
-use exo_models::arm7::{Arm7, ArmDynamics, JOINTS};
+use exo_models::kinematics::arm::wrap;
+use exo_models::kinematics::arm7::{Arm7, ArmDynamics, JOINTS};
 use serde::Serialize;
 
 /// One outer-loop cycle of a run.

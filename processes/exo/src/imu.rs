@@ -9,8 +9,8 @@
 //! Output orientation: sensor → earth ENU (x east, y north, z up), scalar first. The filters'
 //! native earth frame is x magnetic north, y west, z up; `q_ENU = (cos45°, 0, 0, sin45°) ⊗ q`.
 
-use exo_models::attitude::exp_step;
-use exo_models::madgwick::Madgwick;
+use exo_models::orientation::attitude::exp_step;
+use exo_models::orientation::madgwick::Madgwick;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::collections::BTreeMap;
 use std::io::Read;

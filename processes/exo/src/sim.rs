@@ -5,7 +5,7 @@
 use crate::config::ExoConfig;
 use crate::report::SignalRow;
 use exo_cartesian::{Cartesian, ExerciseScore, ScoreSummary};
-use exo_models::support::SupportBox;
+use exo_models::body::support::SupportBox;
 use exo_types::{JointCommand, JointMode, MonoTime, Stage, StageCounters, Telemetry};
 
 /// Per-stage counters at the end of a simulation.

@@ -1,8 +1,8 @@
 //! Sit-to-stand analysis of recordings (`exo imu sts`): orientation by Madgwick, then
-//! [`exo_models::sts::analyse`]; scoring against labelled events.
+//! [`exo_models::analysis::sts::analyse`]; scoring against labelled events.
 
 use crate::imu::{FilterKind, Recording, fuse};
-use exo_models::sts::{
+use exo_models::analysis::sts::{
     AccelBias, Analysis, FlexionAxis, MovementKind, StsParams, accel_bias, analyse,
 };
 use nalgebra::Vector3;

@@ -6,7 +6,7 @@ use exo::imu::{Recording, parse_column_map, read_recording};
 use exo::scenario;
 use exo::sim::simulate;
 use exo::sts::{analyse_recording, auto_acc_scale, match_labels, read_labels};
-use exo_models::sts::{FlexionAxis, MovementKind, StsParams, analyse};
+use exo_models::analysis::sts::{FlexionAxis, MovementKind, StsParams, analyse};
 use exo_types::StsPhase;
 use nalgebra::Vector3;
 use std::path::PathBuf;
@@ -43,8 +43,9 @@ fn a_simulated_cycle_is_segmented_within_50_ms_of_the_true_motion_and_lands_in_t
         .collect();
     let true_q: Vec<_> = rows.iter().map(|x| x.truth()).collect();
     let truth = analyse(&rec.t, &true_gyro, &rec.acc, &true_q, FlexionAxis::Auto, &p).unwrap();
-    let kinds =
-        |a: &exo_models::sts::Analysis| a.movements.iter().map(|m| m.kind).collect::<Vec<_>>();
+    let kinds = |a: &exo_models::analysis::sts::Analysis| {
+        a.movements.iter().map(|m| m.kind).collect::<Vec<_>>()
+    };
     let expected = vec![MovementKind::StandToSit, MovementKind::SitToStand];
     assert_eq!(kinds(&truth), expected, "{truth:#?}");
     assert_eq!(kinds(&measured), expected, "{measured:#?}");

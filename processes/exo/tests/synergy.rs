@@ -4,8 +4,8 @@
 
 use exo::config::ExoConfig;
 use exo::synergy::{self as sy, Recording};
-use exo_models::nmf;
-use exo_models::rng::SplitMix64;
+use exo_models::learning::nmf;
+use exo_models::learning::rng::SplitMix64;
 use exo_synergy::model::SynergyModel;
 use exo_synergy::train::{Settings, train};
 use exo_types::IntentSource;

@@ -35,7 +35,7 @@ pub mod arm;
 #[cfg(feature = "process")]
 pub mod process;
 
-use exo_models::sagittal::{SagittalModel, SagittalParams};
+use exo_models::body::sagittal::{SagittalModel, SagittalParams};
 use exo_types::validate::{JointStateLimits, SeqTracker, ValidJointState, validate_joint_state};
 use exo_types::{
     Command, ControlCommand, Header, JointCommand, JointMode, JointReference, JointState,

@@ -69,7 +69,7 @@ pub fn run(args: StageArgs) -> ExitCode {
 /// The upper-limb loop: per joint state (1 kHz), the arm PD on the newest reference.
 fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageError> {
     use crate::arm::ArmPd;
-    use exo_models::arm7::{ArmDynamics, JOINTS};
+    use exo_models::kinematics::arm7::{ArmDynamics, JOINTS};
     use exo_types::{Header, JointMode, MonoTime, StageCounters, Telemetry};
 
     struct Counts(StageCounters, u8);

@@ -11,8 +11,8 @@
 
 use crate::Noise;
 use exo_acquisition::fastrak::{self, Item, Layout, Record};
-use exo_models::arm::{self, ArmParams, JOINTS, transform};
-use exo_models::arm_calibration::{Calibration, Movement};
+use exo_models::kinematics::arm::{self, ArmParams, JOINTS, transform};
+use exo_models::kinematics::arm_calibration::{Calibration, Movement};
 use nalgebra::{Matrix4, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, TAU};
@@ -278,7 +278,7 @@ pub struct ArmConfig {
     pub exo7: Exo7Config,
 }
 
-/// The simulated 7-DoF arm (`[plant.arm.exo7]`): [`exo_models::arm7::ArmDynamics`] under the
+/// The simulated 7-DoF arm (`[plant.arm.exo7]`): [`exo_models::kinematics::arm7::ArmDynamics`] under the
 /// joint stage's torques, with the drive side's watchdog.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -751,7 +751,7 @@ pub fn silent_at(c: &Corruption, t_s: f64) -> bool {
 mod tests {
     use super::*;
     use exo_acquisition::fastrak::Parser;
-    use exo_models::arm_calibration::{self, CalibrationRecording, FitOptions};
+    use exo_models::kinematics::arm_calibration::{self, CalibrationRecording, FitOptions};
 
     fn recording(records: &[SimRecord]) -> CalibrationRecording {
         let (rec, _) = CalibrationRecording::pair(

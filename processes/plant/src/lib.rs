@@ -16,7 +16,7 @@
 //!   say `Hold`, `Track` or `SafeHold`. When the newest command is older than
 //!   `drive_timeout_ms`, the drives disable (zero motor torque) and the fail-safe brakes engage
 //!   (a strong viscous brake), as a real drive's watchdog would.
-//! - **Model**: [`exo_models::sagittal`] with the thesis's tables 2.1/2.2 (per-leg masses,
+//! - **Model**: [`exo_models::body::sagittal`] with the thesis's tables 2.1/2.2 (per-leg masses,
 //!   calibrated trunk COG, uniform-rod inertias; see that module), viscous joint friction, hard
 //!   end stops, and each lumped joint driven by two motors (one per leg).
 //! - **Patient**: muscle activations (baseline tone per muscle, first-order activation
@@ -35,10 +35,10 @@ mod noise;
 pub use noise::Noise;
 
 use exo_models::G;
-use exo_models::filters::Biquad;
-use exo_models::reference::Trajectory;
-use exo_models::sagittal::{SagittalModel, SagittalParams};
-use exo_models::support::LOAD_CELL_POSITIONS;
+use exo_models::body::reference::Trajectory;
+use exo_models::body::sagittal::{SagittalModel, SagittalParams};
+use exo_models::body::support::LOAD_CELL_POSITIONS;
+use exo_models::signal::filters::Biquad;
 use exo_types::device;
 use exo_types::{
     Header, JointCommand, JointMode, JointState, LOWER_LIMB_JOINTS, MAX_EMG_BATCH,
@@ -115,7 +115,7 @@ pub struct PatientConfig {
 }
 
 /// The patient's intended joint motion (the type the cartesian stage imposes motion with).
-pub use exo_models::reference::PatientMotion;
+pub use exo_models::body::reference::PatientMotion;
 
 /// What a failing electrode does.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]

@@ -166,7 +166,7 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
 /// (fresh, `Track` or `SafeHold`, seven finite torques), else zero torque and the brake; one
 /// dynamics step; the joint state published.
 fn serve_exo7(e: &crate::arm::Exo7Config, domain: &str) -> anyhow::Result<()> {
-    use exo_models::arm7::{ArmDynamics, JOINTS};
+    use exo_models::kinematics::arm7::{ArmDynamics, JOINTS};
     use exo_types::{Header, JointCommand, JointMode, JointState, drive};
 
     let d = exo_runtime::domain::Domain::new(domain)?;

@@ -10,8 +10,10 @@ use crate::config::ExoConfig;
 use crate::plot::{Figure, PALETTE, Panel, Series};
 use anyhow::{Context, bail};
 use exo_fusion::arm::{CalibrationFile, IkMethod};
-use exo_models::arm_calibration::{self, Calibration, FitOptions, Movement, StepReport};
-use exo_models::fit::SphereResidual;
+use exo_models::kinematics::arm_calibration::{
+    self, Calibration, FitOptions, Movement, StepReport,
+};
+use exo_models::kinematics::fit::SphereResidual;
 use exo_types::arm_status;
 use std::io::Write;
 use std::path::Path;
@@ -79,8 +81,9 @@ fn table_rows(c: &Calibration) -> Vec<(&'static str, &'static str, &'static str,
     let (s1, s2) = (&p.sensor1, &p.sensor2);
     let t = c.t_sw();
     // Antenna relative to S: T_{W,S} (digest 000 §6.5: Trasl is T_{W,S}(1:3,4)).
-    let tws = exo_models::arm::inverse(&t);
-    let (e, _) = exo_models::arm::zyz_angles(&exo_models::arm::rotation(&tws));
+    let tws = exo_models::kinematics::arm::inverse(&t);
+    let (e, _) =
+        exo_models::kinematics::arm::zyz_angles(&exo_models::kinematics::arm::rotation(&tws));
     vec![
         ("Subject", "L_b", "mm", mm(p.upper_arm_m)),
         ("", "L_av", "mm", mm(p.forearm_m)),

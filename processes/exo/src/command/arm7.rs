@@ -3,7 +3,7 @@
 use crate::cli::{ArmIkArgs, ArmReachArgs, ArmSide, ArmSweepArgs, Cli, Format};
 use crate::plot::{Figure, PALETTE, Panel, Series};
 use anyhow::{Context, bail};
-use exo_models::arm7::{
+use exo_models::kinematics::arm7::{
     self, Arm7, GravityTorqueEffort, JOINTS, Limits, Side, SwivelIk, SwivelSet, human_like,
     least_effort,
 };

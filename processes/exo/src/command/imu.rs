@@ -3,7 +3,7 @@
 use crate::cli::{Format, ImuFuseArgs};
 use crate::imu::{FilterKind, fuse, orientation_error, parse_column_map, read_recording};
 use anyhow::Context;
-use exo_models::attitude::quat_to_euler_zyx;
+use exo_models::orientation::attitude::quat_to_euler_zyx;
 use std::io::Write;
 
 /// Runs the subcommand.

@@ -15,7 +15,7 @@ use crate::report::{SignalRow, write_csv};
 use crate::summary::{Fault, ProcessSummary, RunSummary, SafetyEvent, rejection_names};
 use anyhow::Context;
 use exo_cartesian::ExerciseScore;
-use exo_models::support::SupportBox;
+use exo_models::body::support::SupportBox;
 use exo_runtime::clock;
 use exo_runtime::domain::Domain;
 use exo_runtime::process::exit;

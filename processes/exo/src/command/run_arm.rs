@@ -20,7 +20,7 @@ use crate::plot::{Figure, PALETTE, Panel, Series};
 use crate::summary::{Latency, ProcessSummary};
 use anyhow::Context;
 use exo_fusion::arm::CalibrationFile;
-use exo_models::arm_calibration::{self, CalibrationRecording, FitOptions};
+use exo_models::kinematics::arm_calibration::{self, CalibrationRecording, FitOptions};
 use exo_runtime::clock;
 use exo_runtime::domain::Domain;
 use exo_runtime::process::exit;
@@ -304,7 +304,7 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         }
     };
     // The reaching chain: checked before anything starts; the arm starts at its first pose.
-    let arm7 = exo_models::arm7::Arm7::default();
+    let arm7 = exo_models::kinematics::arm7::Arm7::default();
     let q0 = match exo_cartesian::arm::ArmTask::new(arm7, &cfg.cartesian.arm) {
         Ok(mut t) => t.step(0.0, 0.0).angle_rad,
         Err(e) => {
@@ -481,7 +481,7 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             for j in 0..5 {
                 est[j] = a.angle_rad[j];
                 tru[j] = t.angle_rad[j];
-                let e = exo_models::arm::wrap(est[j] - tru[j]);
+                let e = exo_models::kinematics::arm::wrap(est[j] - tru[j]);
                 sq[j] += e * e;
                 max[j] = max[j].max(e.abs());
             }
@@ -539,7 +539,9 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 exo_cartesian::arm::swivel_of(&arm7, side, q),
                 exo_cartesian::arm::swivel_of(&arm7, side, &qr),
             ) {
-                let d = exo_models::arm::wrap(pa - pr).abs().to_degrees();
+                let d = exo_models::kinematics::arm::wrap(pa - pr)
+                    .abs()
+                    .to_degrees();
                 swivel_sq += d * d;
                 swivel_n += 1;
                 reach.swivel_max_deg = reach.swivel_max_deg.max(d);

@@ -9,8 +9,8 @@ use crate::imu::progress_bar;
 use crate::plot::{Figure, PALETTE, Panel, Series};
 use crate::synergy::{self as sy, Recording};
 use anyhow::{Context, bail};
-use exo_models::emg::{self, ChainConfig};
-use exo_models::nmf::{self, Solver};
+use exo_models::learning::nmf::{self, Solver};
+use exo_models::signal::emg::{self, ChainConfig};
 use exo_synergy::model::SynergyModel;
 use exo_synergy::train::{Progress, Settings};
 use nalgebra::DMatrix;
@@ -371,7 +371,7 @@ fn train(cli: &Cli, a: &SynergyTrainArgs) -> anyhow::Result<()> {
     let settings = Settings {
         k: a.k,
         history: a.history,
-        mlp: exo_models::mlp::TrainOptions {
+        mlp: exo_models::learning::mlp::TrainOptions {
             max_epochs: a.epochs,
             ..Settings::default().mlp
         },

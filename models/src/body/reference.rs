@@ -13,7 +13,7 @@ pub const ARCTAN_SLOPE: f64 = 31.82052;
 /// 99 % at `t_f`. Value, first and second derivative are analytic.
 ///
 /// ```
-/// use exo_models::reference::Arctan;
+/// use exo_models::body::reference::Arctan;
 /// let r = Arctan::new(0.907, 0.8, 0.0, 13.0).unwrap();
 /// assert!((r.value(0.0) - (0.99 * 0.907 + 0.01 * 0.8)).abs() < 1e-5);
 /// assert!((r.rate(6.5) + 0.1667).abs() < 1e-3); // digest 003 §6.4

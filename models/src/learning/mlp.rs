@@ -12,7 +12,7 @@
 //!
 //! Offline training allocates; the forward pass does not.
 
-use crate::rng::SplitMix64;
+use crate::learning::rng::SplitMix64;
 use serde::{Deserialize, Serialize};
 
 /// A hidden-layer activation.

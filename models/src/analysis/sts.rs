@@ -30,7 +30,7 @@
 //! the movement. Flexion range: from the start of flexion to the start of extension (the peak);
 //! extension range: from the peak to the end (§9.3).
 
-use crate::butterworth::{BandType, ButterError, butter};
+use crate::signal::butterworth::{BandType, ButterError, butter};
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// Segmentation and classification parameters (defaults for a slow, healthy-adult STS).

@@ -12,7 +12,7 @@
 //!
 //! Source: digest 003 §9; reference-implementations §5.2. Offline only: this module allocates.
 
-use crate::rng::SplitMix64;
+use crate::learning::rng::SplitMix64;
 use nalgebra::DMatrix;
 
 /// Why a factorisation could not run.

@@ -26,7 +26,7 @@ pub struct EulerZyx {
 /// Quaternion from Z-Y-X Euler angles (digest 004 eq. 46b, with the qz row corrected).
 ///
 /// ```
-/// use exo_models::attitude::{euler_zyx_to_quat, quat_to_euler_zyx};
+/// use exo_models::orientation::attitude::{euler_zyx_to_quat, quat_to_euler_zyx};
 /// let q = euler_zyx_to_quat(74.7f64.to_radians(), 0.3f64.to_radians(), (-111.1f64).to_radians());
 /// // Digest 004 §3 oracle: q = [0.448378, 0.344907, −0.499103, −0.656423].
 /// assert!((q.w - 0.448378).abs() < 1e-6 && (q.k + 0.656423).abs() < 1e-6);

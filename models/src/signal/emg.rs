@@ -19,7 +19,7 @@
 //!
 //! Designing allocates; [`Channel::step`] does not.
 
-use crate::butterworth::{BandType, Sos, SosFilter, butter};
+use crate::signal::butterworth::{BandType, Sos, SosFilter, butter};
 use serde::{Deserialize, Serialize};
 
 /// The processing chain's settings.
@@ -406,7 +406,7 @@ pub fn envelopes(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::SplitMix64;
+    use crate::learning::rng::SplitMix64;
     use core::f64::consts::{PI, TAU};
 
     fn run(ch: &mut Channel, n: usize, mut f: impl FnMut(usize) -> f64) -> Output {

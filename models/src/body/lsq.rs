@@ -41,7 +41,7 @@ impl Dls {
     /// Returns `None` if `J` or `b` holds a non-finite value.
     ///
     /// ```
-    /// use exo_models::lsq::Dls;
+    /// use exo_models::body::lsq::Dls;
     /// use nalgebra::{Matrix3, Vector3};
     /// let dls = Dls { sigma_floor: 1e-3, max_damping: 0.05 };
     /// let j = Matrix3::new(2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 4.0);

@@ -22,7 +22,7 @@ pub const LOAD_CELL_POSITIONS: [CellPosition; 8] = [
 /// undefined there and the caller must hold its last value and say so.
 ///
 /// ```
-/// use exo_models::support::centre_of_pressure;
+/// use exo_models::body::support::centre_of_pressure;
 /// let cells = [[0.0, 0.0], [0.2, 0.0]];
 /// let (cop, fz) = centre_of_pressure(&cells, &[100.0, 300.0], 10.0).unwrap();
 /// assert!((cop[0] - 0.15).abs() < 1e-12 && fz == 400.0);

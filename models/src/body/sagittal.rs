@@ -224,7 +224,7 @@ impl SagittalModel {
     /// Centre of gravity (x, z), m, world frame.
     ///
     /// ```
-    /// use exo_models::sagittal::{SagittalModel, SagittalParams};
+    /// use exo_models::body::sagittal::{SagittalModel, SagittalParams};
     /// use nalgebra::Vector3;
     /// let m = SagittalModel::new(SagittalParams::thesis());
     /// let cog = m.cog(&Vector3::zeros());

@@ -54,7 +54,7 @@ pub struct Sos {
 /// for band-pass/stop) at sample rate `fs_hz`.
 ///
 /// ```
-/// use exo_models::butterworth::{butter, BandType};
+/// use exo_models::signal::butterworth::{butter, BandType};
 /// let sos = butter(4, BandType::Lowpass, &[6.0], 1000.0).unwrap();
 /// assert_eq!(sos.sections.len(), 2);
 /// assert!((sos.gain(0.0, 1000.0) - 1.0).abs() < 1e-12);

@@ -3,7 +3,7 @@
 //! `q̇ = ½ q ⊗ (0, ω − b) − β ∇f/‖∇f‖`, `q ← (q + q̇ Δt)/‖·‖`, with `f, J` of eqs 16e/17e
 //! (gravity) and 23e (magnetic field, `b = [√(hx²+hy²), 0, hz]` from `h = q ⊗ m ⊗ q*`), and the
 //! gyro-bias drift compensation of eqs 37e–40e with gain ζ (0 disables it). Exact square roots.
-//! The quaternion maps sensor to earth coordinates (earth z up), as in [`crate::attitude`].
+//! The quaternion maps sensor to earth coordinates (earth z up), as in [`crate::orientation::attitude`].
 //! A zero or non-finite accelerometer (or magnetometer) skips that correction and says so.
 
 use nalgebra::{Quaternion, SMatrix, SVector, UnitQuaternion, Vector3};
@@ -246,7 +246,7 @@ impl Madgwick {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::attitude::{euler_zyx_to_quat, quat_to_euler_zyx};
+    use crate::orientation::attitude::{euler_zyx_to_quat, quat_to_euler_zyx};
 
     #[test]
     fn static_tilt_converges_to_the_digest_oracle() {

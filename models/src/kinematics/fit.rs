@@ -568,7 +568,7 @@ pub fn circle_fit(points: &[Vector3<f64>], opts: &LmOptions) -> Result<CircleFit
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::SplitMix64;
+    use crate::learning::rng::SplitMix64;
     use approx::assert_abs_diff_eq;
 
     fn sphere_points(c: Vector3<f64>, r: f64, n: usize, noise: f64, cap: f64) -> Vec<Vector3<f64>> {

@@ -16,11 +16,11 @@
 //! - `L_av = √(ρ² − r2²)` with ρ the **fitted** elbow-sphere radius (erratum 8);
 //! - `θ2 = arccos(−z3(3))` in step 6 (erratum 9).
 
-use crate::arm::{
+use crate::kinematics::arm::{
     self, ArmParams, GB_RATIO, JOINTS, SensorMount, forearm_in_upper_arm, inverse, rotation,
     transform, translation, upper_arm,
 };
-use crate::fit::{
+use crate::kinematics::fit::{
     self, Bounds, CircleFit, FitError, LmOptions, LmReport, Plane, Sphere, SphereFit,
     SphereResidual,
 };
