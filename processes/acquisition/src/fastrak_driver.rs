@@ -5,7 +5,7 @@
 //! it reads to [`Driver::push`] with the time they were read, and calls [`Driver::link_down`]
 //! when the device goes silent or away.
 
-use crate::fastrak::{Counters, Item, Layout, Parser, Record};
+use exo_devices::fastrak::{Command, Counters, Item, Layout, Parser, Record};
 use exo_models::kinematics::arm;
 use exo_types::{
     ConfigError, Header, LinkState, MAX_STATIONS, MonoTime, Reject, Stage, StageCounters,
@@ -209,28 +209,31 @@ impl FastrakConfig {
     /// continuous output (`C`; none in polled mode, where the reader sends `P`). The process pauses `settle_ms` after the first command and
     /// discards what arrived before configuring.
     pub fn startup_commands(&self) -> Vec<Vec<u8>> {
-        let mut v: Vec<Vec<u8>> = vec![b"c".to_vec()];
+        let mut v = vec![Command::StopContinuous];
         v.push(match self.unit {
-            Unit::Centimetre => b"u".to_vec(),
-            Unit::Inch => b"U".to_vec(),
+            Unit::Centimetre => Command::Centimetres,
+            Unit::Inch => Command::Inches,
         });
         let active = self.active();
-        for st in 1..=4u8 {
-            v.push(format!("l{st},{}\r", u8::from(active[usize::from(st - 1)])).into_bytes());
+        for station in 1..=4u8 {
+            v.push(Command::Station {
+                station,
+                on: active[usize::from(station - 1)],
+            });
         }
-        let layout = self.layout();
-        for st in &self.stations {
-            v.push(format!("{}\r", layout.output_list_command(*st)).into_bytes());
+        let list = self.layout();
+        for &station in &self.stations {
+            v.push(Command::OutputList { station, list });
         }
         v.push(if self.binary {
-            b"f".to_vec()
+            Command::Binary
         } else {
-            b"F".to_vec()
+            Command::Ascii
         });
         if self.mode == Mode::Continuous {
-            v.push(b"C".to_vec());
+            v.push(Command::Continuous);
         }
-        v
+        v.iter().map(Command::to_bytes).collect()
     }
 }
 
@@ -442,7 +445,7 @@ pub fn rejections(c: &Counters, jumps: u64, into: &mut StageCounters) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fastrak::encode;
+    use exo_devices::fastrak::encode;
 
     #[test]
     fn startup_sequence_configures_what_the_parser_expects() {

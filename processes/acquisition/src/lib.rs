@@ -19,7 +19,6 @@
 //! [`exo_types::device`].
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-pub mod fastrak;
 pub mod fastrak_driver;
 #[cfg(feature = "process")]
 pub mod process;

@@ -6,8 +6,8 @@
 //! that ends (EOF, EIO: unplugged, emulator gone) is closed, reported and reopened every
 //! `reopen_ms` until it returns or the process stops.
 
-use crate::fastrak::Counters;
 use crate::fastrak_driver::{Driver, FastrakConfig};
+use exo_devices::fastrak::Counters;
 use exo_runtime::clock;
 use exo_runtime::domain::Domain;
 use exo_runtime::signals;
@@ -137,7 +137,7 @@ pub fn read_loop(
             if polled {
                 let now = clock::now();
                 if now >= next_poll {
-                    if let Err(e) = tty.write_all(b"P") {
+                    if let Err(e) = tty.write_all(&exo_devices::fastrak::Command::Poll.to_bytes()) {
                         tracing::warn!("fastrak: poll failed: {e}");
                         break;
                     }

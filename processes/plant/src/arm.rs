@@ -10,7 +10,7 @@
 //!   silence). It is pure logic; the plant process connects it to a pseudo-terminal.
 
 use crate::Noise;
-use exo_acquisition::fastrak::{self, Item, Layout, Record};
+use exo_devices::fastrak::{self, Command, CommandDecoder, Decoded, Layout, Record};
 use exo_models::kinematics::arm::{self, ArmParams, JOINTS, transform};
 use exo_models::kinematics::arm_calibration::{Calibration, Movement};
 use nalgebra::{Matrix4, Vector3};
@@ -488,7 +488,7 @@ pub struct Emulator {
     active: [bool; 4],
     /// Stations with a receiver plugged in.
     present: [bool; 4],
-    line: Vec<u8>,
+    decoder: CommandDecoder,
     next: usize,
     polls: u32,
     counters: EmulatorCounters,
@@ -506,7 +506,7 @@ impl Emulator {
             continuous: true,
             active: present,
             present,
-            line: Vec::new(),
+            decoder: CommandDecoder::new(),
             next: 0,
             polls: 0,
             counters: EmulatorCounters::default(),
@@ -543,118 +543,47 @@ impl Emulator {
     /// Takes bytes from the host. Returns the number of single-record polls (`P`) received.
     pub fn input(&mut self, bytes: &[u8]) -> u32 {
         for &b in bytes {
-            if self.line.is_empty() {
-                // Single-character commands act at once.
-                let known = match b {
-                    b'c' => {
-                        self.continuous = false;
-                        true
-                    }
-                    b'C' => {
-                        self.continuous = true;
-                        true
-                    }
-                    b'F' => {
-                        self.binary = false;
-                        true
-                    }
-                    b'f' => {
-                        self.binary = true;
-                        true
-                    }
-                    b'u' => {
-                        self.units = Units::Centimetre;
-                        true
-                    }
-                    b'U' => {
-                        self.units = Units::Inch;
-                        true
-                    }
-                    b'P' => {
-                        self.polls += 1;
-                        true
-                    }
-                    0x19 => {
-                        // ^Y: reinitialise to the factory state.
-                        let (present, rng, counters) =
-                            (self.present, self.rng.clone(), self.counters);
-                        *self = Self::new(present, 0);
-                        self.rng = rng;
-                        self.counters = counters;
-                        true
-                    }
-                    b'\r' | b'\n' => continue,
-                    _ => {
-                        self.line.push(b);
-                        continue;
-                    }
-                };
-                if known {
+            match self.decoder.push(b) {
+                None => {}
+                Some(Decoded::Command(c)) => {
+                    self.apply(c);
                     self.counters.commands += 1;
                 }
-                continue;
-            }
-            if b == b'\r' || b == b'\n' {
-                let line = std::mem::take(&mut self.line);
-                if self.command(&line) {
-                    self.counters.commands += 1;
-                } else {
-                    self.counters.unknown_commands += 1;
-                }
-            } else if self.line.len() < 256 {
-                self.line.push(b);
+                Some(Decoded::Unknown) => self.counters.unknown_commands += 1,
             }
         }
         std::mem::take(&mut self.polls)
     }
 
-    /// A parameterised command (without its CR): `O<st>,items` or `l<st>,<0|1>`.
-    fn command(&mut self, line: &[u8]) -> bool {
-        let Ok(s) = std::str::from_utf8(line) else {
-            return false;
-        };
-        let (cmd, rest) = s.split_at(1.min(s.len()));
-        let args: Vec<&str> = rest.split(',').map(str::trim).collect();
-        let station = args
-            .first()
-            .and_then(|a| a.parse::<usize>().ok())
-            .filter(|s| (1..=4).contains(s));
-        match (cmd, station) {
-            ("O", Some(st)) => {
-                let mut items = Vec::new();
-                for a in &args[1..] {
-                    let item = match *a {
-                        "0" => Item::Space,
-                        "1" => Item::CrLf,
-                        "2" => Item::Position,
-                        "4" => Item::Euler,
-                        "11" => Item::Quaternion,
-                        _ => return false,
-                    };
-                    items.push(item);
-                }
-                match Layout::new(self.binary, &items) {
-                    Ok(l) => {
-                        self.layouts[st - 1] = l;
-                        true
-                    }
-                    Err(_) => false,
+    /// What a command does to the device's state.
+    fn apply(&mut self, c: Command) {
+        match c {
+            Command::StopContinuous => self.continuous = false,
+            Command::Continuous => self.continuous = true,
+            Command::Ascii => self.binary = false,
+            Command::Binary => self.binary = true,
+            Command::Centimetres => self.units = Units::Centimetre,
+            Command::Inches => self.units = Units::Inch,
+            Command::Poll => self.polls += 1,
+            Command::Reinitialise => {
+                let (present, rng, counters) = (self.present, self.rng.clone(), self.counters);
+                *self = Self::new(present, 0);
+                self.rng = rng;
+                self.counters = counters;
+            }
+            Command::OutputList { station, list } => {
+                if let Some(l) = self.layouts.get_mut(usize::from(station) - 1) {
+                    *l = list;
                 }
             }
-            ("l", Some(st)) => match args.get(1) {
-                Some(&"1") => {
-                    self.active[st - 1] = self.present[st - 1];
-                    true
+            Command::Station { station, on } => {
+                let i = usize::from(station) - 1;
+                if let (Some(a), Some(p)) = (self.active.get_mut(i), self.present.get(i)) {
+                    *a = on && *p;
                 }
-                Some(&"0") => {
-                    self.active[st - 1] = false;
-                    true
-                }
-                _ => false,
-            },
+            }
             // Hemisphere, filters, boresight, serial settings: accepted, no effect here.
-            ("H" | "x" | "v" | "o", _) => true,
-            _ => false,
+            Command::Other(_) => {}
         }
     }
 
@@ -750,7 +679,7 @@ pub fn silent_at(c: &Corruption, t_s: f64) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exo_acquisition::fastrak::Parser;
+    use exo_devices::fastrak::{Item, Parser};
     use exo_models::kinematics::arm_calibration::{self, CalibrationRecording, FitOptions};
 
     fn recording(records: &[SimRecord]) -> CalibrationRecording {

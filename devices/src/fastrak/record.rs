@@ -142,12 +142,6 @@ impl Layout {
             .map(|i| i.len(self.binary))
             .sum::<usize>()
     }
-
-    /// The `O` command for `station` (without the terminating CR).
-    pub fn output_list_command(&self, station: u8) -> String {
-        let codes: Vec<String> = self.items().iter().map(|i| i.code().to_string()).collect();
-        format!("O{station},{}", codes.join(","))
-    }
 }
 
 /// One record, in the tracker's units (position in the commanded unit, angles in degrees).
@@ -441,7 +435,14 @@ mod tests {
     fn the_factory_record_is_47_bytes_and_parses_a_manual_style_line() {
         let l = Layout::factory_ascii();
         assert_eq!(l.record_len(), 47);
-        assert_eq!(l.output_list_command(1), "O1,2,4,1");
+        assert_eq!(
+            super::super::Command::OutputList {
+                station: 1,
+                list: l
+            }
+            .to_bytes(),
+            b"O1,2,4,1\r"
+        );
         let line = b"01   12.34 -56.78  90.12 123.45 -67.89   0.01\r\n";
         assert_eq!(line.len(), 47);
         let mut p = Parser::new(l, [true; 4], 200.0);

@@ -1,0 +1,14 @@
+//! # exo-devices: the devices' protocols, sans I/O
+//!
+//! Each module is one device's wire protocol as pure parsers and encoders: bytes in, values
+//! out, and values in, bytes out. No module opens a port, reads a clock or allocates per byte;
+//! none panics on input. The drivers (acquisition, and the drive side on real hardware) and the
+//! emulators (the plant) use the same code, so a driver is tested against an emulator that
+//! speaks the very protocol it parses, over the same kind of link.
+//!
+//! - [`fastrak`]: the Polhemus FASTRAK's records (host-bound, ASCII and binary) and commands
+//!   (device-bound).
+#![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+pub mod fastrak;
