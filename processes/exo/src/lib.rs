@@ -12,7 +12,6 @@ pub mod cli;
 pub mod command;
 pub mod config;
 pub mod imu;
-pub mod plot;
 pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -1,6 +1,6 @@
 //! What a run or a simulation writes: the signal CSV and the summary.
 
-use crate::plot::{Figure, PALETTE, Panel, Series};
+use exo_plot::{Figure, PALETTE, Panel, Series};
 use exo_types::{JointCommand, JointReference, TaskState};
 use std::io::Write;
 use std::path::Path;

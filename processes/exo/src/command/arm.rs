@@ -7,13 +7,13 @@ use crate::cli::{
     PhantomProtocol, TrackArgs,
 };
 use crate::config::ExoConfig;
-use crate::plot::{Figure, PALETTE, Panel, Series};
 use anyhow::{Context, bail};
 use exo_fusion::arm::{CalibrationFile, IkMethod};
 use exo_models::kinematics::arm_calibration::{
     self, Calibration, FitOptions, Movement, StepReport,
 };
 use exo_models::kinematics::fit::SphereResidual;
+use exo_plot::{Figure, PALETTE, Panel, Series};
 use exo_types::arm_status;
 use std::io::Write;
 use std::path::Path;

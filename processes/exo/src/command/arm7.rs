@@ -1,12 +1,12 @@
 //! `exo arm ik` and `exo arm sweep`: the 7-DoF arm of digest 001 from the command line.
 
 use crate::cli::{ArmIkArgs, ArmReachArgs, ArmSide, ArmSweepArgs, Cli, Format};
-use crate::plot::{Figure, PALETTE, Panel, Series};
 use anyhow::{Context, bail};
 use exo_models::kinematics::arm7::{
     self, Arm7, GravityTorqueEffort, JOINTS, Limits, Side, SwivelIk, SwivelSet, human_like,
     least_effort,
 };
+use exo_plot::{Figure, PALETTE, Panel, Series};
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::io::Write;

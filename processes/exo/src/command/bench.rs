@@ -6,10 +6,10 @@
 use crate::bench::{HopRecorder, SENSOR_BUDGET_US, cpu_seconds, hop, new_histogram};
 use crate::cli::{BenchArgs, BenchPeerArgs, Cli, Format, RunArgs, Transport, UdsStageArgs};
 use crate::command::run::{RunObserver, run_observed};
-use crate::plot::{Figure, PALETTE, Panel, Series};
 use crate::summary::Latency;
 use crate::transport::{self, Dest, Envelope, Port};
 use anyhow::Context;
+use exo_plot::{Figure, PALETTE, Panel, Series};
 use exo_runtime::clock;
 use exo_runtime::domain::Domain;
 use exo_runtime::event_loop::{self, Flow};

@@ -111,7 +111,7 @@ fn write_plot(
     rec: &crate::imu::Recording,
     est: &[nalgebra::UnitQuaternion<f64>],
 ) -> anyhow::Result<()> {
-    use crate::plot::{Figure, PALETTE, Panel, Series};
+    use exo_plot::{Figure, PALETTE, Panel, Series};
     let deg = 180.0 / std::f64::consts::PI;
     let step = (rec.t.len() / 4000).max(1);
     let angles = |q: &nalgebra::UnitQuaternion<f64>| {

@@ -2,13 +2,13 @@
 
 use crate::cli::{AccUnit, AxisArg, Format, ImuStsArgs, SexArg};
 use crate::imu::{parse_column_map, read_recording};
-use crate::plot::{Figure, PALETTE, Panel, Series};
 use crate::sts::{STANDARD_G, analyse_recording, auto_acc_scale, match_labels, read_labels};
 use anyhow::Context;
 use exo_models::analysis::sts::{
     Analysis, FlexionAxis, MovementKind, Sex, StsParams, chair_stand_below_average,
     chair_stand_threshold,
 };
+use exo_plot::{Figure, PALETTE, Panel, Series};
 use nalgebra::Vector3;
 
 fn axis(a: AxisArg) -> FlexionAxis {

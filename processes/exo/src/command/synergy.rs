@@ -6,11 +6,11 @@ use crate::cli::{
 };
 use crate::config::ExoConfig;
 use crate::imu::progress_bar;
-use crate::plot::{Figure, PALETTE, Panel, Series};
 use crate::synergy::{self as sy, Recording};
 use anyhow::{Context, bail};
 use exo_models::learning::nmf::{self, Solver};
 use exo_models::signal::emg::{self, ChainConfig};
+use exo_plot::{Figure, PALETTE, Panel, Series};
 use exo_synergy::model::SynergyModel;
 use exo_synergy::train::{Progress, Settings};
 use nalgebra::DMatrix;

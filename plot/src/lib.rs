@@ -1,7 +1,10 @@
-//! Small PNG line plots for reports: stacked panels of time series with axes, ticks, a legend
-//! and horizontal guide lines (the support polygon's edges). No dependencies beyond `flate2`;
-//! text is drawn with a built-in 5×7 bitmap font (upper case, digits and a few symbols), so the
-//! output is byte-identical on every machine.
+//! # exo-plot: small PNG line plots for reports
+//!
+//! Stacked panels of time series with axes, ticks, a legend and horizontal guide lines (the
+//! support polygon's edges). No dependencies beyond `flate2`; text is drawn with a built-in 5×7
+//! bitmap font (upper case, digits and a few symbols), so the output is byte-identical on every
+//! machine. A leaf: nothing of exo-pipeline's.
+#![deny(missing_docs)]
 
 use std::io::Write;
 
