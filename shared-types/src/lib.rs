@@ -23,6 +23,7 @@
 pub mod alloc_count;
 pub mod codes;
 pub mod device;
+pub mod runtime;
 pub mod topics;
 pub mod validate;
 

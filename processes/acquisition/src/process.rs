@@ -30,7 +30,7 @@ pub fn main() -> ExitCode {
 /// Runs the acquisition process.
 pub fn run(args: StageArgs) -> ExitCode {
     run_stage(Stage::Acquisition, args, |ctx| {
-        let cfg: Config = ctx.section(|c: &Config| c.validate().map_err(|e| e.to_string()))?;
+        let cfg: Config = ctx.section(Config::validate)?;
         let mut stage = Acquisition::new(&cfg).map_err(|e| StageError::Invalid(e.to_string()))?;
         // Streams: every sample matters, so each input queues.
         let raw_imu = ctx.subscriber::<RawImu>(topics::RAW_IMU, Qos::Queue(16))?;

@@ -18,7 +18,7 @@ pub fn main() -> ExitCode {
 /// Runs the cartesian process.
 pub fn run(args: StageArgs) -> ExitCode {
     run_stage(Stage::Cartesian, args, |ctx| {
-        let cfg: Config = ctx.section(|c: &Config| c.validate().map_err(|e| e.to_string()))?;
+        let cfg: Config = ctx.section(Config::validate)?;
         if cfg.upper_limb {
             return run_arm(ctx, &cfg);
         }

@@ -37,7 +37,7 @@ pub fn main() -> ExitCode {
 /// Runs the fusion process.
 pub fn run(args: StageArgs) -> ExitCode {
     run_stage(Stage::Fusion, args, |ctx| {
-        let cfg: Config = ctx.section(|c: &Config| c.validate().map_err(|e| e.to_string()))?;
+        let cfg: Config = ctx.section(Config::validate)?;
         let mut stage = Fusion::new(&cfg).map_err(|e| StageError::Invalid(e.to_string()))?;
         let imu = ctx.subscriber::<ImuSample>(topics::IMU, Qos::Queue(8))?;
         let joint = ctx.subscriber::<JointState>(topics::JOINT_STATE, Qos::Latest)?;

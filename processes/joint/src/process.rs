@@ -17,7 +17,7 @@ pub fn main() -> ExitCode {
 /// Runs the joint process.
 pub fn run(args: StageArgs) -> ExitCode {
     run_stage(Stage::Joint, args, |ctx| {
-        let cfg: Config = ctx.section(|c: &Config| c.validate().map_err(|e| e.to_string()))?;
+        let cfg: Config = ctx.section(Config::validate)?;
         if cfg.upper_limb {
             return run_arm(ctx, &cfg);
         }

@@ -13,6 +13,7 @@ use crate::Noise;
 use exo_devices::fastrak::{self, Command, CommandDecoder, Decoded, Layout, Record};
 use exo_models::kinematics::arm::{self, ArmParams, JOINTS, transform};
 use exo_models::kinematics::arm_calibration::{Calibration, Movement};
+use exo_types::ConfigError;
 use nalgebra::{Matrix4, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, TAU};
@@ -340,28 +341,64 @@ impl ArmConfig {
     }
 
     /// Checks the values a run needs.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        const S: &str = "plant";
         if !self.truth().is_valid() {
-            return Err("plant.arm: a parameter is not finite or a length is not positive".into());
+            return Err(ConfigError::new(
+                S,
+                "arm",
+                "the phantom's parameters",
+                "every parameter finite, every length positive",
+            ));
         }
         if !self.motion.is_valid() {
-            return Err("plant.arm.motion: periods must be > 0 and values finite".into());
+            return Err(ConfigError::new(
+                S,
+                "arm.motion",
+                "the exercise",
+                "periods > 0 and values finite",
+            ));
         }
-        if !(self.noise.position_m >= 0.0 && self.noise.orientation_rad >= 0.0) {
-            return Err("plant.arm.noise: must be ≥ 0".into());
+        for (v, f) in [
+            (self.noise.position_m, "arm.noise.position_m"),
+            (self.noise.orientation_rad, "arm.noise.orientation_rad"),
+        ] {
+            if !(v >= 0.0) {
+                return Err(ConfigError::new(S, f, v, "must be ≥ 0"));
+            }
         }
         let e = &self.exo7;
-        let ok = e.rate_hz.is_finite()
-            && (100.0..=20_000.0).contains(&e.rate_hz)
-            && e.drive_timeout_ms.is_finite()
-            && e.drive_timeout_ms > 0.0
-            && e.brake_nms.is_finite()
-            && e.brake_nms >= 0.0
-            && e.initial_rad.iter().all(|v| v.is_finite());
-        if !ok {
-            return Err(
-                "plant.arm.exo7: rate 100..20000 Hz, timeout > 0, brake ≥ 0, finite angles".into(),
-            );
+        if !(e.rate_hz.is_finite() && (100.0..=20_000.0).contains(&e.rate_hz)) {
+            return Err(ConfigError::new(
+                S,
+                "arm.exo7.rate_hz",
+                e.rate_hz,
+                "100 to 20000",
+            ));
+        }
+        if !(e.drive_timeout_ms.is_finite() && e.drive_timeout_ms > 0.0) {
+            return Err(ConfigError::new(
+                S,
+                "arm.exo7.drive_timeout_ms",
+                e.drive_timeout_ms,
+                "must be finite and > 0",
+            ));
+        }
+        if !(e.brake_nms.is_finite() && e.brake_nms >= 0.0) {
+            return Err(ConfigError::new(
+                S,
+                "arm.exo7.brake_nms",
+                e.brake_nms,
+                "must be ≥ 0",
+            ));
+        }
+        if !e.initial_rad.iter().all(|v| v.is_finite()) {
+            return Err(ConfigError::new(
+                S,
+                "arm.exo7.initial_rad",
+                format!("{:?}", e.initial_rad),
+                "must be finite",
+            ));
         }
         self.fastrak.validate()
     }
@@ -414,35 +451,63 @@ impl Default for EmulatorConfig {
 
 impl EmulatorConfig {
     /// Checks the settings.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        const S: &str = "plant";
         let p = |v: f64| (0.0..=1.0).contains(&v);
         let c = &self.corruption;
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1000.0) {
-            return Err(format!(
-                "plant.arm.fastrak.rate_hz = {} (0 < rate ≤ 1000)",
-                self.rate_hz
+            return Err(ConfigError::new(
+                S,
+                "arm.fastrak.rate_hz",
+                self.rate_hz,
+                "0 < rate ≤ 1000",
             ));
         }
         if self.baud < 1200 {
-            return Err(format!("plant.arm.fastrak.baud = {} (≥ 1200)", self.baud));
+            return Err(ConfigError::new(S, "arm.fastrak.baud", self.baud, "≥ 1200"));
         }
         if !(self.latency_s.is_finite() && self.latency_s >= 0.0) {
-            return Err("plant.arm.fastrak.latency_s must be ≥ 0".into());
+            return Err(ConfigError::new(
+                S,
+                "arm.fastrak.latency_s",
+                self.latency_s,
+                "must be ≥ 0",
+            ));
         }
-        if !(p(c.flip_probability) && p(c.drop_probability) && p(c.cut_probability)) {
-            return Err("plant.arm.fastrak.corruption: probabilities must be in [0, 1]".into());
+        for (v, f) in [
+            (
+                c.flip_probability,
+                "arm.fastrak.corruption.flip_probability",
+            ),
+            (
+                c.drop_probability,
+                "arm.fastrak.corruption.drop_probability",
+            ),
+            (c.cut_probability, "arm.fastrak.corruption.cut_probability"),
+        ] {
+            if !p(v) {
+                return Err(ConfigError::new(S, f, v, "must be in [0, 1]"));
+            }
         }
-        if c.silence_s
+        if let Some([a, b]) = c
+            .silence_s
             .iter()
-            .any(|[a, b]| !(a.is_finite() && b.is_finite() && a <= b))
+            .find(|[a, b]| !(a.is_finite() && b.is_finite() && a <= b))
         {
-            return Err(
-                "plant.arm.fastrak.corruption.silence_s: each [start, end] needs start ≤ end"
-                    .into(),
-            );
+            return Err(ConfigError::new(
+                S,
+                "arm.fastrak.corruption.silence_s",
+                format!("[{a}, {b}]"),
+                "each [start, end] needs start ≤ end",
+            ));
         }
         if self.link.is_empty() {
-            return Err("plant.arm.fastrak.link must name a path".into());
+            return Err(ConfigError::new(
+                S,
+                "arm.fastrak.link",
+                "\"\"",
+                "must name a path",
+            ));
         }
         Ok(())
     }

@@ -463,10 +463,7 @@ impl Config {
                 "channel must be 0..6 and start_s < end_s",
             )?;
         }
-        if let Err(e) = self.arm.validate() {
-            return Err(ConfigError::new(SECTION, "arm", "invalid", e));
-        }
-        Ok(())
+        self.arm.validate()
     }
 }
 

@@ -16,7 +16,7 @@ pub fn main() -> ExitCode {
 /// Runs the plant process.
 pub fn run(args: StageArgs) -> ExitCode {
     run_stage(Stage::Plant, args, |ctx| {
-        let cfg: Config = ctx.section(|c: &Config| c.validate().map_err(|e| e.to_string()))?;
+        let cfg: Config = ctx.section(Config::validate)?;
         if cfg.profile == crate::Profile::UpperLimb {
             return run_arm(ctx, &cfg);
         }

@@ -11,16 +11,7 @@ use exo_types::MonoTime;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder, ipc};
 
-/// How [`run`] waits.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum WaitMode {
-    /// Sleep on an iceoryx2 WaitSet until an input's event fires (the default).
-    #[default]
-    Events,
-    /// Spin on the listeners without sleeping (the busy-polling comparison of `exo bench`).
-    Poll,
-}
+pub use exo_types::runtime::WaitMode;
 
 static MODE: core::sync::atomic::AtomicU8 = core::sync::atomic::AtomicU8::new(0);
 

@@ -78,7 +78,7 @@ impl StageContext {
     /// The stage's configuration section, validated.
     pub fn section<T: DeserializeOwned + Default>(
         &self,
-        check: impl FnOnce(&T) -> Result<(), String>,
+        check: impl FnOnce(&T) -> Result<(), exo_types::ConfigError>,
     ) -> Result<T, StageError> {
         Ok(load_section(
             self.args.config.as_deref(),

@@ -16,7 +16,7 @@ pub fn main() -> ExitCode {
 /// Runs the synergy process.
 pub fn run(args: StageArgs) -> ExitCode {
     run_stage(Stage::Synergy, args, |ctx| {
-        let cfg: Config = ctx.section(|c: &Config| c.validate().map_err(|e| e.to_string()))?;
+        let cfg: Config = ctx.section(Config::validate)?;
         let mut stage =
             Synergy::from_config(&cfg).map_err(|e| StageError::Invalid(e.to_string()))?;
         if let Some(m) = stage.model() {
