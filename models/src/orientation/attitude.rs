@@ -23,6 +23,21 @@ pub struct EulerZyx {
     pub gimbal_lock: bool,
 }
 
+/// A sensor → earth orientation in the filters' native earth frame (x north, y west, z up:
+/// Madgwick's NWU) re-expressed sensor → ENU (x east, y north, z up): `q_ENU = (cos45°, 0, 0,
+/// sin45°) ⊗ q`.
+///
+/// ```
+/// use exo_models::orientation::attitude::nwu_to_enu;
+/// use nalgebra::{UnitQuaternion, Vector3};
+/// // A sensor aligned with NWU has its x axis pointing north: +y in ENU.
+/// let q = nwu_to_enu(&UnitQuaternion::identity());
+/// assert!((q * Vector3::x() - Vector3::y()).norm() < 1e-12);
+/// ```
+pub fn nwu_to_enu(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), core::f64::consts::FRAC_PI_2) * q
+}
+
 /// Quaternion from Z-Y-X Euler angles (digest 004 eq. 46b, with the qz row corrected).
 ///
 /// ```

@@ -9,7 +9,7 @@
 //! Output orientation: sensor → earth ENU (x east, y north, z up), scalar first. The filters'
 //! native earth frame is x magnetic north, y west, z up; `q_ENU = (cos45°, 0, 0, sin45°) ⊗ q`.
 
-use exo_models::orientation::attitude::exp_step;
+use exo_models::orientation::attitude::{exp_step, nwu_to_enu};
 use exo_models::orientation::madgwick::Madgwick;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::collections::BTreeMap;
@@ -217,11 +217,6 @@ pub enum FilterKind {
     Tilt,
 }
 
-/// ENU from the filters' native earth frame (x north, y west, z up).
-pub fn to_enu(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), core::f64::consts::FRAC_PI_2) * q
-}
-
 /// Runs the estimator over the recording; returns sensor → ENU orientations, one per sample,
 /// and the number of samples whose correction was skipped (bad accelerometer or magnetometer).
 pub fn fuse(
@@ -241,7 +236,7 @@ pub fn fuse(
     let mut ready = init(&mut f, 0);
     let mut q = *f.orientation();
     let mut skipped = 0;
-    out.push(to_enu(&q));
+    out.push(nwu_to_enu(&q));
     for k in 1..n {
         let dt = rec.t[k] - rec.t[k - 1];
         match kind {
@@ -271,7 +266,7 @@ pub fn fuse(
                 }
             }
         }
-        out.push(to_enu(&q));
+        out.push(nwu_to_enu(&q));
         if k % 4096 == 0 {
             progress(k);
         }

@@ -6,15 +6,10 @@
 //! on its command line).
 
 pub mod arm;
-pub mod arm7sim;
 pub mod bench;
 pub mod cli;
 pub mod command;
-pub mod config;
 pub mod imu;
-pub mod report;
-pub mod scenario;
-pub mod sim;
 pub mod sts;
 pub mod summary;
 pub mod synergy;

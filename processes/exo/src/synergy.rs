@@ -13,10 +13,10 @@
 //! all three joints, so the network learns the patient's joint together with the automatic
 //! loop's coordinated compensation.
 
-use crate::config::ExoConfig;
-use crate::sim::Chain;
 use anyhow::{Context, bail};
 use exo_cartesian::{PatientMotion, Transition, TransitionShape};
+use exo_chain::config::ExoConfig;
+use exo_chain::sim::Chain;
 use exo_synergy::train::{Setup, TrainingData};
 use exo_types::LOWER_LIMB_JOINTS;
 use std::path::Path;
@@ -68,7 +68,7 @@ pub fn protocol(base: &ExoConfig, repetitions: usize, seed: u64) -> anyhow::Resu
     let mut tasks = Vec::new();
     for rep in 0..repetitions {
         for (joint, scenario, full) in joints {
-            let mut cfg = crate::scenario::load(scenario)?;
+            let mut cfg = exo_chain::scenario::load(scenario)?;
             cfg.runtime = base.runtime.clone();
             cfg.plant = base.plant.clone();
             cfg.acquisition = base.acquisition.clone();

@@ -3,9 +3,9 @@
 //! its mailbox (parked on a futex, like a WaitSet), the plant on absolute 1 kHz deadlines. For
 //! `exo bench --transport threads`; the monitor's copies arrive on the returned port.
 
-use crate::config::ExoConfig;
 use crate::transport::{self, ChannelPort, Counts, Dest};
 use crossbeam::channel::bounded;
+use exo_chain::config::ExoConfig;
 use exo_runtime::clock;
 use exo_types::MonoTime;
 use std::sync::Arc;

@@ -13,7 +13,7 @@
 //! deadlines: commands). [`wakes`] says which box a message goes to. Every message is stamped as a publisher would, and
 //! copies of what [`crate::bench::HopRecorder`] needs go to the monitor.
 
-use crate::config::ExoConfig;
+use exo_chain::config::ExoConfig;
 use exo_runtime::clock;
 use exo_types::{
     BodyState, EmgFrame, FootLoad, ImuSample, JointCommand, JointReference, JointState, Message,

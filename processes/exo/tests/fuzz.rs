@@ -4,8 +4,8 @@
 //! nothing panics; bad input is refused (an error that names where, or a counted rejection);
 //! what a stage still emits is finite and within its limits. Seeded, so a failure replays.
 
-use exo::config::ExoConfig;
 use exo::imu::read_recording;
+use exo_chain::config::ExoConfig;
 use exo_types::{
     BodyState, ControlCommand, EmgFrame, FootLoad, ImuSample, JointCommand, JointReference,
     JointState, MonoTime, PatientIntent, RawEmg, RawFootLoad, RawImu, Telemetry, TherapistSetting,

@@ -3,9 +3,9 @@
 //! labelled real waist-IMU recordings of `../shared/data/imu-sit-to-stand` (UCI HAPT).
 
 use exo::imu::{Recording, parse_column_map, read_recording};
-use exo::scenario;
-use exo::sim::simulate;
 use exo::sts::{analyse_recording, auto_acc_scale, match_labels, read_labels};
+use exo_chain::scenario;
+use exo_chain::sim::simulate;
 use exo_models::analysis::sts::{FlexionAxis, MovementKind, StsParams, analyse};
 use exo_types::StsPhase;
 use nalgebra::Vector3;

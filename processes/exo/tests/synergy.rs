@@ -2,8 +2,8 @@
 //! (through the CLI), extraction on the real recordings, and the network trained by the
 //! simulated protocol, online with its fallbacks.
 
-use exo::config::ExoConfig;
 use exo::synergy::{self as sy, Recording};
+use exo_chain::config::ExoConfig;
 use exo_models::learning::nmf;
 use exo_models::learning::rng::SplitMix64;
 use exo_synergy::model::SynergyModel;
@@ -274,7 +274,7 @@ fn the_network_trained_by_the_protocol_predicts_velocity_and_falls_back_when_it_
     std::fs::write(dir.join("bad.exo"), &bytes).unwrap();
     let mut cfg = base.clone();
     cfg.synergy.model = dir.join("bad.exo").display().to_string();
-    let err = exo::sim::Chain::new(&cfg).err().unwrap().to_string();
+    let err = exo_chain::sim::Chain::new(&cfg).err().unwrap().to_string();
     assert!(
         err.contains("synergy.model") && err.contains("checksum"),
         "{err}"
@@ -282,7 +282,7 @@ fn the_network_trained_by_the_protocol_predicts_velocity_and_falls_back_when_it_
     let mut cfg = base.clone();
     cfg.synergy.model = path.display().to_string();
     cfg.synergy.chain.envelope_hz = 4.0;
-    let err = exo::sim::Chain::new(&cfg).err().unwrap().to_string();
+    let err = exo_chain::sim::Chain::new(&cfg).err().unwrap().to_string();
     assert!(err.contains("other EMG chain settings"), "{err}");
 
     // Knees then hips driven through the network (digest 003 §9): the network's learned

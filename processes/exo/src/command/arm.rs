@@ -6,8 +6,8 @@ use crate::cli::{
     CalibrateArgs, CalibrationMethod, Cli, FastrakRecordArgs, IkChoice, PhantomArgs,
     PhantomProtocol, TrackArgs,
 };
-use crate::config::ExoConfig;
 use anyhow::{Context, bail};
+use exo_chain::config::ExoConfig;
 use exo_fusion::arm::{CalibrationFile, IkMethod};
 use exo_models::kinematics::arm_calibration::{
     self, Calibration, FitOptions, Movement, StepReport,

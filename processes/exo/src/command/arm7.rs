@@ -307,13 +307,13 @@ pub fn sweep(a: &ArmSweepArgs) -> anyhow::Result<()> {
 
 /// `exo arm reach`.
 pub fn reach(cli: &Cli, a: &ArmReachArgs) -> anyhow::Result<()> {
-    let cfg = crate::config::ExoConfig::load(cli.config.as_deref())?;
+    let cfg = exo_chain::config::ExoConfig::load(cli.config.as_deref())?;
     if let Some(d) = a.duration
         && !(d.is_finite() && d > 0.0 && d <= 600.0)
     {
         bail!("--duration {d} (must be in (0, 600] s)");
     }
-    let s = crate::arm7sim::simulate_reach(&cfg.cartesian.arm, a.duration)
+    let s = exo_chain::reach::simulate_reach(&cfg.cartesian.arm, a.duration)
         .map_err(|e| anyhow::anyhow!("the exercise is refused: {e}"))?;
     if a.format == Format::Json {
         println!("{}", serde_json::to_string_pretty(&s)?);
@@ -361,13 +361,15 @@ pub fn reach(cli: &Cli, a: &ArmReachArgs) -> anyhow::Result<()> {
         }
         w.flush()?;
         let t: Vec<f64> = s.rows.iter().map(|r| r.t_s).collect();
-        let line =
-            |label: &str, i: usize, f: &dyn Fn(&crate::arm7sim::ReachRow) -> f64, dashed| Series {
-                label: label.into(),
-                points: t.iter().zip(&s.rows).map(|(t, r)| (*t, f(r))).collect(),
-                color: PALETTE[i],
-                dashed,
-            };
+        let line = |label: &str,
+                    i: usize,
+                    f: &dyn Fn(&exo_chain::reach::ReachRow) -> f64,
+                    dashed| Series {
+            label: label.into(),
+            points: t.iter().zip(&s.rows).map(|(t, r)| (*t, f(r))).collect(),
+            color: PALETTE[i],
+            dashed,
+        };
         Figure {
             panels: vec![
                 Panel {

@@ -289,7 +289,7 @@ pub fn uds_stage(cli: &Cli, a: &UdsStageArgs) -> ExitCode {
         );
         return ExitCode::from(exit::CONFIG);
     };
-    let cfg = match crate::config::ExoConfig::load(cli.config.as_deref()) {
+    let cfg = match exo_chain::config::ExoConfig::load(cli.config.as_deref()) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -502,8 +502,11 @@ fn bench_iceoryx2(
 }
 
 /// The run's configuration: the scenario's, or the `--config` file's (or the defaults).
-fn effective_config(cli: &Cli, args: &BenchArgs) -> anyhow::Result<crate::config::ExoConfig> {
-    crate::scenario::load_either(args.scenario.as_deref(), cli.config.as_deref())
+fn effective_config(cli: &Cli, args: &BenchArgs) -> anyhow::Result<exo_chain::config::ExoConfig> {
+    Ok(exo_chain::scenario::load_either(
+        args.scenario.as_deref(),
+        cli.config.as_deref(),
+    )?)
 }
 
 /// A CPU hog per core (`--load`; none without it); killed when the guard drops.
@@ -559,7 +562,7 @@ fn record_until<P: Port>(monitor: &mut P, rec: &mut HopRecorder, warm_ns: u64, u
 fn bench_threads(
     cli: &Cli,
     args: &BenchArgs,
-    cfg: &crate::config::ExoConfig,
+    cfg: &exo_chain::config::ExoConfig,
     print: bool,
 ) -> anyhow::Result<(u8, Option<serde_json::Value>)> {
     eprintln!(
@@ -721,7 +724,7 @@ fn uds_pinger(
 fn bench_uds(
     cli: &Cli,
     args: &BenchArgs,
-    cfg: &crate::config::ExoConfig,
+    cfg: &exo_chain::config::ExoConfig,
     print: bool,
 ) -> anyhow::Result<(u8, Option<serde_json::Value>)> {
     let dir = std::env::temp_dir().join(format!("exo-uds-{}", std::process::id()));
@@ -1073,7 +1076,7 @@ fn report(
         "seconds": args.seconds,
         "warm_up_s": WARM_UP_S,
         "load": args.load,
-        "wait": crate::config::ExoConfig::load(cli.config.as_deref())
+        "wait": exo_chain::config::ExoConfig::load(cli.config.as_deref())
             .map(|c| format!("{:?}", c.runtime.wait).to_lowercase())
             .unwrap_or_default(),
         "exit_code": code,

@@ -1,7 +1,7 @@
 //! `exo config show|check`.
 
 use crate::cli::{Cli, ConfigCommand};
-use crate::config::ExoConfig;
+use exo_chain::config::ExoConfig;
 
 /// Runs the subcommand.
 pub fn execute(cli: &Cli, cmd: &ConfigCommand) -> anyhow::Result<()> {

@@ -10,11 +10,11 @@
 //!   stage the explicit `Reenable` it needs to leave its safe hold.
 
 use crate::cli::{Cli, Format, RunArgs};
-use crate::config::ExoConfig;
-use crate::report::{SignalRow, write_csv};
 use crate::summary::{Fault, ProcessSummary, RunSummary, SafetyEvent, rejection_names};
 use anyhow::Context;
 use exo_cartesian::ExerciseScore;
+use exo_chain::config::ExoConfig;
+use exo_chain::report::{SignalRow, write_csv};
 use exo_models::body::support::SupportBox;
 use exo_runtime::clock;
 use exo_runtime::domain::Domain;
@@ -295,7 +295,7 @@ pub fn run_observed(
         return Ok((exit::CONFIG, None));
     }
     let loaded = match &args.scenario {
-        Some(name) => crate::scenario::text(name)
+        Some(name) => exo_chain::scenario::text(name)
             .and_then(|(origin, t)| ExoConfig::parse(&t, &origin).map(|c| (c, Some(t)))),
         None => ExoConfig::load(cli.config.as_deref()).map(|c| (c, None)),
     };
@@ -846,7 +846,7 @@ pub fn run_observed(
         let f = std::fs::File::create(dir.join("signals.csv")).context("signals.csv")?;
         write_csv(std::io::BufWriter::new(f), &rows)?;
         std::fs::write(dir.join("config.toml"), cfg.to_toml()?)?;
-        crate::report::write_plots(dir, &rows, cfg.cartesian.support_x_m).context("plots")?;
+        exo_chain::report::write_plots(dir, &rows, cfg.cartesian.support_x_m).context("plots")?;
     }
     Ok((exit_code, Some(summary)))
 }

@@ -15,9 +15,9 @@
 use super::arm::print_table;
 use super::run::{StageSlot, Supervisor, describe, process_summary};
 use crate::cli::{Cli, Format, RunArgs};
-use crate::config::ExoConfig;
 use crate::summary::{Latency, ProcessSummary};
 use anyhow::Context;
+use exo_chain::config::ExoConfig;
 use exo_fusion::arm::CalibrationFile;
 use exo_models::kinematics::arm_calibration::{self, CalibrationRecording, FitOptions};
 use exo_plot::{Figure, PALETTE, Panel, Series};
@@ -219,7 +219,7 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
         return Ok(exit::CONFIG);
     }
     let loaded = match &args.scenario {
-        Some(name) => crate::scenario::text(name).and_then(|(o, t)| ExoConfig::parse(&t, &o)),
+        Some(name) => exo_chain::scenario::text(name).and_then(|(o, t)| ExoConfig::parse(&t, &o)),
         None => ExoConfig::load(cli.config.as_deref()),
     };
     let mut cfg = match loaded {

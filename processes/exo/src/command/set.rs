@@ -59,7 +59,7 @@ pub fn build(
         )),
     };
     let exercise = match &args.exercise {
-        Some(name) => Some(crate::scenario::load(name)?.cartesian),
+        Some(name) => Some(exo_chain::scenario::load(name)?.cartesian),
         None => None,
     };
     if args.beta.is_none() && roles.is_none() && exercise.is_none() {

@@ -1,14 +1,15 @@
 //! `exo simulate`: the chain in lock-step, one process, virtual clock.
 
 use crate::cli::{Cli, Format, SimulateArgs};
-use crate::report::{write_csv, write_plots};
-use crate::sim::simulate;
 use crate::summary::print_score;
 use anyhow::Context;
+use exo_chain::report::{write_csv, write_plots};
+use exo_chain::sim::simulate;
 
 /// Runs the subcommand.
 pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
-    let mut cfg = crate::scenario::load_either(args.scenario.as_deref(), cli.config.as_deref())?;
+    let mut cfg =
+        exo_chain::scenario::load_either(args.scenario.as_deref(), cli.config.as_deref())?;
     if !args.set.is_empty() {
         cfg = cfg.with_overrides(&args.set)?;
     }
@@ -57,7 +58,7 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
         let f = std::fs::File::create(dir.join("signals.csv")).context("signals.csv")?;
         write_csv(std::io::BufWriter::new(f), &r.rows)?;
         let f = std::fs::File::create(dir.join("imu.csv")).context("imu.csv")?;
-        crate::sim::write_imu_csv(std::io::BufWriter::new(f), &r.imu)?;
+        exo_chain::sim::write_imu_csv(std::io::BufWriter::new(f), &r.imu)?;
         std::fs::write(
             dir.join("summary.json"),
             serde_json::to_string_pretty(&json)?,

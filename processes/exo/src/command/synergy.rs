@@ -4,10 +4,10 @@ use crate::cli::{
     Cli, Format, SolverArg, SynergyCommand, SynergyEvaluateArgs, SynergyExtractArgs,
     SynergyTrainArgs,
 };
-use crate::config::ExoConfig;
 use crate::imu::progress_bar;
 use crate::synergy::{self as sy, Recording};
 use anyhow::{Context, bail};
+use exo_chain::config::ExoConfig;
 use exo_models::learning::nmf::{self, Solver};
 use exo_models::signal::emg::{self, ChainConfig};
 use exo_plot::{Figure, PALETTE, Panel, Series};
@@ -516,7 +516,7 @@ pub fn evaluate_model(
         }
         recs.push(r);
     }
-    let mut net_cfg = crate::scenario::load("knees_then_hips_network")?;
+    let mut net_cfg = exo_chain::scenario::load("knees_then_hips_network")?;
     net_cfg.synergy.model = cfg.synergy.model.clone();
     let duration = net_cfg.cartesian.exercise.duration_s;
     progress(tasks.len(), total);

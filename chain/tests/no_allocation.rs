@@ -1,8 +1,8 @@
 //! No stage allocates in `step`: the whole lock-step chain (plant, acquisition, fusion,
 //! synergy, cartesian, joint) runs 10 000 ticks under a counting allocator after a warm-up
 //! that takes the joint loop past its start-up into tracking.
-use exo::config::ExoConfig;
-use exo::sim::Chain;
+use exo_chain::config::ExoConfig;
+use exo_chain::sim::Chain;
 use exo_types::JointMode;
 use exo_types::alloc_count::{CountingAlloc, count_allocations};
 

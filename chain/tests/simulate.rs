@@ -1,7 +1,7 @@
 //! The lock-step chain against the thesis's stand-to-sit (digest 003 §6.1) and determinism.
-use exo::config::ExoConfig;
-use exo::report::write_csv;
-use exo::sim::simulate;
+use exo_chain::config::ExoConfig;
+use exo_chain::report::write_csv;
+use exo_chain::sim::simulate;
 use exo_types::JointMode;
 
 #[test]
@@ -63,7 +63,7 @@ fn two_runs_with_the_same_seed_give_identical_csv_bytes() {
 
 #[test]
 fn the_online_madgwick_trunk_pitch_follows_the_kinematic_trunk_pitch_in_stand_to_sit() {
-    let mut chain = exo::sim::Chain::new(&ExoConfig::default()).unwrap();
+    let mut chain = exo_chain::sim::Chain::new(&ExoConfig::default()).unwrap();
     let (mut sq, mut n, mut worst) = (0.0, 0usize, 0.0f64);
     for k in 0..15_000 {
         let out = chain.tick();

@@ -6,12 +6,63 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// Why a configuration (a file, a scenario, an override) was refused: exit status 2.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The file could not be read.
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// Not TOML, or a section or key that does not exist, or a value of the wrong type.
+    #[error("{origin}: {source}")]
+    Parse {
+        /// The file or scenario.
+        origin: String,
+        /// The parser's error (it names the key and the line).
+        source: toml::de::Error,
+    },
+    /// A value out of its range.
+    #[error("{origin}: {source}")]
+    Invalid {
+        /// The file or scenario.
+        origin: String,
+        /// The field, its value and what is allowed.
+        source: exo_types::ConfigError,
+    },
+    /// An override (`--set KEY=VALUE`) that names nothing or is not a value.
+    #[error("--set {set}: {why}")]
+    Override {
+        /// The override as given.
+        set: String,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// A scenario that is neither shipped nor a file.
+    #[error("unknown scenario {name:?}: shipped ones are {known}, or give a path to a TOML file")]
+    UnknownScenario {
+        /// The name given.
+        name: String,
+        /// The shipped ones, comma-separated.
+        known: String,
+    },
+    /// A scenario and a configuration file at once.
+    #[error("give either a scenario or --config, not both")]
+    ScenarioAndConfig,
+    /// The configuration could not be written as TOML (a value TOML cannot hold).
+    #[error("cannot write the configuration as TOML: {0}")]
+    Serialize(#[from] toml::ser::Error),
+}
+
 /// The whole configuration of a run.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExoConfig {
     /// Settings every process shares.
-    pub runtime: exo_runtime::RuntimeConfig,
+    pub runtime: exo_types::runtime::RuntimeConfig,
     /// The simulated plant.
     pub plant: exo_plant::Config,
     /// Acquisition.
@@ -28,27 +79,34 @@ pub struct ExoConfig {
 
 impl ExoConfig {
     /// Parses and validates a configuration text; `origin` names it in errors.
-    pub fn parse(text: &str, origin: &str) -> anyhow::Result<Self> {
-        let cfg: ExoConfig = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
-        cfg.validate()
-            .map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+    pub fn parse(text: &str, origin: &str) -> Result<Self, LoadError> {
+        let cfg: ExoConfig = toml::from_str(text).map_err(|source| LoadError::Parse {
+            origin: origin.to_string(),
+            source,
+        })?;
+        cfg.validate().map_err(|source| LoadError::Invalid {
+            origin: origin.to_string(),
+            source,
+        })?;
         Ok(cfg)
     }
 
     /// Loads `path`, or the defaults when `path` is `None`.
-    pub fn load(path: Option<&Path>) -> anyhow::Result<Self> {
+    pub fn load(path: Option<&Path>) -> Result<Self, LoadError> {
         match path {
             None => Ok(Self::default()),
             Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", p.display()))?;
+                let text = std::fs::read_to_string(p).map_err(|source| LoadError::Read {
+                    path: p.display().to_string(),
+                    source,
+                })?;
                 Self::parse(&text, &p.display().to_string())
             }
         }
     }
 
     /// The configuration as TOML (what `exo config show` prints).
-    pub fn to_toml(&self) -> anyhow::Result<String> {
+    pub fn to_toml(&self) -> Result<String, LoadError> {
         Ok(toml::to_string(self)?)
     }
 
@@ -58,36 +116,50 @@ impl ExoConfig {
     /// (`0.05`, `true`, `[true, false, true]`, `"events"`). A key that does not exist, a value
     /// that does not parse or has the wrong type, and a result that fails validation are errors
     /// naming the override; nothing is applied then.
-    pub fn with_overrides(&self, sets: &[String]) -> anyhow::Result<ExoConfig> {
-        let mut table: toml::Table = toml::from_str(&self.to_toml()?)?;
+    pub fn with_overrides(&self, sets: &[String]) -> Result<ExoConfig, LoadError> {
+        let bad = |set: &str, why: String| LoadError::Override {
+            set: set.to_string(),
+            why,
+        };
+        let mut table: toml::Table =
+            toml::from_str(&self.to_toml()?).map_err(|source| LoadError::Parse {
+                origin: "the configuration".into(),
+                source,
+            })?;
         for set in sets {
             let Some((key, value)) = set.split_once('=') else {
-                anyhow::bail!("--set {set:?}: expected KEY=VALUE");
+                return Err(bad(set, "expected KEY=VALUE".into()));
             };
             let (key, value) = (key.trim(), value.trim());
             let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
-                .map_err(|e| anyhow::anyhow!("--set {key}: {value:?} is not a TOML value ({e})"))?;
+                .map_err(|e| bad(key, format!("{value:?} is not a TOML value ({e})")))?;
             let Some(v) = parsed.get("v").cloned() else {
-                anyhow::bail!("--set {key}: no value");
+                return Err(bad(key, "no value".into()));
             };
             let mut node = &mut table;
             let parts: Vec<&str> = key.split('.').collect();
-            let (last, path) = parts
-                .split_last()
-                .filter(|(l, _)| !l.is_empty())
-                .ok_or_else(|| anyhow::anyhow!("--set {set:?}: empty key"))?;
+            let Some((last, path)) = parts.split_last().filter(|(l, _)| !l.is_empty()) else {
+                return Err(bad(set, "empty key".into()));
+            };
             for (i, part) in path.iter().enumerate() {
                 node = match node.get_mut(*part) {
                     Some(toml::Value::Table(t)) => t,
-                    _ => anyhow::bail!(
-                        "--set {key}: no section `{}` in the configuration",
-                        parts[..=i].join(".")
-                    ),
+                    _ => {
+                        return Err(bad(
+                            key,
+                            format!(
+                                "no section `{}` in the configuration",
+                                parts[..=i].join(".")
+                            ),
+                        ));
+                    }
                 };
             }
             match node.get_mut(*last) {
                 Some(slot) => *slot = v,
-                None => anyhow::bail!("--set {key}: no setting `{key}` in the configuration"),
+                None => {
+                    return Err(bad(key, format!("no setting `{key}` in the configuration")));
+                }
             }
         }
         let text = toml::to_string(&table)?;
@@ -95,8 +167,8 @@ impl ExoConfig {
     }
 
     /// Checks every section.
-    pub fn validate(&self) -> anyhow::Result<()> {
-        self.runtime.validate().map_err(anyhow::Error::msg)?;
+    pub fn validate(&self) -> Result<(), exo_types::ConfigError> {
+        self.runtime.validate()?;
         self.plant.validate()?;
         self.acquisition.validate()?;
         self.fusion.validate()?;
@@ -117,11 +189,11 @@ mod tests {
         let text = format!(
             "# exo-pipeline: every setting and its default (units in the key names).\n\
              # Generated from the code's defaults; a test keeps the two equal.\n\
-             # Regenerate: cargo test -p exo --lib regenerate_default_toml -- --ignored\n\n{}",
+             # Regenerate: cargo test -p exo-chain --lib regenerate_default_toml -- --ignored\n\n{}",
             ExoConfig::default().to_toml().unwrap()
         );
         std::fs::write(
-            concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/default.toml"),
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../config/default.toml"),
             text,
         )
         .unwrap();
@@ -129,7 +201,7 @@ mod tests {
 
     #[test]
     fn checked_in_default_toml_equals_the_code_defaults() {
-        let text = include_str!("../../../config/default.toml");
+        let text = include_str!("../../config/default.toml");
         let parsed = ExoConfig::parse(text, "config/default.toml").unwrap();
         assert_eq!(parsed, ExoConfig::default());
     }

@@ -2,8 +2,8 @@
 //! (digest 003 §6, §8). Tolerances and the cases where our model differs are in the README's
 //! scenario table.
 
-use exo::scenario;
-use exo::sim::{SimResult, simulate};
+use exo_chain::scenario;
+use exo_chain::sim::{SimResult, simulate};
 
 fn run(name: &str) -> SimResult {
     let cfg = scenario::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));

@@ -65,7 +65,7 @@ impl ImuRow {
     /// north–west–up frame, then NWU → ENU.
     pub fn truth(&self) -> nalgebra::UnitQuaternion<f64> {
         use nalgebra::{UnitQuaternion, Vector3};
-        crate::imu::to_enu(&UnitQuaternion::from_axis_angle(
+        exo_models::orientation::attitude::nwu_to_enu(&UnitQuaternion::from_axis_angle(
             &Vector3::y_axis(),
             self.true_pitch_rad,
         ))
@@ -139,7 +139,7 @@ pub struct TickOutput {
 
 impl Chain {
     /// Builds every stage from the configuration.
-    pub fn new(cfg: &ExoConfig) -> anyhow::Result<Self> {
+    pub fn new(cfg: &ExoConfig) -> Result<Self, exo_types::ConfigError> {
         Ok(Self {
             plant: exo_plant::Plant::new(&cfg.plant)?,
             acquisition: exo_acquisition::Acquisition::new(&cfg.acquisition)?,
@@ -251,7 +251,10 @@ impl Chain {
 
 /// Runs the configured exercise for `duration_s` of simulated time (the exercise's own
 /// duration when `None`).
-pub fn simulate(cfg: &ExoConfig, duration_s: Option<f64>) -> anyhow::Result<SimResult> {
+pub fn simulate(
+    cfg: &ExoConfig,
+    duration_s: Option<f64>,
+) -> Result<SimResult, exo_types::ConfigError> {
     let mut chain = Chain::new(cfg)?;
     let duration = duration_s.unwrap_or(cfg.cartesian.exercise.duration_s);
     let ticks = (duration * cfg.plant.rate_hz).round() as u64;

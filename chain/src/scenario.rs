@@ -2,57 +2,56 @@
 //! thesis's exercises. Embedded in the binary, so `exo simulate a2` works from any folder; a
 //! path to a file works too.
 
-use crate::config::ExoConfig;
+use crate::config::{ExoConfig, LoadError};
 
 /// Name and text of every shipped scenario.
 pub const SCENARIOS: &[(&str, &str)] = &[
     (
         "stand_to_sit",
-        include_str!("../../../scenarios/stand_to_sit.toml"),
+        include_str!("../../scenarios/stand_to_sit.toml"),
     ),
-    ("a1", include_str!("../../../scenarios/a1.toml")),
-    ("a2", include_str!("../../../scenarios/a2.toml")),
+    ("a1", include_str!("../../scenarios/a1.toml")),
+    ("a2", include_str!("../../scenarios/a2.toml")),
     (
         "knees_then_hips",
-        include_str!("../../../scenarios/knees_then_hips.toml"),
+        include_str!("../../scenarios/knees_then_hips.toml"),
     ),
     (
         "knees_then_hips_network",
-        include_str!("../../../scenarios/knees_then_hips_network.toml"),
+        include_str!("../../scenarios/knees_then_hips_network.toml"),
     ),
     (
         "knees_and_hips_together",
-        include_str!("../../../scenarios/knees_and_hips_together.toml"),
+        include_str!("../../scenarios/knees_and_hips_together.toml"),
     ),
-    ("b1", include_str!("../../../scenarios/b1.toml")),
-    ("b2", include_str!("../../../scenarios/b2.toml")),
-    ("b3", include_str!("../../../scenarios/b3.toml")),
-    (
-        "sts_cycle",
-        include_str!("../../../scenarios/sts_cycle.toml"),
-    ),
+    ("b1", include_str!("../../scenarios/b1.toml")),
+    ("b2", include_str!("../../scenarios/b2.toml")),
+    ("b3", include_str!("../../scenarios/b3.toml")),
+    ("sts_cycle", include_str!("../../scenarios/sts_cycle.toml")),
 ];
 
 /// The text of scenario `name` (a shipped name, or a path to a TOML file), with its origin.
-pub fn text(name: &str) -> anyhow::Result<(String, String)> {
+pub fn text(name: &str) -> Result<(String, String), LoadError> {
     if let Some((n, t)) = SCENARIOS.iter().find(|(n, _)| *n == name) {
         return Ok((format!("scenario {n}"), (*t).to_string()));
     }
     let p = std::path::Path::new(name);
     if p.exists() {
-        let t =
-            std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{name}: cannot read: {e}"))?;
+        let t = std::fs::read_to_string(p).map_err(|source| LoadError::Read {
+            path: name.to_string(),
+            source,
+        })?;
         return Ok((name.to_string(), t));
     }
     let names: Vec<&str> = SCENARIOS.iter().map(|(n, _)| *n).collect();
-    anyhow::bail!(
-        "unknown scenario {name:?}: shipped ones are {}, or give a path to a TOML file",
-        names.join(", ")
-    )
+    Err(LoadError::UnknownScenario {
+        name: name.to_string(),
+        known: names.join(", "),
+    })
 }
 
 /// The configuration of scenario `name`.
-pub fn load(name: &str) -> anyhow::Result<ExoConfig> {
+pub fn load(name: &str) -> Result<ExoConfig, LoadError> {
     let (origin, t) = text(name)?;
     ExoConfig::parse(&t, &origin)
 }
@@ -62,9 +61,9 @@ pub fn load(name: &str) -> anyhow::Result<ExoConfig> {
 pub fn load_either(
     scenario: Option<&str>,
     config: Option<&std::path::Path>,
-) -> anyhow::Result<ExoConfig> {
+) -> Result<ExoConfig, LoadError> {
     match (scenario, config) {
-        (Some(_), Some(_)) => anyhow::bail!("give either a scenario or --config, not both"),
+        (Some(_), Some(_)) => Err(LoadError::ScenarioAndConfig),
         (Some(name), None) => load(name),
         (None, c) => ExoConfig::load(c),
     }

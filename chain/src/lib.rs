@@ -1,0 +1,23 @@
+//! # exo-chain: the chain without IPC
+//!
+//! Everything about a run that needs no process and no shared memory:
+//!
+//! - [`config`]: the whole configuration of a run ([`config::ExoConfig`]: `[runtime]` and a
+//!   section per stage), loaded, overridden (`--set`) and validated;
+//! - [`scenario`]: the thesis's exercises as shipped configuration overlays;
+//! - [`sim`]: every stage's `step` in chain order on a virtual 1 kHz clock (`exo simulate`,
+//!   most tests, the synergy training protocol);
+//! - [`reach`]: the upper limb's reaching chain in lock-step (`exo arm reach`);
+//! - [`report`]: what a run or a simulation writes (the signal CSV, the exercise plots).
+//!
+//! It depends on the stage libraries (never their `process` feature), on `exo-models` and on
+//! `exo-plot`; never on iceoryx2 or `exo-runtime` (checked in CI).
+#![deny(missing_docs)]
+
+pub mod config;
+pub mod reach;
+pub mod report;
+pub mod scenario;
+pub mod sim;
+
+pub use config::{ExoConfig, LoadError};
