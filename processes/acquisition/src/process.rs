@@ -24,11 +24,11 @@ impl Telemetry for Combined {
 
 /// The stand-alone binary's entry point.
 pub fn main() -> ExitCode {
-    run(exo_runtime::args::parse())
+    ExitCode::from(run(exo_runtime::args::parse()))
 }
 
 /// Runs the acquisition process.
-pub fn run(args: StageArgs) -> ExitCode {
+pub fn run(args: StageArgs) -> u8 {
     run_stage(Stage::Acquisition, args, |ctx| {
         let cfg: Config = ctx.section(Config::validate)?;
         let mut stage = Acquisition::new(&cfg).map_err(|e| StageError::Invalid(e.to_string()))?;

@@ -12,11 +12,11 @@ use std::process::ExitCode;
 
 /// The stand-alone binary's entry point.
 pub fn main() -> ExitCode {
-    run(exo_runtime::args::parse())
+    ExitCode::from(run(exo_runtime::args::parse()))
 }
 
 /// Runs the cartesian process.
-pub fn run(args: StageArgs) -> ExitCode {
+pub fn run(args: StageArgs) -> u8 {
     run_stage(Stage::Cartesian, args, |ctx| {
         let cfg: Config = ctx.section(Config::validate)?;
         if cfg.upper_limb {

@@ -1,6 +1,11 @@
 //! The command line's types. Doc comments are the help text.
 
 use clap::{Parser, Subcommand};
+pub use exo_tools::arm::{CalibrationMethod, IkChoice, PhantomProtocol};
+pub use exo_tools::arm7::ArmSide;
+pub use exo_tools::imu::FilterKind;
+pub use exo_tools::sts::{AccUnit, AxisArg, SexArg};
+pub use exo_tools::synergy::SolverArg;
 use std::path::PathBuf;
 
 /// exo-pipeline: a real-time controller for rehabilitation exoskeletons.
@@ -264,15 +269,6 @@ pub struct SimulateArgs {
     pub format: Format,
 }
 
-/// What `exo phantom` records.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum PhantomProtocol {
-    /// Every calibration movement (curve-fitting and analytic), labelled in the `movement` column.
-    Calibration,
-    /// The `[plant.arm.motion]` exercise.
-    Exercise,
-}
-
 /// `exo phantom`.
 #[derive(Debug, clap::Args)]
 pub struct PhantomArgs {
@@ -294,16 +290,6 @@ pub struct PhantomArgs {
     /// Noise seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-}
-
-/// Calibration method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum CalibrationMethod {
-    /// Chapter 4: static rest and extended poses, the antenna aligned with the shoulder at a
-    /// hand-measured offset (`--antenna-x`). Phantom only.
-    Analytic,
-    /// Chapter 5: sphere, plane and circle fits over the calibration movements.
-    Fit,
 }
 
 /// `exo calibrate`.
@@ -332,15 +318,6 @@ pub struct CalibrateArgs {
     /// Diff. [%] column.
     #[arg(long)]
     pub reference: Option<PathBuf>,
-}
-
-/// Inverse kinematics for `exo track`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum IkChoice {
-    /// From orientations: all five joints.
-    Orientation,
-    /// From positions: θ1..θ4, θ5 = 0.
-    Position,
 }
 
 /// `exo track`.
@@ -422,15 +399,6 @@ pub struct ArmReachArgs {
     pub format: Format,
 }
 
-/// Which arm.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum ArmSide {
-    /// Right arm (Table 4.1).
-    Right,
-    /// Left arm (Table 4.3, by the mirror map).
-    Left,
-}
-
 /// `exo arm ik`.
 #[derive(Debug, clap::Args)]
 pub struct ArmIkArgs {
@@ -496,15 +464,6 @@ pub enum SynergyCommand {
     /// Evaluate a model in simulation: predicted against measured joint velocity on a fresh
     /// protocol round, and the knees-then-hips exercise driven through the network.
     Evaluate(SynergyEvaluateArgs),
-}
-
-/// NMF update rule.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum SolverArg {
-    /// Hierarchical alternating least squares.
-    Hals,
-    /// Lee–Seung multiplicative updates.
-    Mu,
 }
 
 /// `exo synergy extract`.
@@ -650,48 +609,6 @@ pub enum ImuCommand {
     Sts(ImuStsArgs),
 }
 
-/// Which axis is flexion for `exo imu sts`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum AxisArg {
-    /// The principal horizontal rotation of each movement.
-    Auto,
-    /// Sensor +x.
-    X,
-    /// Sensor −x.
-    #[value(name = "-x")]
-    NegX,
-    /// Sensor +y.
-    Y,
-    /// Sensor −y.
-    #[value(name = "-y")]
-    NegY,
-    /// Sensor +z.
-    Z,
-    /// Sensor −z.
-    #[value(name = "-z")]
-    NegZ,
-}
-
-/// Accelerometer unit of a recording.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum AccUnit {
-    /// From the median norm: near 1 is g, near 9.8 is m/s².
-    Auto,
-    /// Standard gravities (9.80665 m/s²).
-    G,
-    /// m/s².
-    Mps2,
-}
-
-/// Sex for the CDC table.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum SexArg {
-    /// Men's column.
-    M,
-    /// Women's column.
-    F,
-}
-
 /// `exo imu sts`.
 #[derive(Debug, clap::Args)]
 pub struct ImuStsArgs {
@@ -743,8 +660,8 @@ pub struct ImuFuseArgs {
     #[arg(long)]
     pub output: Option<std::path::PathBuf>,
     /// The estimator.
-    #[arg(long, value_enum, default_value_t = crate::imu::FilterKind::Madgwick)]
-    pub filter: crate::imu::FilterKind,
+    #[arg(long, value_enum, default_value_t = FilterKind::Madgwick)]
+    pub filter: FilterKind,
     /// Madgwick gain β, rad/s.
     #[arg(long, default_value_t = 0.1)]
     pub beta: f64,

@@ -5,18 +5,13 @@
 //! `exo stage NAME` is how `exo run` starts each child (one binary, six processes, each named
 //! on its command line).
 
-pub mod arm;
 pub mod bench;
 pub mod cli;
 pub mod command;
-pub mod imu;
-pub mod sts;
 pub mod summary;
-pub mod synergy;
 pub mod threads;
 pub mod transport;
 
-use exo_runtime::process::exit;
 use std::process::ExitCode;
 
 /// Runs a parsed command line; returns the documented exit status.
@@ -32,41 +27,37 @@ pub fn run_cli(cli: cli::Cli) -> ExitCode {
     ) {
         exo_runtime::args::init_logging(cli.verbose);
     }
-    let result = match &cli.command {
-        Command::Run(a) => return command::run::execute(&cli, a),
-        Command::Stage(s) => return command::stage::execute(&cli, s),
-        Command::Bench(a) => return command::bench::execute(&cli, a),
-        Command::BenchPeer(a) => return command::bench::peer(&cli, a),
-        Command::UdsStage(a) => return command::bench::uds_stage(&cli, a),
-        Command::BenchHog => return command::bench::hog(),
-        Command::Inject(a) => return command::inject::execute(&cli, a),
-        Command::Set(a) => {
-            return match command::set::execute(&cli, a) {
-                Ok(code) => ExitCode::from(code),
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(exit::CONFIG)
-                }
-            };
-        }
-        Command::Simulate(a) => command::simulate::execute(&cli, a),
-        Command::Config(c) => command::config::execute(&cli, c),
-        Command::Imu(cli::ImuCommand::Fuse(a)) => command::imu::execute(a),
-        Command::Imu(cli::ImuCommand::Sts(a)) => command::sts::execute(a),
-        Command::Synergy(c) => command::synergy::execute(&cli, c),
-        Command::Phantom(a) => command::arm::phantom(&cli, a),
-        Command::Calibrate(a) => command::arm::calibrate(a),
-        Command::Track(a) => command::arm::track(&cli, a),
-        Command::Fastrak(cli::FastrakCommand::Record(a)) => command::arm::record(&cli, a),
-        Command::Arm(cli::ArmCommand::Ik(a)) => command::arm7::ik(a),
-        Command::Arm(cli::ArmCommand::Sweep(a)) => command::arm7::sweep(a),
-        Command::Arm(cli::ArmCommand::Reach(a)) => command::arm7::reach(&cli, a),
-    };
-    match result {
-        Ok(()) => ExitCode::from(exit::OK),
+    match execute(&cli) {
+        Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(exit::CONFIG)
+            ExitCode::from(command::exit_status(&e))
         }
+    }
+}
+
+/// Dispatches to the subcommand's adapter.
+fn execute(cli: &cli::Cli) -> anyhow::Result<command::Outcome> {
+    use cli::Command;
+    match &cli.command {
+        Command::Run(a) => command::run::execute(cli, a),
+        Command::Stage(s) => command::stage::execute(cli, s),
+        Command::Bench(a) => command::bench::execute(cli, a),
+        Command::BenchPeer(a) => command::bench::peer(cli, a),
+        Command::UdsStage(a) => command::bench::uds_stage(cli, a),
+        Command::BenchHog => command::bench::hog(),
+        Command::Inject(a) => command::inject::execute(cli, a),
+        Command::Set(a) => command::set::execute(cli, a),
+        Command::Simulate(a) => command::simulate::execute(cli, a),
+        Command::Config(c) => command::config::execute(cli, c),
+        Command::Imu(c) => command::offline::imu(cli, c),
+        Command::Synergy(c) => command::offline::synergy(cli, c),
+        Command::Phantom(a) => command::offline::phantom(cli, a),
+        Command::Calibrate(a) => command::offline::calibrate(cli, a),
+        Command::Track(a) => command::offline::track(cli, a),
+        Command::Fastrak(cli::FastrakCommand::Record(a)) => {
+            command::offline::fastrak_record(cli, a)
+        }
+        Command::Arm(c) => command::offline::arm(cli, c),
     }
 }

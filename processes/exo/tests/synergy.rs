@@ -2,12 +2,12 @@
 //! (through the CLI), extraction on the real recordings, and the network trained by the
 //! simulated protocol, online with its fallbacks.
 
-use exo::synergy::{self as sy, Recording};
 use exo_chain::config::ExoConfig;
 use exo_models::learning::nmf;
 use exo_models::learning::rng::SplitMix64;
 use exo_synergy::model::SynergyModel;
 use exo_synergy::train::{Settings, train};
+use exo_tools::synergy::{self as sy, Recording};
 use exo_types::IntentSource;
 use nalgebra::DMatrix;
 use std::io::Write;
@@ -114,11 +114,7 @@ fn extract_recovers_known_synergies_from_synthetic_raw_emg() {
 
 #[test]
 fn extract_on_a_real_recording_chooses_k_by_vaf_and_refuses_bad_arguments() {
-    let Some(rec) =
-        exo::imu::shared_data("data/emg-lower-limb/3Nsen_sitting_knee_extension.csv.gz")
-    else {
-        panic!("shared/data/emg-lower-limb not found (set EXO_SHARED_DIR)");
-    };
+    let rec = exo_tools::data::carried("emg-lower-limb/3Nsen_sitting_knee_extension.csv.gz");
     let out = tmp("real");
     let st = exo()
         .args(["synergy", "extract", "--format", "json", "--input"])
@@ -209,7 +205,7 @@ fn the_network_trained_by_the_protocol_predicts_velocity_and_falls_back_when_it_
 
     // Fresh rounds (other noise seeds) and knees-then-hips, as `exo synergy evaluate` runs them.
     let (e, fresh, _, net) =
-        exo::command::synergy::evaluate_model(&base, &path, 99, &mut |_, _| {}).unwrap();
+        exo_tools::synergy::evaluate_model(&base, &path, 99, &mut |_, _| {}).unwrap();
     assert_eq!(fresh.len(), 12);
     for r in &fresh {
         assert!(network_frames(r) as f64 > 0.95 * r.source.len() as f64);

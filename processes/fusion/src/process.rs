@@ -31,11 +31,11 @@ fn add(into: &mut StageCounters, c: &StageCounters) {
 
 /// The stand-alone binary's entry point.
 pub fn main() -> ExitCode {
-    run(exo_runtime::args::parse())
+    ExitCode::from(run(exo_runtime::args::parse()))
 }
 
 /// Runs the fusion process.
-pub fn run(args: StageArgs) -> ExitCode {
+pub fn run(args: StageArgs) -> u8 {
     run_stage(Stage::Fusion, args, |ctx| {
         let cfg: Config = ctx.section(Config::validate)?;
         let mut stage = Fusion::new(&cfg).map_err(|e| StageError::Invalid(e.to_string()))?;

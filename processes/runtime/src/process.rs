@@ -13,7 +13,6 @@ use exo_types::{Message, Stage};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::ipc;
 use serde::de::DeserializeOwned;
-use std::process::ExitCode;
 
 /// Exit codes, shared by every process and `exo` (documented in the README).
 pub mod exit {
@@ -50,7 +49,8 @@ pub enum StageError {
 }
 
 impl StageError {
-    fn code(&self) -> u8 {
+    /// The exit status this failure means.
+    pub fn code(&self) -> u8 {
         match self {
             StageError::Config(_) | StageError::Invalid(_) => exit::CONFIG,
             StageError::Topic(_) | StageError::Domain(_) => exit::IPC,
@@ -122,7 +122,7 @@ pub fn run_stage(
     stage: Stage,
     args: StageArgs,
     body: impl FnOnce(&StageContext) -> Result<(), StageError>,
-) -> ExitCode {
+) -> u8 {
     init_logging(args.verbose);
     if !signals::install() {
         tracing::warn!("could not install the SIGINT/SIGTERM handler");
@@ -150,11 +150,11 @@ pub fn run_stage(
     match result {
         Ok(()) => {
             tracing::info!(stage = stage.lower(), "stopped");
-            ExitCode::from(exit::OK)
+            exit::OK
         }
         Err(e) => {
             eprintln!("error: exo-{}: {e}", stage.lower());
-            ExitCode::from(e.code())
+            e.code()
         }
     }
 }

@@ -10,11 +10,11 @@ use std::process::ExitCode;
 
 /// The stand-alone binary's entry point.
 pub fn main() -> ExitCode {
-    run(exo_runtime::args::parse())
+    ExitCode::from(run(exo_runtime::args::parse()))
 }
 
 /// Runs the synergy process.
-pub fn run(args: StageArgs) -> ExitCode {
+pub fn run(args: StageArgs) -> u8 {
     run_stage(Stage::Synergy, args, |ctx| {
         let cfg: Config = ctx.section(Config::validate)?;
         let mut stage =

@@ -17,7 +17,7 @@ use exo_runtime::process::exit;
 use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
 use exo_types::{Header, JointReference, MonoTime, Stage};
 use std::io::Read;
-use std::process::{Child, ExitCode, Stdio};
+use std::process::{Child, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -190,7 +190,11 @@ impl RunObserver for Observer {
 /// stage (or, with `--uds`, blocks on a Unix-domain datagram socket like the UDS stages),
 /// records `now − publish_ns` per message, and prints the histogram's summary (JSON) on
 /// standard output when stopped.
-pub fn peer(cli: &Cli, a: &BenchPeerArgs) -> ExitCode {
+pub fn peer(cli: &Cli, a: &BenchPeerArgs) -> anyhow::Result<super::Outcome> {
+    Ok(peer_status(cli, a))
+}
+
+fn peer_status(cli: &Cli, a: &BenchPeerArgs) -> u8 {
     exo_runtime::signals::install();
     let run = || -> anyhow::Result<Latency> {
         let mut h = new_histogram();
@@ -242,11 +246,11 @@ pub fn peer(cli: &Cli, a: &BenchPeerArgs) -> ExitCode {
     match run() {
         Ok(l) => {
             println!("{}", serde_json::to_string(&l).unwrap_or_default());
-            ExitCode::from(exit::OK)
+            exit::OK
         }
         Err(e) => {
             eprintln!("error: bench-peer: {e:#}");
-            ExitCode::from(exit::IPC)
+            exit::IPC
         }
     }
 }
@@ -272,7 +276,11 @@ fn sent_like_plant(rt: &exo_runtime::config::RealTime) {
 /// `exo uds-stage NAME --dir D`: one stage of [`crate::transport`] as a process on
 /// Unix-domain sockets, until SIGTERM (or its parent's death); then prints what it counted
 /// (JSON) on standard output. The stage's `[runtime.realtime]` settings apply as in `exo stage`.
-pub fn uds_stage(cli: &Cli, a: &UdsStageArgs) -> ExitCode {
+pub fn uds_stage(cli: &Cli, a: &UdsStageArgs) -> anyhow::Result<super::Outcome> {
+    Ok(uds_stage_status(cli, a))
+}
+
+fn uds_stage_status(cli: &Cli, a: &UdsStageArgs) -> u8 {
     // SAFETY: plain prctl: deliver SIGTERM to this process when the bench that started it dies.
     unsafe {
         libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
@@ -287,13 +295,13 @@ pub fn uds_stage(cli: &Cli, a: &UdsStageArgs) -> ExitCode {
             "error: unknown stage {:?} (acquisition, fusion, synergy, cartesian, joint, plant)",
             a.name
         );
-        return ExitCode::from(exit::CONFIG);
+        return exit::CONFIG;
     };
     let cfg = match exo_chain::config::ExoConfig::load(cli.config.as_deref()) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e:#}");
-            return ExitCode::from(exit::CONFIG);
+            return exit::CONFIG;
         }
     };
     let rt = exo_runtime::rt::apply(&cfg.runtime.realtime, which.name());
@@ -305,7 +313,7 @@ pub fn uds_stage(cli: &Cli, a: &UdsStageArgs) -> ExitCode {
                 which.name(),
                 a.dir.display()
             );
-            return ExitCode::from(exit::IPC);
+            return exit::IPC;
         }
     };
     let counts = transport::Counts::default();
@@ -327,16 +335,16 @@ pub fn uds_stage(cli: &Cli, a: &UdsStageArgs) -> ExitCode {
         })
     );
     match result {
-        Ok(()) => ExitCode::from(exit::OK),
+        Ok(()) => exit::OK,
         Err(e) => {
             eprintln!("error: {}: {e:#}", which.name());
-            ExitCode::from(exit::CONFIG)
+            exit::CONFIG
         }
     }
 }
 
 /// `exo bench-hog`: spins until killed (the `--load` of `exo bench`).
-pub fn hog() -> ExitCode {
+pub fn hog() -> anyhow::Result<super::Outcome> {
     let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
     loop {
         x ^= x << 13;
@@ -363,14 +371,8 @@ fn machine() -> serde_json::Value {
 }
 
 /// Runs the subcommand.
-pub fn execute(cli: &Cli, args: &BenchArgs) -> ExitCode {
-    match bench(cli, args) {
-        Ok(c) => ExitCode::from(c),
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(exit::IPC)
-        }
-    }
+pub fn execute(cli: &Cli, args: &BenchArgs) -> anyhow::Result<super::Outcome> {
+    bench(cli, args)
 }
 
 fn bench(cli: &Cli, args: &BenchArgs) -> anyhow::Result<u8> {

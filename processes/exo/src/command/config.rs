@@ -4,7 +4,7 @@ use crate::cli::{Cli, ConfigCommand};
 use exo_chain::config::ExoConfig;
 
 /// Runs the subcommand.
-pub fn execute(cli: &Cli, cmd: &ConfigCommand) -> anyhow::Result<()> {
+pub fn execute(cli: &Cli, cmd: &ConfigCommand) -> anyhow::Result<super::Outcome> {
     match cmd {
         ConfigCommand::Show => {
             let cfg = ExoConfig::load(cli.config.as_deref())?;
@@ -15,5 +15,5 @@ pub fn execute(cli: &Cli, cmd: &ConfigCommand) -> anyhow::Result<()> {
             println!("{}: ok", file.display());
         }
     }
-    Ok(())
+    Ok(super::SUCCESS)
 }

@@ -7,10 +7,9 @@ use crate::cli::{Cli, InjectArgs, InjectFault, InjectTopic};
 use exo_runtime::clock;
 use exo_runtime::domain::Domain;
 use exo_runtime::event_loop::{self, Flow};
-use exo_runtime::process::exit;
+
 use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
 use exo_types::{BodyState, JointReference, JointState, Message, topics};
-use std::process::ExitCode;
 
 /// What a corruption does to one message; `None`: leave the message as it is.
 pub trait Corrupt: Message {
@@ -119,41 +118,34 @@ fn slow_consumer(domain: &Domain, seconds: f64) -> anyhow::Result<u64> {
 }
 
 /// Runs the subcommand.
-pub fn execute(cli: &Cli, args: &InjectArgs) -> ExitCode {
+pub fn execute(cli: &Cli, args: &InjectArgs) -> anyhow::Result<super::Outcome> {
     exo_runtime::signals::install();
     let Some(d) = cli.domain.as_deref() else {
-        eprintln!("error: exo inject needs --domain (printed by exo run)");
-        return ExitCode::from(exit::CONFIG);
+        return Err(super::usage(
+            "exo inject needs --domain (printed by exo run)",
+        ));
     };
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
-        eprintln!("error: --seconds {} (must be > 0)", args.seconds);
-        return ExitCode::from(exit::CONFIG);
+        return Err(super::usage(format!(
+            "--seconds {} (must be > 0)",
+            args.seconds
+        )));
     }
-    let run = || -> anyhow::Result<u64> {
-        let domain = Domain::new(d)?;
-        match (args.fault, args.topic) {
-            (InjectFault::SlowConsumer, _) => slow_consumer(&domain, args.seconds),
-            (f, InjectTopic::Reference) => {
-                republish::<JointReference>(&domain, topics::JOINT_REFERENCE, f, args.seconds)
-            }
-            (f, InjectTopic::Body) => {
-                republish::<BodyState>(&domain, topics::BODY_STATE, f, args.seconds)
-            }
+    let domain = Domain::new(d)?;
+    let n = match (args.fault, args.topic) {
+        (InjectFault::SlowConsumer, _) => slow_consumer(&domain, args.seconds),
+        (f, InjectTopic::Reference) => {
+            republish::<JointReference>(&domain, topics::JOINT_REFERENCE, f, args.seconds)
         }
-    };
-    match run() {
-        Ok(n) => {
-            eprintln!(
-                "exo inject: {:?} on {:?}: {n} messages",
-                args.fault, args.topic
-            );
-            ExitCode::from(exit::OK)
+        (f, InjectTopic::Body) => {
+            republish::<BodyState>(&domain, topics::BODY_STATE, f, args.seconds)
         }
-        Err(e) => {
-            eprintln!("error: exo inject: {e:#}");
-            ExitCode::from(exit::IPC)
-        }
-    }
+    }?;
+    eprintln!(
+        "exo inject: {:?} on {:?}: {n} messages",
+        args.fault, args.topic
+    );
+    Ok(super::SUCCESS)
 }
 
 #[cfg(test)]

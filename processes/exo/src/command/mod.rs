@@ -1,15 +1,57 @@
-//! One module per subcommand.
+//! One module per subcommand (the offline tools share one): each adapter maps its arguments
+//! onto a library's options, runs it and prints the result. Every adapter has the same
+//! signature, `fn(&Cli, &Args) -> anyhow::Result<Outcome>`; a failure's exit status comes from
+//! the error's kind ([`exit_status`]), never from which subcommand failed.
 
-pub mod arm;
-pub mod arm7;
 pub mod bench;
 pub mod config;
-pub mod imu;
 pub mod inject;
+pub mod offline;
 pub mod run;
 pub mod run_arm;
 pub mod set;
 pub mod simulate;
 pub mod stage;
-pub mod sts;
-pub mod synergy;
+
+use exo_runtime::process::exit;
+
+/// The exit status of a command that did not fail (0, or 1 when a stage failed and was not
+/// recovered, or 130 for a second Ctrl-C).
+pub type Outcome = u8;
+
+/// Success.
+pub const SUCCESS: Outcome = exit::OK;
+
+/// The exit status a failure means, from the kind of its first typed error: configuration,
+/// usage and bad input 2; IPC and permission setup 3; anything else 1.
+pub fn exit_status(e: &anyhow::Error) -> u8 {
+    for cause in e.chain() {
+        if cause.is::<UsageError>()
+            || cause.is::<exo_tools::ToolError>()
+            || cause.is::<exo_chain::LoadError>()
+            || cause.is::<exo_types::ConfigError>()
+            || cause.is::<exo_runtime::config::ConfigError>()
+        {
+            return exit::CONFIG;
+        }
+        if cause.is::<exo_runtime::topic::TopicError>()
+            || cause.is::<exo_runtime::domain::DomainError>()
+        {
+            return exit::IPC;
+        }
+        if let Some(s) = cause.downcast_ref::<exo_runtime::StageError>() {
+            return s.code();
+        }
+    }
+    exit::STAGE_FAILED
+}
+
+/// A command line that cannot run as given (exit status 2).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+/// `Err(UsageError(...))` as an `anyhow::Error`.
+pub fn usage(msg: impl Into<String>) -> anyhow::Error {
+    UsageError(msg.into()).into()
+}

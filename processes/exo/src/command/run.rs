@@ -28,7 +28,7 @@ use exo_types::{
 use std::collections::{BTreeMap, VecDeque};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::PathBuf;
-use std::process::{Child, ExitCode, Stdio};
+use std::process::{Child, Stdio};
 
 const TICK_NS: u64 = 20_000_000;
 
@@ -237,14 +237,8 @@ pub(crate) fn process_summary(cfg: &ExoConfig, slot: &StageSlot) -> ProcessSumma
 }
 
 /// Runs the subcommand; returns the process exit status.
-pub fn execute(cli: &Cli, args: &RunArgs) -> ExitCode {
-    match run(cli, args) {
-        Ok(code) => ExitCode::from(code),
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(exit::IPC)
-        }
-    }
+pub fn execute(cli: &Cli, args: &RunArgs) -> anyhow::Result<super::Outcome> {
+    run(cli, args)
 }
 
 /// What a caller of [`run_observed`] sees of a run besides its summary: every message the

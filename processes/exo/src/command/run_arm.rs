@@ -12,7 +12,6 @@
 //! it first calibrates (curve fitting) on a simulated protocol of the same phantom, so the run
 //! shows the whole path: calibration, driver, tracking.
 
-use super::arm::print_table;
 use super::run::{StageSlot, Supervisor, describe, process_summary};
 use crate::cli::{Cli, Format, RunArgs};
 use crate::summary::{Latency, ProcessSummary};
@@ -280,7 +279,10 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
                 }
             };
             println!("calibration of a simulated protocol of the phantom (curve fitting):");
-            let (wl, wa) = print_table(&fit.calibration, Some(&truth));
+            let mut table = String::new();
+            let (wl, wa) =
+                exo_tools::arm::calibration_table(&mut table, &fit.calibration, Some(&truth));
+            print!("{table}");
             println!("largest difference: lengths {wl:.2} %, angles {wa:.2} %\n");
             let p = domain.root().join("calibration.json");
             let file = CalibrationFile {

@@ -7,7 +7,7 @@ use exo_chain::report::{write_csv, write_plots};
 use exo_chain::sim::simulate;
 
 /// Runs the subcommand.
-pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
+pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<super::Outcome> {
     let mut cfg =
         exo_chain::scenario::load_either(args.scenario.as_deref(), cli.config.as_deref())?;
     if !args.set.is_empty() {
@@ -90,5 +90,5 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<()> {
             }
         }
     }
-    Ok(())
+    Ok(super::SUCCESS)
 }

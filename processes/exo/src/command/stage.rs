@@ -5,16 +5,15 @@ use crate::cli::{Cli, StageCommand};
 use exo_runtime::args::StageArgs;
 use exo_runtime::process::exit;
 use exo_types::Stage;
-use std::process::ExitCode;
 
 /// Runs the named stage.
-pub fn execute(cli: &Cli, cmd: &StageCommand) -> ExitCode {
+pub fn execute(cli: &Cli, cmd: &StageCommand) -> anyhow::Result<super::Outcome> {
     let args = StageArgs {
         domain: cli.domain.clone().unwrap_or_else(|| "default".into()),
         config: cli.config.clone(),
         verbose: cli.verbose,
     };
-    match Stage::from_lower(&cmd.name) {
+    Ok(match Stage::from_lower(&cmd.name) {
         Some(Stage::Plant) => exo_plant::process::run(args),
         Some(Stage::Acquisition) => exo_acquisition::process::run(args),
         Some(Stage::Fusion) => exo_fusion::process::run(args),
@@ -26,7 +25,7 @@ pub fn execute(cli: &Cli, cmd: &StageCommand) -> ExitCode {
                 "error: unknown stage {:?} (acquisition, fusion, synergy, cartesian, joint, plant)",
                 cmd.name
             );
-            ExitCode::from(exit::CONFIG)
+            exit::CONFIG
         }
-    }
+    })
 }

@@ -1,7 +1,7 @@
-//! `exo arm ik` and `exo arm sweep`: the 7-DoF arm of digest 001 from the command line.
+//! The 7-DoF arm of digest 001 from the command line: `exo arm ik`, `exo arm sweep` and
+//! `exo arm reach`.
 
-use crate::cli::{ArmIkArgs, ArmReachArgs, ArmSide, ArmSweepArgs, Cli, Format};
-use anyhow::{Context, bail};
+use crate::{Context, Report, Result, ToolError, bail, input, outln};
 use exo_models::kinematics::arm7::{
     self, Arm7, GravityTorqueEffort, JOINTS, Limits, Side, SwivelIk, SwivelSet, human_like,
     least_effort,
@@ -10,6 +10,55 @@ use exo_plot::{Figure, PALETTE, Panel, Series};
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::io::Write;
+use std::path::PathBuf;
+
+/// Which arm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum ArmSide {
+    /// Right arm (Table 4.1).
+    Right,
+    /// Left arm (Table 4.3, by the mirror map).
+    Left,
+}
+
+/// `exo arm ik`: the hand pose and how finely to scan the swivel angle.
+#[derive(Clone, Debug)]
+pub struct IkOptions {
+    /// Wrist centre in the shoulder frame S0, m (x toward the other shoulder, y out of the back,
+    /// z up).
+    pub wrist: Vec<f64>,
+    /// Hand orientation R_7^0 as ZYZ Euler angles, degrees.
+    pub euler: Vec<f64>,
+    /// Swivel angle, degrees [default: the predictor's choice].
+    pub phi: Option<f64>,
+    /// Which arm.
+    pub side: ArmSide,
+    /// Sampling step of the admissible set, degrees.
+    pub step: f64,
+}
+
+/// `exo arm sweep`: the hand orientation and where the sweep goes.
+#[derive(Clone, Debug)]
+pub struct SweepOptions {
+    /// Hand orientation, ZYZ degrees.
+    pub euler: Vec<f64>,
+    /// Which arm.
+    pub side: ArmSide,
+    /// Sampling step of the admissible set, degrees.
+    pub step: f64,
+    /// Output folder (sweep.csv, sweep.png).
+    pub output: PathBuf,
+}
+
+/// `exo arm reach`: how long and where the files go.
+#[derive(Clone, Debug)]
+pub struct ReachOptions {
+    /// Simulated seconds [default: the exercise plus 0.5 s].
+    pub duration: Option<f64>,
+    /// Write reach.csv and reach.png here.
+    pub report: Option<PathBuf>,
+}
 
 fn side(s: ArmSide) -> Side {
     match s {
@@ -18,14 +67,14 @@ fn side(s: ArmSide) -> Side {
     }
 }
 
-fn three(v: &[f64], what: &str) -> anyhow::Result<[f64; 3]> {
+fn three(v: &[f64], what: &str) -> Result<[f64; 3]> {
     match v {
         [a, b, c] if v.iter().all(|x| x.is_finite()) => Ok([*a, *b, *c]),
         _ => bail!("{what} needs three finite numbers (got {v:?})"),
     }
 }
 
-fn step_rad(step_deg: f64) -> anyhow::Result<f64> {
+fn step_rad(step_deg: f64) -> Result<f64> {
     if !(step_deg.is_finite() && (0.05..=30.0).contains(&step_deg)) {
         bail!("--step {step_deg}° (must be 0.05 to 30 degrees)");
     }
@@ -58,15 +107,17 @@ struct IkReport {
     within_limits: Option<bool>,
 }
 
-/// `exo arm ik`.
-pub fn ik(a: &ArmIkArgs) -> anyhow::Result<()> {
+/// `exo arm ik`: the 7-DoF arm's joints, admissible swivel intervals, human-like and
+/// least-effort φ for a hand pose. With no admissible φ (and no `--phi`) the report carries
+/// the refusal.
+pub fn ik(a: &IkOptions) -> Result<Report> {
     let wrist = Vector3::from(three(&a.wrist, "--wrist")?);
     let e = three(&a.euler, "--euler")?;
     let hand = arm7::hand_from_zyz(e.map(f64::to_radians));
     let s = side(a.side);
     let arm = Arm7::default();
     let ik = SwivelIk::new(&arm, s, &wrist, &hand)
-        .context("no inverse kinematics for this hand pose")?;
+        .with_context(|| "no inverse kinematics for this hand pose".to_string())?;
     let set = ik.admissible(step_rad(a.step)?);
     let choice = human_like(s, &wrist, &hand, &set);
     let effort = least_effort(&ik, &set, &GravityTorqueEffort::default());
@@ -88,84 +139,104 @@ pub fn ik(a: &ArmIkArgs) -> anyhow::Result<()> {
         joints_deg: joints.map(|q| q.map(f64::to_degrees)),
         within_limits: joints.map(|q| Limits::of(s).contain(&q)),
     };
-    if a.format == Format::Json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+    let mut text = String::new();
+    outln!(
+        text,
+        "{} arm, wrist ({:.4}, {:.4}, {:.4}) m, hand ZYZ ({:.2}, {:.2}, {:.2})°",
+        r.side,
+        wrist.x,
+        wrist.y,
+        wrist.z,
+        e[0],
+        e[1],
+        e[2]
+    );
+    outln!(
+        text,
+        "elbow flexion q4 {:.3}°; reference configuration q1* {:.3}°, q2* {:.3}°",
+        r.elbow_flexion_deg,
+        r.reference_q1_q2_deg[0],
+        r.reference_q1_q2_deg[1]
+    );
+    if set.is_empty() {
+        outln!(
+            text,
+            "admissible φ ({}° grid): none — the hand pose is outside the arm's joint ranges",
+            a.step
+        );
     } else {
-        println!(
-            "{} arm, wrist ({:.4}, {:.4}, {:.4}) m, hand ZYZ ({:.2}, {:.2}, {:.2})°",
-            r.side, wrist.x, wrist.y, wrist.z, e[0], e[1], e[2]
-        );
-        println!(
-            "elbow flexion q4 {:.3}°; reference configuration q1* {:.3}°, q2* {:.3}°",
-            r.elbow_flexion_deg, r.reference_q1_q2_deg[0], r.reference_q1_q2_deg[1]
-        );
-        if set.is_empty() {
-            println!(
-                "admissible φ ({}° grid): none — the hand pose is outside the arm's joint ranges",
-                a.step
-            );
-        } else {
-            let iv: Vec<String> = r
-                .admissible_deg
-                .iter()
-                .map(|[a, b]| format!("[{a:.1}°, {b:.1}°]"))
-                .collect();
-            println!("admissible φ ({}° grid): {}", a.step, iv.join(" ∪ "));
-        }
-        if let Some(c) = choice {
-            println!(
-                "human-like φ (eq. 6.3): {:.2}° (fit {:.2}°{}{})",
-                c.phi.to_degrees(),
-                c.raw.to_degrees(),
-                if c.clamped {
-                    ", clamped into the set"
-                } else {
-                    ""
-                },
-                if c.extrapolated {
-                    ", EXTRAPOLATED: the wrist is outside the fit's training box"
-                } else {
-                    ""
-                }
-            );
-        }
-        if let Some((p, _)) = effort {
-            println!("least gravity-torque effort: φ {:.2}°", p.to_degrees());
-        }
-        if let (Some(p), Some(q)) = (phi, joints) {
-            let qs: Vec<String> = q.iter().map(|v| format!("{:.3}", v.to_degrees())).collect();
-            println!(
-                "joints at φ = {:.2}° [deg]: {} ({})",
-                p.to_degrees(),
-                qs.join(", "),
-                if Limits::of(s).contain(&q) {
-                    "within the limits"
-                } else {
-                    "OUTSIDE the joint limits"
-                }
-            );
-        }
+        let iv: Vec<String> = r
+            .admissible_deg
+            .iter()
+            .map(|[a, b]| format!("[{a:.1}°, {b:.1}°]"))
+            .collect();
+        outln!(text, "admissible φ ({}° grid): {}", a.step, iv.join(" ∪ "));
     }
+    if let Some(c) = choice {
+        outln!(
+            text,
+            "human-like φ (eq. 6.3): {:.2}° (fit {:.2}°{}{})",
+            c.phi.to_degrees(),
+            c.raw.to_degrees(),
+            if c.clamped {
+                ", clamped into the set"
+            } else {
+                ""
+            },
+            if c.extrapolated {
+                ", EXTRAPOLATED: the wrist is outside the fit's training box"
+            } else {
+                ""
+            }
+        );
+    }
+    if let Some((p, _)) = effort {
+        outln!(
+            text,
+            "least gravity-torque effort: φ {:.2}°",
+            p.to_degrees()
+        );
+    }
+    if let (Some(p), Some(q)) = (phi, joints) {
+        let qs: Vec<String> = q.iter().map(|v| format!("{:.3}", v.to_degrees())).collect();
+        outln!(
+            text,
+            "joints at φ = {:.2}° [deg]: {} ({})",
+            p.to_degrees(),
+            qs.join(", "),
+            if Limits::of(s).contain(&q) {
+                "within the limits"
+            } else {
+                "OUTSIDE the joint limits"
+            }
+        );
+    }
+    let mut report = Report::new(text, &r);
     if set.is_empty() && a.phi.is_none() {
-        bail!(
+        report.refusal = Some(
             "no admissible swivel angle for this hand pose (give --phi to see the joints anyway)"
+                .into(),
         );
     }
-    Ok(())
+    Ok(report)
 }
 
-/// `exo arm sweep`.
-pub fn sweep(a: &ArmSweepArgs) -> anyhow::Result<()> {
+/// `exo arm sweep`: the admissible set and the predicted φ over the 500-point wrist grid
+/// (CSV and PNG).
+pub fn sweep(a: &SweepOptions) -> Result<Report> {
+    let mut text = String::new();
     let e = three(&a.euler, "--euler")?;
     let hand = arm7::hand_from_zyz(e.map(f64::to_radians));
     let s = side(a.side);
     let step = step_rad(a.step)?;
     let arm = Arm7::default();
     let model = GravityTorqueEffort::default();
-    std::fs::create_dir_all(&a.output)
-        .with_context(|| format!("{}: cannot create", a.output.display()))?;
+    std::fs::create_dir_all(&a.output).map_err(|e| ToolError::io(&a.output, "cannot create", e))?;
     let csv_path = a.output.join("sweep.csv");
-    let mut w = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
+    let mut w = std::io::BufWriter::new(
+        std::fs::File::create(&csv_path)
+            .map_err(|e| ToolError::io(&csv_path, "cannot create", e))?,
+    );
     writeln!(
         w,
         "x_m,y_m,z_m,status,intervals,phi_l_deg,phi_u_deg,phi_fit_deg,phi_chosen_deg,phi_least_effort_deg,clamped,extrapolated"
@@ -292,8 +363,10 @@ pub fn sweep(a: &ArmSweepArgs) -> anyhow::Result<()> {
         panels,
         x_label: "WRIST X [M]".into(),
     }
-    .save(&png)?;
-    println!(
+    .save(&png)
+    .map_err(|e| ToolError::io(&png, "cannot write the plot", e))?;
+    outln!(
+        text,
         "{points} wrist points; {empty} without an admissible φ; {multi} with several intervals; \
          eq. 6.3 inside the set at {inside} of {evaluated} (the rest clamped)"
     );
@@ -302,40 +375,42 @@ pub fn sweep(a: &ArmSweepArgs) -> anyhow::Result<()> {
         csv_path.display(),
         png.display()
     );
-    Ok(())
+    Ok(Report::new(
+        text,
+        &serde_json::json!({"csv": csv_path.display().to_string()}),
+    ))
 }
 
-/// `exo arm reach`.
-pub fn reach(cli: &Cli, a: &ArmReachArgs) -> anyhow::Result<()> {
-    let cfg = exo_chain::config::ExoConfig::load(cli.config.as_deref())?;
+/// `exo arm reach`: `cfg`'s reaching exercise in lock-step: wrist error, swivel, torque.
+pub fn reach(cfg: &exo_chain::config::ExoConfig, a: &ReachOptions) -> Result<Report> {
     if let Some(d) = a.duration
         && !(d.is_finite() && d > 0.0 && d <= 600.0)
     {
         bail!("--duration {d} (must be in (0, 600] s)");
     }
     let s = exo_chain::reach::simulate_reach(&cfg.cartesian.arm, a.duration)
-        .map_err(|e| anyhow::anyhow!("the exercise is refused: {e}"))?;
-    if a.format == Format::Json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
-    } else {
-        println!(
-            "reaching, {:.1} s: wrist error max {:.2} mm, RMS {:.2} mm, final {:.2} mm; swivel against the \
-             human-like φ RMS {:.2}°, max {:.2}°; {} cycles holding; peak torque {:.1} N·m ({} joint cycles at a limit)",
-            s.duration_s,
-            s.max_error_m * 1e3,
-            s.rms_error_m * 1e3,
-            s.final_error_m * 1e3,
-            s.swivel_rms_deg,
-            s.swivel_max_deg,
-            s.holding_cycles,
-            s.peak_torque_nm,
-            s.torque_limited_cycles
-        );
-    }
+        .map_err(|e| input!("the exercise is refused: {e}"))?;
+    let mut text = String::new();
+    outln!(
+        text,
+        "reaching, {:.1} s: wrist error max {:.2} mm, RMS {:.2} mm, final {:.2} mm; swivel against the \
+         human-like φ RMS {:.2}°, max {:.2}°; {} cycles holding; peak torque {:.1} N·m ({} joint cycles at a limit)",
+        s.duration_s,
+        s.max_error_m * 1e3,
+        s.rms_error_m * 1e3,
+        s.final_error_m * 1e3,
+        s.swivel_rms_deg,
+        s.swivel_max_deg,
+        s.holding_cycles,
+        s.peak_torque_nm,
+        s.torque_limited_cycles
+    );
     if let Some(dir) = &a.report {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
-        let mut w = std::io::BufWriter::new(std::fs::File::create(dir.join("reach.csv"))?);
+        std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, "cannot create", e))?;
+        let mut w = std::io::BufWriter::new(
+            std::fs::File::create(dir.join("reach.csv"))
+                .map_err(|e| ToolError::io(&dir.join("reach.csv"), "cannot create", e))?,
+        );
         writeln!(
             w,
             "t_s,target_x_m,target_y_m,target_z_m,wrist_x_m,wrist_y_m,wrist_z_m,error_m,swivel_rad,human_like_rad,holding,q1_rad,q2_rad,q3_rad,q4_rad,q5_rad,q6_rad,q7_rad"
@@ -400,11 +475,12 @@ pub fn reach(cli: &Cli, a: &ArmReachArgs) -> anyhow::Result<()> {
             ],
             x_label: "TIME [S]".into(),
         }
-        .save(&dir.join("reach.png"))?;
+        .save(&dir.join("reach.png"))
+        .map_err(|e| ToolError::io(&dir.join("reach.png"), "cannot write the plot", e))?;
         eprintln!(
             "exo arm reach: {} and reach.png",
             dir.join("reach.csv").display()
         );
     }
-    Ok(())
+    Ok(Report::new(text, &s))
 }

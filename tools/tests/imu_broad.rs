@@ -1,15 +1,12 @@
-//! `exo imu fuse` on real BROAD recordings (../shared/data/imu-broad, CC BY 4.0): the Madgwick
-//! filter against optical ground truth, with BROAD's own error metrics.
-use exo::imu::{FilterKind, fuse, orientation_error, read_recording};
+//! `exo imu fuse` on a real BROAD recording (carried in `data/imu-broad`, CC BY 4.0): the
+//! Madgwick filter against optical ground truth, with BROAD's own error metrics.
+use exo_tools::imu::{FilterKind, fuse, orientation_error, read_recording};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-/// The shared data folder: `$EXO_SHARED_DIR`, else `shared/` beside the checkout (where CI and
-/// the development machines have it), else `shared/` inside it.
+/// A BROAD trial the project carries.
 fn trial(name: &str) -> PathBuf {
-    exo::imu::shared_data(&format!("data/imu-broad/{name}")).unwrap_or_else(|| {
-        panic!("{name} not found: put the shared folder beside the checkout or set EXO_SHARED_DIR")
-    })
+    exo_tools::data::carried(&format!("imu-broad/{name}"))
 }
 
 #[test]

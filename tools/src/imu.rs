@@ -9,28 +9,15 @@
 //! Output orientation: sensor → earth ENU (x east, y north, z up), scalar first. The filters'
 //! native earth frame is x magnetic north, y west, z up; `q_ENU = (cos45°, 0, 0, sin45°) ⊗ q`.
 
+use crate::{Report, Result, bail, input, outln};
+use exo_models::orientation::attitude::quat_to_euler_zyx;
 use exo_models::orientation::attitude::{exp_step, nwu_to_enu};
 use exo_models::orientation::madgwick::Madgwick;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::collections::BTreeMap;
 use std::io::Read;
+use std::io::Write;
 use std::path::Path;
-
-/// Where a file of the project's shared data folder is (for tests): `$EXO_SHARED_DIR/REL`, else
-/// `shared/REL` beside the checkout (where CI and the development machines have it), else
-/// inside it. `None` when none exists.
-pub fn shared_data(rel: &str) -> Option<std::path::PathBuf> {
-    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    [
-        std::env::var_os("EXO_SHARED_DIR").map(std::path::PathBuf::from),
-        Some(root.join("../shared")),
-        Some(root.join("shared")),
-    ]
-    .into_iter()
-    .flatten()
-    .map(|d| d.join(rel))
-    .find(|p| p.exists())
-}
 
 /// The role of each input column and its default header.
 pub const COLUMNS: [&str; 15] = [
@@ -56,15 +43,15 @@ pub struct Recording {
 }
 
 /// Parses `name=header,name=header` into a role → header map (unknown roles are an error).
-pub fn parse_column_map(spec: &str) -> anyhow::Result<BTreeMap<String, String>> {
+pub fn parse_column_map(spec: &str) -> Result<BTreeMap<String, String>> {
     let mut map = BTreeMap::new();
     for part in spec.split(',').filter(|p| !p.trim().is_empty()) {
         let (k, v) = part
             .split_once('=')
-            .ok_or_else(|| anyhow::anyhow!("--columns: {part:?} is not name=header"))?;
+            .ok_or_else(|| input!("--columns: {part:?} is not name=header"))?;
         let k = k.trim();
         if !COLUMNS.contains(&k) {
-            anyhow::bail!(
+            bail!(
                 "--columns: unknown column role {k:?} (roles: {})",
                 COLUMNS.join(", ")
             );
@@ -76,10 +63,9 @@ pub fn parse_column_map(spec: &str) -> anyhow::Result<BTreeMap<String, String>> 
 
 /// Reads a recording; `.gz` files are decompressed. Errors name the file, the line and the
 /// column.
-pub fn read_recording(path: &Path, rename: &BTreeMap<String, String>) -> anyhow::Result<Recording> {
+pub fn read_recording(path: &Path, rename: &BTreeMap<String, String>) -> Result<Recording> {
     let name = path.display().to_string();
-    let file =
-        std::fs::File::open(path).map_err(|e| anyhow::anyhow!("{name}: cannot open: {e}"))?;
+    let file = std::fs::File::open(path).map_err(|e| input!("{name}: cannot open: {e}"))?;
     let reader: Box<dyn Read> = if name.ends_with(".gz") {
         Box::new(flate2::read::GzDecoder::new(file))
     } else {
@@ -90,7 +76,7 @@ pub fn read_recording(path: &Path, rename: &BTreeMap<String, String>) -> anyhow:
         .from_reader(reader);
     let headers = csv
         .headers()
-        .map_err(|e| anyhow::anyhow!("{name}: cannot read the header: {e}"))?
+        .map_err(|e| input!("{name}: cannot read the header: {e}"))?
         .clone();
     let col = |role: &str| -> Option<usize> {
         let h = rename.get(role).map(String::as_str).unwrap_or(role);
@@ -103,7 +89,7 @@ pub fn read_recording(path: &Path, rename: &BTreeMap<String, String>) -> anyhow:
         .map(|r| rename.get(*r).cloned().unwrap_or_else(|| r.to_string()))
         .collect();
     if !missing.is_empty() {
-        anyhow::bail!(
+        bail!(
             "{name}: missing column(s) {} (use --columns role=header to map others)",
             missing.join(", ")
         );
@@ -131,23 +117,23 @@ pub fn read_recording(path: &Path, rename: &BTreeMap<String, String>) -> anyhow:
     };
     for (k, row) in csv.records().enumerate() {
         let line = k + 2;
-        let row = row.map_err(|e| anyhow::anyhow!("{name}:{line}: {e}"))?;
-        let num = |i: usize, what: &str| -> anyhow::Result<f64> {
+        let row = row.map_err(|e| input!("{name}:{line}: {e}"))?;
+        let num = |i: usize, what: &str| -> Result<f64> {
             let cell = row
                 .get(i)
-                .ok_or_else(|| anyhow::anyhow!("{name}:{line}: row too short (no {what})"))?;
+                .ok_or_else(|| input!("{name}:{line}: row too short (no {what})"))?;
             cell.trim()
                 .parse::<f64>()
-                .map_err(|_| anyhow::anyhow!("{name}:{line}: {what} = {cell:?} is not a number"))
+                .map_err(|_| input!("{name}:{line}: {what} = {cell:?} is not a number"))
         };
         let t = num(it, "t_s")?;
         if !t.is_finite() {
-            anyhow::bail!("{name}:{line}: t_s = {t} (time must be finite)");
+            bail!("{name}:{line}: t_s = {t} (time must be finite)");
         }
         if let Some(&prev) = rec.t.last()
             && t <= prev
         {
-            anyhow::bail!("{name}:{line}: t_s = {t} after {prev} (time must increase)");
+            bail!("{name}:{line}: t_s = {t} after {prev} (time must increase)");
         }
         rec.t.push(t);
         rec.acc.push(Vector3::new(
@@ -183,31 +169,14 @@ pub fn read_recording(path: &Path, rename: &BTreeMap<String, String>) -> anyhow:
         }
     }
     if rec.t.len() < 2 {
-        anyhow::bail!("{name}: fewer than two samples");
+        bail!("{name}: fewer than two samples");
     }
     Ok(rec)
 }
 
-/// A text progress bar on standard error for a pass over `n` samples: call it with the
-/// sample index; it redraws `label [#####.....]  50 %` when the percentage moves by 5.
-pub fn progress_bar(label: String, n: usize) -> impl FnMut(usize) {
-    let mut last = usize::MAX;
-    move |k: usize| {
-        let pct = (k * 100 / n.max(1)).min(100);
-        if last == usize::MAX || pct >= last + 5 {
-            last = pct - pct % 5;
-            let filled = pct / 5;
-            eprint!(
-                "\r{label} [{}{}] {pct:3} %",
-                "#".repeat(filled),
-                ".".repeat(20 - filled)
-            );
-        }
-    }
-}
-
 /// Which estimator to run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum FilterKind {
     /// Madgwick 2010 (MARG when the file has a magnetometer, else IMU).
     Madgwick,
@@ -313,6 +282,185 @@ pub fn orientation_error(rec: &Recording, est: &[UnitQuaternion<f64>]) -> Option
         heading_rmse_deg: (sh / n as f64).sqrt().to_degrees(),
         inclination_rmse_deg: (si / n as f64).sqrt().to_degrees(),
     })
+}
+
+/// `exo imu fuse`: what to fuse and where the results go.
+#[derive(Clone, Debug)]
+pub struct FuseOptions {
+    /// The recording (CSV or CSV.gz).
+    pub input: std::path::PathBuf,
+    /// Where t_s, quat_w..z (sensor to ENU) and the Z-Y-X Euler angles go, if anywhere.
+    pub output: Option<std::path::PathBuf>,
+    /// The estimator.
+    pub filter: FilterKind,
+    /// Madgwick gain β, rad/s.
+    pub beta: f64,
+    /// Madgwick gyro-bias gain ζ, rad/s².
+    pub zeta: f64,
+    /// Also try β = 0.01 … 0.30 and report the best (needs ground truth).
+    pub search_beta: bool,
+    /// A PNG of the estimated Euler angles against the truth.
+    pub plot: Option<std::path::PathBuf>,
+    /// Other column names: `role=header,…`.
+    pub columns: String,
+}
+
+/// `exo imu fuse`: orientation from a recording, scored against its ground truth.
+pub fn fuse_command(args: &FuseOptions) -> Result<Report> {
+    if !(args.beta.is_finite() && args.beta >= 0.0 && args.zeta.is_finite() && args.zeta >= 0.0) {
+        bail!(
+            "--beta {} / --zeta {}: must be finite and >= 0",
+            args.beta,
+            args.zeta
+        );
+    }
+    let map = parse_column_map(&args.columns)?;
+    let rec = read_recording(&args.input, &map)?;
+    let n = rec.t.len();
+    let progress = crate::progress_bar(format!("fusing {}", args.input.display()), n);
+    let (est, skipped) = fuse(&rec, args.filter, args.beta, args.zeta, progress);
+    eprintln!(
+        "\rfusing {}: done ({n} samples){:25}",
+        args.input.display(),
+        ""
+    );
+    let score = orientation_error(&rec, &est);
+    let mut best = None;
+    if args.search_beta && args.filter == FilterKind::Madgwick && score.is_some() {
+        for i in 1..=30 {
+            let b = f64::from(i) * 0.01;
+            let (e, _) = fuse(&rec, FilterKind::Madgwick, b, args.zeta, |_| {});
+            if let Some(s) = orientation_error(&rec, &e) {
+                let better = best
+                    .as_ref()
+                    .is_none_or(|(_, bs): &(f64, OrientationError)| {
+                        s.total_rmse_deg < bs.total_rmse_deg
+                    });
+                if better {
+                    best = Some((b, s));
+                }
+            }
+        }
+    }
+    if let Some(path) = &args.output {
+        let f = std::fs::File::create(path)
+            .map_err(|e| crate::ToolError::io(path, "cannot create", e))?;
+        let mut w = std::io::BufWriter::new(f);
+        writeln!(
+            w,
+            "t_s,quat_w,quat_x,quat_y,quat_z,phi_rad,theta_rad,psi_rad"
+        )?;
+        for (t, q) in rec.t.iter().zip(&est) {
+            let e = quat_to_euler_zyx(q);
+            writeln!(
+                w,
+                "{t},{},{},{},{},{},{},{}",
+                q.w, q.i, q.j, q.k, e.phi, e.theta, e.psi
+            )?;
+        }
+    }
+    if let Some(path) = &args.plot {
+        write_plot(path, &rec, &est)?;
+    }
+    let json = serde_json::json!({
+        "input": args.input.display().to_string(),
+        "samples": n,
+        "filter": format!("{:?}", args.filter).to_lowercase(),
+        "beta": args.beta,
+        "zeta": args.zeta,
+        "magnetometer": rec.mag.is_some(),
+        "skipped_corrections": skipped,
+        "error": score,
+        "best_beta": best.as_ref().map(|(b, s)| serde_json::json!({"beta": b, "error": s})),
+    });
+    let mut text = String::new();
+    outln!(
+        text,
+        "{}: {n} samples, {:?} (β = {}, ζ = {}), magnetometer: {}, skipped corrections: {skipped}",
+        args.input.display(),
+        args.filter,
+        args.beta,
+        args.zeta,
+        if rec.mag.is_some() { "yes" } else { "no" }
+    );
+    match &score {
+        Some(s) => outln!(
+            text,
+            "RMSE over {} scored samples: total {:.2}°, heading {:.2}°, inclination {:.2}°",
+            s.samples,
+            s.total_rmse_deg,
+            s.heading_rmse_deg,
+            s.inclination_rmse_deg
+        ),
+        None => outln!(text, "no ground truth in the file: no error reported"),
+    }
+    if let Some((b, s)) = &best {
+        outln!(
+            text,
+            "best β on the grid 0.01..0.30: {b:.2} → total {:.2}°, heading {:.2}°, inclination {:.2}°",
+            s.total_rmse_deg,
+            s.heading_rmse_deg,
+            s.inclination_rmse_deg
+        );
+    }
+    Ok(Report::new(text, &json))
+}
+
+/// Roll, pitch and yaw (Z-Y-X, degrees) of the estimate against the truth, one panel each.
+fn write_plot(
+    path: &std::path::Path,
+    rec: &Recording,
+    est: &[nalgebra::UnitQuaternion<f64>],
+) -> Result<()> {
+    use exo_plot::{Figure, PALETTE, Panel, Series};
+    let deg = 180.0 / std::f64::consts::PI;
+    let step = (rec.t.len() / 4000).max(1);
+    let angles = |q: &nalgebra::UnitQuaternion<f64>| {
+        let e = quat_to_euler_zyx(q);
+        [e.phi * deg, e.theta * deg, e.psi * deg]
+    };
+    let mut panels = Vec::new();
+    for (i, name) in ["ROLL PHI", "PITCH THETA", "YAW PSI"].iter().enumerate() {
+        let mut series = Vec::new();
+        if let Some(truth) = &rec.truth {
+            series.push(Series {
+                label: "TRUTH".into(),
+                points: rec
+                    .t
+                    .iter()
+                    .zip(truth)
+                    .step_by(step)
+                    .map(|(t, q)| (*t, q.map_or(f64::NAN, |q| angles(&q)[i])))
+                    .collect(),
+                color: PALETTE[0],
+                dashed: true,
+            });
+        }
+        series.push(Series {
+            label: "ESTIMATE".into(),
+            points: rec
+                .t
+                .iter()
+                .zip(est)
+                .step_by(step)
+                .map(|(t, q)| (*t, angles(q)[i]))
+                .collect(),
+            color: PALETTE[1],
+            dashed: false,
+        });
+        panels.push(Panel {
+            title: format!("{name} [DEG], SENSOR TO ENU, Z-Y-X"),
+            series,
+            guides: vec![],
+        });
+    }
+    let fig = Figure {
+        panels,
+        x_label: "TIME [S]".into(),
+    };
+    fig.save(path)
+        .map_err(|e| crate::ToolError::io(path, "cannot write the plot", e))?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -1,19 +1,22 @@
 //! Sit-to-stand analysis (digest 004 §9–§10): on a simulated stand-to-sit-to-stand from the
 //! plant (the `sts_cycle` scenario, lock-step) against the plant's true trunk motion, and on the
-//! labelled real waist-IMU recordings of `../shared/data/imu-sit-to-stand` (UCI HAPT).
+//! labelled real waist-IMU recordings of `imu-sit-to-stand` (UCI HAPT, used where
+//! present: `exo_tools::data`).
 
-use exo::imu::{Recording, parse_column_map, read_recording};
-use exo::sts::{analyse_recording, auto_acc_scale, match_labels, read_labels};
 use exo_chain::scenario;
 use exo_chain::sim::simulate;
 use exo_models::analysis::sts::{FlexionAxis, MovementKind, StsParams, analyse};
+use exo_tools::imu::{Recording, parse_column_map, read_recording};
+use exo_tools::sts::{analyse_recording, auto_acc_scale, match_labels, read_labels};
 use exo_types::StsPhase;
 use nalgebra::Vector3;
 use std::path::PathBuf;
 
-fn shared(rel: &str) -> PathBuf {
-    exo::imu::shared_data(rel)
-        .unwrap_or_else(|| panic!("{rel} not found: put the shared folder beside the checkout"))
+/// A HAPT recording (non-commercial: not redistributed, used where present; the test that
+/// needs it is ignored, with the reason, where it is absent).
+fn hapt(rel: &str) -> PathBuf {
+    exo_tools::data::find(rel)
+        .unwrap_or_else(|| panic!("{rel} not found in {:?}", exo_tools::data::folders()))
 }
 
 #[test]
@@ -109,6 +112,10 @@ fn a_simulated_cycle_is_segmented_within_50_ms_of_the_true_motion_and_lands_in_t
 }
 
 #[test]
+#[cfg_attr(
+    exo_no_hapt,
+    ignore = "UCI HAPT recordings not on this machine (non-commercial licence: not redistributed); put shared/data beside the checkout or set EXO_SHARED_DIR"
+)]
 fn every_labelled_transition_of_the_hapt_recordings_is_found() {
     let map = parse_column_map("acc_x=acc_x_g,acc_y=acc_y_g,acc_z=acc_z_g").unwrap();
     let p = StsParams {
@@ -117,17 +124,12 @@ fn every_labelled_transition_of_the_hapt_recordings_is_found() {
         ..StsParams::default()
     };
     for name in ["hapt_exp01_user01", "hapt_exp05_user03"] {
-        let rec = read_recording(
-            &shared(&format!("data/imu-sit-to-stand/{name}.csv.gz")),
-            &map,
-        )
-        .unwrap();
+        let rec = read_recording(&hapt(&format!("imu-sit-to-stand/{name}.csv.gz")), &map).unwrap();
         let scale = auto_acc_scale(&rec).unwrap();
         assert_eq!(scale, 9.80665, "the file is in g");
         let (a, bias) = analyse_recording(&rec, scale, FlexionAxis::Auto, 0.1, &p, |_| {}).unwrap();
         assert!(bias.is_some(), "{name}: the postures determine the bias");
-        let labels =
-            read_labels(&shared(&format!("data/imu-sit-to-stand/{name}_events.csv"))).unwrap();
+        let labels = read_labels(&hapt(&format!("imu-sit-to-stand/{name}_events.csv"))).unwrap();
         assert_eq!(
             labels.len(),
             2,

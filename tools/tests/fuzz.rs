@@ -4,8 +4,8 @@
 //! nothing panics; bad input is refused (an error that names where, or a counted rejection);
 //! what a stage still emits is finite and within its limits. Seeded, so a failure replays.
 
-use exo::imu::read_recording;
 use exo_chain::config::ExoConfig;
+use exo_tools::imu::read_recording;
 use exo_types::{
     BodyState, ControlCommand, EmgFrame, FootLoad, ImuSample, JointCommand, JointReference,
     JointState, MonoTime, PatientIntent, RawEmg, RawFootLoad, RawImu, Telemetry, TherapistSetting,
@@ -210,7 +210,7 @@ fn mutate(text: &str, rng: &mut Rng) -> String {
 
 #[test]
 fn mutated_configuration_files_are_refused_with_an_error_or_loaded_valid() {
-    let base = include_str!("../../../config/default.toml");
+    let base = include_str!("../../config/default.toml");
     assert!(ExoConfig::parse(base, "default").is_ok());
     let mut rng = Rng(0xC0F1_6000_0000_0007);
     let (mut ok, mut refused) = (0, 0);
@@ -263,7 +263,7 @@ fn mutated_recordings_and_label_files_are_refused_with_the_line_or_read() {
         }
         let lab = dir.join("labels.csv");
         std::fs::write(&lab, mutate(labels, &mut rng)).unwrap();
-        if let Err(e) = exo::sts::read_labels(&lab) {
+        if let Err(e) = exo_tools::sts::read_labels(&lab) {
             assert!(e.to_string().contains("labels.csv"), "{i}: {e}");
         }
     }
@@ -290,7 +290,7 @@ fn mutated_emg_recordings_and_model_files_are_refused_with_the_reason_or_read() 
     for _ in 0..1500 {
         let rec = dir.join("emg.csv");
         std::fs::write(&rec, mutate(&base, &mut rng)).unwrap();
-        match exo::synergy::read_emg_csv(&rec) {
+        match exo_tools::synergy::read_emg_csv(&rec) {
             Ok(r) => {
                 assert!(r.sample_rate_hz.is_finite() && r.sample_rate_hz > 0.0);
                 assert!(r.channels.iter().flatten().all(|v| v.is_finite()));
@@ -340,13 +340,13 @@ fn mutated_tracker_recordings_and_calibration_files_are_refused_or_read_valid() 
     let recs =
         exo_plant::arm::simulate_exercise(&cfg.truth(), &cfg.motion, &cfg.noise, 120.0, 0.5, 3);
     let rec = dir.join("rec.csv");
-    exo::arm::write_recording(&rec, &recs).unwrap();
+    exo_tools::arm::write_recording(&rec, &recs).unwrap();
     let base = std::fs::read_to_string(&rec).unwrap();
     let mut rng = Rng(0xA53C_0000_0000_0021);
     let (mut ok, mut refused) = (0, 0);
     for _ in 0..1500 {
         std::fs::write(&rec, mutate(&base, &mut rng)).unwrap();
-        match exo::arm::read_recording(&rec) {
+        match exo_tools::arm::read_recording(&rec) {
             Ok(rows) => {
                 for r in &rows {
                     assert!(r.pose().is_some() && (1..=4).contains(&r.station));
@@ -354,7 +354,7 @@ fn mutated_tracker_recordings_and_calibration_files_are_refused_or_read_valid() 
                 }
                 // Whatever was read tracks without panicking, finite or flagged.
                 let track_cfg = exo_fusion::arm::ArmConfig::default();
-                for t in exo::arm::track(&rows, &cfg.truth(), &track_cfg).unwrap() {
+                for t in exo_tools::arm::track(&rows, &cfg.truth(), &track_cfg).unwrap() {
                     assert!(t.state.angle_rad.iter().all(|v| v.is_finite()));
                 }
                 ok += 1;

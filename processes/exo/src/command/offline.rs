@@ -1,0 +1,274 @@
+//! The offline tools' adapters: each maps its arguments onto [`exo_tools`]'s options, runs the
+//! tool and prints its [`Report`] in the format asked for.
+
+use super::Outcome;
+use crate::cli::{
+    ArmCommand, CalibrateArgs, Cli, FastrakRecordArgs, Format, ImuCommand, PhantomArgs,
+    SynergyCommand, TrackArgs,
+};
+use anyhow::Context;
+use exo_chain::config::ExoConfig;
+use exo_tools::Report;
+
+/// Prints a report: the table or the JSON; a report that carries a refusal fails with it.
+pub fn emit(report: &Report, format: Format) -> anyhow::Result<Outcome> {
+    match format {
+        Format::Json if !report.json.is_empty() => println!("{}", report.json),
+        _ => print!("{}", report.text),
+    }
+    match &report.refusal {
+        Some(why) => Err(exo_tools::ToolError::Input(why.clone()).into()),
+        None => Ok(super::SUCCESS),
+    }
+}
+
+fn config(cli: &Cli) -> anyhow::Result<ExoConfig> {
+    Ok(ExoConfig::load(cli.config.as_deref())?)
+}
+
+/// `exo imu fuse|sts`.
+pub fn imu(_: &Cli, c: &ImuCommand) -> anyhow::Result<Outcome> {
+    match c {
+        ImuCommand::Fuse(a) => {
+            let r = exo_tools::imu::fuse_command(&exo_tools::imu::FuseOptions {
+                input: a.input.clone(),
+                output: a.output.clone(),
+                filter: a.filter,
+                beta: a.beta,
+                zeta: a.zeta,
+                search_beta: a.search_beta,
+                plot: a.plot.clone(),
+                columns: a.columns.clone(),
+            })?;
+            emit(&r, a.format)
+        }
+        ImuCommand::Sts(a) => {
+            let r = exo_tools::sts::sts_command(&exo_tools::sts::StsOptions {
+                input: a.input.clone(),
+                columns: a.columns.clone(),
+                acc_unit: a.acc_unit,
+                flexion_axis: a.flexion_axis,
+                upright_axis: a.upright_axis,
+                beta: a.beta,
+                labels: a.labels.clone(),
+                age: a.age,
+                sex: a.sex,
+                plot: a.plot.clone(),
+            })?;
+            emit(&r, a.format)
+        }
+    }
+}
+
+/// `exo synergy extract|train|evaluate`.
+pub fn synergy(cli: &Cli, c: &SynergyCommand) -> anyhow::Result<Outcome> {
+    use exo_tools::synergy as sy;
+    match c {
+        SynergyCommand::Extract(a) => {
+            let r = sy::extract(&sy::ExtractOptions {
+                input: a.input.clone(),
+                k: a.k,
+                k_max: a.k_max,
+                vaf_threshold: a.vaf_threshold,
+                output: a.output.clone(),
+                mvc: a.mvc.clone(),
+                rate_hz: a.rate_hz,
+                solver: a.solver,
+                restarts: a.restarts,
+            })?;
+            emit(&r, a.format)
+        }
+        SynergyCommand::Train(a) => {
+            let r = sy::train(
+                &config(cli)?,
+                &sy::TrainOptions {
+                    output: a.output.clone(),
+                    repetitions: a.repetitions,
+                    k: a.k,
+                    history: a.history,
+                    epochs: a.epochs,
+                    seed: a.seed,
+                    plot: a.plot.clone(),
+                    data: a.data.clone(),
+                },
+            )?;
+            emit(&r, Format::Table)
+        }
+        SynergyCommand::Evaluate(a) => {
+            let r = sy::evaluate(
+                &config(cli)?,
+                &sy::EvaluateOptions {
+                    model: a.model.clone(),
+                    seed: a.seed,
+                    plot: a.plot.clone(),
+                },
+            )?;
+            emit(&r, a.format)
+        }
+    }
+}
+
+/// `exo phantom`.
+pub fn phantom(cli: &Cli, a: &PhantomArgs) -> anyhow::Result<Outcome> {
+    let r = exo_tools::arm::phantom(
+        &config(cli)?,
+        &exo_tools::arm::PhantomOptions {
+            protocol: a.protocol,
+            output: a.output.clone(),
+            truth: a.truth.clone(),
+            true_calibration: a.true_calibration.clone(),
+            duration: a.duration,
+            seed: a.seed,
+        },
+    )?;
+    emit(&r, Format::Table)
+}
+
+/// `exo calibrate`.
+pub fn calibrate(_: &Cli, a: &CalibrateArgs) -> anyhow::Result<Outcome> {
+    let r = exo_tools::arm::calibrate(&exo_tools::arm::CalibrateOptions {
+        method: a.method,
+        input: a.input.clone(),
+        output: a.output.clone(),
+        antenna_x: a.antenna_x,
+        upper_arm: a.upper_arm,
+        algebraic: a.algebraic,
+        reference: a.reference.clone(),
+    })?;
+    emit(&r, Format::Table)
+}
+
+/// `exo track`.
+pub fn track(cli: &Cli, a: &TrackArgs) -> anyhow::Result<Outcome> {
+    let r = exo_tools::arm::track_command(
+        &config(cli)?,
+        &exo_tools::arm::TrackOptions {
+            input: a.input.clone(),
+            calibration: a.calibration.clone(),
+            output: a.output.clone(),
+            plot: a.plot.clone(),
+            truth: a.truth.clone(),
+            ik: a.ik,
+        },
+    )?;
+    emit(&r, Format::Table)
+}
+
+/// `exo arm ik|sweep|reach`.
+pub fn arm(cli: &Cli, c: &ArmCommand) -> anyhow::Result<Outcome> {
+    use exo_tools::arm7;
+    match c {
+        ArmCommand::Ik(a) => {
+            let r = arm7::ik(&arm7::IkOptions {
+                wrist: a.wrist.clone(),
+                euler: a.euler.clone(),
+                phi: a.phi,
+                side: a.side,
+                step: a.step,
+            })?;
+            emit(&r, a.format)
+        }
+        ArmCommand::Sweep(a) => {
+            let r = arm7::sweep(&arm7::SweepOptions {
+                euler: a.euler.clone(),
+                side: a.side,
+                step: a.step,
+                output: a.output.clone(),
+            })?;
+            emit(&r, Format::Table)
+        }
+        ArmCommand::Reach(a) => {
+            let r = arm7::reach(
+                &config(cli)?,
+                &arm7::ReachOptions {
+                    duration: a.duration,
+                    report: a.report.clone(),
+                },
+            )?;
+            emit(&r, a.format)
+        }
+    }
+}
+
+/// `exo fastrak record`: the acquisition stage's driver reads the tracker on its serial port
+/// (its start-up sequence, continuity gate and reconnects), every frame appended to the
+/// recording as a row.
+pub fn fastrak_record(cli: &Cli, a: &FastrakRecordArgs) -> anyhow::Result<Outcome> {
+    use exo_acquisition::serial::{TrackerStats, read_loop};
+    let cfg = config(cli)?;
+    exo_tools::arm::parse_movement(a.movement.as_deref())?;
+    if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
+        return Err(exo_tools::ToolError::Input(format!(
+            "--duration {} (must be in (0, 3600] s)",
+            a.duration
+        ))
+        .into());
+    }
+    let mut fcfg = cfg.acquisition.fastrak.clone();
+    let port = match &a.port {
+        Some(p) => p.clone(),
+        None if !fcfg.port.is_empty() => std::path::PathBuf::from(&fcfg.port),
+        None => {
+            return Err(exo_tools::ToolError::Input(
+                "no port: give --port or set acquisition.fastrak.port".into(),
+            )
+            .into());
+        }
+    };
+    fcfg.port = port.display().to_string();
+    fcfg.validate()?;
+    let mut out =
+        exo_tools::arm::RecordingWriter::open(&a.output, a.append, a.movement.as_deref())?;
+    let stats = std::sync::Mutex::new(TrackerStats::default());
+    let start = exo_runtime::clock::now();
+    let mut last_progress = 0u64;
+    exo_runtime::signals::install();
+    read_loop(
+        &fcfg,
+        &port,
+        &|| {
+            exo_runtime::signals::requested()
+                || exo_runtime::clock::now().secs_since(start) >= a.duration
+        },
+        &stats,
+        &mut |f| {
+            out.frame(&f);
+            let s = exo_runtime::clock::now().secs_since(start) as u64;
+            if s > last_progress {
+                last_progress = s;
+                eprint!(
+                    "\rexo fastrak record: {s} s / {:.0} s, {} records",
+                    a.duration,
+                    out.rows()
+                );
+            }
+        },
+    )
+    .with_context(|| format!("{}", port.display()))?;
+    eprintln!();
+    let rows = out.finish()?;
+    let s = *stats
+        .lock()
+        .map_err(|_| anyhow::anyhow!("statistics lock poisoned"))?;
+    let c = s.counters;
+    println!(
+        "{rows} records → {} ({} skipped bytes, {} malformed, {} implausible, {} continuity jumps, {} device errors, {} link losses)",
+        a.output.display(),
+        c.skipped_bytes,
+        c.malformed,
+        c.implausible,
+        s.jumps,
+        c.device_errors,
+        s.link_losses
+    );
+    if rows == 0 {
+        return Err(exo_tools::ToolError::Device(format!(
+            "no records from {} in {} s: is the tracker on and at {} baud?",
+            port.display(),
+            a.duration,
+            fcfg.baud
+        ))
+        .into());
+    }
+    Ok(super::SUCCESS)
+}

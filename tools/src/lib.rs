@@ -1,0 +1,30 @@
+//! # exo-tools: the offline tools
+//!
+//! What runs on recordings and files, never on a live chain: no IPC, no real-time.
+//!
+//! - [`imu`]: IMU orientation on recordings, scored against ground truth (`exo imu fuse`).
+//! - [`sts`]: sit-to-stand transitions and their metrics on recordings (`exo imu sts`).
+//! - [`synergy`]: muscle synergies of an EMG recording, the training protocol of the intent
+//!   network in simulation, its evaluation (`exo synergy extract|train|evaluate`).
+//! - [`arm`]: FASTRAK recordings, the phantom, calibration and offline tracking (`exo phantom`,
+//!   `exo calibrate`, `exo track`, `exo fastrak record`).
+//! - [`arm7`]: the 7-DoF arm's IK, swivel sweeps and the reaching exercise (`exo arm`).
+//! - [`data`]: where the real recordings are (carried in `data/`, or on the machine).
+//!
+//! Each command is a function from its options to a [`Report`] (text and JSON); it writes the
+//! files its options name and reports progress on standard error. Errors are [`ToolError`]s.
+//! The tools depend on the stage libraries, `exo-chain` (the lock-step simulator) and
+//! `exo-plot`; never on iceoryx2 or `exo-runtime` (checked in CI).
+#![deny(missing_docs)]
+
+pub mod arm;
+pub mod arm7;
+pub mod data;
+pub mod error;
+pub mod imu;
+pub mod report;
+pub mod sts;
+pub mod synergy;
+
+pub use error::{Context, Result, ToolError};
+pub use report::{Report, progress_bar};
