@@ -2,11 +2,34 @@
 //! one process. The same stage code the processes run; deterministic for a given config and
 //! seed, and far faster than real time. Most tests drive the chain through this.
 
+use crate::bus::Bus;
 use crate::config::ExoConfig;
 use crate::report::SignalRow;
 use exo_cartesian::{Cartesian, ExerciseScore, ScoreSummary};
 use exo_models::body::support::SupportBox;
-use exo_types::{JointCommand, JointMode, MonoTime, Stage, StageCounters, Telemetry};
+use exo_types::topology::{self, Node, Profile, Topic};
+use exo_types::{
+    BodyState, ImuSample, JointCommand, JointMode, JointReference, JointState, Message, MonoTime,
+    PatientIntent, Stage, StageCounters, TaskState, Telemetry,
+};
+
+/// Whether `node` steps at `now`: a triggered node every tick (it sees what arrived), a
+/// periodic one when its period has come round (`next_due` 0: the first tick).
+pub fn due(node: &dyn Node, next_due: &mut u64, now: MonoTime) -> bool {
+    match node.period_ns() {
+        None => true,
+        Some(p) => {
+            if *next_due == 0 {
+                *next_due = now.0;
+            }
+            if now.0 < *next_due {
+                return false;
+            }
+            *next_due += p.max(1);
+            true
+        }
+    }
+}
 
 /// Per-stage counters at the end of a simulation.
 #[derive(Clone, Debug)]
@@ -99,7 +122,8 @@ pub fn write_imu_csv(mut w: impl std::io::Write, rows: &[ImuRow]) -> std::io::Re
     Ok(())
 }
 
-/// The chain of stages, stepped together.
+/// The lower-limb chain of stages, stepped together through its table's mailboxes
+/// ([`Bus`]), in the table's order, on a virtual clock of one plant period per tick.
 pub struct Chain {
     /// Simulated plant.
     pub plant: exo_plant::Plant,
@@ -113,7 +137,8 @@ pub struct Chain {
     pub cartesian: Cartesian,
     /// Inner loop.
     pub joint: exo_joint::JointStage,
-    command: Option<JointCommand>,
+    bus: Bus,
+    next_due: [u64; 6],
     tick: u64,
     period_ns: u64,
 }
@@ -147,7 +172,8 @@ impl Chain {
             synergy: exo_synergy::Synergy::from_config(&cfg.synergy)?,
             cartesian: Cartesian::new(&cfg.cartesian)?,
             joint: exo_joint::JointStage::new(&cfg.joint)?,
-            command: None,
+            bus: Bus::new(topology::chain(Profile::LowerLimb)),
+            next_due: [0; 6],
             tick: 0,
             period_ns: (1e9 / cfg.plant.rate_hz).round() as u64,
         })
@@ -159,62 +185,51 @@ impl Chain {
         MonoTime(1_000_000_000 + self.tick * self.period_ns)
     }
 
-    /// One plant period through the whole chain, in chain order.
+    /// The mailboxes (what the last tick published, the wiring checks).
+    pub fn bus(&self) -> &Bus {
+        &self.bus
+    }
+
+    /// The mailboxes, to inject what comes from outside the chain (settings, commands).
+    pub fn bus_mut(&mut self) -> &mut Bus {
+        &mut self.bus
+    }
+
+    /// One plant period through the whole chain, in the table's order.
     pub fn tick(&mut self) -> TickOutput {
         let now = self.now();
         self.tick += 1;
-        let p = self.plant.step(
-            &exo_plant::Inputs {
-                command: self.command.as_ref(),
-            },
-            now,
-        );
-        let a = self.acquisition.step(
-            &exo_acquisition::Inputs {
-                imu: p.imu.as_ref(),
-                foot: p.foot.as_ref(),
-                emg: p.emg.as_ref(),
-            },
-            now,
-        );
-        let f = self.fusion.step(
-            &exo_fusion::Inputs {
-                imu: a.imu.as_ref(),
-                joint_state: p.joint_state.as_ref(),
-                foot: a.foot.as_ref(),
-            },
-            now,
-        );
-        let s = self.synergy.step(
-            &exo_synergy::Inputs {
-                emg: a.emg.as_ref(),
-            },
-            now,
-        );
-        let c = self.cartesian.step(
-            &exo_cartesian::Inputs {
-                body: f.body.as_ref(),
-                intent: s.intent.as_ref(),
-            },
-            now,
-        );
-        let j = self.joint.step(
-            &exo_joint::Inputs {
-                state: p.joint_state.as_ref(),
-                reference: c.reference.as_ref(),
-                control: None,
-            },
-            now,
-        );
-        self.command = j.command;
+        self.bus.begin_tick();
+        for (i, s) in self.bus.spec().stages.iter().enumerate() {
+            let node: &mut dyn Node = match s.stage {
+                Stage::Plant => &mut self.plant,
+                Stage::Acquisition => &mut self.acquisition,
+                Stage::Fusion => &mut self.fusion,
+                Stage::Synergy => &mut self.synergy,
+                Stage::Cartesian => &mut self.cartesian,
+                Stage::Joint => &mut self.joint,
+                Stage::Supervisor => continue,
+            };
+            if !due(node, &mut self.next_due[i], now) {
+                continue;
+            }
+            self.bus.step(s.stage, node, now);
+        }
+        let b = &self.bus;
         TickOutput {
-            task: c.task,
-            reference: c.reference,
-            command: j.command,
-            body: f.body,
-            imu: a.imu,
-            intent: s.intent,
-            joint_state: p.joint_state,
+            task: b.published(Topic::TaskState).and_then(TaskState::from_msg),
+            reference: b
+                .published(Topic::JointReference)
+                .and_then(JointReference::from_msg),
+            command: b
+                .published(Topic::JointCommand)
+                .and_then(JointCommand::from_msg),
+            body: b.published(Topic::BodyState).and_then(BodyState::from_msg),
+            imu: b.published(Topic::Imu).and_then(ImuSample::from_msg),
+            intent: b.published(Topic::Intent).and_then(PatientIntent::from_msg),
+            joint_state: b
+                .published(Topic::JointState)
+                .and_then(JointState::from_msg),
         }
     }
 

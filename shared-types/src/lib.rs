@@ -25,6 +25,7 @@ pub mod codes;
 pub mod device;
 pub mod runtime;
 pub mod topics;
+pub mod topology;
 pub mod validate;
 
 pub use codes::*;
@@ -689,6 +690,21 @@ wire! {
     }
 }
 
+/// A wire message: starts with a [`Header`], can cross processes through iceoryx2, and has
+/// its variant in [`topology::Msg`] (implemented for every type by the table's macro).
+pub trait Message: Copy + core::fmt::Debug + ZeroCopySend + Send + 'static {
+    /// Its type among the chain's messages.
+    const KIND: topology::MsgKind;
+    /// The header.
+    fn header(&self) -> &Header;
+    /// The header, to stamp.
+    fn header_mut(&mut self) -> &mut Header;
+    /// As a [`topology::Msg`].
+    fn into_msg(self) -> topology::Msg;
+    /// From a [`topology::Msg`] of its type.
+    fn from_msg(m: &topology::Msg) -> Option<Self>;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -807,40 +823,3 @@ mod tests {
         assert_eq!(h.trace_len, 200);
     }
 }
-
-/// A wire message: starts with a [`Header`], can cross processes through iceoryx2.
-pub trait Message: Copy + core::fmt::Debug + ZeroCopySend + Send + 'static {
-    /// The header.
-    fn header(&self) -> &Header;
-    /// The header, to stamp.
-    fn header_mut(&mut self) -> &mut Header;
-}
-
-macro_rules! impl_message {
-    ($($t:ty),* $(,)?) => {
-        $(impl Message for $t {
-            fn header(&self) -> &Header { &self.header }
-            fn header_mut(&mut self) -> &mut Header { &mut self.header }
-        })*
-    };
-}
-
-impl_message!(
-    RawImu,
-    ImuSample,
-    TrackerFrame,
-    ArmState,
-    RawEmg,
-    EmgFrame,
-    RawFootLoad,
-    FootLoad,
-    JointState,
-    BodyState,
-    PatientIntent,
-    JointReference,
-    JointCommand,
-    TaskState,
-    ControlCommand,
-    TherapistSetting,
-    ProcessStatus,
-);

@@ -65,6 +65,9 @@ impl Default for RealTime {
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct RuntimeConfig {
+    /// Which chain runs: `lower-limb` (the default) or `upper-limb`. Every stage, the
+    /// simulator and the supervisor take their wiring from it (`exo_types::topology`).
+    pub profile: crate::topology::Profile,
     /// Heartbeat (ProcessStatus) rate, Hz.
     pub heartbeat_hz: f64,
     /// A stage whose heartbeat is older than this is reported frozen, ms.
@@ -84,6 +87,7 @@ pub struct RuntimeConfig {
 impl Default for RuntimeConfig {
     fn default() -> Self {
         Self {
+            profile: crate::topology::Profile::LowerLimb,
             heartbeat_hz: 10.0,
             heartbeat_timeout_ms: 500.0,
             max_restarts: 3,

@@ -20,6 +20,7 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod fastrak_driver;
+pub mod node;
 #[cfg(feature = "process")]
 pub mod process;
 #[cfg(feature = "process")]

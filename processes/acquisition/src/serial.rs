@@ -9,10 +9,10 @@
 use crate::fastrak_driver::{Driver, FastrakConfig};
 use exo_devices::fastrak::Counters;
 use exo_runtime::clock;
-use exo_runtime::domain::Domain;
+use exo_runtime::process::Helper;
 use exo_runtime::signals;
-use exo_runtime::topic::PublisherPort;
-use exo_types::{LinkState, MonoTime, TrackerFrame, topics};
+use exo_types::topology::Topic;
+use exo_types::{LinkState, MonoTime, TrackerFrame};
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -43,17 +43,18 @@ pub fn resolve_port(port: &str, domain_root: &Path) -> PathBuf {
     }
 }
 
-/// Starts the reader thread. It runs until a stop signal.
+/// Starts the reader thread, publishing on the tracker topic (the stage's table output) through
+/// `helper`. It runs until a stop signal.
 pub fn spawn(
     cfg: FastrakConfig,
     port: PathBuf,
-    domain: String,
+    helper: Helper,
     stats: Arc<Mutex<TrackerStats>>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
         .name("fastrak".into())
         .spawn(move || {
-            if let Err(e) = run(&cfg, &port, &domain, &stats) {
+            if let Err(e) = run(&cfg, &port, &helper, &stats) {
                 tracing::error!("fastrak reader stopped: {e}");
             }
         })
@@ -62,12 +63,11 @@ pub fn spawn(
 fn run(
     cfg: &FastrakConfig,
     port: &Path,
-    domain: &str,
+    helper: &Helper,
     stats: &Mutex<TrackerStats>,
 ) -> anyhow::Result<()> {
-    let d = Domain::new(domain)?;
-    let node = d.node("exo-acquisition-fastrak")?;
-    let mut publisher = PublisherPort::<TrackerFrame>::new(&node, topics::TRACKER)?;
+    let node = helper.node("exo-acquisition-fastrak")?;
+    let mut publisher = helper.output::<TrackerFrame>(&node, Topic::Tracker)?;
     read_loop(cfg, port, &signals::requested, stats, &mut |f| {
         publisher.publish(f, clock::now());
     })

@@ -28,6 +28,7 @@ pub mod process;
 pub mod arm;
 mod feasibility;
 mod inhibitor;
+pub mod node;
 mod score;
 mod settings;
 
@@ -178,9 +179,7 @@ pub struct Config {
     pub refuse_infeasible: bool,
     /// The upper-limb reaching exercise (digest 001; `exo arm reach`).
     pub arm: arm::ArmTaskConfig,
-    /// Run the upper-limb outer loop (the reaching exercise at `rate_hz`) instead.
-    pub upper_limb: bool,
-    /// The upper-limb outer loop's rate, Hz.
+    /// The upper-limb outer loop's rate, Hz (`runtime.profile = "upper-limb"`).
     pub arm_rate_hz: f64,
 }
 
@@ -216,7 +215,6 @@ impl Default for Config {
             inhibitor: InhibitorConfig::default(),
             refuse_infeasible: false,
             arm: arm::ArmTaskConfig::default(),
-            upper_limb: false,
             arm_rate_hz: 120.0,
         }
     }
@@ -233,6 +231,9 @@ fn err(field: &'static str, value: impl ToString, expected: &'static str) -> Con
 impl Config {
     /// Checks every field and the consistency of `R_u`, `R_p` and β (digest 003 §10.3).
     pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.arm_rate_hz.is_finite() && (10.0..=1000.0).contains(&self.arm_rate_hz)) {
+            return Err(err("arm_rate_hz", self.arm_rate_hz, "10 to 1000"));
+        }
         let ex = &self.exercise;
         if !(ex.duration_s.is_finite() && ex.duration_s > 0.0) {
             return Err(err(

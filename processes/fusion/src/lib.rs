@@ -25,6 +25,7 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod arm;
+pub mod node;
 #[cfg(feature = "process")]
 pub mod process;
 

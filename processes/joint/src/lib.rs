@@ -32,6 +32,7 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod arm;
+pub mod node;
 #[cfg(feature = "process")]
 pub mod process;
 
@@ -79,9 +80,8 @@ pub struct Config {
     /// thesis: with it, the start-up position phase holds the exact upright singularity, from
     /// which the outer loop cannot lower the COG.
     pub gravity_feedforward: bool,
-    /// Run the upper-limb loop (the 7-DoF arm's PD with gravity compensation, [`arm`]) instead.
-    pub upper_limb: bool,
-    /// The upper-limb loop's gains and limits.
+    /// The upper-limb loop's gains and limits (`runtime.profile = "upper-limb"`: the 7-DoF
+    /// arm's PD with gravity compensation, [`arm`]).
     pub arm: arm::ArmPdConfig,
 }
 
@@ -102,7 +102,6 @@ impl Default for Config {
             reference_timeout_ms: 20.0,
             state_timeout_ms: 5.0,
             gravity_feedforward: false,
-            upper_limb: false,
             arm: arm::ArmPdConfig::default(),
         }
     }

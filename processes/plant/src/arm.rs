@@ -284,8 +284,6 @@ pub struct ArmConfig {
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Exo7Config {
-    /// Simulate it (the upper-limb profile with the reaching chain).
-    pub enabled: bool,
     /// Initial joint angles, rad (the supervisor sets the reaching exercise's start).
     pub initial_rad: [f64; 7],
     /// Physics and joint-state rate, Hz.
@@ -299,7 +297,6 @@ pub struct Exo7Config {
 impl Default for Exo7Config {
     fn default() -> Self {
         Self {
-            enabled: false,
             initial_rad: [
                 FRAC_PI_2,
                 0.35,

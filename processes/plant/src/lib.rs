@@ -30,6 +30,7 @@
 pub mod process;
 
 pub mod arm;
+pub mod node;
 mod noise;
 
 pub use noise::Noise;
@@ -182,22 +183,8 @@ pub struct Config {
     pub noise: NoiseConfig,
     /// Patient muscles.
     pub patient: PatientConfig,
-    /// What the plant simulates.
-    pub profile: Profile,
-    /// The simulated arm and its FASTRAK (upper-limb profile).
+    /// The simulated arm and its FASTRAK (`runtime.profile = "upper-limb"`).
     pub arm: arm::ArmConfig,
-}
-
-/// What the plant simulates.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "kebab-case")]
-pub enum Profile {
-    /// The lower-limb exoskeleton with its patient (digest 003), at 1 kHz.
-    #[default]
-    LowerLimb,
-    /// The upper limb tracked by the FASTRAK (digest 000): the arm's motion and the emulated
-    /// tracker on a pseudo-terminal.
-    UpperLimb,
 }
 
 impl Default for Config {
@@ -252,7 +239,6 @@ impl Default for Config {
                 motion: PatientMotion::default(),
                 emg_faults: Vec::new(),
             },
-            profile: Profile::LowerLimb,
             arm: arm::ArmConfig::default(),
         }
     }
@@ -593,7 +579,12 @@ impl Plant {
         })
     }
 
-    /// Ground truth now.
+    /// The period, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.cfg.rate_hz).round() as u64
+    }
+
+    /// Ground truth now (for scoring and reports; no stage sees it).
     pub fn truth(&self) -> Truth {
         let m = self.model.motion(&self.q, &self.w, &self.acc);
         Truth {

@@ -1,11 +1,16 @@
-//! The plant process: a 1 kHz periodic loop on absolute deadlines around [`Plant`].
+//! The plant process: the simulated exoskeleton and patient (lower limb), or the 7-DoF arm
+//! with the emulated FASTRAK on a pseudo-terminal (upper limb); its node on absolute 1 kHz
+//! deadlines.
 
-use crate::{Config, Inputs, Plant};
+use crate::node::ArmPlant;
+use crate::{Config, Plant};
 use exo_runtime::args::StageArgs;
 use exo_runtime::clock::{self, Periodic};
-use exo_runtime::topic::Qos;
-use exo_runtime::{StageError, run_stage, signals};
-use exo_types::{JointCommand, JointState, MonoTime, RawEmg, RawFootLoad, RawImu, Stage, topics};
+use exo_runtime::node::{Periodically, run_periodic};
+use exo_runtime::process::Helper;
+use exo_runtime::{StageContext, StageError, run_stage, signals};
+use exo_types::topology::{Profile, Topic};
+use exo_types::{MonoTime, Stage};
 use std::process::ExitCode;
 
 /// The stand-alone binary's entry point.
@@ -17,83 +22,29 @@ pub fn main() -> ExitCode {
 pub fn run(args: StageArgs) -> u8 {
     run_stage(Stage::Plant, args, |ctx| {
         let cfg: Config = ctx.section(Config::validate)?;
-        if cfg.profile == crate::Profile::UpperLimb {
-            return run_arm(ctx, &cfg);
+        match ctx.profile() {
+            Profile::LowerLimb => {
+                let mut plant = Plant::new(&cfg).map_err(StageError::invalid)?;
+                // The sensors `sensor_offset_ms` into the period (an absolute deadline), so
+                // the 120 Hz chain and the 1 kHz joint cycle do not wake at the same instant.
+                let how = Periodically {
+                    deferred_offset_ns: (cfg.sensor_offset_ms * 1e6).round() as u64,
+                    first_after_a_period: true,
+                    max_catch_up: 50,
+                    helper_outputs: &[],
+                };
+                run_periodic(ctx, &mut plant, how)
+            }
+            Profile::UpperLimb => run_arm(ctx, &cfg),
         }
-        let mut plant = Plant::new(&cfg).map_err(|e| StageError::Invalid(e.to_string()))?;
-        let command = ctx.subscriber::<JointCommand>(topics::JOINT_COMMAND, Qos::Latest)?;
-        let mut joint_state = ctx.publisher::<JointState>(topics::JOINT_STATE)?;
-        let mut imu = ctx.publisher::<RawImu>(topics::RAW_IMU)?;
-        let mut foot = ctx.publisher::<RawFootLoad>(topics::RAW_FOOT)?;
-        let mut emg = ctx.publisher::<RawEmg>(topics::RAW_EMG)?;
-        let mut status = ctx.status()?;
-        let period_ns = (1e9 / cfg.rate_hz).round() as u64;
-        let offset_ns = (cfg.sensor_offset_ms * 1e6).round() as u64;
-        let start = clock::now();
-        let mut periodic = Periodic::new(MonoTime(start.0 + period_ns), period_ns, period_ns / 4);
-        while !signals::requested() {
-            if !clock::sleep_until(periodic.next_deadline()) {
-                continue; // interrupted by a signal: the loop condition decides
-            }
-            let now = clock::now();
-            let deadline = periodic.woke(now);
-            let cmd = command.latest();
-            let out = plant.step_deferred(
-                &Inputs {
-                    command: cmd.as_ref(),
-                },
-                now,
-            );
-            if let Some(s) = out.joint_state {
-                joint_state.publish(s, clock::now());
-            }
-            // The sensors `sensor_offset_ms` into the period (an absolute deadline), so the
-            // 120 Hz chain and the 1 kHz joint cycle do not wake at the same instant; the IMU
-            // first (the sensor chain has four hops to go), then EMG (synergy's trigger), then
-            // the load cells (fusion reads them as a latest value).
-            let mut idle_ns = 0;
-            if plant.sensors_due() {
-                if offset_ns > 0 {
-                    let t = clock::now();
-                    clock::sleep_until(MonoTime(deadline.0 + offset_ns));
-                    idle_ns = clock::now().0.saturating_sub(t.0);
-                }
-                let s = plant.sensors(clock::now());
-                if let Some(m) = s.imu {
-                    imu.publish(m, clock::now());
-                }
-                if let Some(m) = s.emg {
-                    emg.publish(m, clock::now());
-                }
-                if let Some(m) = s.foot {
-                    foot.publish(m, clock::now());
-                }
-            }
-            let done = clock::now();
-            // The work, not the wait for the sensor phase.
-            status.cycle(now, done.0.saturating_sub(now.0).saturating_sub(idle_ns));
-            periodic.done(done, 50);
-            status.set_periodic(periodic.late_wakeups, periodic.overruns);
-            status.tick(done, &plant);
-        }
-        status.finish(clock::now(), &plant);
-        Ok(())
     })
 }
 
-/// The upper-limb profile: the arm follows its exercise and the emulated FASTRAK writes its
-/// records to a pseudo-terminal; the true joint angles of every record go to `sim/arm_truth`.
-fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageError> {
+/// The upper-limb profile: the 7-DoF arm under the joint stage's torques at 1 kHz here; the
+/// emulated FASTRAK in its own thread writes its records to a pseudo-terminal (linked in the
+/// domain folder) and the true angles of every record to `sim/arm_truth`.
+fn run_arm(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
     use exo_runtime::pty::PtyMaster;
-    use exo_types::{ArmState, StageCounters, Telemetry};
-
-    struct Counts(StageCounters);
-    impl Telemetry for Counts {
-        fn counters(&self) -> &StageCounters {
-            &self.0
-        }
-    }
-
     let f = &cfg.arm.fastrak;
     let master = PtyMaster::open()
         .map_err(|e| StageError::Runtime(format!("cannot open a pseudo-terminal: {e}")))?;
@@ -109,39 +60,45 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
         master.slave_path().display(),
         link.display()
     );
-    // The 7-DoF arm under the joint stage's torques, in its own 1 kHz thread and node.
-    let exo7 = if cfg.arm.exo7.enabled {
-        let (e, domain) = (cfg.arm.exo7.clone(), ctx.domain.name().to_string());
-        Some(
-            std::thread::Builder::new()
-                .name("exo7".into())
-                .spawn(move || {
-                    if let Err(e) = serve_exo7(&e, &domain) {
-                        tracing::error!("7-DoF arm stopped: {e}");
-                    }
-                })
-                .map_err(|e| StageError::Runtime(format!("cannot start the 7-DoF arm: {e}")))?,
-        )
-    } else {
-        None
+    let (arm, helper) = (cfg.arm.clone(), ctx.helper());
+    let emulator = std::thread::Builder::new()
+        .name("fastrak-emulator".into())
+        .spawn(move || {
+            if let Err(e) = emulate(&master, &arm, &helper) {
+                tracing::error!("FASTRAK emulator stopped: {e}");
+            }
+        })
+        .map_err(|e| StageError::Runtime(format!("cannot start the FASTRAK emulator: {e}")))?;
+    let mut exo7 = ArmPlant::new(&cfg.arm.exo7);
+    let how = Periodically {
+        deferred_offset_ns: 0,
+        first_after_a_period: true,
+        max_catch_up: 50,
+        helper_outputs: &[Topic::ArmTruth],
     };
-    let mut truth_pub = ctx.publisher::<ArmState>(topics::ARM_TRUTH)?;
-    let mut status = ctx.status()?;
-    let mut counts = Counts(StageCounters::default());
+    let result = run_periodic(ctx, &mut exo7, how);
+    let _ = emulator.join();
+    let _ = std::fs::remove_file(&link);
+    result
+}
+
+/// The emulator's thread: [`serve_fastrak`] with the truth published on the stage's
+/// `ArmTruth` output.
+fn emulate(
+    master: &exo_runtime::pty::PtyMaster,
+    arm: &crate::arm::ArmConfig,
+    helper: &Helper,
+) -> Result<(), StageError> {
+    let node = helper.node("exo-plant-fastrak")?;
+    let mut truth = helper.output::<exo_types::ArmState>(&node, Topic::ArmTruth)?;
     let k = serve_fastrak(
-        &master,
-        &cfg.arm,
+        master,
+        arm,
         &signals::requested,
         &mut |m| {
-            truth_pub.publish(m, clock::now());
+            truth.publish(m, clock::now());
         },
-        &mut |cycle| {
-            status.cycle(cycle.woke, cycle.done.0.saturating_sub(cycle.woke.0));
-            status.set_periodic(cycle.late_wakeups, cycle.overruns);
-            counts.0.outputs = cycle.counters.records;
-            counts.0.stale_inputs = cycle.unread;
-            status.tick(cycle.done, &counts);
-        },
+        &mut |_| {},
     )
     .map_err(|e| StageError::Runtime(format!("pseudo-terminal: {e}")))?;
     tracing::info!(
@@ -154,94 +111,6 @@ fn run_arm(ctx: &exo_runtime::StageContext, cfg: &Config) -> Result<(), StageErr
         k.cut,
         k.silenced
     );
-    status.finish(clock::now(), &counts);
-    let _ = std::fs::remove_file(&link);
-    if let Some(t) = exo7 {
-        let _ = t.join();
-    }
-    Ok(())
-}
-
-/// The simulated 7-DoF arm: each millisecond, the newest torque command if the drives accept it
-/// (fresh, `Track` or `SafeHold`, seven finite torques), else zero torque and the brake; one
-/// dynamics step; the joint state published.
-fn serve_exo7(e: &crate::arm::Exo7Config, domain: &str) -> anyhow::Result<()> {
-    use exo_models::kinematics::arm7::{ArmDynamics, JOINTS};
-    use exo_types::{Header, JointCommand, JointMode, JointState, drive};
-
-    let d = exo_runtime::domain::Domain::new(domain)?;
-    let node = d.node("exo-plant-exo7")?;
-    let command = exo_runtime::topic::SubscriberPort::<JointCommand>::new(
-        &node,
-        topics::JOINT_COMMAND,
-        Qos::Latest,
-    )?;
-    let mut state =
-        exo_runtime::topic::PublisherPort::<JointState>::new(&node, topics::JOINT_STATE)?;
-    let model = ArmDynamics::default();
-    let mut q = e.initial_rad;
-    let mut qd = [0.0; JOINTS];
-    let period_ns = (1e9 / e.rate_hz).round() as u64;
-    let dt = period_ns as f64 * 1e-9;
-    let start = clock::now();
-    let mut periodic = Periodic::new(MonoTime(start.0 + period_ns), period_ns, period_ns / 4);
-    let mut newest: Option<(JointCommand, MonoTime)> = None;
-    let timeout_ns = (e.drive_timeout_ms * 1e6) as u64;
-    let mut seq = 0u64;
-    while !signals::requested() {
-        if !clock::sleep_until(periodic.next_deadline()) {
-            continue;
-        }
-        let now = clock::now();
-        let tick = periodic.woke(now);
-        if let Some(c) = command.latest()
-            && newest.is_none_or(|(n, _)| n.header.seq != c.header.seq)
-        {
-            newest = Some((c, now));
-        }
-        let mut flags = 0u32;
-        let mut applied = [0.0; JOINTS];
-        let accepted = newest.filter(|(c, rx)| {
-            now.0.saturating_sub(rx.0) <= timeout_ns
-                && usize::from(c.count) == JOINTS
-                && matches!(
-                    JointMode::try_from(c.mode),
-                    Ok(JointMode::Track | JointMode::SafeHold)
-                )
-                && c.torque_nm[..JOINTS].iter().all(|t| t.is_finite())
-        });
-        match accepted {
-            Some((c, _)) => {
-                applied.copy_from_slice(&c.torque_nm[..JOINTS]);
-                flags |= drive::ENABLED;
-            }
-            None => {
-                flags |= drive::BRAKE;
-                if newest.is_some() {
-                    flags |= drive::COMMAND_TIMEOUT;
-                }
-                for i in 0..JOINTS {
-                    applied[i] = -e.brake_nms * qd[i];
-                }
-            }
-        }
-        model.step(&mut q, &mut qd, &applied, dt);
-        seq += 1;
-        let mut s = JointState::zeroed();
-        s.header = Header::new(Stage::Plant, seq, tick.0);
-        s.header.flags |= exo_types::flags::SIMULATED;
-        s.angle_rad[..JOINTS].copy_from_slice(&q);
-        s.velocity_radps[..JOINTS].copy_from_slice(&qd);
-        s.torque_nm[..JOINTS].copy_from_slice(&applied);
-        if let Some((c, rx)) = newest {
-            s.command_seq = c.header.seq;
-            s.command_rx_ns = rx.0;
-        }
-        s.drive_flags = flags;
-        s.count = JOINTS as u8;
-        state.publish(s, clock::now());
-        periodic.done(clock::now(), 50);
-    }
     Ok(())
 }
 

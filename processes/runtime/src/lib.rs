@@ -6,6 +6,8 @@
 //!   consumers sleep until data; latest-value topics have buffer 1 and safe overflow.
 //! - [`event_loop`]: the event-driven loop (WaitSet over the inputs' events, bounded waits, a
 //!   freshness deadline per input).
+//! - [`node`]: a stage's node as a process: its ports opened from the topology table, its
+//!   loop (triggered or periodic), its heartbeat, its wiring checked.
 //! - [`clock`]: the monotonic clock, absolute-deadline sleeps and the periodic loop.
 //! - [`signals`]: SIGINT/SIGTERM end a process cleanly within 100 ms.
 //! - [`status`]: heartbeats ([`exo_types::ProcessStatus`]) and latency stamps.
@@ -19,6 +21,7 @@ pub mod clock;
 pub mod config;
 pub mod domain;
 pub mod event_loop;
+pub mod node;
 pub mod process;
 pub mod pty;
 pub mod rt;

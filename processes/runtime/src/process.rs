@@ -7,8 +7,9 @@ use crate::domain::Domain;
 use crate::rt::{RtReport, apply};
 use crate::signals;
 use crate::status::StatusReporter;
-use crate::topic::{PublisherPort, Qos, SubscriberPort, TopicError};
+use crate::topic::{PublisherPort, TopicError};
 use core::time::Duration;
+use exo_types::topology::{self, Profile, StageSpec, Topic};
 use exo_types::{Message, Stage};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::ipc;
@@ -36,7 +37,11 @@ pub enum StageError {
     Config(#[from] ConfigError),
     /// A stage constructor refused its configuration (exit 2).
     #[error("{0}")]
-    Invalid(String),
+    Invalid(#[source] Box<dyn std::error::Error + Send + Sync>),
+    /// The stage's ports or its code disagree with the topology table, or the stage is not
+    /// part of the run's profile (exit 2).
+    #[error("wiring: {0}")]
+    Wiring(String),
     /// IPC setup failed (exit 3).
     #[error(transparent)]
     Topic(#[from] TopicError),
@@ -49,10 +54,15 @@ pub enum StageError {
 }
 
 impl StageError {
+    /// A stage constructor's refusal, keeping its type.
+    pub fn invalid(e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        StageError::Invalid(Box::new(e))
+    }
+
     /// The exit status this failure means.
     pub fn code(&self) -> u8 {
         match self {
-            StageError::Config(_) | StageError::Invalid(_) => exit::CONFIG,
+            StageError::Config(_) | StageError::Invalid(_) | StageError::Wiring(_) => exit::CONFIG,
             StageError::Topic(_) | StageError::Domain(_) => exit::IPC,
             StageError::Runtime(_) => exit::STAGE_FAILED,
         }
@@ -87,18 +97,38 @@ impl StageContext {
         )?)
     }
 
-    /// A publisher on `topic`.
-    pub fn publisher<T: Message>(&self, topic: &str) -> Result<PublisherPort<T>, StageError> {
-        Ok(PublisherPort::new(&self.node, topic)?)
+    /// The run's profile.
+    pub fn profile(&self) -> Profile {
+        self.runtime.profile
     }
 
-    /// A subscriber on `topic`.
-    pub fn subscriber<T: Message>(
-        &self,
-        topic: &str,
-        qos: Qos,
-    ) -> Result<SubscriberPort<T>, StageError> {
-        Ok(SubscriberPort::new(&self.node, topic, qos)?)
+    /// This stage's entry in the topology table for the run's profile.
+    pub fn spec(&self) -> Result<&'static StageSpec, StageError> {
+        topology::chain(self.runtime.profile)
+            .stage(self.stage)
+            .ok_or_else(|| {
+                StageError::Wiring(format!(
+                    "{} is not a stage of the {} profile",
+                    self.stage.lower(),
+                    self.runtime.profile.name()
+                ))
+            })
+    }
+
+    /// A publisher on `topic`, which the table must list among this stage's outputs.
+    pub fn output<T: Message>(&self, topic: Topic) -> Result<PublisherPort<T>, StageError> {
+        check_output::<T>(self.spec()?, topic)?;
+        Ok(PublisherPort::new(&self.node, topic.name())?)
+    }
+
+    /// What a helper thread of this process needs to open its own ports (iceoryx2's ports
+    /// stay in the thread that made them).
+    pub fn helper(&self) -> Helper {
+        Helper {
+            domain: self.domain.name().to_string(),
+            stage: self.stage,
+            profile: self.runtime.profile,
+        }
     }
 
     /// The heartbeat reporter.
@@ -114,6 +144,64 @@ impl StageContext {
     /// The bound on every wait, so signals are seen in time.
     pub fn poll(&self) -> Duration {
         Duration::from_secs_f64(self.runtime.shutdown_poll_ms * 1e-3)
+    }
+}
+
+fn check_output<T: Message>(spec: &StageSpec, topic: Topic) -> Result<(), StageError> {
+    if !spec.publishes(topic) {
+        return Err(StageError::Wiring(format!(
+            "{} publishes {topic:?} ({}), which the topology table does not list among its outputs",
+            spec.stage.lower(),
+            topic.name()
+        )));
+    }
+    if T::KIND != topic.kind() {
+        return Err(StageError::Wiring(format!(
+            "{topic:?} carries {}, not {}",
+            topic.kind().name(),
+            T::KIND.name()
+        )));
+    }
+    Ok(())
+}
+
+/// A helper thread's handle on its stage's domain and table entry.
+#[derive(Clone, Debug)]
+pub struct Helper {
+    domain: String,
+    stage: Stage,
+    profile: Profile,
+}
+
+impl Helper {
+    /// The thread's own node in the run's domain.
+    pub fn node(&self, name: &str) -> Result<Node<ipc::Service>, StageError> {
+        Ok(Domain::new(&self.domain)?.node(name)?)
+    }
+
+    /// The run's domain.
+    pub fn domain(&self) -> Result<Domain, StageError> {
+        Ok(Domain::new(&self.domain)?)
+    }
+
+    /// A publisher on `topic` for the thread, which the table must list among the stage's
+    /// outputs.
+    pub fn output<T: Message>(
+        &self,
+        node: &Node<ipc::Service>,
+        topic: Topic,
+    ) -> Result<PublisherPort<T>, StageError> {
+        let spec = topology::chain(self.profile)
+            .stage(self.stage)
+            .ok_or_else(|| {
+                StageError::Wiring(format!(
+                    "{} is not a stage of the {} profile",
+                    self.stage.lower(),
+                    self.profile.name()
+                ))
+            })?;
+        check_output::<T>(spec, topic)?;
+        Ok(PublisherPort::new(node, topic.name())?)
     }
 }
 

@@ -197,6 +197,22 @@ impl<T: Message> SubscriberPort<T> {
         last
     }
 
+    /// The oldest buffered sample, if any.
+    pub fn next(&self) -> Option<T> {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => Some(*sample.payload()),
+            Ok(None) => None,
+            Err(e) => {
+                let errors = self.errors.get() + 1;
+                self.errors.set(errors);
+                if errors.is_power_of_two() {
+                    tracing::warn!(topic = %self.topic, errors, "receive failed: {e:?}");
+                }
+                None
+            }
+        }
+    }
+
     /// Calls `f` for every buffered sample, oldest first; returns how many.
     pub fn drain(&self, mut f: impl FnMut(&T)) -> usize {
         let mut n = 0;

@@ -30,6 +30,7 @@
 
 pub mod decoder;
 pub mod model;
+pub mod node;
 #[cfg(feature = "process")]
 pub mod process;
 pub mod train;

@@ -174,7 +174,7 @@ pub(crate) fn describe(status: std::process::ExitStatus) -> String {
 }
 
 fn nominal_hz(cfg: &ExoConfig, stage: Stage) -> f64 {
-    if cfg.plant.profile == exo_plant::Profile::UpperLimb {
+    if cfg.runtime.profile == exo_types::topology::Profile::UpperLimb {
         // The tracker's stages at its record rate, the arm's loops at theirs.
         return match stage {
             Stage::Joint => cfg.plant.arm.exo7.rate_hz,

@@ -314,11 +314,8 @@ pub fn run(cli: &Cli, args: &RunArgs) -> anyhow::Result<u8> {
             return Ok(exit::CONFIG);
         }
     };
-    cfg.plant.arm.exo7.enabled = true;
     cfg.plant.arm.exo7.initial_rad = q0;
-    cfg.cartesian.upper_limb = true;
-    cfg.joint.upper_limb = true;
-    cfg.plant.profile = exo_plant::Profile::UpperLimb;
+    cfg.runtime.profile = exo_types::topology::Profile::UpperLimb;
     if cfg.acquisition.fastrak.port.is_empty() {
         cfg.acquisition.fastrak.port = cfg.plant.arm.fastrak.link.clone();
     }

@@ -1,0 +1,911 @@
+//! # The chain's topology, written once
+//!
+//! Every topic (its service name, its message type, whether it is one of the 1 kHz pair's own),
+//! and for each [`Profile`] every stage's inputs (latest value or queue, whether it wakes the
+//! stage), outputs, pace, nominal rate, restart rule, the lock-step order and the stop order.
+//!
+//! Everything that wires the chain reads this table: the stage processes open exactly the
+//! ports it lists (`exo-runtime`), the lock-step simulator routes every message by it
+//! (`exo-chain`), the benchmark's other transports route by it (`exo-bench`), and the
+//! supervisor launches, restarts and stops by it (`exo-supervisor`). A stage's own code meets
+//! the chain only through [`Node`] and [`Io`]: it takes its inputs and publishes its outputs by
+//! [`Topic`], and every runtime refuses (and counts) a take or a publish the table does not list
+//! for that stage.
+//!
+//! Adding a topic: a variant of [`Topic`] (name, type), its publisher's `outputs` and each
+//! consumer's `inputs` in [`chain`]'s table, and the stage code that takes or publishes it.
+
+use crate::{
+    ArmState, BodyState, ControlCommand, EmgFrame, FootLoad, Header, ImuSample, JointCommand,
+    JointReference, JointState, MonoTime, PatientIntent, ProcessStatus, RawEmg, RawFootLoad,
+    RawImu, Stage, TaskState, Telemetry, TherapistSetting, TrackerFrame, topics,
+};
+
+/// Which chain runs: the lower limb (the sagittal exoskeleton of digest 003) or the upper limb
+/// (the FASTRAK-tracked arm of digest 000 and the 7-DoF arm of digest 001).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Deserialize, serde::Serialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Profile {
+    /// Plant, acquisition, fusion, synergy, cartesian and joint for the lower limb.
+    #[default]
+    LowerLimb,
+    /// The tracked arm and the 7-DoF reaching chain.
+    UpperLimb,
+}
+
+impl Profile {
+    /// Every profile.
+    pub const ALL: [Profile; 2] = [Profile::LowerLimb, Profile::UpperLimb];
+
+    /// The name in configuration files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::LowerLimb => "lower-limb",
+            Profile::UpperLimb => "upper-limb",
+        }
+    }
+}
+
+macro_rules! messages {
+    ($( $(#[$m:meta])* $kind:ident ),* $(,)?) => {
+        /// A message type that travels on a topic.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+        pub enum MsgKind {
+            $( $(#[$m])* $kind, )*
+        }
+
+        /// One message of any type (how the lock-step simulator and the byte transports
+        /// carry them; iceoryx2 carries each type on its own service).
+        #[derive(Clone, Copy, Debug, PartialEq)]
+        #[allow(clippy::large_enum_variant)] // copied by value on purpose: no allocation
+        pub enum Msg {
+            $( $(#[$m])* $kind($kind), )*
+        }
+
+        impl Msg {
+            /// Its type.
+            pub fn kind(&self) -> MsgKind {
+                match self {
+                    $( Msg::$kind(_) => MsgKind::$kind, )*
+                }
+            }
+
+            /// Its header.
+            pub fn header(&self) -> &Header {
+                match self {
+                    $( Msg::$kind(m) => &m.header, )*
+                }
+            }
+
+            /// Its header, to stamp.
+            pub fn header_mut(&mut self) -> &mut Header {
+                match self {
+                    $( Msg::$kind(m) => &mut m.header, )*
+                }
+            }
+
+            /// Its bytes as they lie in memory.
+            pub fn as_bytes(&self) -> &[u8] {
+                match self {
+                    $( Msg::$kind(m) => m.as_bytes(), )*
+                }
+            }
+
+            /// A message of type `kind` from exactly its size in bytes.
+            pub fn from_bytes(kind: MsgKind, bytes: &[u8]) -> Option<Msg> {
+                match kind {
+                    $( MsgKind::$kind => $kind::from_bytes(bytes).map(Msg::$kind), )*
+                }
+            }
+        }
+
+        impl MsgKind {
+            /// Every message type.
+            pub const ALL: &'static [MsgKind] = &[ $( MsgKind::$kind, )* ];
+
+            /// The largest message, bytes.
+            pub const MAX_SIZE: usize = {
+                let mut m = 0;
+                $( if core::mem::size_of::<$kind>() > m { m = core::mem::size_of::<$kind>(); } )*
+                m
+            };
+
+            /// Size of one message, bytes.
+            pub const fn size(self) -> usize {
+                match self {
+                    $( MsgKind::$kind => core::mem::size_of::<$kind>(), )*
+                }
+            }
+
+            /// The type's name.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $( MsgKind::$kind => stringify!($kind), )*
+                }
+            }
+        }
+
+        $(
+            impl crate::Message for $kind {
+                const KIND: MsgKind = MsgKind::$kind;
+                fn header(&self) -> &Header { &self.header }
+                fn header_mut(&mut self) -> &mut Header { &mut self.header }
+                fn into_msg(self) -> Msg { Msg::$kind(self) }
+                fn from_msg(m: &Msg) -> Option<Self> {
+                    match m {
+                        Msg::$kind(x) => Some(*x),
+                        #[allow(unreachable_patterns)]
+                        _ => None,
+                    }
+                }
+            }
+        )*
+    };
+}
+
+messages! {
+    /// [`RawImu`].
+    RawImu,
+    /// [`RawFootLoad`].
+    RawFootLoad,
+    /// [`RawEmg`].
+    RawEmg,
+    /// [`ImuSample`].
+    ImuSample,
+    /// [`FootLoad`].
+    FootLoad,
+    /// [`EmgFrame`].
+    EmgFrame,
+    /// [`TrackerFrame`].
+    TrackerFrame,
+    /// [`ArmState`].
+    ArmState,
+    /// [`JointState`].
+    JointState,
+    /// [`BodyState`].
+    BodyState,
+    /// [`PatientIntent`].
+    PatientIntent,
+    /// [`JointReference`].
+    JointReference,
+    /// [`TaskState`].
+    TaskState,
+    /// [`JointCommand`].
+    JointCommand,
+    /// [`ControlCommand`].
+    ControlCommand,
+    /// [`TherapistSetting`].
+    TherapistSetting,
+    /// [`ProcessStatus`] (each stage's heartbeat; not a chain topic).
+    ProcessStatus,
+}
+
+macro_rules! topics_table {
+    ($( $(#[$m:meta])* $topic:ident = $name:expr, $kind:ident, $critical:expr; )*) => {
+        /// Every topic of the chain.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        pub enum Topic {
+            $( $(#[$m])* $topic, )*
+        }
+
+        impl Topic {
+            /// Every topic.
+            pub const ALL: &'static [Topic] = &[ $( Topic::$topic, )* ];
+
+            /// Its service name (the runtime prefixes the domain).
+            pub const fn name(self) -> &'static str {
+                match self {
+                    $( Topic::$topic => $name, )*
+                }
+            }
+
+            /// The type of its messages.
+            pub const fn kind(self) -> MsgKind {
+                match self {
+                    $( Topic::$topic => MsgKind::$kind, )*
+                }
+            }
+
+            /// Whether it is one of the 1 kHz pair's own topics (the joint state the joint
+            /// stage reads, the command the drive side reads).
+            pub const fn critical(self) -> bool {
+                match self {
+                    $( Topic::$topic => $critical, )*
+                }
+            }
+        }
+    };
+}
+
+topics_table! {
+    /// Raw IMU samples, plant or device to acquisition.
+    RawImu = topics::RAW_IMU, RawImu, false;
+    /// Raw foot load cells, plant or device to acquisition.
+    RawFoot = topics::RAW_FOOT, RawFootLoad, false;
+    /// Raw EMG batches, plant or ADC to acquisition.
+    RawEmg = topics::RAW_EMG, RawEmg, false;
+    /// Validated IMU samples, acquisition to fusion.
+    Imu = topics::IMU, ImuSample, false;
+    /// Validated foot loads, acquisition to fusion.
+    Foot = topics::FOOT, FootLoad, false;
+    /// Validated EMG, acquisition to synergy.
+    Emg = topics::EMG, EmgFrame, false;
+    /// FASTRAK frames, acquisition's driver to fusion.
+    Tracker = topics::TRACKER, TrackerFrame, false;
+    /// Arm joint angles from the tracker, fusion to the supervisor.
+    Arm = topics::ARM, ArmState, false;
+    /// The simulated arm's true joint angles, plant to the supervisor.
+    ArmTruth = topics::ARM_TRUTH, ArmState, false;
+    /// Joint encoder states, the drive side to joint (and fusion).
+    JointState = topics::JOINT_STATE, JointState, true;
+    /// Body state, fusion to cartesian.
+    BodyState = topics::BODY_STATE, BodyState, false;
+    /// Patient intent, synergy to cartesian.
+    Intent = topics::INTENT, PatientIntent, false;
+    /// Joint references, cartesian to joint.
+    JointReference = topics::JOINT_REFERENCE, JointReference, false;
+    /// Task references and estimates, cartesian to the supervisor.
+    TaskState = topics::TASK_STATE, TaskState, false;
+    /// Torque commands, joint to the drive side.
+    JointCommand = topics::JOINT_COMMAND, JointCommand, true;
+    /// Supervisor commands (re-enable) to the joint stage.
+    Control = topics::CONTROL, ControlCommand, false;
+    /// Therapist settings (`exo set`) to cartesian.
+    Settings = topics::SETTINGS, TherapistSetting, false;
+}
+
+/// How a consumer buffers a topic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Delivery {
+    /// The newest message since the last read replaces the older ones.
+    Latest,
+    /// Up to this many messages wait to be read, oldest first (a stream: every sample matters).
+    Queue(usize),
+}
+
+impl Delivery {
+    /// Messages held.
+    pub const fn depth(self) -> usize {
+        match self {
+            Delivery::Latest => 1,
+            Delivery::Queue(n) => n,
+        }
+    }
+}
+
+/// One input of a stage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Input {
+    /// The topic.
+    pub topic: Topic,
+    /// How it buffers.
+    pub delivery: Delivery,
+    /// Whether a message on it wakes the stage.
+    pub wakes: bool,
+}
+
+const fn latest(topic: Topic) -> Input {
+    Input {
+        topic,
+        delivery: Delivery::Latest,
+        wakes: false,
+    }
+}
+
+const fn queue(topic: Topic, n: usize) -> Input {
+    Input {
+        topic,
+        delivery: Delivery::Queue(n),
+        wakes: false,
+    }
+}
+
+const fn waking(i: Input) -> Input {
+    Input { wakes: true, ..i }
+}
+
+/// What makes a stage step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pace {
+    /// A message on a waking input (or, when they stay silent, its freshness deadline).
+    Triggered,
+    /// Absolute deadlines at its rate.
+    Periodic,
+    /// A device: its driver thread publishes as records arrive; nothing on a topic wakes it.
+    Device,
+}
+
+/// One stage of a profile.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StageSpec {
+    /// The stage.
+    pub stage: Stage,
+    /// What makes it step.
+    pub pace: Pace,
+    /// The setting that gives its nominal rate, Hz (a dotted key of the run's configuration).
+    pub rate: &'static str,
+    /// What it reads.
+    pub inputs: &'static [Input],
+    /// What it publishes.
+    pub outputs: &'static [Topic],
+    /// The output one message of which is one of its cycles (its heartbeat's rate).
+    pub cycle: Topic,
+    /// Whether the supervisor restarts it when it dies or freezes (never the joint stage: its
+    /// drives have disabled and only the joint stage may re-enable them at the measured pose).
+    pub restart: bool,
+}
+
+impl StageSpec {
+    /// Its input on `topic`, if it reads it.
+    pub fn input(&self, topic: Topic) -> Option<&Input> {
+        self.inputs.iter().find(|i| i.topic == topic)
+    }
+
+    /// Whether it publishes `topic`.
+    pub fn publishes(&self, topic: Topic) -> bool {
+        self.outputs.contains(&topic)
+    }
+
+    /// Its waking inputs.
+    pub fn wakers(&self) -> impl Iterator<Item = &Input> + '_ {
+        self.inputs.iter().filter(|i| i.wakes)
+    }
+}
+
+/// A profile's whole chain.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ChainSpec {
+    /// The profile.
+    pub profile: Profile,
+    /// Its stages in lock-step order: a stage comes after every stage whose outputs it reads
+    /// in the same tick (the joint command reaches the drive side one tick later).
+    pub stages: &'static [StageSpec],
+    /// The order `exo run` stops them in: the outer loop first (the joint loop holds), the
+    /// joint loop next (the drives disable), the drive side last.
+    pub stop_order: &'static [Stage],
+    /// Stages started only once the others have reported in (the drive side, so the joint
+    /// loop is up before the first joint state).
+    pub start_last: &'static [Stage],
+    /// What the supervisor reads besides the heartbeats.
+    pub supervisor_inputs: &'static [Input],
+    /// What the supervisor publishes.
+    pub supervisor_outputs: &'static [Topic],
+    /// Topics published from outside the chain (operator tools: `exo set`).
+    pub external: &'static [Topic],
+}
+
+/// The supervisor's buffer for what it records (it reads every 20 ms).
+const fn record(topic: Topic, n: usize) -> Input {
+    queue(topic, n)
+}
+
+const LOWER_LIMB: ChainSpec = ChainSpec {
+    profile: Profile::LowerLimb,
+    stages: &[
+        StageSpec {
+            stage: Stage::Plant,
+            pace: Pace::Periodic,
+            rate: "plant.rate_hz",
+            inputs: &[latest(Topic::JointCommand)],
+            outputs: &[
+                Topic::JointState,
+                Topic::RawImu,
+                Topic::RawEmg,
+                Topic::RawFoot,
+            ],
+            cycle: Topic::JointState,
+            restart: true,
+        },
+        StageSpec {
+            stage: Stage::Acquisition,
+            pace: Pace::Triggered,
+            rate: "plant.sensor_rate_hz",
+            inputs: &[
+                waking(queue(Topic::RawImu, 16)),
+                waking(queue(Topic::RawFoot, 16)),
+                waking(queue(Topic::RawEmg, 16)),
+            ],
+            outputs: &[Topic::Imu, Topic::Foot, Topic::Emg],
+            cycle: Topic::Imu,
+            restart: true,
+        },
+        StageSpec {
+            stage: Stage::Fusion,
+            pace: Pace::Triggered,
+            rate: "plant.sensor_rate_hz",
+            inputs: &[
+                waking(queue(Topic::Imu, 8)),
+                latest(Topic::JointState),
+                latest(Topic::Foot),
+            ],
+            outputs: &[Topic::BodyState],
+            cycle: Topic::BodyState,
+            restart: true,
+        },
+        StageSpec {
+            stage: Stage::Synergy,
+            pace: Pace::Triggered,
+            rate: "plant.sensor_rate_hz",
+            inputs: &[waking(queue(Topic::Emg, 16))],
+            outputs: &[Topic::Intent],
+            cycle: Topic::Intent,
+            restart: true,
+        },
+        StageSpec {
+            stage: Stage::Cartesian,
+            pace: Pace::Triggered,
+            rate: "plant.sensor_rate_hz",
+            inputs: &[
+                queue(Topic::Settings, 8),
+                waking(latest(Topic::BodyState)),
+                latest(Topic::Intent),
+            ],
+            outputs: &[Topic::JointReference, Topic::TaskState],
+            cycle: Topic::JointReference,
+            restart: true,
+        },
+        StageSpec {
+            stage: Stage::Joint,
+            pace: Pace::Triggered,
+            rate: "joint.rate_hz",
+            inputs: &[
+                waking(latest(Topic::JointState)),
+                latest(Topic::JointReference),
+                queue(Topic::Control, 8),
+            ],
+            outputs: &[Topic::JointCommand],
+            cycle: Topic::JointCommand,
+            restart: false,
+        },
+    ],
+    stop_order: &[
+        Stage::Cartesian,
+        Stage::Synergy,
+        Stage::Fusion,
+        Stage::Acquisition,
+        Stage::Joint,
+        Stage::Plant,
+    ],
+    start_last: &[Stage::Plant],
+    supervisor_inputs: &[
+        record(Topic::TaskState, 64),
+        record(Topic::BodyState, 64),
+        record(Topic::JointReference, 64),
+        record(Topic::JointCommand, 128),
+        record(Topic::JointState, 128),
+        record(Topic::Intent, 64),
+    ],
+    supervisor_outputs: &[Topic::Control],
+    external: &[Topic::Settings],
+};
+
+const UPPER_LIMB: ChainSpec = ChainSpec {
+    profile: Profile::UpperLimb,
+    stages: &[
+        StageSpec {
+            stage: Stage::Plant,
+            pace: Pace::Periodic,
+            rate: "plant.arm.exo7.rate_hz",
+            inputs: &[latest(Topic::JointCommand)],
+            outputs: &[Topic::JointState, Topic::ArmTruth],
+            cycle: Topic::JointState,
+            restart: true,
+        },
+        StageSpec {
+            stage: Stage::Acquisition,
+            pace: Pace::Device,
+            rate: "plant.arm.fastrak.rate_hz",
+            inputs: &[],
+            outputs: &[Topic::Tracker],
+            cycle: Topic::Tracker,
+            restart: true,
+        },
+        StageSpec {
+            stage: Stage::Fusion,
+            pace: Pace::Triggered,
+            rate: "plant.arm.fastrak.rate_hz",
+            inputs: &[waking(queue(Topic::Tracker, 16))],
+            outputs: &[Topic::Arm],
+            cycle: Topic::Arm,
+            restart: true,
+        },
+        StageSpec {
+            stage: Stage::Cartesian,
+            pace: Pace::Periodic,
+            rate: "cartesian.arm_rate_hz",
+            inputs: &[],
+            outputs: &[Topic::JointReference],
+            cycle: Topic::JointReference,
+            restart: true,
+        },
+        StageSpec {
+            stage: Stage::Joint,
+            pace: Pace::Triggered,
+            rate: "plant.arm.exo7.rate_hz",
+            inputs: &[
+                waking(latest(Topic::JointState)),
+                latest(Topic::JointReference),
+            ],
+            outputs: &[Topic::JointCommand],
+            cycle: Topic::JointCommand,
+            restart: false,
+        },
+    ],
+    stop_order: &[
+        Stage::Cartesian,
+        Stage::Fusion,
+        Stage::Acquisition,
+        Stage::Joint,
+        Stage::Plant,
+    ],
+    start_last: &[],
+    supervisor_inputs: &[
+        record(Topic::Arm, 256),
+        record(Topic::ArmTruth, 256),
+        record(Topic::Tracker, 256),
+        record(Topic::JointState, 512),
+        record(Topic::JointReference, 64),
+    ],
+    supervisor_outputs: &[],
+    external: &[],
+};
+
+/// The chain of `profile`.
+pub fn chain(profile: Profile) -> &'static ChainSpec {
+    match profile {
+        Profile::LowerLimb => &LOWER_LIMB,
+        Profile::UpperLimb => &UPPER_LIMB,
+    }
+}
+
+/// A table that contradicts itself.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum TopologyError {
+    /// A stage, or a stage and the supervisor, read a topic nobody publishes.
+    #[error("{profile:?}: {reader} reads {topic:?}, which no stage publishes")]
+    Unpublished {
+        /// The profile.
+        profile: Profile,
+        /// Who reads it.
+        reader: &'static str,
+        /// The topic.
+        topic: Topic,
+    },
+    /// Two stages publish the same topic.
+    #[error("{profile:?}: {topic:?} has two publishers")]
+    TwoPublishers {
+        /// The profile.
+        profile: Profile,
+        /// The topic.
+        topic: Topic,
+    },
+    /// A stage that appears twice, or a stop or start order that is not its stages.
+    #[error("{profile:?}: {what}")]
+    Stages {
+        /// The profile.
+        profile: Profile,
+        /// What is wrong.
+        what: &'static str,
+    },
+    /// A stage's rate output, or a pace that does not fit its inputs.
+    #[error("{profile:?}: {stage:?}: {what}")]
+    Stage {
+        /// The profile.
+        profile: Profile,
+        /// The stage.
+        stage: Stage,
+        /// What is wrong.
+        what: &'static str,
+    },
+    /// A stage reads a topic in the lock-step tick before the stage that publishes it, where
+    /// the tick order should carry it (only the drive side's command input may lag a tick).
+    #[error("{profile:?}: {reader:?} steps before {writer:?}, whose {topic:?} it reads")]
+    Order {
+        /// The profile.
+        profile: Profile,
+        /// The reader.
+        reader: Stage,
+        /// The writer.
+        writer: Stage,
+        /// The topic.
+        topic: Topic,
+    },
+}
+
+impl ChainSpec {
+    /// The stage's entry.
+    pub fn stage(&self, stage: Stage) -> Option<&StageSpec> {
+        self.stages.iter().find(|s| s.stage == stage)
+    }
+
+    /// The stage that publishes `topic`, if one does.
+    pub fn publisher(&self, topic: Topic) -> Option<Stage> {
+        self.stages
+            .iter()
+            .find(|s| s.publishes(topic))
+            .map(|s| s.stage)
+    }
+
+    /// Every stage that reads `topic`, with its input.
+    pub fn readers(&self, topic: Topic) -> impl Iterator<Item = (Stage, &Input)> + '_ {
+        self.stages
+            .iter()
+            .filter_map(move |s| s.input(topic).map(|i| (s.stage, i)))
+    }
+
+    /// The topics anyone in this chain uses.
+    pub fn topics(&self) -> impl Iterator<Item = Topic> + '_ {
+        Topic::ALL.iter().copied().filter(|t| {
+            self.publisher(*t).is_some()
+                || self.readers(*t).next().is_some()
+                || self.supervisor_inputs.iter().any(|i| i.topic == *t)
+                || self.supervisor_outputs.contains(t)
+        })
+    }
+
+    /// Checks the table against itself: one publisher per topic; everything read is published
+    /// (by a stage, the supervisor or an operator tool); each stage once; the stop and start
+    /// orders name the chain's stages; each stage's cycle is one of its outputs; a triggered
+    /// stage has a waking input and nothing else does; the lock-step order carries every
+    /// message forward within a tick except the drive side's command.
+    pub fn check(&self) -> Result<(), TopologyError> {
+        let p = self.profile;
+        for (i, s) in self.stages.iter().enumerate() {
+            if self.stages[..i].iter().any(|o| o.stage == s.stage) {
+                return Err(TopologyError::Stages {
+                    profile: p,
+                    what: "a stage is listed twice",
+                });
+            }
+            if !s.publishes(s.cycle) {
+                return Err(TopologyError::Stage {
+                    profile: p,
+                    stage: s.stage,
+                    what: "its cycle topic is not one of its outputs",
+                });
+            }
+            let wakers = s.wakers().count();
+            let ok = match s.pace {
+                Pace::Triggered => wakers > 0,
+                Pace::Periodic | Pace::Device => wakers == 0,
+            };
+            if !ok {
+                return Err(TopologyError::Stage {
+                    profile: p,
+                    stage: s.stage,
+                    what: "a triggered stage needs a waking input, a periodic or device stage none",
+                });
+            }
+        }
+        let mut sorted: Vec<Stage> = self.stop_order.to_vec();
+        sorted.sort_by_key(|s| *s as u8);
+        let mut mine: Vec<Stage> = self.stages.iter().map(|s| s.stage).collect();
+        mine.sort_by_key(|s| *s as u8);
+        if sorted != mine {
+            return Err(TopologyError::Stages {
+                profile: p,
+                what: "the stop order does not name each stage once",
+            });
+        }
+        if self.start_last.iter().any(|s| self.stage(*s).is_none()) {
+            return Err(TopologyError::Stages {
+                profile: p,
+                what: "a stage started last is not in the chain",
+            });
+        }
+        for t in Topic::ALL {
+            let n = self.stages.iter().filter(|s| s.publishes(*t)).count()
+                + usize::from(self.supervisor_outputs.contains(t))
+                + usize::from(self.external.contains(t));
+            if n > 1 {
+                return Err(TopologyError::TwoPublishers {
+                    profile: p,
+                    topic: *t,
+                });
+            }
+        }
+        let published = |t: Topic| {
+            self.publisher(t).is_some()
+                || self.supervisor_outputs.contains(&t)
+                || self.external.contains(&t)
+        };
+        for s in self.stages {
+            for i in s.inputs {
+                if !published(i.topic) {
+                    return Err(TopologyError::Unpublished {
+                        profile: p,
+                        reader: s.stage.lower(),
+                        topic: i.topic,
+                    });
+                }
+                if let Some(w) = self.publisher(i.topic) {
+                    let wi = self.stages.iter().position(|x| x.stage == w);
+                    let ri = self.stages.iter().position(|x| x.stage == s.stage);
+                    // Only the drive side's command (the loop's feedback) arrives a tick late.
+                    if wi > ri && i.topic != Topic::JointCommand {
+                        return Err(TopologyError::Order {
+                            profile: p,
+                            reader: s.stage,
+                            writer: w,
+                            topic: i.topic,
+                        });
+                    }
+                }
+            }
+        }
+        for i in self.supervisor_inputs {
+            if !published(i.topic) {
+                return Err(TopologyError::Unpublished {
+                    profile: p,
+                    reader: "the supervisor",
+                    topic: i.topic,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A stage's end of the chain for one step: its inputs by topic, its outputs by topic. Each
+/// runtime implements it (the process over iceoryx2, the lock-step simulator over mailboxes,
+/// the benchmark's transports over channels or sockets) and refuses, counting it, a take or a
+/// publish that the table does not list for the stage.
+pub trait Io {
+    /// The next message on input `topic`: for a queue, the oldest waiting; for a latest-value
+    /// input, the newest since the last take. `None` when nothing new arrived.
+    fn take(&mut self, topic: Topic) -> Option<Msg>;
+    /// Publishes `msg` on output `topic`.
+    fn publish(&mut self, topic: Topic, msg: Msg);
+    /// Something rare worth saying (a setting applied or refused, an intent source changed):
+    /// the process logs it, the simulator drops it. Never per cycle.
+    fn note(&mut self, _what: core::fmt::Arguments<'_>) {}
+}
+
+impl dyn Io + '_ {
+    /// [`Io::take`], typed; a message of another type counts as nothing (the runtime has
+    /// counted the mismatch).
+    pub fn take_as<T: crate::Message>(&mut self, topic: Topic) -> Option<T> {
+        self.take(topic).as_ref().and_then(T::from_msg)
+    }
+
+    /// [`Io::publish`], typed.
+    pub fn send<T: crate::Message>(&mut self, topic: Topic, msg: T) {
+        self.publish(topic, msg.into_msg());
+    }
+}
+
+/// A stage as the chain sees it: one step per wake-up, its inputs taken and its outputs
+/// published through [`Io`]. Allocation-free and deterministic like the stage's own `step`;
+/// the same code runs in its process, in the lock-step simulator and over the benchmark's
+/// transports.
+pub trait Node: Telemetry {
+    /// One wake-up: take what arrived, step, publish. A triggered stage is called on each
+    /// wake-up (a message on a waking input, or its freshness deadline with nothing new), a
+    /// periodic one at each period; the simulator calls every stage every tick.
+    fn tick(&mut self, io: &mut dyn Io, now: MonoTime);
+
+    /// The period of a periodic stage, ns (`None`: triggered).
+    fn period_ns(&self) -> Option<u64> {
+        None
+    }
+
+    /// Whether a second phase is due after this tick (the plant's sensors, sampled a fraction
+    /// of the period after the joint state).
+    fn deferred_due(&self) -> bool {
+        false
+    }
+
+    /// The second phase (called at once in lock-step, `sensor_offset_ms` later in a process).
+    fn tick_deferred(&mut self, _io: &mut dyn Io, _now: MonoTime) {}
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Message;
+
+    #[test]
+    fn every_profiles_table_is_consistent() {
+        for p in Profile::ALL {
+            chain(p).check().unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+
+    #[test]
+    fn the_joint_stage_is_never_restarted_and_the_drive_side_stops_last() {
+        for p in Profile::ALL {
+            let c = chain(p);
+            assert!(!c.stage(Stage::Joint).unwrap().restart);
+            assert_eq!(c.stop_order.last(), Some(&Stage::Plant));
+            let j = c.stop_order.iter().position(|s| *s == Stage::Joint);
+            let cart = c.stop_order.iter().position(|s| *s == Stage::Cartesian);
+            assert!(
+                cart < j,
+                "{p:?}: the outer loop stops before the joint loop"
+            );
+        }
+    }
+
+    #[test]
+    fn a_table_with_an_unpublished_input_or_two_publishers_is_refused() {
+        let mut stages = LOWER_LIMB.stages.to_vec();
+        // Fusion reads a topic nobody publishes in this chain.
+        stages[2].inputs = &[
+            Input {
+                topic: Topic::Tracker,
+                delivery: Delivery::Queue(4),
+                wakes: true,
+            },
+            Input {
+                topic: Topic::Imu,
+                delivery: Delivery::Queue(8),
+                wakes: true,
+            },
+        ];
+        let leaked: &'static [StageSpec] = Box::leak(stages.into_boxed_slice());
+        let bad = ChainSpec {
+            stages: leaked,
+            ..LOWER_LIMB
+        };
+        assert_eq!(
+            bad.check(),
+            Err(TopologyError::Unpublished {
+                profile: Profile::LowerLimb,
+                reader: "fusion",
+                topic: Topic::Tracker
+            })
+        );
+        let mut stages = LOWER_LIMB.stages.to_vec();
+        stages[1].outputs = &[Topic::Imu, Topic::Foot, Topic::Emg, Topic::JointState];
+        let leaked: &'static [StageSpec] = Box::leak(stages.into_boxed_slice());
+        let bad = ChainSpec {
+            stages: leaked,
+            ..LOWER_LIMB
+        };
+        assert!(matches!(
+            bad.check(),
+            Err(TopologyError::TwoPublishers {
+                topic: Topic::JointState,
+                ..
+            })
+        ));
+        // The joint stage stepped before cartesian: its reference would lag a tick.
+        let mut stages = LOWER_LIMB.stages.to_vec();
+        stages.swap(4, 5);
+        let leaked: &'static [StageSpec] = Box::leak(stages.into_boxed_slice());
+        let bad = ChainSpec {
+            stages: leaked,
+            ..LOWER_LIMB
+        };
+        assert!(matches!(
+            bad.check(),
+            Err(TopologyError::Order {
+                reader: Stage::Joint,
+                writer: Stage::Cartesian,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn every_topic_has_its_message_type_and_a_distinct_service_name() {
+        let mut names: Vec<&str> = Topic::ALL.iter().map(|t| t.name()).collect();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), Topic::ALL.len());
+        let m = JointState::zeroed().into_msg();
+        assert_eq!(m.kind(), Topic::JointState.kind());
+        assert_eq!(JointState::from_msg(&m), Some(JointState::zeroed()));
+        assert_eq!(JointCommand::from_msg(&m), None);
+        assert!(MsgKind::MAX_SIZE >= core::mem::size_of::<EmgFrame>());
+        // Every type from exactly its size in bytes, and from nothing else.
+        for k in MsgKind::ALL {
+            let m = Msg::from_bytes(*k, &vec![0; k.size()]).unwrap();
+            assert_eq!(m.kind(), *k);
+            assert_eq!(m.as_bytes().len(), k.size());
+            assert!(Msg::from_bytes(*k, &vec![0; k.size() + 1]).is_none());
+        }
+    }
+}
