@@ -166,9 +166,30 @@ impl ExoConfig {
         Self::parse(&text, &format!("--set {}", sets.join(" --set ")))
     }
 
-    /// Checks every section.
+    /// Checks every section, and that the sections agree with `runtime.profile`: the settings
+    /// of the upper limb's tracker (`acquisition.fastrak.port`, `fusion.arm.calibration`) are
+    /// refused in a lower-limb run rather than half applied.
     pub fn validate(&self) -> Result<(), exo_types::ConfigError> {
         self.runtime.validate()?;
+        if self.runtime.profile == exo_types::topology::Profile::LowerLimb {
+            let only = "set only with runtime.profile = \"upper-limb\" (the lower-limb chain reads no tracker)";
+            if !self.acquisition.fastrak.port.is_empty() {
+                return Err(exo_types::ConfigError::new(
+                    "acquisition",
+                    "fastrak.port",
+                    format!("{:?}", self.acquisition.fastrak.port),
+                    only,
+                ));
+            }
+            if !self.fusion.arm.calibration.is_empty() {
+                return Err(exo_types::ConfigError::new(
+                    "fusion",
+                    "arm.calibration",
+                    format!("{:?}", self.fusion.arm.calibration),
+                    only,
+                ));
+            }
+        }
         self.plant.validate()?;
         self.acquisition.validate()?;
         self.fusion.validate()?;
@@ -249,6 +270,31 @@ mod tests {
         );
         assert!(err(&["cartesian.beta=2.0"]).contains("cartesian.beta = 2"));
         assert!(err(&["cartesian.lambda.x=1"]).contains("no section `cartesian.lambda`"));
+    }
+
+    #[test]
+    fn a_lower_limb_run_with_the_upper_limbs_tracker_settings_is_refused_by_name() {
+        let e = ExoConfig::parse("[acquisition.fastrak]\nport = \"/dev/ttyUSB0\"\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("acquisition.fastrak.port") && e.contains("upper-limb"),
+            "{e}"
+        );
+        let e = ExoConfig::parse("[fusion.arm]\ncalibration = \"c.json\"\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("fusion.arm.calibration"), "{e}");
+        let ok = ExoConfig::parse(
+            "[runtime]\nprofile = \"upper-limb\"\n[acquisition.fastrak]\nport = \"/dev/ttyUSB0\"\n",
+            "x.toml",
+        )
+        .unwrap();
+        assert_eq!(ok.runtime.profile, exo_types::topology::Profile::UpperLimb);
+        let e = ExoConfig::parse("[runtime]\nprofile = \"arm\"\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("lower-limb") && e.contains("upper-limb"), "{e}");
     }
 
     #[test]

@@ -1,14 +1,22 @@
-//! The upper-limb reaching chain in lock-step (digest 001): the outer loop's [`ArmTask`] at
-//! 120 Hz choosing φ and the seven joint references, the joint loop's [`ArmPd`] at 1 kHz, the
-//! simulated arm ([`ArmDynamics`]) integrated at 1 kHz. Deterministic; the multi-process wiring
-//! of this chain is the next step (issue 8).
+//! The upper-limb reaching chain in lock-step (digest 001): the upper-limb profile's nodes
+//! through its table's mailboxes ([`Bus`]) on a virtual 1 kHz clock: the outer loop's
+//! [`ArmOuter`] (the reaching task choosing φ and the seven joint references at
+//! `cartesian.arm_rate_hz`), the joint loop's [`ArmJoint`], the simulated arm [`ArmPlant`].
+//! The same nodes run in `exo run --profile upper-limb`; the tracker's stages (a device and its
+//! frames) have no lock-step counterpart. Deterministic.
 
-use exo_cartesian::arm::{ArmStatus, ArmTask, ArmTaskConfig, Refusal, hand_of, swivel_of};
-use exo_joint::arm::{ArmPd, ArmPdConfig};
+use crate::bus::Bus;
+use crate::config::ExoConfig;
+use crate::sim::due;
+use exo_cartesian::arm::{ArmStatus, Refusal, hand_of, swivel_of};
+use exo_cartesian::node::ArmOuter;
+use exo_joint::node::ArmJoint;
 use exo_models::kinematics::arm::wrap;
-use exo_models::kinematics::arm7::{Arm7, ArmDynamics, JOINTS};
+use exo_models::kinematics::arm7::{Arm7, JOINTS};
+use exo_plant::node::ArmPlant;
+use exo_types::topology::{self, Node, Profile, Topic};
+use exo_types::{JointCommand, Message, MonoTime, Stage};
 use serde::Serialize;
-
 /// One outer-loop cycle of a run.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct ReachRow {
@@ -56,73 +64,133 @@ pub struct ReachSummary {
     pub rows: Vec<ReachRow>,
 }
 
-/// Runs the reaching exercise for `duration_s` (default: the exercise plus 0.5 s).
-pub fn simulate_reach(
-    cfg: &ArmTaskConfig,
-    duration_s: Option<f64>,
-) -> Result<ReachSummary, Refusal> {
+/// The upper-limb chain's nodes and mailboxes.
+pub struct ReachChain {
+    /// The simulated 7-DoF arm with its drives.
+    pub plant: ArmPlant,
+    /// The outer loop.
+    pub cartesian: ArmOuter,
+    /// The inner loop.
+    pub joint: ArmJoint,
+    bus: Bus,
+    next_due: [u64; 3],
+    tick: u64,
+    period_ns: u64,
+}
+
+impl ReachChain {
+    /// The chain of `cfg`, the arm at rest in the exercise's first pose; a target the arm
+    /// cannot take is refused.
+    pub fn new(cfg: &ExoConfig) -> Result<Self, Refusal> {
+        let cartesian = ArmOuter::new(&cfg.cartesian.arm, cfg.cartesian.arm_rate_hz)?;
+        // The arm starts at rest in the start pose, at its human-like φ.
+        let mut exo7 = cfg.plant.arm.exo7.clone();
+        let mut probe = exo_cartesian::arm::ArmTask::new(Arm7::default(), &cfg.cartesian.arm)?;
+        exo7.initial_rad = probe.step(0.0, 0.0).angle_rad;
+        let period_ns = (1e9 / exo7.rate_hz).round() as u64;
+        Ok(Self {
+            plant: ArmPlant::new(&exo7),
+            cartesian,
+            joint: ArmJoint::new(&cfg.joint),
+            bus: Bus::new(topology::chain(Profile::UpperLimb)),
+            next_due: [0; 3],
+            tick: 0,
+            period_ns,
+        })
+    }
+
+    /// Virtual time of the next tick.
+    pub fn now(&self) -> MonoTime {
+        MonoTime(1_000_000_000 + self.tick * self.period_ns)
+    }
+
+    /// The mailboxes.
+    pub fn bus(&self) -> &Bus {
+        &self.bus
+    }
+
+    /// One period through the chain, in the table's order.
+    pub fn tick(&mut self) {
+        let now = self.now();
+        self.tick += 1;
+        self.bus.begin_tick();
+        let mut k = 0;
+        for s in self.bus.spec().stages {
+            let node: &mut dyn Node = match s.stage {
+                Stage::Plant => &mut self.plant,
+                Stage::Cartesian => &mut self.cartesian,
+                Stage::Joint => &mut self.joint,
+                _ => continue,
+            };
+            let slot = &mut self.next_due[k];
+            k += 1;
+            if due(node, slot, now) {
+                self.bus.step(s.stage, node, now);
+            }
+        }
+    }
+}
+
+/// Runs the reaching exercise of `cfg` for `duration_s` (default: the exercise plus 0.5 s).
+pub fn simulate_reach(cfg: &ExoConfig, duration_s: Option<f64>) -> Result<ReachSummary, Refusal> {
     let arm = Arm7::default();
-    let model = ArmDynamics::default();
-    let mut task = ArmTask::new(arm, cfg)?;
-    let mut pd = ArmPd::new(ArmPdConfig::default(), model);
-    let duration = duration_s.unwrap_or(task.duration_s() + 0.5);
-    // The arm starts at rest in the start pose, at its human-like φ.
-    let first = task.step(0.0, 0.0);
-    let mut q = first.angle_rad;
-    let mut qd = [0.0; JOINTS];
-    let dt = 1e-3;
-    let mut reference = first;
-    let mut ref_t = 0.0;
+    let side = cfg.cartesian.arm.side;
+    let mut chain = ReachChain::new(cfg)?;
+    let duration = duration_s.unwrap_or(chain.cartesian.task().duration_s() + 0.5);
+    let steps = (duration * 1e9 / chain.period_ns as f64).round() as usize;
+    let t0 = chain.now();
     let mut rows = Vec::new();
     let (mut sq, mut max, mut ssq, mut smax, mut n, mut ns) =
         (0.0, 0.0f64, 0.0, 0.0f64, 0usize, 0usize);
     let mut peak = 0.0f64;
     let mut holding = 0;
-    let steps = (duration / dt).round() as usize;
-    let mut next_outer = 0usize;
-    for k in 0..=steps {
-        let t = k as f64 * dt;
-        if k >= next_outer {
-            // The outer loop: the state it sees is the arm now.
-            let (w, _) = hand_of(&arm, cfg.side, &q);
-            let phi = swivel_of(&arm, cfg.side, &q).unwrap_or(f64::NAN);
-            if k > 0 {
-                reference = task.step(t, t - ref_t);
-            }
-            ref_t = t;
-            let e = (w - reference.wrist_m).norm();
-            let is_holding = matches!(reference.status, ArmStatus::Holding(_));
-            holding += usize::from(is_holding);
-            if !is_holding {
-                sq += e * e;
-                max = max.max(e);
-                n += 1;
-                if phi.is_finite() {
-                    let d = wrap(phi - reference.human_like_rad).abs();
-                    ssq += d * d;
-                    smax = smax.max(d);
-                    ns += 1;
-                }
-            }
-            rows.push(ReachRow {
-                t_s: t,
-                target_m: reference.wrist_m.into(),
-                wrist_m: w.into(),
-                error_m: e,
-                swivel_rad: phi,
-                human_like_rad: reference.human_like_rad,
-                q_rad: q,
-                holding: is_holding,
-            });
-            next_outer = ((rows.len() as f64) * 1000.0 / 120.0).round() as usize;
+    for _ in 0..=steps {
+        // The state the outer loop sees is the arm at the start of the tick.
+        let q = chain.plant.angles();
+        let now = chain.now();
+        chain.tick();
+        if let Some(c) = chain
+            .bus()
+            .published(Topic::JointCommand)
+            .and_then(JointCommand::from_msg)
+        {
+            peak = c.torque_nm[..JOINTS]
+                .iter()
+                .fold(peak, |m, x| m.max(x.abs()));
         }
-        let tau = pd.step(
-            &q,
-            &qd,
-            Some((&reference.angle_rad, &reference.velocity_radps, t - ref_t)),
-        );
-        peak = tau.iter().fold(peak, |m, x| m.max(x.abs()));
-        model.step(&mut q, &mut qd, &tau, dt);
+        if chain.bus().published(Topic::JointReference).is_none() {
+            continue;
+        }
+        let Some(reference) = chain.cartesian.last().copied() else {
+            continue;
+        };
+        let t = now.secs_since(t0);
+        let (w, _) = hand_of(&arm, side, &q);
+        let phi = swivel_of(&arm, side, &q).unwrap_or(f64::NAN);
+        let e = (w - reference.wrist_m).norm();
+        let is_holding = matches!(reference.status, ArmStatus::Holding(_));
+        holding += usize::from(is_holding);
+        if !is_holding {
+            sq += e * e;
+            max = max.max(e);
+            n += 1;
+            if phi.is_finite() {
+                let d = wrap(phi - reference.human_like_rad).abs();
+                ssq += d * d;
+                smax = smax.max(d);
+                ns += 1;
+            }
+        }
+        rows.push(ReachRow {
+            t_s: t,
+            target_m: reference.wrist_m.into(),
+            wrist_m: w.into(),
+            error_m: e,
+            swivel_rad: phi,
+            human_like_rad: reference.human_like_rad,
+            q_rad: q,
+            holding: is_holding,
+        });
     }
     Ok(ReachSummary {
         duration_s: duration,
@@ -140,7 +208,7 @@ pub fn simulate_reach(
         },
         swivel_max_deg: smax.to_degrees(),
         holding_cycles: holding,
-        torque_limited_cycles: pd.limited,
+        torque_limited_cycles: chain.joint.pd().limited,
         peak_torque_nm: peak,
         rows,
     })
@@ -152,7 +220,7 @@ mod tests {
 
     #[test]
     fn the_reaching_exercise_keeps_the_hand_within_a_centimetre() {
-        let s = simulate_reach(&ArmTaskConfig::default(), None).unwrap();
+        let s = simulate_reach(&ExoConfig::default(), None).unwrap();
         eprintln!(
             "max {:.2} mm rms {:.2} mm final {:.2} mm; swivel rms {:.2}° max {:.2}°; peak {:.1} N·m; limited {}",
             s.max_error_m * 1e3,
@@ -170,5 +238,25 @@ mod tests {
         assert!(s.swivel_max_deg < 2.0);
         // Smooth bounds (refined edges): eq. 6.3 does not jump, no torque saturates.
         assert_eq!(s.torque_limited_cycles, 0);
+    }
+
+    #[test]
+    fn the_reaching_chain_uses_exactly_its_tables_ports() {
+        let cfg = ExoConfig::default();
+        let mut chain = ReachChain::new(&cfg).unwrap();
+        for _ in 0..500 {
+            chain.tick();
+        }
+        let (v, n) = chain.bus().violations();
+        assert_eq!(n, 0, "{v:?}");
+        // Every port of the three stages it runs is used; the tracker's two have no
+        // lock-step counterpart.
+        let unused: Vec<_> = chain
+            .bus()
+            .unused()
+            .into_iter()
+            .filter(|(s, _, _)| matches!(s, Stage::Plant | Stage::Cartesian | Stage::Joint))
+            .collect();
+        assert_eq!(unused, vec![(Stage::Plant, Topic::ArmTruth, "output")]);
     }
 }

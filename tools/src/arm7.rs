@@ -388,7 +388,7 @@ pub fn reach(cfg: &exo_chain::config::ExoConfig, a: &ReachOptions) -> Result<Rep
     {
         bail!("--duration {d} (must be in (0, 600] s)");
     }
-    let s = exo_chain::reach::simulate_reach(&cfg.cartesian.arm, a.duration)
+    let s = exo_chain::reach::simulate_reach(cfg, a.duration)
         .map_err(|e| input!("the exercise is refused: {e}"))?;
     let mut text = String::new();
     outln!(
