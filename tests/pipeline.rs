@@ -527,7 +527,8 @@ fn upper_limb_tracks_reaches_and_survives_the_plant_and_tracker_vanishing() {
     // Reported, restarted, and the driver reconnected: the estimates went stale (never old
     // data passed off as new), then resumed.
     assert_eq!(s["restarts"].as_u64(), Some(1), "{s}");
-    assert!(s["faults"][0].as_str().unwrap().starts_with("plant"));
+    assert_eq!(s["faults"][0]["stage"].as_str(), Some("plant"), "{s}");
+    assert!(s["faults"][0]["restarted"].as_bool().unwrap());
     assert!(s["link_down_frames"].as_u64().unwrap() >= 1);
     assert!(s["stale"].as_u64().unwrap() >= 1);
     // 120 Hz shared by two stations, less the gap of the reconnection (well under a second).

@@ -166,6 +166,17 @@ impl ExoConfig {
         Self::parse(&text, &format!("--set {}", sets.join(" --set ")))
     }
 
+    /// The number at a dotted key (`plant.rate_hz`, the topology table's rate settings), if the
+    /// configuration has one there.
+    pub fn number(&self, key: &str) -> Option<f64> {
+        let table: toml::Table = toml::from_str(&self.to_toml().ok()?).ok()?;
+        let mut v = table.get(key.split('.').next()?)?;
+        for part in key.split('.').skip(1) {
+            v = v.as_table()?.get(part)?;
+        }
+        v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
+    }
+
     /// Checks every section, and that the sections agree with `runtime.profile`: the settings
     /// of the upper limb's tracker (`acquisition.fastrak.port`, `fusion.arm.calibration`) are
     /// refused in a lower-limb run rather than half applied.
@@ -295,6 +306,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("lower-limb") && e.contains("upper-limb"), "{e}");
+    }
+
+    #[test]
+    fn every_rate_setting_the_topology_names_is_a_number_of_the_configuration() {
+        let c = ExoConfig::default();
+        for p in exo_types::topology::Profile::ALL {
+            for s in exo_types::topology::chain(p).stages {
+                let hz = c
+                    .number(s.rate)
+                    .unwrap_or_else(|| panic!("{p:?} {}", s.rate));
+                assert!(hz > 0.0, "{}", s.rate);
+            }
+        }
+        assert_eq!(c.number("joint.rate_hz"), Some(1000.0));
+        assert_eq!(c.number("joint.nothing"), None);
     }
 
     #[test]

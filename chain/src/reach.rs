@@ -85,8 +85,7 @@ impl ReachChain {
         let cartesian = ArmOuter::new(&cfg.cartesian.arm, cfg.cartesian.arm_rate_hz)?;
         // The arm starts at rest in the start pose, at its human-like φ.
         let mut exo7 = cfg.plant.arm.exo7.clone();
-        let mut probe = exo_cartesian::arm::ArmTask::new(Arm7::default(), &cfg.cartesian.arm)?;
-        exo7.initial_rad = probe.step(0.0, 0.0).angle_rad;
+        exo7.initial_rad = start_pose(cfg)?;
         let period_ns = (1e9 / exo7.rate_hz).round() as u64;
         Ok(Self {
             plant: ArmPlant::new(&exo7),
@@ -129,6 +128,13 @@ impl ReachChain {
             }
         }
     }
+}
+
+/// The pose the reaching exercise of `cfg` starts in (the arm's first reference, at its
+/// human-like φ): where the simulated arm starts at rest.
+pub fn start_pose(cfg: &ExoConfig) -> Result<[f64; JOINTS], Refusal> {
+    let mut probe = exo_cartesian::arm::ArmTask::new(Arm7::default(), &cfg.cartesian.arm)?;
+    Ok(probe.step(0.0, 0.0).angle_rad)
 }
 
 /// Runs the reaching exercise of `cfg` for `duration_s` (default: the exercise plus 0.5 s).

@@ -1,5 +1,6 @@
 //! What a run or a simulation writes: the signal CSV and the summary.
 
+use exo_cartesian::ScoreSummary;
 use exo_plot::{Figure, PALETTE, Panel, Series};
 use exo_types::{JointCommand, JointReference, TaskState};
 use std::io::Write;
@@ -197,4 +198,64 @@ pub fn write_plots(dir: &Path, rows: &[SignalRow], support_x_m: [f64; 2]) -> std
         fig.save(&dir.join(name))?;
     }
     Ok(())
+}
+
+/// The exercise outcome as text (what `exo simulate` and `exo run` print).
+pub fn score_text(s: &ScoreSummary, duration_s: f64) -> String {
+    use core::fmt::Write as _;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "exercise: {:.1} of {:.1} s{}",
+        s.exercise_time_s,
+        duration_s,
+        if s.completed {
+            ", completed"
+        } else {
+            ", not completed"
+        }
+    );
+    let patient = "n/a (patient-driven)";
+    let cog_z = if s.automatic_tasks[1] {
+        format!(
+            "{:.1} mm (after start-up {:.1} mm, RMS {:.1} mm)",
+            s.cog_z_max_error_m * 1e3,
+            s.cog_z_max_error_after_settle_m * 1e3,
+            s.cog_z_rms_error_m * 1e3
+        )
+    } else {
+        patient.to_string()
+    };
+    let cog_x = if s.automatic_tasks[0] {
+        format!("{:.1} mm", s.cog_x_max_error_m * 1e3)
+    } else {
+        patient.to_string()
+    };
+    let trunk = if s.automatic_tasks[2] {
+        format!("{:.2}°", s.trunk_max_error_rad.to_degrees())
+    } else {
+        patient.to_string()
+    };
+    let _ = writeln!(out, "  COG_z max error {cog_z}");
+    let _ = writeln!(out, "  COG_x max error {cog_x}, trunk max error {trunk}");
+    let _ = writeln!(
+        out,
+        "  trunk in [{:.1}°, {:.1}°]; max inhibition {:.2}",
+        s.trunk_min_rad.to_degrees(),
+        s.trunk_max_rad.to_degrees(),
+        s.max_inhibition
+    );
+    let _ = writeln!(
+        out,
+        "  ZMP x in [{:.3}, {:.3}] m: {} ({:.2} s outside the support polygon)",
+        s.zmp_min_x_m,
+        s.zmp_max_x_m,
+        if s.zmp_inside_polygon {
+            "inside"
+        } else {
+            "LEFT the polygon"
+        },
+        s.time_outside_polygon_s
+    );
+    out
 }

@@ -827,6 +827,54 @@ pub fn plot_angles(tracked: &[Tracked], path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// A curve-fitting calibration of a simulated protocol of `cfg`'s phantom (`exo run --profile
+/// upper-limb` without `--calibration`): the calibration file written to `path`, with a note on
+/// where it came from and the parameter table against the phantom's truth.
+pub fn phantom_calibration(cfg: &ExoConfig, path: &Path) -> Result<(String, String)> {
+    let truth = cfg.plant.arm.truth();
+    let seed = cfg.plant.arm.fastrak.seed.wrapping_add(1);
+    let records = exo_plant::arm::simulate_protocol(
+        &truth,
+        &cfg.plant.arm.noise,
+        cfg.plant.arm.fastrak.rate_hz,
+        seed,
+    );
+    let (rec, _) = CalibrationRecording::pair(
+        records
+            .iter()
+            .map(|r| (r.t_s, r.movement, r.station, r.pose)),
+        1,
+        2,
+        0.025,
+    );
+    let fit = arm_calibration::calibrate_fit(&rec, &FitOptions::default())
+        .map_err(|e| input!("the pre-run calibration failed: {e}"))?;
+    let mut text =
+        String::from("calibration of a simulated protocol of the phantom (curve fitting):\n");
+    let (wl, wa) = calibration_table(&mut text, &fit.calibration, Some(&truth));
+    outln!(
+        text,
+        "largest difference: lengths {wl:.2} %, angles {wa:.2} %\n"
+    );
+    let file = CalibrationFile {
+        method: "fit".into(),
+        source: format!("simulated protocol, seed {seed}"),
+        calibration: fit.calibration,
+        residuals_m: fit
+            .steps
+            .iter()
+            .map(|s| (s.step.to_string(), s.rms_m))
+            .collect(),
+    };
+    std::fs::write(path, file.to_text()).map_err(|e| ToolError::io(path, "cannot write", e))?;
+    Ok((
+        format!(
+            "curve fitting of a simulated protocol (lengths within {wl:.2} %, angles {wa:.2} %)"
+        ),
+        text,
+    ))
+}
+
 /// The movement names, for help texts.
 pub fn movement_names() -> String {
     Movement::ALL.map(Movement::name).join(", ")

@@ -1,6 +1,8 @@
 //! The command line's types. Doc comments are the help text.
 
 use clap::{Parser, Subcommand};
+pub use exo_bench::Transport;
+pub use exo_supervisor::inject::{InjectFault, InjectTopic};
 pub use exo_tools::arm::{CalibrationMethod, IkChoice, PhantomProtocol};
 pub use exo_tools::arm7::ArmSide;
 pub use exo_tools::imu::FilterKind;
@@ -97,32 +99,6 @@ pub enum Command {
     BenchHog,
 }
 
-/// Which topic `exo inject` corrupts.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum InjectTopic {
-    /// The outer loop's joint references (the joint stage consumes them).
-    Reference,
-    /// Fusion's body states (the cartesian stage consumes them).
-    Body,
-}
-
-/// What `exo inject` does.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum InjectFault {
-    /// A NaN in a used field.
-    Nan,
-    /// An implausible value in a used field.
-    OutOfRange,
-    /// The same message again (a repeated sequence number).
-    Duplicate,
-    /// The sequence number three back (out of order).
-    Backwards,
-    /// The sequence number five ahead (messages missing in between).
-    Gap,
-    /// Subscribe to the joint and body states and never read.
-    SlowConsumer,
-}
-
 /// `exo inject` (needs `--domain`).
 #[derive(Clone, Debug, clap::Args)]
 pub struct InjectArgs {
@@ -135,17 +111,6 @@ pub struct InjectArgs {
     /// How long, s.
     #[arg(long, default_value_t = 1.0)]
     pub seconds: f64,
-}
-
-/// The transport `exo bench` measures.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Transport {
-    /// Six processes, iceoryx2 zero-copy shared memory.
-    Iceoryx2,
-    /// Six processes, Unix-domain datagram sockets (a copy per message, a kernel wake-up).
-    Uds,
-    /// Six threads, crossbeam channels.
-    Threads,
 }
 
 /// `exo bench`.
@@ -223,10 +188,12 @@ pub struct RunArgs {
     /// Print the summary as JSON instead of a table.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
-    /// Which chain: the lower-limb exoskeleton (six processes), or upper-limb tracking (plant
-    /// with the emulated FASTRAK on a pseudo-terminal, acquisition, fusion).
-    #[arg(long, value_enum, default_value_t = RunProfile::LowerLimb)]
-    pub profile: RunProfile,
+    /// Which chain [default: the configuration's `runtime.profile`, lower-limb]: the lower-limb
+    /// exoskeleton (six processes), or the upper limb (the 7-DoF arm's reaching chain and the
+    /// FASTRAK-tracked arm: plant with the emulated tracker on a pseudo-terminal, acquisition,
+    /// fusion, cartesian, joint).
+    #[arg(long, value_enum)]
+    pub profile: Option<RunProfile>,
     /// Upper limb: the calibration file fusion loads [default: a curve-fitting calibration of
     /// a simulated protocol of the same phantom, made before the run].
     #[arg(long)]

@@ -5,12 +5,8 @@
 //! `exo stage NAME` is how `exo run` starts each child (one binary, six processes, each named
 //! on its command line).
 
-pub mod bench;
 pub mod cli;
 pub mod command;
-pub mod summary;
-pub mod threads;
-pub mod transport;
 
 use std::process::ExitCode;
 
@@ -42,12 +38,12 @@ fn execute(cli: &cli::Cli) -> anyhow::Result<command::Outcome> {
     match &cli.command {
         Command::Run(a) => command::run::execute(cli, a),
         Command::Stage(s) => command::stage::execute(cli, s),
-        Command::Bench(a) => command::bench::execute(cli, a),
+        Command::Bench(a) => command::bench::bench(cli, a),
         Command::BenchPeer(a) => command::bench::peer(cli, a),
         Command::UdsStage(a) => command::bench::uds_stage(cli, a),
-        Command::BenchHog => command::bench::hog(),
-        Command::Inject(a) => command::inject::execute(cli, a),
-        Command::Set(a) => command::set::execute(cli, a),
+        Command::BenchHog => exo_bench::harness::hog(),
+        Command::Inject(a) => command::operator::inject(cli, a),
+        Command::Set(a) => command::operator::set(cli, a),
         Command::Simulate(a) => command::simulate::execute(cli, a),
         Command::Config(c) => command::config::execute(cli, c),
         Command::Imu(c) => command::offline::imu(cli, c),

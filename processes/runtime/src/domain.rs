@@ -126,6 +126,27 @@ impl Domain {
             .unwrap_or_default()
     }
 
+    /// Whether a live node of any process is in the domain.
+    pub fn has_live_nodes(&self) -> bool {
+        let mut alive = false;
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            if matches!(state, NodeState::Alive(_)) {
+                alive = true;
+                return CallbackProgression::Stop;
+            }
+            CallbackProgression::Continue
+        });
+        alive
+    }
+
+    /// [`Domain::remove_leftovers`] when no live node is in the domain (a client that found
+    /// no pipeline leaves nothing behind); nothing otherwise.
+    pub fn remove_leftovers_if_unused(&self) {
+        if !self.has_live_nodes() {
+            self.remove_leftovers();
+        }
+    }
+
     /// Removes what a run left behind: dead nodes, then the domain's shared-memory files and
     /// its root directory. Only for a domain no live process uses. Returns the names of the
     /// shared-memory files that had to be removed by hand.

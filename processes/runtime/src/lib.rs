@@ -14,9 +14,12 @@
 //! - [`pty`]: pseudo-terminals for the emulated serial devices.
 //! - [`rt`]: SCHED_FIFO, mlockall and CPU affinity, applied when permitted, reported when not.
 //! - [`config`]: `[runtime]` and loading a stage's section; [`args`]: the stage command line.
+//! - [`children`]: starting, signalling and describing child processes (the supervisor's and
+//!   the benchmark's; the project's `unsafe` system calls live here).
 #![deny(missing_docs)]
 
 pub mod args;
+pub mod children;
 pub mod clock;
 pub mod config;
 pub mod domain;

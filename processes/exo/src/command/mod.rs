@@ -5,11 +5,9 @@
 
 pub mod bench;
 pub mod config;
-pub mod inject;
 pub mod offline;
+pub mod operator;
 pub mod run;
-pub mod run_arm;
-pub mod set;
 pub mod simulate;
 pub mod stage;
 
@@ -36,8 +34,17 @@ pub fn exit_status(e: &anyhow::Error) -> u8 {
         }
         if cause.is::<exo_runtime::topic::TopicError>()
             || cause.is::<exo_runtime::domain::DomainError>()
+            || cause.is::<exo_supervisor::inject::InjectError>()
         {
             return exit::IPC;
+        }
+        if let Some(s) = cause.downcast_ref::<exo_supervisor::SupervisorError>() {
+            use exo_supervisor::SupervisorError as E;
+            return match s {
+                E::Config(_) => exit::CONFIG,
+                E::Domain(_) | E::Topic(_) => exit::IPC,
+                E::Launch(_) | E::Io { .. } => exit::STAGE_FAILED,
+            };
         }
         if let Some(s) = cause.downcast_ref::<exo_runtime::StageError>() {
             return s.code();

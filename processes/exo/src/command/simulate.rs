@@ -1,7 +1,6 @@
 //! `exo simulate`: the chain in lock-step, one process, virtual clock.
 
 use crate::cli::{Cli, Format, SimulateArgs};
-use crate::summary::print_score;
 use anyhow::Context;
 use exo_chain::report::{write_csv, write_plots};
 use exo_chain::sim::simulate;
@@ -75,7 +74,10 @@ pub fn execute(cli: &Cli, args: &SimulateArgs) -> anyhow::Result<super::Outcome>
                 r.peak_torque_nm,
                 r.final_mode.name()
             );
-            print_score(&r.score, cfg.cartesian.exercise.duration_s);
+            print!(
+                "{}",
+                exo_chain::report::score_text(&r.score, cfg.cartesian.exercise.duration_s)
+            );
             let f = &r.feasibility;
             if f.feasible() {
                 println!("  reference: {f}");

@@ -12,7 +12,7 @@
 //! [`HopRecorder`] is pure bookkeeping (no clock, no IPC): the supervisor feeds it what it
 //! drains, and tests feed it synthetic messages with known stamps.
 
-use crate::summary::Latency;
+use exo_supervisor::summary::{Latency, new_histogram};
 use exo_types::{JointCommand, JointReference, JointState, PatientIntent, Stage, TaskState};
 use hdrhistogram::Histogram;
 use std::collections::VecDeque;
@@ -90,11 +90,6 @@ pub mod hop {
 }
 
 /// An empty latency histogram: 1 ns to 60 s at 3 significant digits (the bounds are
-/// constants, so this cannot fail).
-pub fn new_histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).unwrap_or_else(|_| unreachable!())
-}
-
 /// Matches messages across topics and records every hop, in ns.
 pub struct HopRecorder {
     hist: Vec<Histogram<u64>>,

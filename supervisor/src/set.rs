@@ -2,20 +2,71 @@
 //! which tasks stay automatic, the exercise). Checked here first, then by the cartesian stage,
 //! which applies the whole setting or nothing and echoes the outcome in its task states.
 
-use crate::cli::{Cli, SetArgs};
-use anyhow::{Context, bail};
 use exo_cartesian::{Config as CartesianConfig, check_setting, encode_setting, mask_bits as bits};
+use exo_runtime::clock;
 use exo_runtime::domain::Domain;
 use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
-use exo_runtime::{clock, process::exit};
 use exo_types::setting::Refusal;
-use exo_types::{MonoTime, TaskState, TherapistSetting, topics};
+use exo_types::topology::Topic;
+use exo_types::{MonoTime, TaskState, TherapistSetting};
+
+/// A therapist's setting: what to change (`None`: leave as it is).
+#[derive(Clone, Debug, Default)]
+pub struct SetArgs {
+    /// Patient involvement β in [0, 1].
+    pub beta: Option<f64>,
+    /// Joints the patient drives: a comma list of ankle, knee, hip, or none.
+    pub patient_joints: Option<String>,
+    /// Tasks the automatic loop keeps: a comma list of cog_x, cog_z, trunk, or none.
+    pub automatic_tasks: Option<String>,
+    /// A shipped scenario or a scenario file whose exercise to switch to.
+    pub exercise: Option<String>,
+    /// Seconds to wait for the cartesian stage's answer.
+    pub timeout_s: f64,
+}
+
+/// Why a setting was not applied.
+#[derive(Debug, thiserror::Error)]
+pub enum SetError {
+    /// Refused here before anything was sent (exit status 2).
+    #[error("{0}")]
+    Invalid(String),
+    /// The exercise's scenario does not load (exit status 2).
+    #[error(transparent)]
+    Scenario(#[from] exo_chain::LoadError),
+    /// No pipeline answers in the domain (exit status 1).
+    #[error("{0}")]
+    NoPipeline(String),
+    /// The domain or a topic could not be set up (exit status 3).
+    #[error(transparent)]
+    Domain(#[from] exo_runtime::domain::DomainError),
+    /// A topic could not be opened (exit status 3).
+    #[error(transparent)]
+    Topic(#[from] exo_runtime::topic::TopicError),
+}
+
+/// What became of a setting that was sent.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SetOutcome {
+    /// The cartesian stage applied it: what is now in effect.
+    Applied(String),
+    /// The cartesian stage refused it: why.
+    Refused(String),
+    /// No answer within the timeout.
+    NoAnswer(String),
+}
+
+macro_rules! bail {
+    ($($t:tt)*) => {
+        return Err(SetError::Invalid(format!($($t)*)))
+    };
+}
 
 const JOINTS: [&str; 3] = ["ankle", "knee", "hip"];
 const TASKS: [&str; 3] = ["cog_x", "cog_z", "trunk"];
 
 /// Parses `knee,hip` (or `none`) against the allowed names.
-pub fn parse_set(text: &str, names: [&str; 3], what: &str) -> anyhow::Result<[bool; 3]> {
+pub fn parse_set(text: &str, names: [&str; 3], what: &str) -> Result<[bool; 3], SetError> {
     let mut out = [false; 3];
     if text.trim() == "none" {
         return Ok(out);
@@ -39,7 +90,7 @@ pub fn build(
     task: &TaskState,
     seq: u64,
     now_ns: u64,
-) -> anyhow::Result<TherapistSetting> {
+) -> Result<TherapistSetting, SetError> {
     if let Some(b) = args.beta
         && !(0.0..=1.0).contains(&b)
     {
@@ -81,20 +132,27 @@ pub fn build(
         current.velocity_limit_radps = c.velocity_limit_radps;
     }
     check_setting(&current, Some(task), &msg)
-        .map_err(|e| anyhow::anyhow!("refused: {e}; nothing was changed"))?;
+        .map_err(|e| SetError::Invalid(format!("refused: {e}; nothing was changed")))?;
     Ok(msg)
 }
 
-/// Runs the subcommand; returns the exit status (0 applied, 1 refused by the stage or no
-/// answer, 2 invalid here).
-pub fn execute(cli: &Cli, args: &SetArgs) -> anyhow::Result<u8> {
-    let Some(name) = cli.domain.clone() else {
-        bail!("--domain: say which running pipeline (exo run prints its domain at start)");
-    };
-    let domain = Domain::new(&name)?;
+/// Sends the setting to the chain running in `domain` and waits for the cartesian stage's
+/// answer (echoed in its task states). Whatever happens, the domain's files are removed if no
+/// pipeline turned out to be there.
+pub fn set(domain: &str, args: &SetArgs) -> Result<SetOutcome, SetError> {
+    let d = Domain::new(domain)?;
+    let r = send(&d, args);
+    if matches!(r, Err(SetError::NoPipeline(_))) {
+        // Nobody lives in the domain: what this client created there (iceoryx2's node
+        // management files) would stay in /dev/shm.
+        d.remove_leftovers_if_unused();
+    }
+    r
+}
+
+fn send(domain: &Domain, args: &SetArgs) -> Result<SetOutcome, SetError> {
     let node = domain.node("exo-set")?;
-    let tasks = SubscriberPort::<TaskState>::new(&node, topics::TASK_STATE, Qos::Latest)
-        .context("cannot subscribe to the task state")?;
+    let tasks = SubscriberPort::<TaskState>::new(&node, Topic::TaskState.name(), Qos::Latest)?;
     let wait_task = |until: MonoTime| -> Option<TaskState> {
         loop {
             if let Some(t) = tasks.latest() {
@@ -103,57 +161,51 @@ pub fn execute(cli: &Cli, args: &SetArgs) -> anyhow::Result<u8> {
             if clock::now() >= until {
                 return None;
             }
-            clock::sleep_until(clock::now().plus_secs((10.0) * 1e-3));
+            clock::sleep_until(clock::now().plus_secs(0.01));
         }
     };
-    let Some(task) = wait_task(clock::now().plus_secs((1000.0) * 1e-3)) else {
-        bail!("no running pipeline in domain {name}: no task state within 1 s");
+    let Some(task) = wait_task(clock::now().plus_secs(1.0)) else {
+        return Err(SetError::NoPipeline(format!(
+            "no running pipeline in domain {}: no task state within 1 s",
+            domain.name()
+        )));
     };
     let now = clock::now();
     let seq = now.0 / 1000;
-    let msg = match build(args, &task, seq, now.0) {
-        Ok(m) => m,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            return Ok(exit::CONFIG);
-        }
-    };
-    let mut publisher = PublisherPort::<TherapistSetting>::new(&node, topics::SETTINGS)?;
-    let deadline = clock::now().plus_secs((args.timeout_s * 1e3) * 1e-3);
+    let msg = build(args, &task, seq, now.0)?;
+    let mut publisher = PublisherPort::<TherapistSetting>::new(&node, Topic::Settings.name())?;
+    let deadline = clock::now().plus_secs(args.timeout_s);
     let mut next_send = clock::now();
     loop {
         let now = clock::now();
         if now >= next_send {
             // Repeated until answered; the stage handles a sequence number once.
             publisher.publish(msg, now);
-            next_send = now.plus_secs((100.0) * 1e-3);
+            next_send = now.plus_secs(0.1);
         }
         if let Some(t) = tasks.latest() {
             if t.settings_seq == seq {
-                println!(
+                return Ok(SetOutcome::Applied(format!(
                     "applied (setting {seq}): beta {}, automatic tasks {:#05b}, patient joints {:#05b}",
                     t.beta, t.automatic_mask, t.patient_mask
-                );
-                return Ok(exit::OK);
+                )));
             }
             if t.settings_refused_seq == seq {
                 let why = Refusal::try_from(t.settings_refusal)
                     .ok()
                     .map_or("unknown reason", Refusal::describe);
-                eprintln!(
+                return Ok(SetOutcome::Refused(format!(
                     "refused by the cartesian stage: {why} (its log has the detail); nothing was changed"
-                );
-                return Ok(exit::STAGE_FAILED);
+                )));
             }
         }
         if now >= deadline {
-            eprintln!(
+            return Ok(SetOutcome::NoAnswer(format!(
                 "no answer from the cartesian stage within {} s; the setting may not have arrived",
                 args.timeout_s
-            );
-            return Ok(exit::STAGE_FAILED);
+            )));
         }
-        clock::sleep_until(now.plus_secs((10.0) * 1e-3));
+        clock::sleep_until(now.plus_secs(0.01));
     }
 }
 

@@ -1,4 +1,6 @@
-//! The run summary: what `exo run` prints and writes as `summary.json`.
+//! The run summary: what `exo run` prints and writes as `summary.json`: the processes and
+//! faults of every profile, then what the profile's monitor measured (flattened into the same
+//! object).
 
 use exo_cartesian::ScoreSummary;
 use exo_types::Reject;
@@ -121,9 +123,18 @@ impl Latency {
     }
 }
 
+/// A histogram of nanoseconds from 1 ns to 60 s, three significant figures.
+pub fn new_histogram() -> hdrhistogram::Histogram<u64> {
+    // Constant, valid bounds and precision: the constructor cannot fail.
+    hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
+        .unwrap_or_else(|_| unreachable!("valid histogram bounds"))
+}
+
 /// The whole summary.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunSummary {
+    /// The profile that ran.
+    pub profile: String,
     /// The domain of the run.
     pub domain: String,
     /// Run time from the chain being up to the stop, s.
@@ -136,6 +147,30 @@ pub struct RunSummary {
     pub processes: Vec<ProcessSummary>,
     /// Every fault.
     pub faults: Vec<Fault>,
+    /// Restarts, all stages.
+    pub restarts: u32,
+    /// Shared-memory files of the domain the supervisor had to remove after the run.
+    pub shm_files_removed: Vec<String>,
+    /// Shared-memory files of the domain still present at exit.
+    pub shm_files_left: usize,
+    /// What the profile's monitor measured.
+    #[serde(flatten)]
+    pub limb: LimbSummary,
+}
+
+/// What a profile's monitor measured.
+#[derive(Clone, Debug, Serialize)]
+#[serde(untagged)]
+pub enum LimbSummary {
+    /// The lower limb.
+    Lower(LowerLimbSummary),
+    /// The upper limb.
+    Upper(UpperLimbSummary),
+}
+
+/// The lower limb: the exercise, the safety transitions and the hop latencies.
+#[derive(Clone, Debug, Serialize)]
+pub struct LowerLimbSummary {
     /// Hop latencies (sensor sample → joint reference; joint state → torque command).
     pub latency: Vec<Latency>,
     /// Joint-loop safety transitions after the start-up.
@@ -150,10 +185,67 @@ pub struct RunSummary {
     pub exercise: ScoreSummary,
     /// The exercise's configured duration, s.
     pub exercise_duration_s: f64,
-    /// Shared-memory files of the domain the supervisor had to remove after the run.
-    pub shm_files_removed: Vec<String>,
-    /// Shared-memory files of the domain still present at exit.
-    pub shm_files_left: usize,
+}
+
+/// Per-joint error against the simulated truth.
+#[derive(Clone, Debug, Serialize)]
+pub struct JointError {
+    /// Joint name.
+    pub joint: String,
+    /// RMS error, degrees.
+    pub rms_deg: f64,
+    /// Largest error, degrees.
+    pub max_deg: f64,
+}
+
+/// The reaching exercise as the supervisor saw it: the simulated arm against its references.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ReachSummary {
+    /// References compared (outside the second after a plant restart).
+    pub compared: usize,
+    /// Largest wrist distance from the reference's hand pose, m.
+    pub hand_error_max_m: f64,
+    /// RMS wrist distance, m.
+    pub hand_error_rms_m: f64,
+    /// The arm's swivel against the reference's (the human-like choice), RMS, degrees.
+    pub swivel_rms_deg: f64,
+    /// Largest swivel difference, degrees.
+    pub swivel_max_deg: f64,
+    /// The reference's swivel angle over the run, degrees (min, max).
+    pub swivel_range_deg: [f64; 2],
+    /// References flagged holding (a refused pose on the way).
+    pub holding: u64,
+    /// Joint states with the drives off after they were first on.
+    pub drive_off_states: u64,
+    /// Largest applied torque, N·m.
+    pub peak_torque_nm: f64,
+}
+
+/// The upper limb: tracking against the truth and the reaching exercise.
+#[derive(Clone, Debug, Serialize)]
+pub struct UpperLimbSummary {
+    /// The calibration used.
+    pub calibration: String,
+    /// Tracker records received per second, all stations (the FASTRAK's 120 Hz).
+    pub tracker_rate_hz: f64,
+    /// Records per second per station.
+    pub station_rate_hz: Vec<(u8, f64)>,
+    /// Arm estimates per second.
+    pub arm_rate_hz: f64,
+    /// Estimates compared with the truth.
+    pub compared: usize,
+    /// Estimates flagged stale.
+    pub stale: u64,
+    /// Estimates flagged shoulder-singular.
+    pub singular: u64,
+    /// Link-down frames seen.
+    pub link_down_frames: u64,
+    /// Error against the simulated truth, per joint.
+    pub errors: Vec<JointError>,
+    /// Latencies.
+    pub latency: Vec<Latency>,
+    /// The reaching exercise (digest 001): the 7-DoF arm driven by cartesian and joint.
+    pub reach: ReachSummary,
 }
 
 /// Names of rejection reasons with non-zero counts.
@@ -166,68 +258,18 @@ pub fn rejection_names(r: &[u64]) -> std::collections::BTreeMap<String, u64> {
         .collect()
 }
 
-/// Prints the exercise outcome.
-pub fn print_score(s: &ScoreSummary, duration_s: f64) {
-    println!(
-        "exercise: {:.1} of {:.1} s{}",
-        s.exercise_time_s,
-        duration_s,
-        if s.completed {
-            ", completed"
-        } else {
-            ", not completed"
-        }
-    );
-    let patient = "n/a (patient-driven)";
-    let cog_z = if s.automatic_tasks[1] {
-        format!(
-            "{:.1} mm (after start-up {:.1} mm, RMS {:.1} mm)",
-            s.cog_z_max_error_m * 1e3,
-            s.cog_z_max_error_after_settle_m * 1e3,
-            s.cog_z_rms_error_m * 1e3
-        )
-    } else {
-        patient.to_string()
-    };
-    let cog_x = if s.automatic_tasks[0] {
-        format!("{:.1} mm", s.cog_x_max_error_m * 1e3)
-    } else {
-        patient.to_string()
-    };
-    let trunk = if s.automatic_tasks[2] {
-        format!("{:.2}°", s.trunk_max_error_rad.to_degrees())
-    } else {
-        patient.to_string()
-    };
-    println!("  COG_z max error {cog_z}");
-    println!("  COG_x max error {cog_x}, trunk max error {trunk}");
-    println!(
-        "  trunk in [{:.1}°, {:.1}°]; max inhibition {:.2}",
-        s.trunk_min_rad.to_degrees(),
-        s.trunk_max_rad.to_degrees(),
-        s.max_inhibition
-    );
-    println!(
-        "  ZMP x in [{:.3}, {:.3}] m: {} ({:.2} s outside the support polygon)",
-        s.zmp_min_x_m,
-        s.zmp_max_x_m,
-        if s.zmp_inside_polygon {
-            "inside"
-        } else {
-            "LEFT the polygon"
-        },
-        s.time_outside_polygon_s
-    );
-}
-
 impl RunSummary {
-    /// Prints the summary as tables.
-    pub fn print(&self) {
-        println!(
-            "exo run: domain {}, {:.1} s, stopped: {}",
-            self.domain, self.run_s, self.stop_reason
+    /// The summary as tables.
+    pub fn text(&self) -> String {
+        use core::fmt::Write as _;
+        let mut o = String::new();
+        let _ = writeln!(
+            o,
+            "exo run: {} profile, domain {}, {:.1} s, stopped: {}",
+            self.profile, self.domain, self.run_s, self.stop_reason
         );
-        println!(
+        let _ = writeln!(
+            o,
             "{:<12} {:>8} {:>9} {:>9} {:>8} {:>6} {:>7} {:>6} {:>7} {:>9} {:>8}",
             "process",
             "cycles",
@@ -242,7 +284,8 @@ impl RunSummary {
             "restarts"
         );
         for p in &self.processes {
-            println!(
+            let _ = writeln!(
+                o,
                 "{:<12} {:>8} {:>9.2} {:>9.1} {:>8} {:>6} {:>7} {:>6} {:>7} {:>9.0} {:>8}",
                 p.stage,
                 p.cycles,
@@ -257,8 +300,13 @@ impl RunSummary {
                 p.restarts
             );
         }
-        for l in &self.latency {
-            println!(
+        let latency = match &self.limb {
+            LimbSummary::Lower(l) => &l.latency,
+            LimbSummary::Upper(u) => &u.latency,
+        };
+        for l in latency {
+            let _ = writeln!(
+                o,
                 "latency {}: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {:.3} % within {:.0} µs ({} samples)",
                 l.hop,
                 l.p50_us,
@@ -271,31 +319,95 @@ impl RunSummary {
             );
         }
         for f in &self.faults {
-            println!(
+            let _ = writeln!(
+                o,
                 "fault: {} (pid {}) {} at {:.3} s; restarted: {}; recovered: {}",
                 f.stage, f.pid, f.what, f.at_s, f.restarted, f.recovered
             );
         }
+        match &self.limb {
+            LimbSummary::Lower(l) => l.text(&mut o),
+            LimbSummary::Upper(u) => u.text(&mut o),
+        }
+        let _ = writeln!(
+            o,
+            "shared memory: {} leftover files removed, {} left",
+            self.shm_files_removed.len(),
+            self.shm_files_left
+        );
+        o
+    }
+}
+
+impl LowerLimbSummary {
+    fn text(&self, o: &mut String) {
+        use core::fmt::Write as _;
         for e in &self.safety_events {
             let (who, after) = if e.mode.starts_with("Drives") {
                 ("drives", "command")
             } else {
                 ("joint", "reference")
             };
-            println!(
+            let _ = writeln!(
+                o,
                 "{who}: {} at {:.3} s, {:.1} ms after the last {after}",
                 e.mode, e.at_s, e.after_last_reference_ms
             );
         }
-        println!(
+        let _ = writeln!(
+            o,
             "peak torque {:.1} N·m (limit {:.1}); re-enables sent: {}",
             self.peak_torque_nm, self.torque_limit_nm, self.reenables
         );
-        print_score(&self.exercise, self.exercise_duration_s);
-        println!(
-            "shared memory: {} leftover files removed, {} left",
-            self.shm_files_removed.len(),
-            self.shm_files_left
+        o.push_str(&exo_chain::report::score_text(
+            &self.exercise,
+            self.exercise_duration_s,
+        ));
+    }
+}
+
+impl UpperLimbSummary {
+    fn text(&self, o: &mut String) {
+        use core::fmt::Write as _;
+        let _ = writeln!(o, "calibration: {}", self.calibration);
+        let st: Vec<String> = self
+            .station_rate_hz
+            .iter()
+            .map(|(s, r)| format!("station {s} {r:.1} Hz"))
+            .collect();
+        let _ = writeln!(
+            o,
+            "tracker: {:.1} records/s ({}); arm angles {:.1} Hz; {} stale, {} shoulder-singular, {} link-down frames",
+            self.tracker_rate_hz,
+            st.join(", "),
+            self.arm_rate_hz,
+            self.stale,
+            self.singular,
+            self.link_down_frames
+        );
+        let _ = writeln!(
+            o,
+            "joint-angle error against the simulated truth ({} estimates):",
+            self.compared
+        );
+        let _ = writeln!(o, "{:<34} {:>8} {:>8}", "joint", "RMS °", "max °");
+        for e in &self.errors {
+            let _ = writeln!(o, "{:<34} {:>8.3} {:>8.3}", e.joint, e.rms_deg, e.max_deg);
+        }
+        let r = &self.reach;
+        let _ = writeln!(
+            o,
+            "reaching (7-DoF arm): wrist error max {:.2} mm, RMS {:.2} mm over {} references; swivel against the human-like choice RMS {:.2}°, max {:.2}° (φ {:.1}° … {:.1}°); {} holding; {} states with the drives off; peak torque {:.1} N·m",
+            r.hand_error_max_m * 1e3,
+            r.hand_error_rms_m * 1e3,
+            r.compared,
+            r.swivel_rms_deg,
+            r.swivel_max_deg,
+            r.swivel_range_deg[0],
+            r.swivel_range_deg[1],
+            r.holding,
+            r.drive_off_states,
+            r.peak_torque_nm
         );
     }
 }

@@ -3,6 +3,7 @@
 //! its mailbox (parked on a futex, like a WaitSet), the plant on absolute 1 kHz deadlines. For
 //! `exo bench --transport threads`; the monitor's copies arrive on the returned port.
 
+use crate::BenchError;
 use crate::transport::{self, ChannelPort, Counts, Dest};
 use crossbeam::channel::bounded;
 use exo_chain::config::ExoConfig;
@@ -32,34 +33,38 @@ impl Drop for ThreadChain {
 }
 
 /// Starts the six stages as threads; returns the chain and the monitor's port.
-pub fn start(cfg: &ExoConfig) -> anyhow::Result<(ThreadChain, ChannelPort)> {
+pub fn start(cfg: &ExoConfig) -> Result<(ThreadChain, ChannelPort), BenchError> {
     // Build every stage before any thread starts, so a bad configuration is an error here.
-    for d in &Dest::ALL[..Dest::Monitor as usize] {
-        transport::check(*d, cfg)?;
-    }
+    transport::check(cfg)?;
     let stop = Arc::new(AtomicBool::new(false));
     let counts = Arc::new(Counts::default());
     let mut ports = ChannelPort::mesh(DEPTH);
-    let monitor = ports
-        .pop()
-        .ok_or_else(|| anyhow::anyhow!("no monitor port"))?;
+    // The monitor's port is the last.
+    let Some(monitor) = ports.pop() else {
+        return Err(BenchError::Setup("no monitor port".into()));
+    };
     let mut chain = ThreadChain {
         stop: stop.clone(),
         threads: Vec::new(),
         counts: counts.clone(),
     };
     for (i, mut port) in ports.into_iter().enumerate() {
-        let which = Dest::ALL[i];
+        let Dest::Stage(which) = Dest::all()[i] else {
+            continue;
+        };
         let (stop, counts, cfg) = (stop.clone(), counts.clone(), cfg.clone());
         let t = std::thread::Builder::new()
-            .name(which.name().to_string())
+            .name(which.lower().to_string())
             .spawn(move || {
                 let running = || !stop.load(Ordering::Relaxed);
                 if let Err(e) = transport::run_stage(which, &cfg, &mut port, &counts, &running) {
-                    eprintln!("error: the {} thread: {e:#}", which.name());
+                    eprintln!("error: the {} thread: {e}", which.lower());
                 }
             })
-            .map_err(|e| anyhow::anyhow!("cannot start the {} thread: {e}", which.name()))?;
+            .map_err(|e| BenchError::Io {
+                what: format!("cannot start the {} thread", which.lower()),
+                source: e,
+            })?;
         chain.threads.push(t);
     }
     Ok((chain, monitor))
@@ -70,7 +75,7 @@ pub fn start(cfg: &ExoConfig) -> anyhow::Result<(ThreadChain, ChannelPort)> {
 pub fn raw_hop(rate_hz: f64, seconds: f64) -> hdrhistogram::Histogram<u64> {
     let (tx, rx) = bounded::<u64>(DEPTH);
     let receiver = std::thread::spawn(move || {
-        let mut h = crate::bench::new_histogram();
+        let mut h = exo_supervisor::summary::new_histogram();
         while let Ok(t) = rx.recv() {
             let _ = h.record(clock::now().0.saturating_sub(t).max(1));
         }
@@ -87,5 +92,5 @@ pub fn raw_hop(rate_hz: f64, seconds: f64) -> hdrhistogram::Histogram<u64> {
     drop(tx);
     receiver
         .join()
-        .unwrap_or_else(|_| crate::bench::new_histogram())
+        .unwrap_or_else(|_| exo_supervisor::summary::new_histogram())
 }

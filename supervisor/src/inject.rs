@@ -3,13 +3,72 @@
 //! re-publishes each real message it sees, corrupted; or a subscriber that never reads (a slow
 //! consumer). The consumers must count and reject what is bad, and the chain stay safe.
 
-use crate::cli::{Cli, InjectArgs, InjectFault, InjectTopic};
 use exo_runtime::clock;
 use exo_runtime::domain::Domain;
 use exo_runtime::event_loop::{self, Flow};
-
 use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
-use exo_types::{BodyState, JointReference, JointState, Message, topics};
+use exo_types::topology::Topic;
+use exo_types::{BodyState, JointReference, JointState, Message};
+
+/// Which topic `exo inject` corrupts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum InjectTopic {
+    /// The outer loop's joint references (the joint stage consumes them).
+    Reference,
+    /// Fusion's body states (the cartesian stage consumes them).
+    Body,
+}
+
+/// What `exo inject` does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum InjectFault {
+    /// A NaN in a used field.
+    Nan,
+    /// An implausible value in a used field.
+    OutOfRange,
+    /// The same message again (a repeated sequence number).
+    Duplicate,
+    /// The sequence number three back (out of order).
+    Backwards,
+    /// The sequence number five ahead (messages missing in between).
+    Gap,
+    /// Subscribe to the joint and body states and never read.
+    SlowConsumer,
+}
+
+/// Why an injection could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum InjectError {
+    /// The domain could not be set up.
+    #[error(transparent)]
+    Domain(#[from] exo_runtime::domain::DomainError),
+    /// A topic could not be opened.
+    #[error(transparent)]
+    Topic(#[from] exo_runtime::topic::TopicError),
+    /// The wait failed.
+    #[error(transparent)]
+    Loop(#[from] exo_runtime::event_loop::LoopError),
+}
+
+/// Injects `fault` on `topic` of the chain in `domain` for `seconds`; returns how many
+/// messages it sent (or, for a slow consumer, 0).
+pub fn inject(
+    domain: &str,
+    topic: InjectTopic,
+    fault: InjectFault,
+    seconds: f64,
+) -> Result<u64, InjectError> {
+    let domain = Domain::new(domain)?;
+    match (fault, topic) {
+        (InjectFault::SlowConsumer, _) => slow_consumer(&domain, seconds),
+        (f, InjectTopic::Reference) => {
+            republish::<JointReference>(&domain, Topic::JointReference, f, seconds)
+        }
+        (f, InjectTopic::Body) => republish::<BodyState>(&domain, Topic::BodyState, f, seconds),
+    }
+}
 
 /// What a corruption does to one message; `None`: leave the message as it is.
 pub trait Corrupt: Message {
@@ -64,13 +123,13 @@ pub fn corrupted<T: Corrupt>(m: &T, fault: InjectFault) -> T {
 
 fn republish<T: Corrupt>(
     domain: &Domain,
-    topic: &str,
+    topic: Topic,
     fault: InjectFault,
     seconds: f64,
-) -> anyhow::Result<u64> {
+) -> Result<u64, InjectError> {
     let node = domain.node("exo-inject")?;
-    let sub = SubscriberPort::<T>::new(&node, topic, Qos::Queue(16))?;
-    let mut publisher = PublisherPort::<T>::new(&node, topic)?;
+    let sub = SubscriberPort::<T>::new(&node, topic.name(), Qos::Queue(16))?;
+    let mut publisher = PublisherPort::<T>::new(&node, topic.name())?;
     let until = clock::now().plus_secs(seconds);
     let mut sent: std::collections::VecDeque<u64> = std::collections::VecDeque::with_capacity(16);
     let mut n = 0u64;
@@ -105,47 +164,16 @@ fn republish<T: Corrupt>(
     Ok(n)
 }
 
-fn slow_consumer(domain: &Domain, seconds: f64) -> anyhow::Result<u64> {
+fn slow_consumer(domain: &Domain, seconds: f64) -> Result<u64, InjectError> {
     let node = domain.node("exo-inject-slow")?;
     // Subscribed with a queue it never reads: the publisher must not block or slow down.
-    let _s = SubscriberPort::<JointState>::new(&node, topics::JOINT_STATE, Qos::Queue(64))?;
-    let _b = SubscriberPort::<BodyState>::new(&node, topics::BODY_STATE, Qos::Queue(64))?;
+    let _s = SubscriberPort::<JointState>::new(&node, Topic::JointState.name(), Qos::Queue(64))?;
+    let _b = SubscriberPort::<BodyState>::new(&node, Topic::BodyState.name(), Qos::Queue(64))?;
     let until = clock::now().plus_secs(seconds);
     while clock::now() < until && !exo_runtime::signals::requested() {
         clock::sleep_until(clock::now().plus_secs(0.05));
     }
     Ok(0)
-}
-
-/// Runs the subcommand.
-pub fn execute(cli: &Cli, args: &InjectArgs) -> anyhow::Result<super::Outcome> {
-    exo_runtime::signals::install();
-    let Some(d) = cli.domain.as_deref() else {
-        return Err(super::usage(
-            "exo inject needs --domain (printed by exo run)",
-        ));
-    };
-    if !(args.seconds.is_finite() && args.seconds > 0.0) {
-        return Err(super::usage(format!(
-            "--seconds {} (must be > 0)",
-            args.seconds
-        )));
-    }
-    let domain = Domain::new(d)?;
-    let n = match (args.fault, args.topic) {
-        (InjectFault::SlowConsumer, _) => slow_consumer(&domain, args.seconds),
-        (f, InjectTopic::Reference) => {
-            republish::<JointReference>(&domain, topics::JOINT_REFERENCE, f, args.seconds)
-        }
-        (f, InjectTopic::Body) => {
-            republish::<BodyState>(&domain, topics::BODY_STATE, f, args.seconds)
-        }
-    }?;
-    eprintln!(
-        "exo inject: {:?} on {:?}: {n} messages",
-        args.fault, args.topic
-    );
-    Ok(super::SUCCESS)
 }
 
 #[cfg(test)]

@@ -1,0 +1,256 @@
+//! `exo run`: the chain of the run's profile launched from its topology table, supervised,
+//! stopped in order, summarised by the profile's monitor.
+
+use crate::launch::Supervisor;
+use crate::lower::LowerLimb;
+use crate::summary::RunSummary;
+use crate::upper::UpperLimb;
+use crate::{Monitor, RunObserver, SupervisorError};
+use exo_chain::config::ExoConfig;
+use exo_runtime::clock;
+use exo_runtime::domain::Domain;
+use exo_runtime::process::exit;
+use exo_runtime::signals;
+use exo_types::MonoTime;
+use exo_types::topology::{self, Profile};
+use std::path::PathBuf;
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// The `exo` executable the stages run in (`EXE stage NAME …`).
+    pub exe: PathBuf,
+    /// The domain [default: `run<pid>` or `arm<pid>`].
+    pub domain: Option<String>,
+    /// The effective configuration (the profile included).
+    pub config: ExoConfig,
+    /// Stop after this long [default: the exercise's duration (lower limb), 10 s (upper)].
+    pub duration: Option<f64>,
+    /// Write the report files here.
+    pub report: Option<PathBuf>,
+    /// Passed on to the stages (`-v`).
+    pub verbose: u8,
+    /// What the calibration in `fusion.arm.calibration` is, for the upper limb's report.
+    pub calibration_note: String,
+}
+
+/// What a run ended with.
+#[derive(Debug)]
+pub struct RunOutcome {
+    /// The exit status.
+    pub exit_code: u8,
+    /// The summary (none when aborted by a second Ctrl-C).
+    pub summary: Option<RunSummary>,
+}
+
+const TICK_NS: u64 = 20_000_000;
+
+/// Runs the chain as `exo run` does, telling `obs` what it sees; writes the report files.
+pub fn run(opts: &RunOptions, obs: &mut dyn RunObserver) -> Result<RunOutcome, SupervisorError> {
+    let cfg = &opts.config;
+    cfg.validate()
+        .map_err(|e| SupervisorError::Config(e.to_string()))?;
+    if let Some(d) = opts.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(SupervisorError::Config(format!(
+            "--duration {d} (must be > 0 seconds)"
+        )));
+    }
+    let profile = cfg.runtime.profile;
+    let spec = topology::chain(profile);
+    signals::install();
+    let domain_name = opts.domain.clone().unwrap_or_else(|| {
+        let tag = match profile {
+            Profile::LowerLimb => "run",
+            Profile::UpperLimb => "arm",
+        };
+        format!("{tag}{}", std::process::id())
+    });
+    let domain = Domain::new(&domain_name)?;
+    domain.remove_leftovers();
+    eprintln!(
+        "exo run: domain {domain_name}, {} profile (`exo --domain {domain_name} set ...` changes its therapist settings)",
+        profile.name()
+    );
+    // The children get the effective configuration as a file in the domain's folder.
+    std::fs::create_dir_all(domain.root()).map_err(|e| SupervisorError::Io {
+        what: format!("cannot create {}", domain.root().display()),
+        source: e,
+    })?;
+    let config_path = domain.root().join("run.toml");
+    let text = cfg
+        .to_toml()
+        .map_err(|e| SupervisorError::Config(e.to_string()))?;
+    std::fs::write(&config_path, text).map_err(|e| SupervisorError::Io {
+        what: format!("cannot write {}", config_path.display()),
+        source: e,
+    })?;
+
+    let node = domain.node("exo-supervisor")?;
+    let mut monitor: Box<dyn Monitor> = match profile {
+        Profile::LowerLimb => Box::new(LowerLimb::new(&node, spec, cfg)?),
+        Profile::UpperLimb => Box::new(UpperLimb::new(
+            &node,
+            spec,
+            cfg,
+            opts.calibration_note.clone(),
+        )?),
+    };
+    let mut sup = Supervisor::new(
+        spec,
+        &node,
+        opts.exe.clone(),
+        &domain_name,
+        config_path,
+        cfg,
+        opts.verbose,
+    )?;
+    let started_at = clock::now();
+    sup.start(&signals::requested)?;
+    eprintln!(
+        "exo run: domain {domain_name}: started {}",
+        sup.slots
+            .iter()
+            .map(|s| format!(
+                "{} (pid {})",
+                s.stage.lower(),
+                s.pids.last().copied().unwrap_or(0)
+            ))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+
+    let run_for = opts.duration.unwrap_or(match profile {
+        Profile::LowerLimb => cfg.cartesian.exercise.duration_s,
+        Profile::UpperLimb => 10.0,
+    });
+    let startup_deadline = clock::now().plus_secs(10.0);
+    let mut chain_up: Option<MonoTime> = None;
+    let mut stop_reason = String::new();
+    let mut failure_recorded = false;
+    let mut failed = false;
+    let mut next = clock::now();
+    loop {
+        next = MonoTime(next.0 + TICK_NS);
+        clock::sleep_until(next);
+        let now = clock::now();
+        if signals::count() >= 2 {
+            sup.kill_all();
+            eprintln!("exo run: aborted (second interrupt)");
+            drop(node);
+            domain.remove_leftovers();
+            return Ok(RunOutcome {
+                exit_code: exit::ABORTED,
+                summary: None,
+            });
+        }
+        if signals::requested() {
+            stop_reason = "interrupted (Ctrl-C or SIGTERM)".into();
+            break;
+        }
+        for f in sup.drain_heartbeats(now) {
+            eprintln!(
+                "exo run: {} (pid {}) {} at {:.3} s",
+                f.stage, f.pid, f.what, f.at_s
+            );
+        }
+        if chain_up.is_none() {
+            if sup.all_seen() && monitor.ready(now.secs_since(started_at)) {
+                chain_up = Some(now);
+                sup.t0 = now;
+                monitor.chain_up(now);
+                obs.chain_up(&sup.pids());
+            } else if now > startup_deadline {
+                stop_reason = "the chain did not come up within 10 s".into();
+                failed = true;
+                break;
+            }
+        }
+        monitor.drain(now, chain_up.is_some(), obs);
+        let ev = sup.watch(now)?;
+        for s in &ev.restarted {
+            monitor.restarted(*s, now);
+        }
+        if let Some(why) = ev.failed {
+            stop_reason = why;
+            failed = true;
+        }
+        // One more tick after a failure, so that what the drive side did about it (it
+        // disables within a few ms of the joint stage's last command) reaches the monitor.
+        if failed {
+            if failure_recorded {
+                break;
+            }
+            failure_recorded = true;
+        }
+        if monitor.after(now, &sup) {
+            sup.recovered();
+        }
+        if let Some(up) = chain_up
+            && now.secs_since(up) >= run_for
+        {
+            stop_reason = if opts.duration.is_some() {
+                format!("--duration {run_for} s reached")
+            } else {
+                "exercise finished".into()
+            };
+            break;
+        }
+    }
+    obs.stopping(&sup.pids());
+    let run_s = chain_up.map_or(0.0, |up| clock::now().secs_since(up));
+    // The outer loop first (the joint loop holds), then the joint loop (the drives disable),
+    // the drive side last; with the final heartbeats (each process publishes one at exit).
+    sup.stop();
+    let processes = sup.summaries(cfg);
+    if let Some(dir) = &opts.report {
+        std::fs::create_dir_all(dir).map_err(|e| SupervisorError::Io {
+            what: format!("cannot create {}", dir.display()),
+            source: e,
+        })?;
+    }
+    let limb = monitor
+        .finish(cfg, opts.report.as_deref())
+        .map_err(|e| SupervisorError::Io {
+            what: "cannot write the report".into(),
+            source: e,
+        })?;
+    let restarts = sup.slots.iter().map(|s| s.restarts).sum();
+    let faults = std::mem::take(&mut sup.faults);
+    drop(sup);
+    drop(node);
+    let removed = domain.remove_leftovers();
+    let left = domain.leftover_shm_files().len();
+    let exit_code = if failed { exit::STAGE_FAILED } else { exit::OK };
+    let summary = RunSummary {
+        profile: profile.name().to_string(),
+        domain: domain_name,
+        run_s,
+        stop_reason,
+        exit_code,
+        processes,
+        faults,
+        restarts,
+        shm_files_removed: removed,
+        shm_files_left: left,
+        limb,
+    };
+    if let Some(dir) = &opts.report {
+        let io = |what: &str, e| SupervisorError::Io {
+            what: format!("{}: cannot write {what}", dir.display()),
+            source: e,
+        };
+        let json = serde_json::to_string_pretty(&summary)
+            .map_err(|e| SupervisorError::Config(e.to_string()))?;
+        std::fs::write(dir.join("summary.json"), json).map_err(|e| io("summary.json", e))?;
+        let toml = cfg
+            .to_toml()
+            .map_err(|e| SupervisorError::Config(e.to_string()))?;
+        std::fs::write(dir.join("config.toml"), toml).map_err(|e| io("config.toml", e))?;
+    }
+    Ok(RunOutcome {
+        exit_code,
+        summary: Some(summary),
+    })
+}
