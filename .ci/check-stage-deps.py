@@ -1,31 +1,62 @@
-"""A stage library never depends on iceoryx2 or exo-runtime: only its optional `process`
-feature (the process around the stage) may pull them in. Reads `cargo metadata`."""
+"""The layering rule, checked on the resolved dependency graph (`cargo tree`, normal edges, each
+crate with its default features):
+
+- a stage library, the wire types, the models, the device protocols, the plots, the lock-step
+  chain and the offline tools never depend on iceoryx2 (the IPC crate; its derive and marker
+  crates are allowed in the wire types) or on exo-runtime, not even through another crate: only
+  a stage's optional `process` feature may pull them in;
+- the stage libraries and the chain never depend on the offline tools, the supervisor or the
+  bench; the supervisor never depends on the offline tools;
+- every crate named here exists in the workspace.
+"""
 import json
 import subprocess
 import sys
 
+STAGES = [f"exo-{s}" for s in
+          ("acquisition", "fusion", "synergy", "cartesian", "joint", "plant")]
+IPC_FREE = STAGES + ["exo-types", "exo-models", "exo-devices", "exo-plot", "exo-chain",
+                     "exo-tools"]
+FORBIDDEN_IPC = {"iceoryx2", "exo-runtime"}
+# crate -> crates it must not reach
+NOT_ABOVE = {
+    **{s: {"exo-tools", "exo-supervisor", "exo-bench", "exo-chain", "exo"} for s in STAGES},
+    "exo-chain": {"exo-tools", "exo-supervisor", "exo-bench", "exo"},
+    "exo-tools": {"exo-supervisor", "exo-bench", "exo"},
+    "exo-supervisor": {"exo-tools", "exo-bench", "exo"},
+    "exo-bench": {"exo-tools", "exo"},
+}
+
 meta = json.loads(subprocess.check_output(
     ["cargo", "metadata", "--format-version", "1", "--no-deps"]))
-stages = {f"exo-{s}" for s in
-          ("acquisition", "fusion", "synergy", "cartesian", "joint", "plant")}
-bad = []
-seen = set()
-for pkg in meta["packages"]:
-    if pkg["name"] not in stages:
+members = {p["name"] for p in meta["packages"]}
+missing = sorted((set(IPC_FREE) | set(NOT_ABOVE)) - members)
+bad = [f"crate missing from the workspace: {m}" for m in missing]
+
+
+def reached(pkg):
+    out = subprocess.check_output(
+        ["cargo", "tree", "-p", pkg, "-e", "normal", "--prefix", "none"],
+        text=True, stderr=subprocess.DEVNULL)
+    names = set()
+    for line in out.splitlines()[1:]:
+        if line.strip():
+            names.add(line.split()[0])
+    return names
+
+
+for pkg in sorted(set(IPC_FREE) | set(NOT_ABOVE)):
+    if pkg in missing:
         continue
-    seen.add(pkg["name"])
-    for dep in pkg["dependencies"]:
-        if dep["kind"] is None and not dep["optional"] and (
-                dep["name"].startswith("iceoryx2") or dep["name"] == "exo-runtime"):
-            bad.append(f'{pkg["name"]} depends on {dep["name"]}')
-for name in ("exo-types", "exo-models"):
-    pkg = next(p for p in meta["packages"] if p["name"] == name)
-    for dep in pkg["dependencies"]:
-        if dep["kind"] is None and (dep["name"] == "iceoryx2" or dep["name"] == "exo-runtime"):
-            bad.append(f"{name} depends on {dep['name']}")
-if seen != stages:
-    bad.append(f"stage packages missing: {sorted(stages - seen)}")
+    deps = reached(pkg)
+    if pkg in IPC_FREE:
+        for f in sorted(FORBIDDEN_IPC & deps):
+            bad.append(f"{pkg} depends on {f}")
+    for f in sorted(NOT_ABOVE.get(pkg, set()) & deps):
+        bad.append(f"{pkg} depends on {f}, which is above it")
+
 if bad:
     print("\n".join(bad))
     sys.exit(1)
-print(f"stage libraries free of IPC dependencies: {', '.join(sorted(seen))}")
+print("layering holds: IPC-free " + ", ".join(IPC_FREE)
+      + "; no crate depends on one above it")

@@ -561,3 +561,19 @@ fn upper_limb_tracks_reaches_and_survives_the_plant_and_tracker_vanishing() {
     assert!(joint["cycles"].as_u64().unwrap() > 4000, "{joint}");
     assert!(shm_files(&d).is_empty());
 }
+
+#[test]
+fn exo_set_against_a_domain_with_no_pipeline_fails_and_leaves_nothing_behind() {
+    let d = domain("noone");
+    let o = exo()
+        .args(["--domain", &d, "set", "--beta", "0.5"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("no running pipeline"),
+        "{o:?}"
+    );
+    assert!(shm_files(&d).is_empty(), "{:?}", shm_files(&d));
+    assert!(!std::path::Path::new(&format!("/tmp/exo-pipeline/{d}")).exists());
+}

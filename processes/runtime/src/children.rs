@@ -88,3 +88,18 @@ pub fn describe_exit(status: ExitStatus) -> String {
         _ => "ended".to_string(),
     }
 }
+
+/// CPU time (user + system) a process has used so far, s (from `/proc/PID/stat`); `None`
+/// when the process is gone or the file unreadable.
+pub fn cpu_seconds(pid: u32) -> Option<f64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name is in parentheses and may contain spaces: split after the last ')'.
+    let rest = &text[text.rfind(')')? + 1..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // After ')': state is field 3 of the full line, so utime (14) and stime (15) are at 11, 12.
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let tck = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (tck > 0).then(|| (utime + stime) / tck as f64)
+}
