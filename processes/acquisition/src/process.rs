@@ -61,7 +61,7 @@ fn run_tracker(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
     tracing::info!("fastrak on {}", port.display());
     let stats = Arc::new(Mutex::new(TrackerStats::default()));
     let reader = serial::spawn(cfg.fastrak.clone(), port, ctx.helper(), Arc::clone(&stats))
-        .map_err(|e| StageError::Runtime(format!("cannot start the FASTRAK reader: {e}")))?;
+        .map_err(|e| StageError::runtime("cannot start the FASTRAK reader", e))?;
     let mut status = ctx.status()?;
     let mut seen = 0u64;
     let mut counts = Tracker(StageCounters::default());

@@ -1,9 +1,10 @@
 //! # exo: the exo-pipeline command line
 //!
-//! `exo run` launches the six processes and supervises them; `exo simulate` runs the same
-//! stages in lock-step in one process; `exo config` shows and checks configurations;
-//! `exo stage NAME` is how `exo run` starts each child (one binary, six processes, each named
-//! on its command line).
+//! The clap definitions ([`cli`]) and one thin adapter per subcommand ([`command`]): each maps
+//! its arguments onto a library's options (`exo-supervisor` for `run`, `set`, `inject`;
+//! `exo-chain` for `simulate` and `config`; `exo-tools` for the offline tools; `exo-bench` for
+//! `bench`; the stage crates' processes for `stage`), runs it and prints the result. The exit
+//! status comes from the kind of the error ([`command::exit_status`]).
 
 pub mod cli;
 pub mod command;

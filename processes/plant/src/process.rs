@@ -46,15 +46,15 @@ pub fn run(args: StageArgs) -> u8 {
 fn run_arm(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
     use exo_runtime::pty::PtyMaster;
     let f = &cfg.arm.fastrak;
-    let master = PtyMaster::open()
-        .map_err(|e| StageError::Runtime(format!("cannot open a pseudo-terminal: {e}")))?;
+    let master =
+        PtyMaster::open().map_err(|e| StageError::runtime("cannot open a pseudo-terminal", e))?;
     let link = match f.link.strip_prefix("@domain/") {
         Some(rest) => ctx.domain.root().join(rest),
         None => std::path::PathBuf::from(&f.link),
     };
     master
         .link(&link)
-        .map_err(|e| StageError::Runtime(format!("cannot link {}: {e}", link.display())))?;
+        .map_err(|e| StageError::runtime(format!("cannot link {}", link.display()), e))?;
     tracing::info!(
         "FASTRAK emulator on {} (linked at {})",
         master.slave_path().display(),
@@ -68,7 +68,7 @@ fn run_arm(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
                 tracing::error!("FASTRAK emulator stopped: {e}");
             }
         })
-        .map_err(|e| StageError::Runtime(format!("cannot start the FASTRAK emulator: {e}")))?;
+        .map_err(|e| StageError::runtime("cannot start the FASTRAK emulator", e))?;
     let mut exo7 = ArmPlant::new(&cfg.arm.exo7);
     let how = Periodically {
         deferred_offset_ns: 0,
@@ -100,7 +100,7 @@ fn emulate(
         },
         &mut |_| {},
     )
-    .map_err(|e| StageError::Runtime(format!("pseudo-terminal: {e}")))?;
+    .map_err(|e| StageError::runtime("pseudo-terminal", e))?;
     tracing::info!(
         "FASTRAK emulator: {} records, {} commands ({} unknown), {} flipped, {} dropped bytes, {} cut, {} silenced",
         k.records,

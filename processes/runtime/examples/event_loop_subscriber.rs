@@ -9,14 +9,15 @@ use exo_runtime::domain::Domain;
 use exo_runtime::event_loop::{self, Flow, Wake};
 use exo_runtime::signals;
 use exo_runtime::topic::{Qos, SubscriberPort};
-use exo_types::{JointState, topics};
+use exo_types::JointState;
+use exo_types::topology::Topic;
 
 fn main() {
     let name = std::env::args().nth(1).unwrap_or_else(|| "example".into());
     signals::install();
     let domain = Domain::new(&name).expect("a valid domain name");
     let node = domain.node("example-subscriber").expect("an iceoryx2 node");
-    let sub = SubscriberPort::<JointState>::new(&node, topics::JOINT_STATE, Qos::Latest)
+    let sub = SubscriberPort::<JointState>::new(&node, Topic::JointState.name(), Qos::Latest)
         .expect("a subscriber");
     let mut received = 0u64;
     event_loop::run(

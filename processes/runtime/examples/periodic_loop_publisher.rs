@@ -14,7 +14,8 @@ use exo_runtime::clock::{self, Periodic};
 use exo_runtime::domain::Domain;
 use exo_runtime::signals;
 use exo_runtime::topic::PublisherPort;
-use exo_types::{Header, JointState, MonoTime, Stage, topics};
+use exo_types::topology::Topic;
+use exo_types::{Header, JointState, MonoTime, Stage};
 
 fn main() {
     let name = std::env::args().nth(1).unwrap_or_else(|| "example".into());
@@ -22,7 +23,7 @@ fn main() {
     let domain = Domain::new(&name).expect("a valid domain name");
     let node = domain.node("example-publisher").expect("an iceoryx2 node");
     let mut port =
-        PublisherPort::<JointState>::new(&node, topics::JOINT_STATE).expect("a publisher");
+        PublisherPort::<JointState>::new(&node, Topic::JointState.name()).expect("a publisher");
     let period_ns = 10_000_000;
     let start = clock::now();
     let mut loop_ = Periodic::new(MonoTime(start.0 + period_ns), period_ns, period_ns / 4);

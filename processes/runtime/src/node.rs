@@ -314,7 +314,7 @@ pub fn run_triggered<N: Node>(
         out.status.tick(clock::now(), node);
         event_loop::Flow::Continue
     })
-    .map_err(|e| StageError::Runtime(e.to_string()))?;
+    .map_err(|e| StageError::runtime("the event loop", e))?;
     out.status.finish(clock::now(), node);
     out.finish()
 }

@@ -48,12 +48,28 @@ pub enum StageError {
     /// Domain or node setup failed (exit 3).
     #[error(transparent)]
     Domain(#[from] crate::domain::DomainError),
-    /// A failure while running (exit 1).
-    #[error("{0}")]
-    Runtime(String),
+    /// A failure while running (exit 1): what was being done, and why.
+    #[error("{what}: {source}")]
+    Runtime {
+        /// What was being done.
+        what: String,
+        /// The error.
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
 }
 
 impl StageError {
+    /// A failure while running, keeping the error's type.
+    pub fn runtime(
+        what: impl Into<String>,
+        source: impl std::error::Error + Send + Sync + 'static,
+    ) -> Self {
+        StageError::Runtime {
+            what: what.into(),
+            source: Box::new(source),
+        }
+    }
+
     /// A stage constructor's refusal, keeping its type.
     pub fn invalid(e: impl std::error::Error + Send + Sync + 'static) -> Self {
         StageError::Invalid(Box::new(e))
@@ -64,7 +80,7 @@ impl StageError {
         match self {
             StageError::Config(_) | StageError::Invalid(_) | StageError::Wiring(_) => exit::CONFIG,
             StageError::Topic(_) | StageError::Domain(_) => exit::IPC,
-            StageError::Runtime(_) => exit::STAGE_FAILED,
+            StageError::Runtime { .. } => exit::STAGE_FAILED,
         }
     }
 }
