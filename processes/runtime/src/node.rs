@@ -3,8 +3,8 @@
 //!
 //! [`Ports`] opens exactly the table's inputs (with the table's buffering) and outputs for the
 //! stage and the run's profile, and is the node's [`Io`]: a take or a publish the table does
-//! not list is refused, logged once and counted, and makes the process end with
-//! [`StageError::Wiring`] (exit status 2). A publish on the stage's cycle topic counts one cycle
+//! not list is refused and logged, and ends the process at once with [`StageError::Wiring`]
+//! (exit status 2). A publish on the stage's cycle topic counts one cycle
 //! of the heartbeat (and an overrun when the work took longer than the budget).
 
 use crate::clock::{self, Periodic};
@@ -312,7 +312,12 @@ pub fn run_triggered<N: Node>(
         );
         after(node);
         out.status.tick(clock::now(), node);
-        event_loop::Flow::Continue
+        // A stage whose code disagrees with the table stops at once.
+        if out.violations > 0 {
+            event_loop::Flow::Stop
+        } else {
+            event_loop::Flow::Continue
+        }
     })
     .map_err(|e| StageError::runtime("the event loop", e))?;
     out.status.finish(clock::now(), node);
@@ -387,6 +392,9 @@ pub fn run_periodic<N: Node>(
         out.status
             .set_periodic(periodic.late_wakeups, periodic.overruns);
         out.status.tick(done, node);
+        if out.violations > 0 {
+            break;
+        }
     }
     out.status.finish(clock::now(), node);
     out.finish()

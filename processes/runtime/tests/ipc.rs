@@ -169,3 +169,69 @@ fn realtime_settings_that_are_not_asked_for_are_not_applied() {
     assert_eq!(rep.applied, 0);
     assert!(rep.refused.is_empty());
 }
+
+/// A node that publishes what the lower-limb table does not give fusion.
+struct StrayFusion(exo_types::StageCounters);
+
+impl exo_types::Telemetry for StrayFusion {
+    fn counters(&self) -> &exo_types::StageCounters {
+        &self.0
+    }
+}
+
+impl exo_types::topology::Node for StrayFusion {
+    fn tick(&mut self, io: &mut dyn exo_types::topology::Io, _now: MonoTime) {
+        io.send(
+            exo_types::topology::Topic::Arm,
+            exo_types::ArmState::zeroed(),
+        );
+    }
+}
+
+#[test]
+fn a_stage_process_whose_ports_or_code_disagree_with_the_table_ends_with_a_wiring_error() {
+    use exo_runtime::StageError;
+    use exo_runtime::args::StageArgs;
+    use exo_types::topology::Topic;
+    let d = domain("w");
+    // No real-time settings for this test process's threads.
+    let dir = std::env::temp_dir().join(format!("exo-rt-w-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("c.toml");
+    std::fs::write(&cfg, "[runtime.realtime.fifo_priority]\n").unwrap();
+    let args = StageArgs {
+        domain: d.name().to_string(),
+        config: Some(cfg),
+        verbose: 0,
+    };
+    // A port the table does not list: refused before anything runs (exit status 2).
+    let code = exo_runtime::run_stage(Stage::Fusion, args.clone(), |ctx| match ctx
+        .output::<exo_types::ArmState>(
+        Topic::Arm,
+    ) {
+        Err(e @ StageError::Wiring(_)) => Err(e),
+        other => panic!("{:?}", other.map(|_| ())),
+    });
+    assert_eq!(code, exo_runtime::process::exit::CONFIG);
+    // A stage that is not part of the profile.
+    let code = exo_runtime::run_stage(Stage::Supervisor, args.clone(), |ctx| {
+        ctx.spec().map(|_| ())
+    });
+    assert_eq!(code, exo_runtime::process::exit::CONFIG);
+    // A node that publishes outside its table: its process ends with the wiring error.
+    let code = exo_runtime::run_stage(Stage::Fusion, args, |ctx| {
+        let mut n = StrayFusion(Default::default());
+        exo_runtime::node::run_triggered(
+            ctx,
+            &mut n,
+            exo_runtime::node::Triggered {
+                deadline: Duration::from_millis(5),
+                budget_ns: None,
+            },
+            |_| {},
+        )
+    });
+    assert_eq!(code, exo_runtime::process::exit::CONFIG);
+    d.remove_leftovers();
+    let _ = std::fs::remove_dir_all(dir);
+}
