@@ -84,7 +84,11 @@ fn options(cli: &Cli, args: &RunArgs) -> anyhow::Result<(RunOptions, Option<std:
                     let p = std::env::temp_dir()
                         .join(format!("exo-run-{}-calibration.json", std::process::id()));
                     let (n, table) = exo_tools::arm::phantom_calibration(&cfg, &p)?;
-                    print!("{table}");
+                    // Results on standard output only in the table format: JSON stays JSON.
+                    match args.format {
+                        Format::Table => print!("{table}"),
+                        Format::Json => eprint!("{table}"),
+                    }
                     note = n;
                     temp = Some(p.clone());
                     p
