@@ -7,6 +7,10 @@
 //! supervisor reads. Without their supervision (heartbeats, restarts, settings), which the
 //! comparison does not measure.
 //!
+//! A mirror topic (the joint states and commands again, for everyone but the 1 kHz pair) is
+//! delivered right after its original by the publishing stage itself: these transports compare
+//! wake-ups, not the isolation of the 1 kHz loop (the processes publish mirrors off the loop).
+//!
 //! Each stage has two mailboxes, as its iceoryx2 process has a listener for its waking inputs
 //! and latest-value subscribers for the rest: a *trigger* box it blocks on and a *side* box it
 //! drains without waiting when woken. The plant runs on absolute deadlines and only drains.
@@ -230,16 +234,25 @@ impl<P: Port> Io for PortIo<'_, P> {
     }
 
     fn publish(&mut self, topic: Topic, mut msg: Msg) {
-        if !self
-            .spec
-            .stage(self.stage)
-            .is_some_and(|s| s.publishes(topic))
-        {
+        let Some(spec) = self.spec.stage(self.stage) else {
+            return;
+        };
+        if !spec.publishes(topic) || topic.mirror_of().is_some() {
             self.counts.unexpected.fetch_add(1, Ordering::Relaxed);
             return;
         }
         msg.header_mut().stamp_publish(clock::now().0);
-        let e = (topic, msg);
+        self.deliver((topic, msg));
+        // The topic's mirror, where the table gives the stage one: the same message.
+        if let Some(m) = topic.mirror().filter(|m| spec.publishes(*m)) {
+            self.deliver((m, msg));
+        }
+    }
+}
+
+impl<P: Port> PortIo<'_, P> {
+    fn deliver(&mut self, e: Envelope) {
+        let topic = e.0;
         // The readers it wakes first (the joint stage before fusion's latest-value copy of a
         // joint state), then the ones that read it when they next wake.
         let readers = self
@@ -587,15 +600,16 @@ mod tests {
 
     #[test]
     fn messages_go_where_the_table_says() {
-        // The joint state wakes the joint stage and waits in fusion's side box.
+        // The joint state wakes the joint stage; its copy waits in fusion's side box.
         assert_eq!(
             delivery(Stage::Joint, Topic::JointState).map(|d| d.1),
             Some(true)
         );
         assert_eq!(
-            delivery(Stage::Fusion, Topic::JointState).map(|d| d.1),
+            delivery(Stage::Fusion, Topic::JointStateCopy).map(|d| d.1),
             Some(false)
         );
+        assert_eq!(delivery(Stage::Fusion, Topic::JointState), None);
         // A stage's publish reaches each reader and the monitor; a wrong one is counted.
         let mut ports = ChannelPort::mesh(8);
         let counts = Counts::default();
@@ -618,11 +632,15 @@ mod tests {
         ));
         let fusion = &mut ports[idx(Dest::Stage(Stage::Fusion))];
         assert!(fusion.recv().is_none(), "not in fusion's trigger box");
-        assert!(matches!(fusion.try_side(), Some((Topic::JointState, _))));
+        assert!(matches!(
+            fusion.try_side(),
+            Some((Topic::JointStateCopy, _))
+        ));
         let monitor = &mut ports[idx(Dest::Monitor)];
         assert!(
-            matches!(monitor.recv(), Some((Topic::JointState, m)) if m.header().publish_ns > 0)
+            matches!(monitor.recv(), Some((Topic::JointStateCopy, m)) if m.header().publish_ns > 0)
         );
+        assert!(monitor.recv().is_none(), "the monitor reads the copy only");
         // What a stage does not read is counted, not kept.
         let joint = &mut ports[idx(JOINT)];
         let mut io = PortIo::new(Stage::Joint, joint, &counts);

@@ -2,8 +2,9 @@
 //! ([`exo_types::topology`]), each message a stage publishes copied into the mailbox of every
 //! stage that reads its topic. A stage steps in the table's order, so what it reads in a tick
 //! was published earlier in the same tick (or, for the drive side's command, in the tick
-//! before). Allocation-free after [`Bus::new`]; messages are not restamped (the virtual clock
-//! is the stages' `now`).
+//! before). A topic's mirror (the joint states and commands again, for everyone but the 1 kHz
+//! pair) gets the same message. Allocation-free after [`Bus::new`]; messages are not restamped
+//! (the virtual clock is the stages' `now`).
 //!
 //! A take or a publish that the table does not list for the stepping stage is refused and
 //! recorded ([`Bus::violations`]); so is a stage that never takes an input or never publishes
@@ -226,7 +227,11 @@ impl Io for Bus {
             return;
         };
         let stage = spec.stage;
-        let Some(k) = spec.outputs.iter().position(|t| *t == topic) else {
+        let Some(k) = spec
+            .outputs
+            .iter()
+            .position(|t| *t == topic && t.mirror_of().is_none())
+        else {
             self.violate(Violation::Publish(stage, topic));
             return;
         };
@@ -242,5 +247,19 @@ impl Io for Bus {
             *u = true;
         }
         self.deliver(topic, msg);
+        // The topic's mirror, where the table gives the stage one: the same message.
+        if let Some((m, j)) = topic
+            .mirror()
+            .and_then(|m| Some((m, spec.outputs.iter().position(|t| *t == m)?)))
+        {
+            if let Some(u) = self
+                .used_outputs
+                .get_mut(self.current)
+                .and_then(|u| u.get_mut(j))
+            {
+                *u = true;
+            }
+            self.deliver(m, msg);
+        }
     }
 }

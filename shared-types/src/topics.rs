@@ -20,8 +20,10 @@ pub const TRACKER: &str = "acq/tracker";
 pub const ARM: &str = "fusion/arm";
 /// The simulated arm's true joint angles, plant to the supervisor (upper-limb profile).
 pub const ARM_TRUTH: &str = "sim/arm_truth";
-/// Joint encoder states, plant/drives to joint, fusion and cartesian.
+/// Joint encoder states, plant/drives to the joint stage (its only subscriber: a 1 kHz topic).
 pub const JOINT_STATE: &str = "drive/joint_state";
+/// Every joint state again, off the 1 kHz loop: for fusion, the supervisor, the bench.
+pub const JOINT_STATE_COPY: &str = "drive/joint_state_copy";
 /// Body state, fusion to cartesian.
 pub const BODY_STATE: &str = "fusion/body_state";
 /// Patient intent, synergy to cartesian.
@@ -30,8 +32,10 @@ pub const INTENT: &str = "synergy/intent";
 pub const JOINT_REFERENCE: &str = "cartesian/joint_reference";
 /// Task references and estimates, cartesian to the recorder.
 pub const TASK_STATE: &str = "cartesian/task_state";
-/// Torque commands, joint to plant/drives.
+/// Torque commands, joint to plant/drives (their only subscriber: a 1 kHz topic).
 pub const JOINT_COMMAND: &str = "joint/command";
+/// Every torque command again, off the 1 kHz loop: for the supervisor, the bench.
+pub const JOINT_COMMAND_COPY: &str = "joint/command_copy";
 /// Supervisor and therapist commands.
 pub const CONTROL: &str = "supervisor/control";
 /// Therapist settings (`exo set`) to cartesian.

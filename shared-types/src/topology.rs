@@ -209,7 +209,9 @@ macro_rules! topics_table {
             }
 
             /// Whether it is one of the 1 kHz pair's own topics (the joint state the joint
-            /// stage reads, the command the drive side reads).
+            /// stage reads, the command the drive side reads): it has exactly one subscriber,
+            /// the other end of the pair, so no consumer coming or going ever changes a
+            /// connection inside the 1 kHz loop. Every other consumer reads its mirror.
             pub const fn critical(self) -> bool {
                 match self {
                     $( Topic::$topic => $critical, )*
@@ -238,8 +240,10 @@ topics_table! {
     Arm = topics::ARM, ArmState, false;
     /// The simulated arm's true joint angles, plant to the supervisor.
     ArmTruth = topics::ARM_TRUTH, ArmState, false;
-    /// Joint encoder states, the drive side to joint (and fusion).
+    /// Joint encoder states, the drive side to the joint stage only.
     JointState = topics::JOINT_STATE, JointState, true;
+    /// Every joint state again, published off the 1 kHz loop (for fusion, the supervisor).
+    JointStateCopy = topics::JOINT_STATE_COPY, JointState, false;
     /// Body state, fusion to cartesian.
     BodyState = topics::BODY_STATE, BodyState, false;
     /// Patient intent, synergy to cartesian.
@@ -248,12 +252,35 @@ topics_table! {
     JointReference = topics::JOINT_REFERENCE, JointReference, false;
     /// Task references and estimates, cartesian to the supervisor.
     TaskState = topics::TASK_STATE, TaskState, false;
-    /// Torque commands, joint to the drive side.
+    /// Torque commands, joint to the drive side only.
     JointCommand = topics::JOINT_COMMAND, JointCommand, true;
+    /// Every torque command again, published off the 1 kHz loop (for the supervisor).
+    JointCommandCopy = topics::JOINT_COMMAND_COPY, JointCommand, false;
     /// Supervisor commands (re-enable) to the joint stage.
     Control = topics::CONTROL, ControlCommand, false;
     /// Therapist settings (`exo set`) to cartesian.
     Settings = topics::SETTINGS, TherapistSetting, false;
+}
+
+impl Topic {
+    /// The topic this one mirrors: every message published on that topic again, published by
+    /// the same stage's process off its loop (a thread of lower priority with its own ports),
+    /// header untouched. A node never publishes a mirror itself; each runtime does it.
+    pub const fn mirror_of(self) -> Option<Topic> {
+        match self {
+            Topic::JointStateCopy => Some(Topic::JointState),
+            Topic::JointCommandCopy => Some(Topic::JointCommand),
+            _ => None,
+        }
+    }
+
+    /// The mirror of this topic, if it has one.
+    pub fn mirror(self) -> Option<Topic> {
+        Topic::ALL
+            .iter()
+            .copied()
+            .find(|m| m.mirror_of() == Some(self))
+    }
 }
 
 /// How a consumer buffers a topic.
@@ -391,6 +418,7 @@ const LOWER_LIMB: ChainSpec = ChainSpec {
             inputs: &[latest(Topic::JointCommand)],
             outputs: &[
                 Topic::JointState,
+                Topic::JointStateCopy,
                 Topic::RawImu,
                 Topic::RawEmg,
                 Topic::RawFoot,
@@ -417,7 +445,7 @@ const LOWER_LIMB: ChainSpec = ChainSpec {
             rate: "plant.sensor_rate_hz",
             inputs: &[
                 waking(queue(Topic::Imu, 8)),
-                latest(Topic::JointState),
+                latest(Topic::JointStateCopy),
                 latest(Topic::Foot),
             ],
             outputs: &[Topic::BodyState],
@@ -455,7 +483,7 @@ const LOWER_LIMB: ChainSpec = ChainSpec {
                 latest(Topic::JointReference),
                 queue(Topic::Control, 8),
             ],
-            outputs: &[Topic::JointCommand],
+            outputs: &[Topic::JointCommand, Topic::JointCommandCopy],
             cycle: Topic::JointCommand,
             restart: false,
         },
@@ -473,8 +501,8 @@ const LOWER_LIMB: ChainSpec = ChainSpec {
         record(Topic::TaskState, 64),
         record(Topic::BodyState, 64),
         record(Topic::JointReference, 64),
-        record(Topic::JointCommand, 128),
-        record(Topic::JointState, 128),
+        record(Topic::JointCommandCopy, 128),
+        record(Topic::JointStateCopy, 128),
         record(Topic::Intent, 64),
     ],
     supervisor_outputs: &[Topic::Control],
@@ -489,7 +517,7 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
             pace: Pace::Periodic,
             rate: "plant.arm.exo7.rate_hz",
             inputs: &[latest(Topic::JointCommand)],
-            outputs: &[Topic::JointState, Topic::ArmTruth],
+            outputs: &[Topic::JointState, Topic::JointStateCopy, Topic::ArmTruth],
             cycle: Topic::JointState,
             restart: true,
         },
@@ -528,7 +556,7 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
                 waking(latest(Topic::JointState)),
                 latest(Topic::JointReference),
             ],
-            outputs: &[Topic::JointCommand],
+            outputs: &[Topic::JointCommand, Topic::JointCommandCopy],
             cycle: Topic::JointCommand,
             restart: false,
         },
@@ -545,7 +573,7 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
         record(Topic::Arm, 256),
         record(Topic::ArmTruth, 256),
         record(Topic::Tracker, 256),
-        record(Topic::JointState, 512),
+        record(Topic::JointStateCopy, 512),
         record(Topic::JointReference, 64),
     ],
     supervisor_outputs: &[],
@@ -596,6 +624,17 @@ pub enum TopologyError {
         profile: Profile,
         /// The stage.
         stage: Stage,
+        /// What is wrong.
+        what: &'static str,
+    },
+    /// A 1 kHz topic read by anyone but the other end of the pair, or a mirror not published
+    /// with its original.
+    #[error("{profile:?}: {topic:?}: {what}")]
+    Critical {
+        /// The profile.
+        profile: Profile,
+        /// The topic.
+        topic: Topic,
         /// What is wrong.
         what: &'static str,
     },
@@ -744,6 +783,56 @@ impl ChainSpec {
                 });
             }
         }
+        self.check_critical()
+    }
+
+    /// The 1 kHz pair's topics have exactly one subscriber, the other end of the pair (the
+    /// joint stage reads the joint states, the drive side the commands); everyone else reads
+    /// their mirrors, which the original's publisher publishes with them.
+    fn check_critical(&self) -> Result<(), TopologyError> {
+        let p = self.profile;
+        let bad = |topic, what| {
+            Err(TopologyError::Critical {
+                profile: p,
+                topic,
+                what,
+            })
+        };
+        for t in Topic::ALL {
+            if let Some(o) = t.mirror_of() {
+                if self.publisher(*t).is_some() && self.publisher(*t) != self.publisher(o) {
+                    return bad(*t, "a mirror is published by its original's publisher");
+                }
+                if self.readers(*t).next().is_some() && self.publisher(*t).is_none() {
+                    return bad(*t, "read, but its original's publisher does not mirror it");
+                }
+            }
+            if !t.critical() || self.publisher(*t).is_none() {
+                continue;
+            }
+            let want = match t {
+                Topic::JointState => Stage::Joint,
+                _ => Stage::Plant,
+            };
+            let readers: Vec<Stage> = self.readers(*t).map(|(s, _)| s).collect();
+            if readers != [want] {
+                return bad(
+                    *t,
+                    "a 1 kHz topic has exactly one subscriber: the other end of the pair",
+                );
+            }
+            if self.supervisor_inputs.iter().any(|i| i.topic == *t) {
+                return bad(
+                    *t,
+                    "the supervisor reads the mirror of a 1 kHz topic, not the topic",
+                );
+            }
+            if t.mirror()
+                .is_some_and(|m| self.publisher(m) != self.publisher(*t))
+            {
+                return bad(*t, "a 1 kHz topic's publisher also publishes its mirror");
+            }
+        }
         Ok(())
     }
 }
@@ -756,7 +845,8 @@ pub trait Io {
     /// The next message on input `topic`: for a queue, the oldest waiting; for a latest-value
     /// input, the newest since the last take. `None` when nothing new arrived.
     fn take(&mut self, topic: Topic) -> Option<Msg>;
-    /// Publishes `msg` on output `topic`.
+    /// Publishes `msg` on output `topic` (and the runtime publishes it on the topic's mirror
+    /// too, where the stage's table entry lists one: a node never publishes a mirror itself).
     fn publish(&mut self, topic: Topic, msg: Msg);
     /// Something rare worth saying (a setting applied or refused, an intent source changed):
     /// the process logs it, the simulator drops it. Never per cycle.
@@ -826,6 +916,50 @@ mod tests {
                 "{p:?}: the outer loop stops before the joint loop"
             );
         }
+    }
+
+    #[test]
+    fn the_1khz_pairs_topics_have_one_subscriber_each_and_everyone_else_reads_a_mirror() {
+        for p in Profile::ALL {
+            let c = chain(p);
+            let readers = |t| c.readers(t).map(|(s, _)| s).collect::<Vec<_>>();
+            assert_eq!(readers(Topic::JointState), [Stage::Joint], "{p:?}");
+            assert_eq!(readers(Topic::JointCommand), [Stage::Plant], "{p:?}");
+            assert!(
+                c.supervisor_inputs.iter().all(|i| !i.topic.critical()),
+                "{p:?}"
+            );
+            assert_eq!(c.publisher(Topic::JointStateCopy), Some(Stage::Plant));
+            assert_eq!(c.publisher(Topic::JointCommandCopy), Some(Stage::Joint));
+        }
+        // Fusion reading the joint states themselves is refused.
+        let mut stages = LOWER_LIMB.stages.to_vec();
+        stages[2].inputs = &[
+            Input {
+                topic: Topic::Imu,
+                delivery: Delivery::Queue(8),
+                wakes: true,
+            },
+            Input {
+                topic: Topic::JointState,
+                delivery: Delivery::Latest,
+                wakes: false,
+            },
+        ];
+        let leaked: &'static [StageSpec] = Box::leak(stages.into_boxed_slice());
+        let bad = ChainSpec {
+            stages: leaked,
+            ..LOWER_LIMB
+        };
+        assert!(matches!(
+            bad.check(),
+            Err(TopologyError::Critical {
+                topic: Topic::JointState,
+                ..
+            })
+        ));
+        assert_eq!(Topic::JointState.mirror(), Some(Topic::JointStateCopy));
+        assert_eq!(Topic::JointStateCopy.kind(), Topic::JointState.kind());
     }
 
     #[test]

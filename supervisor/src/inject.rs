@@ -167,7 +167,8 @@ fn republish<T: Corrupt>(
 fn slow_consumer(domain: &Domain, seconds: f64) -> Result<u64, InjectError> {
     let node = domain.node("exo-inject-slow")?;
     // Subscribed with a queue it never reads: the publisher must not block or slow down.
-    let _s = SubscriberPort::<JointState>::new(&node, Topic::JointState.name(), Qos::Queue(64))?;
+    let _s =
+        SubscriberPort::<JointState>::new(&node, Topic::JointStateCopy.name(), Qos::Queue(64))?;
     let _b = SubscriberPort::<BodyState>::new(&node, Topic::BodyState.name(), Qos::Queue(64))?;
     let until = clock::now().plus_secs(seconds);
     while clock::now() < until && !exo_runtime::signals::requested() {

@@ -74,7 +74,7 @@ impl UpperLimb {
             arms: tap(node, spec, Topic::Arm)?,
             truths: tap(node, spec, Topic::ArmTruth)?,
             frames: tap(node, spec, Topic::Tracker)?,
-            joint_states: tap(node, spec, Topic::JointState)?,
+            joint_states: tap(node, spec, Topic::JointStateCopy)?,
             references: tap(node, spec, Topic::JointReference)?,
             calibration,
             side: cfg.cartesian.arm.side,

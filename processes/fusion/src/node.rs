@@ -1,7 +1,8 @@
 //! Fusion on the chain (`exo_types::topology`): what it takes and publishes by topic, for its
 //! process, the lock-step simulator and the benchmark's transports alike.
 //!
-//! - Lower limb: [`Fusion`] takes the newest joint state and foot load, then every IMU sample
+//! - Lower limb: [`Fusion`] takes the newest joint state (the drive side's copy, off the
+//!   1 kHz loop) and foot load, then every IMU sample
 //!   that arrived (its trigger; the joint state and loads go with the first), and publishes a
 //!   body state per accepted sample. With no IMU sample it still takes the joint state and
 //!   loads, so it knows their freshness.
@@ -17,7 +18,7 @@ use exo_types::{
 
 impl Node for Fusion {
     fn tick(&mut self, io: &mut dyn Io, now: MonoTime) {
-        let mut joint = io.take_as::<JointState>(Topic::JointState);
+        let mut joint = io.take_as::<JointState>(Topic::JointStateCopy);
         let mut foot = io.take_as::<FootLoad>(Topic::Foot);
         let mut stepped = false;
         while let Some(imu) = io.take_as::<ImuSample>(Topic::Imu) {

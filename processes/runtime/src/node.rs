@@ -4,7 +4,9 @@
 //! [`Ports`] opens exactly the table's inputs (with the table's buffering) and outputs for the
 //! stage and the run's profile, and is the node's [`Io`]: a take or a publish the table does
 //! not list is refused and logged, and ends the process at once with [`StageError::Wiring`]
-//! (exit status 2). A publish on the stage's cycle topic counts one cycle
+//! (exit status 2). Where the table gives an output a mirror (the 1 kHz pair's topics), each
+//! message published on it is handed to a mirror thread that publishes it again on the mirror
+//! topic, so that the 1 kHz topic keeps exactly one subscriber. A publish on the stage's cycle topic counts one cycle
 //! of the heartbeat (and an overrun when the work took longer than the budget).
 
 use crate::clock::{self, Periodic};
@@ -39,14 +41,88 @@ impl<T: Message> AnyInput for SubscriberPort<T> {
 
 /// An output of any message type.
 trait AnyOutput {
-    fn publish(&mut self, msg: Msg, now: MonoTime) -> Result<bool, MsgKind>;
+    /// Sends `msg` as it is (stamped by the caller).
+    fn publish_as_is(&mut self, msg: Msg) -> Result<bool, MsgKind>;
 }
 
 impl<T: Message> AnyOutput for PublisherPort<T> {
-    fn publish(&mut self, msg: Msg, now: MonoTime) -> Result<bool, MsgKind> {
+    fn publish_as_is(&mut self, msg: Msg) -> Result<bool, MsgKind> {
         match T::from_msg(&msg) {
-            Some(m) => Ok(PublisherPort::publish(self, m, now)),
+            Some(m) => Ok(PublisherPort::publish_as_is(self, m)),
             None => Err(msg.kind()),
+        }
+    }
+}
+
+/// A mirror of one of the stage's outputs: every message published on it again, on the
+/// mirror topic, by a thread of the ordinary scheduler with ports of its own, so that no
+/// consumer of the mirror coming or going changes a connection inside the stage's loop (the
+/// loop only hands the message over: a bounded lock-free queue; full, it is counted).
+struct Mirror {
+    of: Topic,
+    tx: crossbeam::channel::Sender<Msg>,
+    dropped: u64,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// Messages a mirror holds between its loop's hand-over and its thread's publish.
+const MIRROR_DEPTH: usize = 1024;
+
+impl Mirror {
+    fn start(ctx: &StageContext, mirror: Topic, of: Topic) -> Result<Self, StageError> {
+        let (tx, rx) = crossbeam::channel::bounded::<Msg>(MIRROR_DEPTH);
+        let helper = ctx.helper();
+        let poll = ctx.poll();
+        let stage = ctx.stage;
+        let thread = std::thread::Builder::new()
+            .name(format!("{}-mirror", stage.lower()))
+            .spawn(move || {
+                crate::rt::ordinary_thread();
+                let node = match helper.node(&format!("exo-{}-mirror", stage.lower())) {
+                    Ok(n) => n,
+                    Err(e) => {
+                        tracing::error!("mirror of {of:?}: {e}");
+                        return;
+                    }
+                };
+                let mut out = match open_output(&node, mirror) {
+                    Ok(o) => o,
+                    Err(e) => {
+                        tracing::error!("mirror of {of:?}: {e}");
+                        return;
+                    }
+                };
+                loop {
+                    match rx.recv_timeout(poll) {
+                        Ok(m) => {
+                            let _ = out.publish_as_is(m);
+                        }
+                        Err(crossbeam::channel::RecvTimeoutError::Timeout) => {
+                            if signals::requested() {
+                                break;
+                            }
+                        }
+                        Err(crossbeam::channel::RecvTimeoutError::Disconnected) => break,
+                    }
+                }
+            })
+            .map_err(|e| StageError::runtime(format!("cannot start the mirror of {of:?}"), e))?;
+        Ok(Self {
+            of,
+            tx,
+            dropped: 0,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for Mirror {
+    fn drop(&mut self) {
+        // Closing the queue ends the thread once it has published what is left.
+        let (dead, _) = crossbeam::channel::bounded(1);
+        drop(core::mem::replace(&mut self.tx, dead));
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
         }
     }
 }
@@ -138,6 +214,7 @@ pub struct OutputPorts {
     pub status: StatusReporter,
     violations: u64,
     logged: Vec<(bool, Topic)>,
+    mirrors: Vec<Mirror>,
 }
 
 impl OutputPorts {
@@ -206,8 +283,12 @@ impl Ports {
             ));
         }
         let mut outputs = Vec::with_capacity(spec.outputs.len());
+        let mut mirrors = Vec::new();
         for t in spec.outputs.iter().filter(|t| !helper_outputs.contains(t)) {
-            outputs.push((*t, open_output(&ctx.node, *t)?));
+            match t.mirror_of() {
+                Some(of) => mirrors.push(Mirror::start(ctx, *t, of)?),
+                None => outputs.push((*t, open_output(&ctx.node, *t)?)),
+            }
         }
         Ok(Self {
             inputs: InputPorts { list: inputs },
@@ -221,6 +302,7 @@ impl Ports {
                 status: ctx.status()?,
                 violations: 0,
                 logged: Vec::new(),
+                mirrors,
             },
         })
     }
@@ -237,15 +319,29 @@ impl Io for Wired<'_> {
         }
     }
 
-    fn publish(&mut self, topic: Topic, msg: Msg) {
+    fn publish(&mut self, topic: Topic, mut msg: Msg) {
         let o = &mut *self.out;
         let Some((_, port)) = o.list.iter_mut().find(|(t, _)| *t == topic) else {
             o.refuse(true, topic, "publishes");
             return;
         };
-        if port.publish(msg, clock::now()).is_err() {
+        msg.header_mut().stamp_publish(clock::now().0);
+        if port.publish_as_is(msg).is_err() {
             o.refuse(true, topic, "publishes a message of another type on");
             return;
+        }
+        // The mirror gets the message as published, off this loop.
+        if let Some(m) = o.mirrors.iter_mut().find(|m| m.of == topic)
+            && m.tx.try_send(msg).is_err()
+        {
+            m.dropped += 1;
+            if m.dropped.is_power_of_two() {
+                tracing::warn!(
+                    stage = o.stage.lower(),
+                    dropped = m.dropped,
+                    "the mirror of {topic:?} is behind: copies dropped"
+                );
+            }
         }
         if o.count_cycles && topic == o.cycle {
             let done = clock::now();

@@ -125,6 +125,12 @@ impl<T: Message> PublisherPort<T> {
     /// subscribers. A failed send is counted, never fatal.
     pub fn publish(&mut self, mut msg: T, now: MonoTime) -> bool {
         msg.header_mut().stamp_publish(now.0);
+        self.publish_as_is(msg)
+    }
+
+    /// Sends `msg` as it is (its header already stamped: a mirror of another topic's message)
+    /// and wakes the subscribers. A failed send is counted, never fatal.
+    pub fn publish_as_is(&mut self, msg: T) -> bool {
         match self.publisher.send_copy(msg) {
             Ok(_) => {
                 self.sent += 1;
