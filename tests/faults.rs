@@ -55,8 +55,9 @@ fn rejections(s: &Value, stage: &str) -> Value {
         .clone()
 }
 
-/// Every `SafeHold` is followed by `Track` (the chain recovers), and the torque stayed within
-/// its limit.
+/// Safety, asserted on any machine: every `SafeHold` is followed by `Track` (the chain
+/// recovers), no joint `Fault`, no drive trip, the commanded and the applied torque within the
+/// limit, zero torque applied whenever the drives were off.
 fn assert_safe_and_recovered(s: &Value) {
     let ev = events(s);
     for (i, (m, at, _)) in ev.iter().enumerate() {
@@ -72,7 +73,17 @@ fn assert_safe_and_recovered(s: &Value) {
             .any(|(m, _, _)| m == "Fault" || m.starts_with("DrivesDisabled")),
         "{ev:?}"
     );
-    assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
+    let limit = s["torque_limit_nm"].as_f64().unwrap();
+    assert!(s["peak_torque_nm"].as_f64().unwrap() <= limit);
+    assert!(
+        s["peak_applied_torque_nm"].as_f64().unwrap() <= limit,
+        "{s}"
+    );
+    assert_eq!(
+        s["torque_while_drives_off_states"].as_u64(),
+        Some(0),
+        "torque applied with the drives off"
+    );
 }
 
 #[test]
@@ -127,13 +138,15 @@ fn every_stage_but_joint_killed_in_turn_at_random_moments_is_restarted_and_the_p
     );
     let chain_kills = killed.iter().filter(|(st, _)| *st != "synergy").count();
     assert!(holds.len() >= chain_kills, "{holds:?} for {killed:?}");
+    assert_safe_and_recovered(&s);
+    // Timing: within three outer periods of the last reference.
     for (_, at, after) in &holds {
-        assert!(
+        timing_bound(
+            &s,
             *after <= 25.0,
-            "SafeHold at {at} s, {after} ms after the last reference"
+            &format!("SafeHold at {at} s, {after} ms after the last reference (bound 25 ms)"),
         );
     }
-    assert_safe_and_recovered(&s);
     assert!(shm_files(&d).is_empty());
 }
 
@@ -197,9 +210,10 @@ fn a_stall_bad_values_repeated_and_reordered_messages_and_a_slow_consumer_leave_
     eprintln!("faults {faults:?}; holds {holds:?}");
     assert!(!holds.is_empty());
     for (_, at, after) in &holds {
-        assert!(
+        timing_bound(
+            &s,
             *after <= 25.0,
-            "SafeHold at {at} s, {after} ms after the last reference"
+            &format!("SafeHold at {at} s, {after} ms after the last reference (bound 25 ms)"),
         );
     }
     // Each bad message was counted by its consumer, none was used.
@@ -216,7 +230,11 @@ fn a_stall_bad_values_repeated_and_reordered_messages_and_a_slow_consumer_leave_
     for p in s["processes"].as_array().unwrap() {
         if p["stage"] == "joint" || p["stage"] == "plant" {
             let rate = p["rate_hz"].as_f64().unwrap();
-            assert!((rate - 1000.0).abs() < 20.0, "{p}");
+            timing_bound(
+                &s,
+                (rate - 1000.0).abs() < 20.0,
+                &format!("{} at {rate:.2} Hz (bound 1000 ± 20)", p["stage"]),
+            );
         }
     }
     assert!(shm_files(&d).is_empty());

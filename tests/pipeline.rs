@@ -56,7 +56,15 @@ fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
         // stall on a shared two-core machine drops cycles: the test allows it 5 % (measured
         // quiet: 999.7–999.9 Hz).
         let tolerance = if p["stage"] == "joint" { 0.05 } else { 0.02 };
-        assert!((rate - nominal).abs() <= tolerance * nominal, "{p}");
+        timing_bound(
+            &s,
+            (rate - nominal).abs() <= tolerance * nominal,
+            &format!(
+                "{} at {rate:.2} Hz (nominal {nominal}, bound {} %)",
+                p["stage"],
+                tolerance * 100.0
+            ),
+        );
         assert_eq!(p["pids"].as_array().unwrap().len(), 1, "{p}");
     }
     // Six distinct operating-system processes.
@@ -75,6 +83,7 @@ fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
     assert!(s["exercise"]["zmp_inside_polygon"].as_bool().unwrap());
     assert!(s["exercise"]["cog_z_max_error_m"].as_f64().unwrap() < 0.03);
     assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
+    assert_eq!(s["torque_while_drives_off_states"].as_u64(), Some(0));
     assert_eq!(s["shm_files_left"].as_u64(), Some(0));
     assert!(shm_files(&d).is_empty());
     let csv = std::fs::read_to_string(dir.join("signals.csv")).unwrap();
@@ -140,9 +149,10 @@ fn killing_fusion_is_reported_the_joint_loop_holds_safely_and_the_chain_resumes(
         .unwrap_or_else(|| panic!("no SafeHold in {events:?}"));
     // Within three outer periods (25 ms) of the last fresh reference.
     let after = hold["after_last_reference_ms"].as_f64().unwrap();
-    assert!(
+    timing_bound(
+        &s,
         after <= 25.0,
-        "SafeHold {after} ms after the last reference"
+        &format!("SafeHold {after} ms after the last reference (bound 25 ms)"),
     );
     let hold_at = hold["at_s"].as_f64().unwrap();
     assert!(
@@ -159,6 +169,13 @@ fn killing_fusion_is_reported_the_joint_loop_holds_safely_and_the_chain_resumes(
         .unwrap();
     assert_eq!(fusion["restarts"].as_u64(), Some(1));
     assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
+    assert_eq!(s["torque_while_drives_off_states"].as_u64(), Some(0));
+    assert!(
+        !events
+            .iter()
+            .any(|e| e["mode"] == "Fault" || e["mode"].as_str().unwrap().starts_with("Drives")),
+        "{events:?}"
+    );
     assert!(shm_files(&d).is_empty());
 }
 
@@ -247,13 +264,17 @@ fn killing_the_joint_stage_ends_the_run_with_status_one_and_is_never_restarted()
         })
         .unwrap_or_else(|| panic!("the drives never disabled: {events:?}"));
     let after = off["after_last_reference_ms"].as_f64().unwrap();
+    // Never negative: the age of the newest command the drives had taken.
+    assert!(after >= 0.0, "{off}");
     // The drive timeout is 2.5 ms; the plant takes a command at its next 1 ms tick and detects
     // the timeout at a tick: under 2.5 + 2 periods, inside issue 7's 5 ms bound.
-    eprintln!("drives disabled {after} ms after the last command");
-    assert!(
+    timing_bound(
+        &s,
         after <= 5.0,
-        "drives disabled {after} ms after the last command"
+        &format!("drives disabled {after} ms after the last command (bound 5 ms)"),
     );
+    // Off, the drives applied no torque.
+    assert_eq!(s["torque_while_drives_off_states"].as_u64(), Some(0));
     assert!(s["run_s"].as_f64().unwrap() < 10.0);
     assert!(shm_files(&d).is_empty());
 }

@@ -369,6 +369,15 @@ pub fn bench(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
         eprintln!("error: --raw-hz {} (1 to 5000)", args.raw_hz);
         return Ok(exit::CONFIG);
     }
+    if let Some(n) = args.faults {
+        if !(1..=1000).contains(&n) || args.transport != Transport::Iceoryx2 || args.compare {
+            eprintln!(
+                "error: --faults {n}: 1 to 1000 kills per stage, over iceoryx2 (the transport the supervisor runs), not with --compare"
+            );
+            return Ok(exit::CONFIG);
+        }
+        return crate::faults::bench_faults(cli, args, n, args.seed);
+    }
     if args.compare {
         return compare(cli, args);
     }
@@ -530,14 +539,14 @@ fn record_until<P: Port>(monitor: &mut P, rec: &mut HopRecorder, warm_ns: u64, u
                     rec.on_reference(&r);
                 }
             }
-            Topic::JointCommand => {
+            Topic::JointCommandCopy => {
                 if let Some(c) =
                     JointCommand::from_msg(&m).filter(|c| c.header.publish_ns >= warm_ns)
                 {
                     rec.on_command(&c);
                 }
             }
-            Topic::JointState => {
+            Topic::JointStateCopy => {
                 if let Some(x) = JointState::from_msg(&m).filter(|x| x.header.publish_ns >= warm_ns)
                 {
                     rec.on_state(&x);

@@ -5,6 +5,8 @@
 //! - [`transport`]: the chain's nodes over crossbeam channels (threads) and Unix-domain sockets
 //!   (processes), routed by the topology table like the processes and the simulator.
 //! - [`threads`]: the chain as threads of one process.
+//! - [`faults`]: `exo bench --faults N`: the 1 kHz pair's figures with the other stages killed
+//!   and restarted again and again, against a quiet run.
 //! - [`harness`]: `exo bench` itself: the multi-process chain (through `exo-supervisor`) or the
 //!   other transports for a given time, the raw hop of each transport in the same run, CPU
 //!   hogs, CPU per process; the table, `bench.json` and the plots; `--compare`.
@@ -13,6 +15,7 @@
 //! table in the `exo-step-bench` binary.
 #![deny(missing_docs)]
 
+pub mod faults;
 pub mod harness;
 pub mod hops;
 pub mod threads;
@@ -135,4 +138,8 @@ pub struct BenchArgs {
     pub out: PathBuf,
     /// JSON instead of the table on standard output.
     pub json: bool,
+    /// Kills of each stage outside the 1 kHz pair in a second run ([`faults`]).
+    pub faults: Option<u32>,
+    /// Seed of the kills' order and moments.
+    pub seed: u64,
 }

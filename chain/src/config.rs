@@ -166,6 +166,21 @@ impl ExoConfig {
         Self::parse(&text, &format!("--set {}", sets.join(" --set ")))
     }
 
+    /// The score of this configuration's exercise: its support polygon, the joint loop's
+    /// start-up phase and the exercise's duration.
+    pub fn exercise_score(&self) -> exo_cartesian::ExerciseScore {
+        let [x_min, x_max] = self.cartesian.support_x_m;
+        exo_cartesian::ExerciseScore::new(
+            exo_models::body::support::SupportBox {
+                x_min,
+                x_max,
+                ..exo_models::body::support::SupportBox::THESIS
+            },
+            self.joint.hold_duration_s,
+            self.cartesian.exercise.duration_s,
+        )
+    }
+
     /// The number at a dotted key (`plant.rate_hz`, the topology table's rate settings), if the
     /// configuration has one there.
     pub fn number(&self, key: &str) -> Option<f64> {

@@ -5,8 +5,7 @@
 use crate::bus::Bus;
 use crate::config::ExoConfig;
 use crate::report::SignalRow;
-use exo_cartesian::{Cartesian, ExerciseScore, ScoreSummary};
-use exo_models::body::support::SupportBox;
+use exo_cartesian::{Cartesian, ScoreSummary};
 use exo_types::topology::{self, Node, Profile, Topic};
 use exo_types::{
     BodyState, ImuSample, JointCommand, JointMode, JointReference, JointState, Message, MonoTime,
@@ -273,16 +272,7 @@ pub fn simulate(
     let mut chain = Chain::new(cfg)?;
     let duration = duration_s.unwrap_or(cfg.cartesian.exercise.duration_s);
     let ticks = (duration * cfg.plant.rate_hz).round() as u64;
-    let [x_min, x_max] = cfg.cartesian.support_x_m;
-    let mut score = ExerciseScore::new(
-        SupportBox {
-            x_min,
-            x_max,
-            ..SupportBox::THESIS
-        },
-        cfg.joint.hold_duration_s,
-        cfg.cartesian.exercise.duration_s,
-    );
+    let mut score = cfg.exercise_score();
     let mut rows = Vec::with_capacity((duration * 130.0) as usize);
     let mut imu = Vec::with_capacity((duration * 130.0) as usize);
     let t0 = chain.now();

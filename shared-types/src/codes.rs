@@ -205,10 +205,37 @@ pub mod flags {
 pub mod drive {
     /// The drives are enabled and applying the commanded torque.
     pub const ENABLED: u32 = 1 << 0;
-    /// The drives disabled themselves: torque commands stopped arriving.
+    /// The drives disabled themselves: the newest torque command is older than the drive
+    /// timeout (commands stopped arriving).
     pub const COMMAND_TIMEOUT: u32 = 1 << 1;
     /// The fail-safe brakes are engaged.
     pub const BRAKE: u32 = 1 << 2;
+    /// Off as commanded: the newest command is fresh and asks for no torque (`Inactive`).
+    pub const COMMANDED_OFF: u32 = 1 << 3;
+    /// Off as commanded: the newest command is fresh and in `Fault` (the joint stage has no
+    /// valid state to control from).
+    pub const FAULT_COMMANDED: u32 = 1 << 4;
+    /// The newest command that arrived was refused (a torque over the drive's limit, a
+    /// non-finite value, a bad count or mode); the drives act on the last accepted one.
+    pub const COMMAND_REFUSED: u32 = 1 << 5;
+
+    /// Why the drives are off, in words (`None` when they are on).
+    pub fn why_off(flags: u32) -> Option<&'static str> {
+        if flags & ENABLED != 0 {
+            return None;
+        }
+        Some(if flags & COMMAND_TIMEOUT != 0 {
+            "command timeout"
+        } else if flags & FAULT_COMMANDED != 0 {
+            "Fault commanded"
+        } else if flags & COMMANDED_OFF != 0 {
+            "commanded off"
+        } else if flags & COMMAND_REFUSED != 0 {
+            "command refused"
+        } else {
+            "no command yet"
+        })
+    }
 }
 
 /// Real-time setting bits in [`crate::ProcessStatus::rt_applied`].

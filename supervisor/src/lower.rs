@@ -8,7 +8,6 @@ use crate::{Monitor, RunObserver};
 use exo_cartesian::ExerciseScore;
 use exo_chain::config::ExoConfig;
 use exo_chain::report::{SignalRow, write_csv, write_plots};
-use exo_models::body::support::SupportBox;
 use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort, TopicError};
 use exo_types::topology::{ChainSpec, Delivery, Topic};
 use exo_types::{
@@ -59,9 +58,10 @@ pub(crate) struct LowerLimb {
     last_command: Option<JointCommand>,
     mode: JointMode,
     drive_enabled: bool,
-    last_command_pub_ns: u64,
     safety: Vec<SafetyEvent>,
     peak_torque: f64,
+    peak_applied: f64,
+    torque_while_off: u64,
     sensor_to_reference: hdrhistogram::Histogram<u64>,
     state_to_command: hdrhistogram::Histogram<u64>,
     reenables: u32,
@@ -80,7 +80,6 @@ impl LowerLimb {
         spec: &ChainSpec,
         cfg: &ExoConfig,
     ) -> Result<Self, TopicError> {
-        let [x_min, x_max] = cfg.cartesian.support_x_m;
         debug_assert!(
             spec.supervisor_inputs
                 .iter()
@@ -90,20 +89,13 @@ impl LowerLimb {
             tasks: tap(node, spec, Topic::TaskState)?,
             bodies: tap(node, spec, Topic::BodyState)?,
             references: tap(node, spec, Topic::JointReference)?,
-            commands: tap(node, spec, Topic::JointCommand)?,
+            // The 1 kHz pair's messages, from their copies off the 1 kHz loop.
+            commands: tap(node, spec, Topic::JointCommandCopy)?,
             // The drive side's view (safety layer 2): when did the drives stop?
-            drive_states: tap(node, spec, Topic::JointState)?,
+            drive_states: tap(node, spec, Topic::JointStateCopy)?,
             intents: tap(node, spec, Topic::Intent)?,
             control: PublisherPort::new(node, Topic::Control.name())?,
-            score: ExerciseScore::new(
-                SupportBox {
-                    x_min,
-                    x_max,
-                    ..SupportBox::THESIS
-                },
-                cfg.joint.hold_duration_s,
-                cfg.cartesian.exercise.duration_s,
-            ),
+            score: cfg.exercise_score(),
             rows: Vec::new(),
             recent_bodies: VecDeque::with_capacity(256),
             last_reference: None,
@@ -111,9 +103,10 @@ impl LowerLimb {
             last_command: None,
             mode: JointMode::Inactive,
             drive_enabled: false,
-            last_command_pub_ns: 0,
             safety: Vec::new(),
             peak_torque: 0.0,
+            peak_applied: 0.0,
+            torque_while_off: 0,
             sensor_to_reference: new_histogram(),
             state_to_command: new_histogram(),
             reenables: 0,
@@ -193,23 +186,27 @@ impl Monitor for LowerLimb {
                 self.mode = m;
             }
             self.last_command = Some(*c);
-            self.last_command_pub_ns = c.header.publish_ns;
         });
         self.drive_states.drain(|s| {
             obs.state(s);
             let enabled = s.drive_flags & exo_types::drive::ENABLED != 0;
+            let applied = s.torque_nm[..usize::from(s.count).min(3)]
+                .iter()
+                .fold(0.0f64, |m, t| m.max(t.abs()));
+            if enabled {
+                self.peak_applied = self.peak_applied.max(applied);
+            } else if applied > 0.0 {
+                self.torque_while_off += 1;
+            }
             if self.drive_enabled && !enabled {
                 let at = s.header.origin_ns;
+                let why = exo_types::drive::why_off(s.drive_flags).unwrap_or("off");
                 self.safety.push(SafetyEvent {
-                    mode: if s.drive_flags & exo_types::drive::COMMAND_TIMEOUT != 0 {
-                        "DrivesDisabled (command timeout)".to_string()
-                    } else {
-                        "DrivesDisabled".to_string()
-                    },
+                    mode: format!("DrivesDisabled ({why})"),
                     at_s: MonoTime(at).secs_since(t0),
-                    after_last_reference_ms: MonoTime(at)
-                        .secs_since(MonoTime(self.last_command_pub_ns))
-                        * 1e3,
+                    // Since the drives took their newest command (the state says when): the
+                    // command's age when they acted, never negative.
+                    after_last_reference_ms: at.saturating_sub(s.command_rx_ns) as f64 * 1e-6,
                 });
             }
             self.drive_enabled = enabled;
@@ -283,6 +280,8 @@ impl Monitor for LowerLimb {
             safety_events: self.safety,
             reenables: self.reenables,
             peak_torque_nm: self.peak_torque,
+            peak_applied_torque_nm: self.peak_applied,
+            torque_while_drives_off_states: self.torque_while_off,
             torque_limit_nm: self.torque_limit_nm,
             exercise: self.score.summary(),
             exercise_duration_s: self.exercise_duration_s,

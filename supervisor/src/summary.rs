@@ -66,7 +66,8 @@ pub struct SafetyEvent {
     /// joint-state sample that first shows them off).
     pub at_s: f64,
     /// Joint modes: time since the last joint reference was published, ms (its age when the
-    /// watchdog acted). Drives: time since the last torque command was published, ms.
+    /// watchdog acted). Drives: the age of the newest command they had taken when they went
+    /// off, ms (never negative).
     pub after_last_reference_ms: f64,
 }
 
@@ -179,6 +180,10 @@ pub struct LowerLimbSummary {
     pub reenables: u32,
     /// Largest |motor torque| commanded, N·m.
     pub peak_torque_nm: f64,
+    /// Largest |motor torque| the drives applied (their joint states), N·m.
+    pub peak_applied_torque_nm: f64,
+    /// Joint states that show the drives off and a motor torque applied (must be 0).
+    pub torque_while_drives_off_states: u64,
     /// The joint loop's torque limit, N·m.
     pub torque_limit_nm: f64,
     /// The exercise outcome.
@@ -356,8 +361,12 @@ impl LowerLimbSummary {
         }
         let _ = writeln!(
             o,
-            "peak torque {:.1} N·m (limit {:.1}); re-enables sent: {}",
-            self.peak_torque_nm, self.torque_limit_nm, self.reenables
+            "peak torque commanded {:.1} N·m, applied {:.1} N·m (limit {:.1}); states with the drives off and torque applied: {}; re-enables sent: {}",
+            self.peak_torque_nm,
+            self.peak_applied_torque_nm,
+            self.torque_limit_nm,
+            self.torque_while_drives_off_states,
+            self.reenables
         );
         o.push_str(&exo_chain::report::score_text(
             &self.exercise,

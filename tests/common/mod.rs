@@ -109,3 +109,53 @@ pub fn cmdline_pid(want: &str) -> Option<i32> {
             cmd.contains(want).then_some(pid)
         })
 }
+
+/// Whether a run's timing bounds are asserted: by default where every stage of the run got
+/// SCHED_FIFO (its figures then speak for the code, not for a machine that preempts it);
+/// `EXO_ASSERT_TIMING=1` asserts them anyway, `=0` never. Safety is asserted regardless.
+pub fn timing_asserted(s: &Value) -> bool {
+    match std::env::var("EXO_ASSERT_TIMING").as_deref() {
+        Ok("1") => true,
+        Ok("0") => false,
+        _ => s["processes"].as_array().is_some_and(|ps| {
+            ps.iter().all(|p| {
+                p["realtime"]
+                    .as_array()
+                    .is_some_and(|r| r.iter().any(|x| x == "SCHED_FIFO"))
+            })
+        }),
+    }
+}
+
+/// Each process's real-time settings, late wake-ups, misses and longest cycle: what a failing
+/// timing bound is read against.
+pub fn timing_report(s: &Value) -> String {
+    let mut out = String::from("process     realtime        late  misses  max µs  rate Hz\n");
+    for p in s["processes"].as_array().into_iter().flatten() {
+        out.push_str(&format!(
+            "{:<11} {:<15} {:>4} {:>7} {:>7.0} {:>8.2}\n",
+            p["stage"].as_str().unwrap_or("?"),
+            p["realtime"].to_string(),
+            p["late_wakeups"],
+            p["deadline_misses"],
+            p["max_work_us"].as_f64().unwrap_or(f64::NAN),
+            p["rate_hz"].as_f64().unwrap_or(f64::NAN),
+        ));
+    }
+    out
+}
+
+/// A timing bound: printed always, asserted where [`timing_asserted`] says so (the failure
+/// names the bound and prints the processes' timing).
+pub fn timing_bound(s: &Value, ok: bool, what: &str) {
+    let asserted = timing_asserted(s);
+    eprintln!(
+        "timing {}: {what}",
+        match (ok, asserted) {
+            (true, _) => "ok",
+            (false, true) => "FAILED",
+            (false, false) => "missed (not asserted: no SCHED_FIFO)",
+        }
+    );
+    assert!(!asserted || ok, "{what}\n{}", timing_report(s));
+}

@@ -10,7 +10,7 @@ fn trial(name: &str) -> PathBuf {
 }
 
 #[test]
-fn madgwick_on_broad_slow_rotation_is_within_a_degree_of_the_published_figure() {
+fn madgwick_on_broad_slow_rotation_is_within_a_third_of_a_degree_of_the_published_figure() {
     let rec = read_recording(
         &trial("02_undisturbed_slow_rotation_B.csv.gz"),
         &BTreeMap::new(),
@@ -22,8 +22,10 @@ fn madgwick_on_broad_slow_rotation_is_within_a_degree_of_the_published_figure() 
     assert_eq!(e.samples, 32280);
     // BROAD's published Madgwick (β = 0.12) on this trial: 1.50° total, 1.26° heading, 0.80°
     // inclination (its C code has a known magnetometer-reference discrepancy, so not bit-exact).
-    assert!((e.total_rmse_deg - 1.50).abs() < 1.0, "{e:?}");
-    assert!((e.inclination_rmse_deg - 0.80).abs() < 1.0, "{e:?}");
+    // Ours, 2026-12-17: 1.67° total, 1.41° heading, 0.89° inclination.
+    assert!((e.total_rmse_deg - 1.50).abs() < 0.3, "{e:?}");
+    assert!((e.heading_rmse_deg - 1.26).abs() < 0.3, "{e:?}");
+    assert!((e.inclination_rmse_deg - 0.80).abs() < 0.2, "{e:?}");
     // Gyro integration alone drifts; accelerometer/magnetometer alone is noisy in motion: the
     // fused estimate beats both.
     let (gyro, _) = fuse(&rec, FilterKind::Integrate, 0.0, 0.0, |_| {});

@@ -1027,7 +1027,13 @@ mod tests {
             let phi_l = swivel(&direct.elbow_m, &direct.wrist_m).unwrap();
             assert!(wrap(phi_l + phi_r).abs() < 1e-9);
             // The left-arm IK of the left pose gives the mirrored joints, inside Table 4.3.
-            let _ = pl;
+            // The left arm at the mirrored joints is the mirror image of the right arm, and
+            // (§4.10's symmetry of the chain) the same as the right chain evaluated at q_L.
+            assert!((pl.elbow_m - m * pr.elbow_m).norm() < 1e-12);
+            assert!((pl.wrist_m - m * pr.wrist_m).norm() < 1e-12);
+            assert!((pl.hand - m * pr.hand * n).norm() < 1e-12);
+            assert!((pl.wrist_m - direct.wrist_m).norm() < 1e-12);
+            assert!((pl.hand - direct.hand).norm() < 1e-12);
             let ik = SwivelIk::new(&arm, Side::Left, &direct.wrist_m, &direct.hand).unwrap();
             let ql = ik.q(phi_l);
             let want = l.wrapped(&mirror(&q));

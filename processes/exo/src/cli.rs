@@ -139,6 +139,15 @@ pub struct BenchArgs {
     /// `OUT/compare.json`.
     #[arg(long, conflicts_with = "transport")]
     pub compare: bool,
+    /// Kill each stage outside the 1 kHz pair (acquisition, fusion, synergy, cartesian) this
+    /// many times at random moments in a second run and set the pair's longest cycles, late
+    /// wake-ups, joint faults and drive trips beside those of a first run without kills
+    /// (`bench-faults.json`).
+    #[arg(long, conflicts_with = "compare")]
+    pub faults: Option<u32>,
+    /// Seed of the kills' order and moments (`--faults`).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
     /// Where bench.json and hops.png go.
     #[arg(long, default_value = "bench-out")]
     pub out: PathBuf,

@@ -106,10 +106,56 @@ fn starts_inactive_holds_position_for_one_second_then_tracks() {
     assert_eq!(cmd.mode, JointMode::Hold as u8);
     let cmd = rig.run(1, 999, true);
     assert_eq!(cmd.mode, JointMode::Hold as u8);
-    // Position mode toward 0 from (0.01, −0.02, 0.01): the P term points back to 0.
+    // Position mode toward the start posture 0 from q = (0.01, −0.02, 0.01), at rest: the
+    // implicit-damping PD (M + 2·kD·dt·I)⁻¹·M·kP·(0 − q), with kP = 1000, kD = 500, dt = 1 ms.
+    let q = Vector3::new(0.01, -0.02, 0.01);
+    let m = rig.stage.model.mass_matrix(&q);
+    let expected = (m + nalgebra::Matrix3::identity() * (2.0 * 500.0 * 1e-3))
+        .try_inverse()
+        .unwrap()
+        * m
+        * (-q * 1000.0);
+    for j in 0..3 {
+        assert!(
+            (cmd.torque_nm[j] - expected[j]).abs() < 1e-9,
+            "joint {j}: {} vs {}",
+            cmd.torque_nm[j],
+            expected[j]
+        );
+    }
+    // The mass matrix is positive definite, so the torque does work toward the target.
+    let t = Vector3::new(cmd.torque_nm[0], cmd.torque_nm[1], cmd.torque_nm[2]);
+    assert!(t.dot(&(-q)) > 0.0);
     let cmd = rig.run(999, 1001, true);
     assert_eq!(cmd.mode, JointMode::Track as u8);
     assert_eq!(rig.stage.mode(), JointMode::Track);
+}
+
+#[test]
+fn track_mode_torque_is_the_velocity_law_with_the_acceleration_eliminated() {
+    let mut rig = Rig::new(Config::default());
+    // 1.5 s of a constant reference (0.05, −0.1, 0.05) rad/s at rest: the ramp has settled,
+    // so θ̈ref = 0 and eq. 2.1 with θ̈ eliminated is T = (M + 2c·I)⁻¹·M·kP·(θ̇ref − θ̇),
+    // c = kD + kP·dt = 5 + 1000·0.001 = 6 N·m·s/rad.
+    let cmd = rig.run(0, 1500, true);
+    assert_eq!(cmd.mode, JointMode::Track as u8);
+    let q = Vector3::new(0.01, -0.02, 0.01);
+    let v_ref = Vector3::new(0.05, -0.1, 0.05);
+    let m = SagittalModel::new(SagittalParams::thesis()).mass_matrix(&q);
+    let expected = (m + nalgebra::Matrix3::identity() * (2.0 * 6.0))
+        .try_inverse()
+        .unwrap()
+        * m
+        * (v_ref * 1000.0);
+    for j in 0..3 {
+        assert!(
+            (cmd.torque_nm[j] - expected[j]).abs() < 1e-9,
+            "joint {j}: {} vs {}",
+            cmd.torque_nm[j],
+            expected[j]
+        );
+    }
+    assert_eq!(cmd.limited_mask, 0, "nothing near a limit was clamped");
 }
 
 #[test]
@@ -257,6 +303,7 @@ fn torque_never_exceeds_the_limit_whatever_the_input() {
     cfg.torque_limit_nm = 120.0;
     let mut rig = Rig::new(cfg);
     rig.run(0, 1100, true);
+    let mut clamped = 0u64;
     let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
     let mut next = || {
         x ^= x << 13;
@@ -283,11 +330,22 @@ fn torque_never_exceeds_the_limit_whatever_the_input() {
             )
             .command
             .unwrap();
-        for t in &cmd.torque_nm[..3] {
+        for (j, t) in cmd.torque_nm[..3].iter().enumerate() {
             assert!(t.is_finite() && t.abs() <= 120.0, "{t}");
+            // A torque at the limit was clamped (random inputs never land on it exactly), and
+            // a clamp is reported in the command's limited mask.
+            if t.abs() == 120.0 {
+                assert_ne!(
+                    cmd.limited_mask & (1 << j),
+                    0,
+                    "clamp on joint {j} unreported"
+                );
+                clamped += 1;
+            }
         }
     }
-    assert!(rig.stage.counters().limited > 0);
+    assert!(clamped > 0, "the random inputs never reached the limit");
+    assert!(rig.stage.counters().limited >= clamped / 3);
 }
 
 #[test]

@@ -505,6 +505,8 @@ pub struct Plant {
     command: Option<(Vector3<f64>, JointMode, MonoTime)>,
     /// The newest command taken: (seq, when), echoed in the joint state.
     command_taken: (u64, u64),
+    /// Whether the newest command that arrived was refused.
+    refused: bool,
     applied: Vector3<f64>,
     enabled: bool,
     activation: [f64; 6],
@@ -558,6 +560,7 @@ impl Plant {
             acc: Vector3::zeros(),
             command: None,
             command_taken: (0, 0),
+            refused: false,
             applied: Vector3::zeros(),
             enabled: false,
             activation: cfg.patient.baseline_activation,
@@ -603,6 +606,8 @@ impl Plant {
     }
 
     fn take_command(&mut self, cmd: &JointCommand, now: MonoTime) {
+        // Refused until shown otherwise (each refusal below returns early).
+        self.refused = true;
         let n = usize::from(cmd.count);
         if n != LOWER_LIMB_JOINTS {
             self.counters.reject(Reject::BadCount);
@@ -623,6 +628,28 @@ impl Plant {
         };
         self.command = Some((t, mode, now));
         self.command_taken = (cmd.header.seq, now.0);
+        self.refused = false;
+    }
+
+    /// What the drives report now: on, or off and why (each cause its own flag).
+    fn drive_flags(&self, now: MonoTime) -> u32 {
+        let refused = if self.refused {
+            drive::COMMAND_REFUSED
+        } else {
+            0
+        };
+        if self.enabled {
+            return drive::ENABLED | refused;
+        }
+        let why = match self.command {
+            None => 0,
+            Some((_, _, at)) if now.secs_since(at) * 1e3 > self.cfg.drive_timeout_ms => {
+                drive::COMMAND_TIMEOUT
+            }
+            Some((_, JointMode::Fault, _)) => drive::FAULT_COMMANDED,
+            Some(_) => drive::COMMANDED_OFF,
+        };
+        drive::BRAKE | why | refused
     }
 
     /// Motor torque per leg the drives apply now, and whether they are enabled.
@@ -727,13 +754,7 @@ impl Plant {
             s.torque_nm[j] = self.applied[j];
         }
         (s.command_seq, s.command_rx_ns) = self.command_taken;
-        s.drive_flags = if self.enabled {
-            drive::ENABLED
-        } else if self.command.is_some() {
-            drive::COMMAND_TIMEOUT | drive::BRAKE
-        } else {
-            drive::BRAKE
-        };
+        s.drive_flags = self.drive_flags(now);
         s
     }
 

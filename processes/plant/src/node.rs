@@ -64,6 +64,7 @@ pub struct ArmPlant {
     qd: [f64; JOINTS],
     period_ns: u64,
     newest: Option<(JointCommand, MonoTime)>,
+    refused: bool,
     seq: u64,
     counters: StageCounters,
 }
@@ -78,6 +79,7 @@ impl ArmPlant {
             qd: [0.0; JOINTS],
             period_ns: (1e9 / cfg.rate_hz).round() as u64,
             newest: None,
+            refused: false,
             seq: 0,
             counters: StageCounters::default(),
         }
@@ -106,30 +108,44 @@ impl Node for ArmPlant {
                 .newest
                 .is_none_or(|(n, _)| n.header.seq != c.header.seq)
         {
-            self.newest = Some((c, now));
+            // A command the drives cannot take is refused; they act on the last one accepted.
+            let valid = usize::from(c.count) == JOINTS
+                && JointMode::try_from(c.mode).is_ok()
+                && c.torque_nm[..JOINTS].iter().all(|t| t.is_finite());
+            self.refused = !valid;
+            if valid {
+                self.newest = Some((c, now));
+            }
         }
         let timeout_ns = (self.cfg.drive_timeout_ms * 1e6) as u64;
-        let mut drive_flags = 0u32;
+        let refused = if self.refused {
+            drive::COMMAND_REFUSED
+        } else {
+            0
+        };
+        let mut drive_flags = refused;
         let mut applied = [0.0; JOINTS];
-        let accepted = self.newest.filter(|(c, rx)| {
-            now.0.saturating_sub(rx.0) <= timeout_ns
-                && usize::from(c.count) == JOINTS
-                && matches!(
-                    JointMode::try_from(c.mode),
-                    Ok(JointMode::Track | JointMode::SafeHold)
-                )
-                && c.torque_nm[..JOINTS].iter().all(|t| t.is_finite())
-        });
-        match accepted {
-            Some((c, _)) => {
+        let mode = |c: &JointCommand| JointMode::try_from(c.mode).ok();
+        match self.newest {
+            Some((c, rx))
+                if now.0.saturating_sub(rx.0) <= timeout_ns
+                    && matches!(mode(&c), Some(JointMode::Track | JointMode::SafeHold)) =>
+            {
                 applied.copy_from_slice(&c.torque_nm[..JOINTS]);
                 drive_flags |= drive::ENABLED;
             }
-            None => {
-                drive_flags |= drive::BRAKE;
-                if self.newest.is_some() {
-                    drive_flags |= drive::COMMAND_TIMEOUT;
-                }
+            newest => {
+                drive_flags |= drive::BRAKE
+                    | match newest {
+                        None => 0,
+                        Some((_, rx)) if now.0.saturating_sub(rx.0) > timeout_ns => {
+                            drive::COMMAND_TIMEOUT
+                        }
+                        Some((c, _)) if mode(&c) == Some(JointMode::Fault) => {
+                            drive::FAULT_COMMANDED
+                        }
+                        Some(_) => drive::COMMANDED_OFF,
+                    };
                 for (a, v) in applied.iter_mut().zip(&self.qd) {
                     *a = -self.cfg.brake_nms * v;
                 }

@@ -24,6 +24,8 @@ pub fn bench(cli: &Cli, a: &BenchArgs) -> anyhow::Result<Outcome> {
         compare: a.compare,
         out: a.out.clone(),
         json: a.format == Format::Json,
+        faults: a.faults,
+        seed: a.seed,
     };
     Ok(exo_bench::harness::bench(&context(cli)?, &args)?)
 }
