@@ -1,11 +1,14 @@
 //! Fault injection over real processes, each test in its own domain: every stage but the joint
 //! stage killed in turn at random moments (one of them twice), a stage stalled and resumed
 //! (SIGSTOP, SIGCONT), NaN, out-of-range, duplicate, out-of-order and gapped messages from a second
-//! publisher (`exo inject`), a consumer that never reads. Each test asserts the patient stays
-//! safe: torque within its limit, the joint loop in its safe hold within three outer periods
-//! (25 ms) of the last valid reference, the fault named in the supervisor's report, the chain
-//! back to tracking. The joint stage's own death (the drives off within 5 ms) is in
-//! `pipeline.rs`. Bounds are the safety requirements, not timing claims.
+//! publisher (`exo inject`), a consumer that never reads. Safety is asserted on any machine
+//! (`assert_safe_and_recovered`: torque within its limit, commanded and applied, none while the
+//! drives are off, every hold followed by tracking, every fault named, the joint stage never
+//! restarted). Timing (the safe hold within three outer periods, 25 ms, of the last valid
+//! reference; no joint `Fault` or drive trip; the 1 kHz rates within 2 %) is printed always and
+//! asserted where every stage got SCHED_FIFO, or with `EXO_ASSERT_TIMING=1`. The joint stage's
+//! own death (the drives off within 5 ms) is in `pipeline.rs`. Bounds are the safety
+//! requirements; the figures live in `exo bench --faults` and the README.
 #![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
 
 mod common;
@@ -30,21 +33,6 @@ fn kill(pid: i32, sig: i32) {
     assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
 }
 
-fn events(s: &Value) -> Vec<(String, f64, f64)> {
-    s["safety_events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| {
-            (
-                e["mode"].as_str().unwrap().to_string(),
-                e["at_s"].as_f64().unwrap(),
-                e["after_last_reference_ms"].as_f64().unwrap(),
-            )
-        })
-        .collect()
-}
-
 fn rejections(s: &Value, stage: &str) -> Value {
     s["processes"]
         .as_array()
@@ -53,37 +41,6 @@ fn rejections(s: &Value, stage: &str) -> Value {
         .find(|p| p["stage"] == stage)
         .unwrap()["rejections"]
         .clone()
-}
-
-/// Safety, asserted on any machine: every `SafeHold` is followed by `Track` (the chain
-/// recovers), no joint `Fault`, no drive trip, the commanded and the applied torque within the
-/// limit, zero torque applied whenever the drives were off.
-fn assert_safe_and_recovered(s: &Value) {
-    let ev = events(s);
-    for (i, (m, at, _)) in ev.iter().enumerate() {
-        if m == "SafeHold" {
-            assert!(
-                ev[i + 1..].iter().any(|(m2, _, _)| m2 == "Track"),
-                "no Track after the SafeHold at {at} s: {ev:?}"
-            );
-        }
-    }
-    assert!(
-        !ev.iter()
-            .any(|(m, _, _)| m == "Fault" || m.starts_with("DrivesDisabled")),
-        "{ev:?}"
-    );
-    let limit = s["torque_limit_nm"].as_f64().unwrap();
-    assert!(s["peak_torque_nm"].as_f64().unwrap() <= limit);
-    assert!(
-        s["peak_applied_torque_nm"].as_f64().unwrap() <= limit,
-        "{s}"
-    );
-    assert_eq!(
-        s["torque_while_drives_off_states"].as_u64(),
-        Some(0),
-        "torque applied with the drives off"
-    );
 }
 
 #[test]

@@ -168,14 +168,8 @@ fn killing_fusion_is_reported_the_joint_loop_holds_safely_and_the_chain_resumes(
         .find(|p| p["stage"] == "fusion")
         .unwrap();
     assert_eq!(fusion["restarts"].as_u64(), Some(1));
-    assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
-    assert_eq!(s["torque_while_drives_off_states"].as_u64(), Some(0));
-    assert!(
-        !events
-            .iter()
-            .any(|e| e["mode"] == "Fault" || e["mode"].as_str().unwrap().starts_with("Drives")),
-        "{events:?}"
-    );
+    // Fusion's restart changes no connection of the 1 kHz pair: no Fault, no drive trip.
+    assert_safe_and_recovered(&s);
     assert!(shm_files(&d).is_empty());
 }
 

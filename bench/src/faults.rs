@@ -59,6 +59,8 @@ pub struct FaultRun {
     pub run_s: f64,
     /// Exit status of the run.
     pub exit_code: u8,
+    /// The host's steal during the run, percent.
+    pub steal_percent: Option<f64>,
 }
 
 fn figures(run: &'static str, kills: u64, s: &RunSummary) -> FaultRun {
@@ -85,6 +87,7 @@ fn figures(run: &'static str, kills: u64, s: &RunSummary) -> FaultRun {
         joint_rate_hz: joint.map_or(0.0, |p| p.rate_hz),
         run_s: s.run_s,
         exit_code: s.exit_code,
+        steal_percent: s.steal_percent,
     }
 }
 
@@ -227,7 +230,7 @@ pub fn bench_faults(
         println!("{}", serde_json::to_string_pretty(&json)?);
     } else {
         println!(
-            "{:<8} {:>6} {:>8} {:>7} {:>10} {:>10} {:>11} {:>10} {:>11} {:>12} {:>11} {:>10} {:>9}",
+            "{:<8} {:>6} {:>8} {:>7} {:>10} {:>10} {:>11} {:>10} {:>11} {:>12} {:>11} {:>10} {:>9} {:>7}",
             "run",
             "kills",
             "restarts",
@@ -240,11 +243,12 @@ pub fn bench_faults(
             "joint Fault",
             "drive trips",
             "SafeHolds",
-            "joint Hz"
+            "joint Hz",
+            "steal"
         );
         for r in &rows {
             println!(
-                "{:<8} {:>6} {:>8} {:>7} {:>7.0} µs {:>10} {:>11} {:>7.0} µs {:>11} {:>12} {:>11} {:>10} {:>9.2}",
+                "{:<8} {:>6} {:>8} {:>7} {:>7.0} µs {:>10} {:>11} {:>7.0} µs {:>11} {:>12} {:>11} {:>10} {:>9.2} {:>7}",
                 r.run,
                 r.kills,
                 r.restarts,
@@ -257,7 +261,8 @@ pub fn bench_faults(
                 r.joint_faults,
                 r.drive_trips,
                 r.safe_holds,
-                r.joint_rate_hz
+                r.joint_rate_hz,
+                r.steal_percent.map_or("?".into(), |p| format!("{p:.1} %"))
             );
         }
         println!("wrote {}", args.out.join("bench-faults.json").display());

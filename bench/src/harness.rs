@@ -483,6 +483,7 @@ fn bench_iceoryx2(
         processes: serde_json::to_value(&summary.processes)?,
         faults: serde_json::to_value(&summary.faults)?,
         dropped: 0,
+        steal_percent: summary.steal_percent,
     };
     let (code, json) = report(cli, args, code, &obs.hops, &r, print)?;
     Ok((code, Some(json)))
@@ -589,6 +590,7 @@ fn bench_threads(
     let raw = std::thread::spawn(move || crate::threads::raw_hop(raw_hz, total));
     let (chain, mut monitor) = crate::threads::start(cfg)?;
     let start = clock::now();
+    let host0 = exo_runtime::host::CpuTimes::now();
     let cpu0 = cpu_seconds(std::process::id()).unwrap_or(0.0);
     let mut rec = HopRecorder::new();
     record_until(
@@ -617,6 +619,7 @@ fn bench_threads(
         processes: serde_json::Value::Null,
         faults: serde_json::Value::Null,
         dropped,
+        steal_percent: host0.and_then(|c| c.steal_percent_since()),
     };
     let (code, json) = report(cli, args, exit::OK, &rec, &r, print)?;
     Ok((code, Some(json)))
@@ -748,6 +751,7 @@ fn bench_uds(
     let cfg_path = dir.join("config.toml");
     std::fs::write(&cfg_path, cfg.to_toml()?)
         .io(|| format!("{}: cannot write", cfg_path.display()))?;
+    let host0 = exo_runtime::host::CpuTimes::now();
     let mut monitor = transport::UdsPort::bind(&dir, Dest::Monitor)
         .io(|| format!("{}: cannot bind the monitor's socket", dir.display()))?;
     eprintln!(
@@ -858,6 +862,7 @@ fn bench_uds(
         processes: serde_json::Value::Array(processes),
         faults: serde_json::Value::Null,
         dropped,
+        steal_percent: host0.and_then(|c| c.steal_percent_since()),
     };
     let (code, json) = report(cli, args, code, &rec, &r, print)?;
     Ok((code, Some(json)))
@@ -983,6 +988,7 @@ fn compare(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
                 "joint_deadline_miss_percent": j["joint"]["deadline_miss_percent"],
                 "cpu_percent": j["cpu_percent"],
                 "dropped_messages": j["dropped_messages"],
+                "steal_percent": j["steal_percent"],
             })
         })
         .collect();
@@ -1050,6 +1056,8 @@ struct Run {
     processes: serde_json::Value,
     faults: serde_json::Value,
     dropped: u64,
+    /// The host's steal over the run, percent.
+    steal_percent: Option<f64>,
 }
 
 /// The table, bench.json and the histograms.
@@ -1083,6 +1091,7 @@ fn report(
     let json = serde_json::json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "machine": machine(),
+        "steal_percent": r.steal_percent,
         "seconds": args.seconds,
         "warm_up_s": WARM_UP_S,
         "load": args.load,
@@ -1198,6 +1207,11 @@ fn report(
                 s2r.within_budget_percent,
                 s2r.p99_us,
                 s2r.p999_us
+            );
+            println!(
+                "host steal during the run: {}",
+                r.steal_percent
+                    .map_or("unknown".into(), |p| format!("{p:.1} %"))
             );
             println!(
                 "wrote {}/{{bench.json, hops.png, cycle.png}}",

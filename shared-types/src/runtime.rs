@@ -39,6 +39,12 @@ pub struct RealTime {
     pub mlockall: bool,
     /// CPU list per stage (e.g. `joint = [1]`); a stage not named may run anywhere.
     pub cpus: BTreeMap<String, Vec<usize>>,
+    /// SCHED_FIFO priority (1..=98) of the relay threads of the 1 kHz pair's processes (which
+    /// publish and receive their non-critical topics off the loop), capped one under the
+    /// stage's own; the relays run on the ordinary scheduler where their stage has no
+    /// SCHED_FIFO. The default is the sensor chain's, so what the plant relays to acquisition
+    /// is not delayed behind ordinary processes.
+    pub relay_priority: i32,
 }
 
 impl Default for RealTime {
@@ -57,6 +63,7 @@ impl Default for RealTime {
             .collect(),
             mlockall: false,
             cpus: BTreeMap::new(),
+            relay_priority: 50,
         }
     }
 }
@@ -129,6 +136,14 @@ impl RuntimeConfig {
                     "each must be in 1..=99",
                 ));
             }
+        }
+        if !(1..=98).contains(&self.realtime.relay_priority) {
+            return Err(ConfigError::new(
+                S,
+                "realtime.relay_priority",
+                self.realtime.relay_priority,
+                "must be in 1..=98 (it runs one under its stage at most)",
+            ));
         }
         if self.wait == WaitMode::Poll {
             // Every stage but the plant (periodic, it sleeps) spins when polling.

@@ -833,6 +833,18 @@ impl ChainSpec {
                 return bad(*t, "a 1 kHz topic's publisher also publishes its mirror");
             }
         }
+        // A stage of the pair wakes only on the pair's topics: its other inputs are received
+        // off its loop (by a relay thread), so they cannot wake it.
+        for s in self.stages {
+            let pair = s.outputs.iter().any(|t| t.critical())
+                || s.inputs.iter().any(|i| i.topic.critical());
+            if let Some(w) = s.wakers().find(|w| pair && !w.topic.critical()) {
+                return bad(
+                    w.topic,
+                    "a stage of the 1 kHz pair wakes only on its critical topics",
+                );
+            }
+        }
         Ok(())
     }
 }
@@ -960,6 +972,38 @@ mod tests {
         ));
         assert_eq!(Topic::JointState.mirror(), Some(Topic::JointStateCopy));
         assert_eq!(Topic::JointStateCopy.kind(), Topic::JointState.kind());
+        // The joint stage woken by its references (received off its loop) is refused.
+        let mut stages = LOWER_LIMB.stages.to_vec();
+        let j = stages.iter().position(|s| s.stage == Stage::Joint).unwrap();
+        stages[j].inputs = &[
+            Input {
+                topic: Topic::JointState,
+                delivery: Delivery::Latest,
+                wakes: true,
+            },
+            Input {
+                topic: Topic::JointReference,
+                delivery: Delivery::Latest,
+                wakes: true,
+            },
+            Input {
+                topic: Topic::Control,
+                delivery: Delivery::Queue(8),
+                wakes: false,
+            },
+        ];
+        let leaked: &'static [StageSpec] = Box::leak(stages.into_boxed_slice());
+        let bad = ChainSpec {
+            stages: leaked,
+            ..LOWER_LIMB
+        };
+        assert!(matches!(
+            bad.check(),
+            Err(TopologyError::Critical {
+                topic: Topic::JointReference,
+                ..
+            })
+        ));
     }
 
     #[test]

@@ -127,6 +127,8 @@ pub fn run(opts: &RunOptions, obs: &mut dyn RunObserver) -> Result<RunOutcome, S
     });
     let startup_deadline = clock::now().plus_secs(10.0);
     let mut chain_up: Option<MonoTime> = None;
+    // The host's steal over the run, beside its timings.
+    let mut cpu_at_up = None;
     let mut stop_reason = String::new();
     let mut failure_recorded = false;
     let mut failed = false;
@@ -158,6 +160,7 @@ pub fn run(opts: &RunOptions, obs: &mut dyn RunObserver) -> Result<RunOutcome, S
         if chain_up.is_none() {
             if sup.all_seen() && monitor.ready(now.secs_since(started_at)) {
                 chain_up = Some(now);
+                cpu_at_up = exo_runtime::host::CpuTimes::now();
                 sup.t0 = now;
                 monitor.chain_up(now);
                 obs.chain_up(&sup.pids());
@@ -200,6 +203,7 @@ pub fn run(opts: &RunOptions, obs: &mut dyn RunObserver) -> Result<RunOutcome, S
     }
     obs.stopping(&sup.pids());
     let run_s = chain_up.map_or(0.0, |up| clock::now().secs_since(up));
+    let steal_percent = cpu_at_up.and_then(|c| c.steal_percent_since());
     // The outer loop first (the joint loop holds), then the joint loop (the drives disable),
     // the drive side last; with the final heartbeats (each process publishes one at exit).
     sup.stop();
@@ -227,6 +231,7 @@ pub fn run(opts: &RunOptions, obs: &mut dyn RunObserver) -> Result<RunOutcome, S
         profile: profile.name().to_string(),
         domain: domain_name,
         run_s,
+        steal_percent,
         stop_reason,
         exit_code,
         processes,

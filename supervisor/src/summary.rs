@@ -140,6 +140,9 @@ pub struct RunSummary {
     pub domain: String,
     /// Run time from the chain being up to the stop, s.
     pub run_s: f64,
+    /// Share of the machine's CPU time the host stole during the run (the `steal` column of
+    /// `/proc/stat`), percent; `None` where unreadable.
+    pub steal_percent: Option<f64>,
     /// Why the run stopped.
     pub stop_reason: String,
     /// The exit status `exo run` returns.
@@ -270,8 +273,13 @@ impl RunSummary {
         let mut o = String::new();
         let _ = writeln!(
             o,
-            "exo run: {} profile, domain {}, {:.1} s, stopped: {}",
-            self.profile, self.domain, self.run_s, self.stop_reason
+            "exo run: {} profile, domain {}, {:.1} s, stopped: {}; host steal {}",
+            self.profile,
+            self.domain,
+            self.run_s,
+            self.stop_reason,
+            self.steal_percent
+                .map_or("unknown".into(), |p| format!("{p:.1} %"))
         );
         let _ = writeln!(
             o,

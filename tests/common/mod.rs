@@ -159,3 +159,67 @@ pub fn timing_bound(s: &Value, ok: bool, what: &str) {
     );
     assert!(!asserted || ok, "{what}\n{}", timing_report(s));
 }
+
+/// The run's safety events as (mode, at s, ms after the last reference or command).
+pub fn events(s: &Value) -> Vec<(String, f64, f64)> {
+    s["safety_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["mode"].as_str().unwrap().to_string(),
+                e["at_s"].as_f64().unwrap(),
+                e["after_last_reference_ms"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// Safety, asserted on any machine: every `SafeHold` or `Fault` is followed by `Track` (the
+/// chain recovers), the commanded and the applied torque within the limit, zero torque applied
+/// whenever the drives were off, the joint stage never restarted. That nothing needed a joint
+/// `Fault` or a drive trip is a timing bound (a 1 kHz pair that keeps its deadlines never needs
+/// them): printed always, asserted where [`timing_asserted`] says so.
+pub fn assert_safe_and_recovered(s: &Value) {
+    let ev = events(s);
+    for (i, (m, at, _)) in ev.iter().enumerate() {
+        if m == "SafeHold" || m == "Fault" {
+            assert!(
+                ev[i + 1..].iter().any(|(m2, _, _)| m2 == "Track"),
+                "no Track after the {m} at {at} s: {ev:?}"
+            );
+        }
+    }
+    let limit = s["torque_limit_nm"].as_f64().unwrap();
+    assert!(s["peak_torque_nm"].as_f64().unwrap() <= limit, "{s}");
+    assert!(
+        s["peak_applied_torque_nm"].as_f64().unwrap() <= limit,
+        "{s}"
+    );
+    assert_eq!(
+        s["torque_while_drives_off_states"].as_u64(),
+        Some(0),
+        "torque applied with the drives off"
+    );
+    let joint = s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == "joint")
+        .expect("the joint stage in the summary");
+    assert_eq!(
+        joint["restarts"].as_u64(),
+        Some(0),
+        "the joint stage restarted"
+    );
+    let trips: Vec<_> = ev
+        .iter()
+        .filter(|(m, _, _)| m == "Fault" || m.starts_with("DrivesDisabled"))
+        .collect();
+    timing_bound(
+        s,
+        trips.is_empty(),
+        &format!("no joint Fault and no drive trip: {trips:?}"),
+    );
+}

@@ -170,6 +170,58 @@ fn inactive_or_fault_commands_apply_no_torque() {
 }
 
 #[test]
+fn the_drive_flags_say_why_the_drives_are_off() {
+    use exo_types::drive::*;
+    let mut p = Plant::new(&quiet()).unwrap();
+    let flags = |p: &mut Plant, cmd: Option<&JointCommand>, ms: u64| {
+        p.step(&Inputs { command: cmd }, MonoTime(ms * MS))
+            .joint_state
+            .unwrap()
+            .drive_flags
+    };
+    // Before any command: braked, no cause.
+    let f = flags(&mut p, None, 0);
+    assert_eq!(f, BRAKE);
+    assert_eq!(why_off(f), Some("no command yet"));
+    // A fresh Fault command is a commanded disable, not a timeout.
+    let mut fault = hold_command(&p, 1);
+    fault.mode = JointMode::Fault as u8;
+    let f = flags(&mut p, Some(&fault), 1);
+    assert_eq!(f, BRAKE | FAULT_COMMANDED);
+    assert_eq!(why_off(f), Some("Fault commanded"));
+    // While it stays the newest and fresh (2.5 ms timeout), still the Fault.
+    assert_eq!(flags(&mut p, None, 3), BRAKE | FAULT_COMMANDED);
+    // Stale: now it is a timeout.
+    assert_eq!(flags(&mut p, None, 5), BRAKE | COMMAND_TIMEOUT);
+    // Inactive: commanded off.
+    let mut off = hold_command(&p, 2);
+    off.mode = JointMode::Inactive as u8;
+    let f = flags(&mut p, Some(&off), 6);
+    assert_eq!(f, BRAKE | COMMANDED_OFF);
+    assert_eq!(why_off(f), Some("commanded off"));
+    // Hold: on; a refused command keeps the last accepted one and says so; the next good one
+    // clears it.
+    let hold = hold_command(&p, 3);
+    assert_eq!(flags(&mut p, Some(&hold), 7), ENABLED);
+    assert_eq!(why_off(ENABLED), None);
+    let mut nan = hold_command(&p, 4);
+    nan.torque_nm[0] = f64::NAN;
+    assert_eq!(flags(&mut p, Some(&nan), 8), ENABLED | COMMAND_REFUSED);
+    let hold = hold_command(&p, 5);
+    assert_eq!(flags(&mut p, Some(&hold), 9), ENABLED);
+    // Commands stop: on until the timeout, then a timeout (the drives stopped themselves).
+    assert_eq!(flags(&mut p, None, 11), ENABLED);
+    let f = flags(&mut p, None, 13);
+    assert_eq!(f, BRAKE | COMMAND_TIMEOUT);
+    assert_eq!(why_off(f), Some("command timeout"));
+    // Refused while off: off for the old reason, and refused.
+    let mut big = hold_command(&p, 6);
+    big.torque_nm[1] = 1e4;
+    let f = flags(&mut p, Some(&big), 14);
+    assert_eq!(f, BRAKE | COMMAND_TIMEOUT | COMMAND_REFUSED);
+}
+
+#[test]
 fn bad_commands_are_rejected_by_reason_and_not_applied() {
     let mut p = Plant::new(&quiet()).unwrap();
     let good = hold_command(&p, 1);

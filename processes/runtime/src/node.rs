@@ -4,13 +4,16 @@
 //! [`Ports`] opens exactly the table's inputs (with the table's buffering) and outputs for the
 //! stage and the run's profile, and is the node's [`Io`]: a take or a publish the table does
 //! not list is refused and logged, and ends the process at once with [`StageError::Wiring`]
-//! (exit status 2). Where the table gives an output a mirror (the 1 kHz pair's topics), each
-//! message published on it is handed to a mirror thread that publishes it again on the mirror
-//! topic, so that the 1 kHz topic keeps exactly one subscriber. A publish on the stage's cycle topic counts one cycle
-//! of the heartbeat (and an overrun when the work took longer than the budget).
+//! (exit status 2). A stage of the 1 kHz pair keeps only its critical topics' ports in its loop;
+//! its other inputs and outputs, and the mirrors of its critical outputs, are served by relay
+//! threads ([`crate::relay`]), so that no consumer or producer outside the pair coming, going or
+//! stalling ever changes a connection inside the 1 kHz loop. A publish on the stage's cycle
+//! topic counts one cycle of the heartbeat (and an overrun when the work took longer than the
+//! budget).
 
 use crate::clock::{self, Periodic};
 use crate::process::{StageContext, StageError};
+use crate::relay::{self, InRelay, OutRelay};
 use crate::status::StatusReporter;
 use crate::topic::{PublisherPort, Qos, SubscriberPort, TopicError};
 use crate::{event_loop, signals};
@@ -21,9 +24,11 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 
 /// An input of any message type.
-trait AnyInput {
+pub(crate) trait AnyInput {
+    /// The newest message (`latest`) or the oldest buffered one.
     fn take(&self, latest: bool) -> Option<Msg>;
-    fn listener(&self) -> &Listener<ipc::Service>;
+    /// The listener of its topic's event (`None` for an input a relay thread receives).
+    fn listener(&self) -> Option<&Listener<ipc::Service>>;
 }
 
 impl<T: Message> AnyInput for SubscriberPort<T> {
@@ -34,13 +39,16 @@ impl<T: Message> AnyInput for SubscriberPort<T> {
             self.next().map(T::into_msg)
         }
     }
-    fn listener(&self) -> &Listener<ipc::Service> {
-        SubscriberPort::listener(self)
+    fn listener(&self) -> Option<&Listener<ipc::Service>> {
+        Some(SubscriberPort::listener(self))
     }
 }
 
+/// An input as the loop holds it: its topic, whether it is a latest value, its port.
+pub(crate) type LoopInput = (Topic, bool, Box<dyn AnyInput>);
+
 /// An output of any message type.
-trait AnyOutput {
+pub(crate) trait AnyOutput {
     /// Sends `msg` as it is (stamped by the caller).
     fn publish_as_is(&mut self, msg: Msg) -> Result<bool, MsgKind>;
 }
@@ -50,79 +58,6 @@ impl<T: Message> AnyOutput for PublisherPort<T> {
         match T::from_msg(&msg) {
             Some(m) => Ok(PublisherPort::publish_as_is(self, m)),
             None => Err(msg.kind()),
-        }
-    }
-}
-
-/// A mirror of one of the stage's outputs: every message published on it again, on the
-/// mirror topic, by a thread of the ordinary scheduler with ports of its own, so that no
-/// consumer of the mirror coming or going changes a connection inside the stage's loop (the
-/// loop only hands the message over: a bounded lock-free queue; full, it is counted).
-struct Mirror {
-    of: Topic,
-    tx: crossbeam::channel::Sender<Msg>,
-    dropped: u64,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-/// Messages a mirror holds between its loop's hand-over and its thread's publish.
-const MIRROR_DEPTH: usize = 1024;
-
-impl Mirror {
-    fn start(ctx: &StageContext, mirror: Topic, of: Topic) -> Result<Self, StageError> {
-        let (tx, rx) = crossbeam::channel::bounded::<Msg>(MIRROR_DEPTH);
-        let helper = ctx.helper();
-        let poll = ctx.poll();
-        let stage = ctx.stage;
-        let thread = std::thread::Builder::new()
-            .name(format!("{}-mirror", stage.lower()))
-            .spawn(move || {
-                crate::rt::ordinary_thread();
-                let node = match helper.node(&format!("exo-{}-mirror", stage.lower())) {
-                    Ok(n) => n,
-                    Err(e) => {
-                        tracing::error!("mirror of {of:?}: {e}");
-                        return;
-                    }
-                };
-                let mut out = match open_output(&node, mirror) {
-                    Ok(o) => o,
-                    Err(e) => {
-                        tracing::error!("mirror of {of:?}: {e}");
-                        return;
-                    }
-                };
-                loop {
-                    match rx.recv_timeout(poll) {
-                        Ok(m) => {
-                            let _ = out.publish_as_is(m);
-                        }
-                        Err(crossbeam::channel::RecvTimeoutError::Timeout) => {
-                            if signals::requested() {
-                                break;
-                            }
-                        }
-                        Err(crossbeam::channel::RecvTimeoutError::Disconnected) => break,
-                    }
-                }
-            })
-            .map_err(|e| StageError::runtime(format!("cannot start the mirror of {of:?}"), e))?;
-        Ok(Self {
-            of,
-            tx,
-            dropped: 0,
-            thread: Some(thread),
-        })
-    }
-}
-
-impl Drop for Mirror {
-    fn drop(&mut self) {
-        // Closing the queue ends the thread once it has published what is left.
-        let (dead, _) = crossbeam::channel::bounded(1);
-        drop(core::mem::replace(&mut self.tx, dead));
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
         }
     }
 }
@@ -158,7 +93,7 @@ fn qos(d: Delivery) -> Qos {
     }
 }
 
-fn open_input(
+pub(crate) fn open_input(
     node: &iceoryx2::node::Node<ipc::Service>,
     topic: Topic,
     d: Delivery,
@@ -171,7 +106,7 @@ fn open_input(
     Ok(by_kind!(topic.kind(), sub))
 }
 
-fn open_output(
+pub(crate) fn open_output(
     node: &iceoryx2::node::Node<ipc::Service>,
     topic: Topic,
 ) -> Result<Box<dyn AnyOutput>, TopicError> {
@@ -186,7 +121,7 @@ fn open_output(
 /// The inputs of a stage (read through `&self`, so the loop can wait on their listeners
 /// while the node takes from them).
 struct InputPorts {
-    list: Vec<(Topic, bool, Box<dyn AnyInput>)>,
+    list: Vec<LoopInput>,
 }
 
 impl InputPorts {
@@ -196,7 +131,7 @@ impl InputPorts {
                 self.list
                     .iter()
                     .find(|(t, _, _)| *t == w.topic)
-                    .map(|(_, _, i)| i.listener())
+                    .and_then(|(_, _, i)| i.listener())
             })
             .collect()
     }
@@ -214,7 +149,8 @@ pub struct OutputPorts {
     pub status: StatusReporter,
     violations: u64,
     logged: Vec<(bool, Topic)>,
-    mirrors: Vec<Mirror>,
+    /// The outputs published off the loop (a 1 kHz-pair stage's non-critical ones and mirrors).
+    relay: Option<OutRelay>,
 }
 
 impl OutputPorts {
@@ -252,6 +188,8 @@ pub struct Ports {
     inputs: InputPorts,
     /// Its outputs and heartbeat.
     pub out: OutputPorts,
+    /// The inputs received off the loop (a 1 kHz-pair stage's non-critical ones).
+    _in_relay: Option<InRelay>,
 }
 
 /// The node's view of its ports for one tick.
@@ -274,22 +212,49 @@ impl Ports {
                 spec.stage.lower()
             )));
         }
+        // A stage of the 1 kHz pair keeps only its critical topics in its loop.
+        let pair = relay::is_pair(spec);
+        let in_loop = |t: Topic| !pair || t.critical();
         let mut inputs = Vec::with_capacity(spec.inputs.len());
+        let mut relayed_inputs = Vec::new();
         for i in spec.inputs {
-            inputs.push((
-                i.topic,
-                i.delivery == Delivery::Latest,
-                open_input(&ctx.node, i.topic, i.delivery)?,
-            ));
-        }
-        let mut outputs = Vec::with_capacity(spec.outputs.len());
-        let mut mirrors = Vec::new();
-        for t in spec.outputs.iter().filter(|t| !helper_outputs.contains(t)) {
-            match t.mirror_of() {
-                Some(of) => mirrors.push(Mirror::start(ctx, *t, of)?),
-                None => outputs.push((*t, open_output(&ctx.node, *t)?)),
+            if in_loop(i.topic) {
+                inputs.push((
+                    i.topic,
+                    i.delivery == Delivery::Latest,
+                    open_input(&ctx.node, i.topic, i.delivery)?,
+                ));
+            } else {
+                relayed_inputs.push(*i);
             }
         }
+        let in_relay = if relayed_inputs.is_empty() {
+            None
+        } else {
+            let (r, list) = InRelay::start(ctx, &relayed_inputs)?;
+            inputs.extend(list);
+            Some(r)
+        };
+        let mut outputs = Vec::with_capacity(spec.outputs.len());
+        let mut relayed = Vec::new();
+        for t in spec.outputs.iter().filter(|t| !helper_outputs.contains(t)) {
+            if t.mirror_of().is_some() && !pair {
+                return Err(StageError::Wiring(format!(
+                    "{}: {t:?} mirrors a 1 kHz topic, but this stage publishes none",
+                    spec.stage.lower()
+                )));
+            }
+            if in_loop(*t) {
+                outputs.push((*t, open_output(&ctx.node, *t)?));
+            } else {
+                relayed.push(*t);
+            }
+        }
+        let relay = if relayed.is_empty() {
+            None
+        } else {
+            Some(OutRelay::start(ctx, &relayed)?)
+        };
         Ok(Self {
             inputs: InputPorts { list: inputs },
             out: OutputPorts {
@@ -302,8 +267,9 @@ impl Ports {
                 status: ctx.status()?,
                 violations: 0,
                 logged: Vec::new(),
-                mirrors,
+                relay,
             },
+            _in_relay: in_relay,
         })
     }
 }
@@ -321,27 +287,37 @@ impl Io for Wired<'_> {
 
     fn publish(&mut self, topic: Topic, mut msg: Msg) {
         let o = &mut *self.out;
-        let Some((_, port)) = o.list.iter_mut().find(|(t, _)| *t == topic) else {
-            o.refuse(true, topic, "publishes");
-            return;
-        };
-        msg.header_mut().stamp_publish(clock::now().0);
-        if port.publish_as_is(msg).is_err() {
-            o.refuse(true, topic, "publishes a message of another type on");
-            return;
+        let stamp = clock::now().0;
+        match o.list.iter_mut().find(|(t, _)| *t == topic) {
+            Some((_, port)) => {
+                msg.header_mut().stamp_publish(stamp);
+                if port.publish_as_is(msg).is_err() {
+                    o.refuse(true, topic, "publishes a message of another type on");
+                    return;
+                }
+            }
+            None => match &mut o.relay {
+                // Published off the loop, stamped when it leaves.
+                Some(r) if r.relays(topic) && topic.mirror_of().is_none() => {
+                    if msg.kind() != topic.kind() {
+                        o.refuse(true, topic, "publishes a message of another type on");
+                        return;
+                    }
+                    r.hand(topic, msg, true);
+                }
+                _ => {
+                    o.refuse(true, topic, "publishes");
+                    return;
+                }
+            },
         }
         // The mirror gets the message as published, off this loop.
-        if let Some(m) = o.mirrors.iter_mut().find(|m| m.of == topic)
-            && m.tx.try_send(msg).is_err()
+        if let Some((m, r)) = topic
+            .mirror()
+            .zip(o.relay.as_mut())
+            .filter(|(m, r)| r.relays(*m))
         {
-            m.dropped += 1;
-            if m.dropped.is_power_of_two() {
-                tracing::warn!(
-                    stage = o.stage.lower(),
-                    dropped = m.dropped,
-                    "the mirror of {topic:?} is behind: copies dropped"
-                );
-            }
+            r.hand(m, msg, false);
         }
         if o.count_cycles && topic == o.cycle {
             let done = clock::now();
@@ -394,7 +370,11 @@ pub fn run_triggered<N: Node>(
 ) -> Result<(), StageError> {
     let spec = ctx.spec()?;
     check_pace(spec, node, Pace::Triggered)?;
-    let Ports { inputs, mut out } = Ports::open(ctx, spec, &[])?;
+    let Ports {
+        inputs,
+        mut out,
+        _in_relay,
+    } = Ports::open(ctx, spec, &[])?;
     out.budget_ns = how.budget_ns;
     let listeners = inputs.wakers(spec);
     event_loop::run(&listeners, how.deadline, ctx.poll(), |now, _| {
@@ -443,7 +423,11 @@ pub fn run_periodic<N: Node>(
 ) -> Result<(), StageError> {
     let spec = ctx.spec()?;
     check_pace(spec, node, Pace::Periodic)?;
-    let Ports { inputs, mut out } = Ports::open(ctx, spec, how.helper_outputs)?;
+    let Ports {
+        inputs,
+        mut out,
+        _in_relay,
+    } = Ports::open(ctx, spec, how.helper_outputs)?;
     let period_ns = node.period_ns().unwrap_or(1_000_000);
     let start = clock::now();
     let first = if how.first_after_a_period {

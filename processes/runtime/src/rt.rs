@@ -60,17 +60,17 @@ pub fn apply(cfg: &RealTime, stage: &str) -> RtReport {
     rep
 }
 
-/// Puts the calling thread back on the ordinary scheduler (SCHED_OTHER), for a helper thread of
-/// a real-time process (threads inherit their creator's policy): it must never preempt the
-/// process's real-time loop. Returns whether the policy was changed (false: it was already
-/// SCHED_OTHER, or the change was refused).
-pub fn ordinary_thread() -> bool {
-    // SAFETY: plain syscalls on the calling thread (tid 0) with a valid param pointer.
-    unsafe {
-        if libc::sched_getscheduler(0) == libc::SCHED_OTHER {
-            return false;
-        }
-        let param = libc::sched_param { sched_priority: 0 };
-        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) == 0
-    }
+/// Sets the calling helper thread's scheduling (threads inherit their creator's policy): SCHED_FIFO
+/// at `priority`, or the ordinary scheduler for `None`. A helper of a real-time process must
+/// run below its loop, so it never preempts it. Returns whether the setting was applied.
+pub fn helper_thread(priority: Option<i32>) -> bool {
+    let (policy, prio) = match priority {
+        Some(p) => (libc::SCHED_FIFO, p),
+        None => (libc::SCHED_OTHER, 0),
+    };
+    let param = libc::sched_param {
+        sched_priority: prio,
+    };
+    // SAFETY: plain syscall on the calling thread (tid 0) with a valid param pointer.
+    unsafe { libc::sched_setscheduler(0, policy, &param) == 0 }
 }
