@@ -6,7 +6,8 @@
 //! drives are off, every hold followed by tracking, every fault named, the joint stage never
 //! restarted). Timing (the safe hold within three outer periods, 25 ms, of the last valid
 //! reference; no joint `Fault` or drive trip; the 1 kHz rates within 2 %) is printed always and
-//! asserted where every stage got SCHED_FIFO, or with `EXO_ASSERT_TIMING=1`. The joint stage's
+//! asserted where every stage got SCHED_FIFO and the host stole at most 0.05 % of the CPU time
+//! during the run, or with `EXO_ASSERT_TIMING=1`. The joint stage's
 //! own death (the drives off within 5 ms) is in `pipeline.rs`. Bounds are the safety
 //! requirements; the figures live in `exo bench --faults` and the README.
 #![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
@@ -67,7 +68,7 @@ fn every_stage_but_joint_killed_in_turn_at_random_moments_is_restarted_and_the_p
     for stage in &order {
         // A random moment 1.2–2.2 s after the previous kill (time to restart and re-enable).
         std::thread::sleep(Duration::from_secs_f64(1.2 + rng.next()));
-        let pid = stage_pid(stage, &d).unwrap_or_else(|| panic!("{stage} is not running"));
+        let pid = stage_pid(stage, child.id()).unwrap_or_else(|| panic!("{stage} is not running"));
         kill(pid, libc::SIGKILL);
         killed.push((*stage, pid));
     }

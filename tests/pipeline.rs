@@ -390,13 +390,14 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
         );
         assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 500, "{name}");
         if *name == "uds" {
-            // Nothing lost between the stage processes (SCHED_FIFO, as the default gives).
-            assert_eq!(
-                b["dropped_messages"].as_u64(),
-                Some(0),
-                "{name}: {}\n{stderr}",
-                b["processes"]
-            );
+            // Nothing lost between the stage processes (SCHED_FIFO, as the default gives): a
+            // timing bound, so asserted only while the host stole no more than the bound.
+            let steal = b["steal_percent"].as_f64().unwrap_or(0.0);
+            let dropped = b["dropped_messages"].as_u64();
+            eprintln!("timing: uds dropped {dropped:?}; host steal {steal:.2} % during the run");
+            if steal <= STEAL_BOUND_PERCENT {
+                assert_eq!(dropped, Some(0), "{name}: {}\n{stderr}", b["processes"]);
+            }
         }
         if *name == "threads" {
             // The threads have no real-time priority: a busy machine can stall one past its
@@ -527,7 +528,7 @@ fn upper_limb_tracks_reaches_and_survives_the_plant_and_tracker_vanishing() {
     // The plant (and with it the emulated FASTRAK's pseudo-terminal) dies mid-run.
     let t0 = std::time::Instant::now();
     let plant = loop {
-        if let Some(p) = stage_pid("plant", &d) {
+        if let Some(p) = stage_pid("plant", child.id()) {
             break p;
         }
         assert!(t0.elapsed() < Duration::from_secs(20), "no plant process");

@@ -9,7 +9,7 @@
 //! them, because the 1 kHz topics have one subscriber each (their copies serve everyone else).
 
 use crate::{BenchArgs, BenchError, Context, IoContext};
-use exo_runtime::children::signal;
+use exo_runtime::children::{signal, stage_child};
 use exo_runtime::clock;
 use exo_supervisor::summary::{LimbSummary, RunSummary};
 use exo_supervisor::{RunObserver, RunOptions};
@@ -93,7 +93,6 @@ fn figures(run: &'static str, kills: u64, s: &RunSummary) -> FaultRun {
 
 /// Kills the stages outside the 1 kHz pair at seeded random moments once the chain is up.
 struct Killer {
-    domain: String,
     per_stage: u32,
     seconds: f64,
     seed: u64,
@@ -102,26 +101,9 @@ struct Killer {
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-/// The pid of the running `exo stage NAME --domain D`, from /proc (it changes at a restart).
-fn stage_pid(stage: Stage, domain: &str) -> Option<u32> {
-    let want = format!("stage\0{}\0--domain\0{domain}\0", stage.lower());
-    std::fs::read_dir("/proc")
-        .ok()?
-        .filter_map(|e| e.ok())
-        .find_map(|e| {
-            let pid: u32 = e.file_name().to_str()?.parse().ok()?;
-            let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
-            String::from_utf8_lossy(&cmd).contains(&want).then_some(pid)
-        })
-}
-
 impl RunObserver for Killer {
     fn chain_up(&mut self, _pids: &[(Stage, u32)]) {
-        let (domain, stop, kills) = (
-            self.domain.clone(),
-            Arc::clone(&self.stop),
-            Arc::clone(&self.kills),
-        );
+        let (stop, kills) = (Arc::clone(&self.stop), Arc::clone(&self.kills));
         // Each stage `per_stage` times, in a seeded shuffled order, spread over the run
         // (the first and last second left alone) with ±30 % jitter.
         let mut order: Vec<Stage> = KILLED
@@ -151,7 +133,8 @@ impl RunObserver for Killer {
                     }
                     clock::sleep_until(MonoTime(clock::now().0 + 10_000_000).min(at));
                 }
-                if let Some(pid) = stage_pid(*stage, &domain) {
+                // The supervisor runs in this process: the stages are its children.
+                if let Some(pid) = stage_child(std::process::id(), *stage) {
                     signal(pid, libc::SIGKILL);
                     kills.fetch_add(1, Ordering::Relaxed);
                 }
@@ -195,9 +178,7 @@ pub fn bench_faults(
         args.seconds
     );
     let quiet = exo_supervisor::run(&opts(domain("q")), &mut exo_supervisor::Quiet)?;
-    let d = domain("k");
     let mut killer = Killer {
-        domain: d.clone(),
         per_stage,
         seconds: args.seconds,
         seed,
@@ -205,7 +186,7 @@ pub fn bench_faults(
         kills: Arc::new(AtomicU64::new(0)),
         thread: None,
     };
-    let killing = exo_supervisor::run(&opts(d), &mut killer)?;
+    let killing = exo_supervisor::run(&opts(domain("k")), &mut killer)?;
     let (Some(qs), Some(ks)) = (&quiet.summary, &killing.summary) else {
         return Ok(exo_runtime::process::exit::ABORTED);
     };

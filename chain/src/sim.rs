@@ -196,6 +196,12 @@ impl Chain {
 
     /// One plant period through the whole chain, in the table's order.
     pub fn tick(&mut self) -> TickOutput {
+        self.tick_stalled(None)
+    }
+
+    /// One plant period in which `stalled` (when given) does not run, as a frozen process
+    /// would not: its inputs wait in their mailboxes, its outputs stop (for fault tests).
+    pub fn tick_stalled(&mut self, stalled: Option<Stage>) -> TickOutput {
         let now = self.now();
         self.tick += 1;
         self.bus.begin_tick();
@@ -209,6 +215,9 @@ impl Chain {
                 Stage::Joint => &mut self.joint,
                 Stage::Supervisor => continue,
             };
+            if stalled == Some(s.stage) {
+                continue;
+            }
             if !due(node, &mut self.next_due[i], now) {
                 continue;
             }

@@ -89,3 +89,72 @@ fn the_online_madgwick_trunk_pitch_follows_the_kinematic_trunk_pitch_in_stand_to
         worst.to_degrees()
     );
 }
+
+#[test]
+fn a_frozen_joint_stage_trips_the_drives_which_come_back_only_holding_at_the_measured_pose() {
+    use exo_chain::sim::Chain;
+    use exo_types::topology::{Msg, Topic};
+    use exo_types::{Command, ControlCommand, Header, Stage, drive};
+    let mut chain = Chain::new(&ExoConfig::default()).unwrap();
+    // Tracking by 2 s.
+    for _ in 0..2000 {
+        chain.tick();
+    }
+    assert_eq!(chain.joint.mode(), JointMode::Track);
+    // The joint stage freezes for 20 ms: the drives trip within the timeout and stay off.
+    let mut off_after = None;
+    for k in 0..20 {
+        chain.tick_stalled(Some(Stage::Joint));
+        if off_after.is_none() && !chain.plant.truth().drive_enabled {
+            off_after = Some(k);
+        }
+    }
+    let k = off_after.expect("the drives never tripped");
+    assert!((2..=3).contains(&k), "off after {k} ticks");
+    // It wakes up still tracking: its first state says the drives tripped; its first command
+    // holds at the pose measured now, and that hold turns the drives back on.
+    let mut first = None;
+    let mut back_on = None;
+    for k in 0..10 {
+        let out = chain.tick();
+        let c = out.command.unwrap();
+        first.get_or_insert((c, chain.plant.truth()));
+        if back_on.is_none() && chain.plant.truth().drive_enabled {
+            back_on = Some((k, c));
+        }
+        // While tripped, no torque reached the joints.
+        if !chain.plant.truth().drive_enabled {
+            assert_eq!(chain.plant.truth().motor_torque, nalgebra::Vector3::zeros());
+        }
+    }
+    let (c, truth) = first.unwrap();
+    assert_eq!(c.mode, JointMode::SafeHold as u8);
+    assert!(
+        !truth.drive_enabled,
+        "a Track command re-enabled tripped drives"
+    );
+    let (k, c) = back_on.expect("the hold never re-enabled the drives");
+    assert!(k <= 2, "back on after {k} ticks");
+    assert_eq!(c.mode, JointMode::SafeHold as u8);
+    // The joint state no longer says tripped once they are on.
+    let s = chain.tick().joint_state.unwrap();
+    assert_eq!(s.drive_flags & drive::TRIPPED, 0);
+    assert_ne!(s.drive_flags & drive::ENABLED, 0);
+    // Fresh references do not resume tracking; the supervisor's re-enable does.
+    for _ in 0..200 {
+        chain.tick();
+    }
+    assert_eq!(chain.joint.mode(), JointMode::SafeHold);
+    let mut c = ControlCommand::zeroed();
+    c.header = Header::new(Stage::Supervisor, 1, chain.now().0);
+    c.command = Command::Reenable as u16;
+    c.target = Stage::Joint as u16;
+    chain
+        .bus_mut()
+        .inject(Topic::Control, Msg::ControlCommand(c));
+    for _ in 0..20 {
+        chain.tick();
+    }
+    assert_eq!(chain.joint.mode(), JointMode::Track);
+    assert!(chain.plant.truth().drive_enabled);
+}

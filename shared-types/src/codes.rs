@@ -218,6 +218,10 @@ pub mod drive {
     /// The newest command that arrived was refused (a torque over the drive's limit, a
     /// non-finite value, a bad count or mode); the drives act on the last accepted one.
     pub const COMMAND_REFUSED: u32 = 1 << 5;
+    /// Latched trip: the drives disabled themselves on a command timeout while applying torque,
+    /// and stay off, whatever torque later commands ask for, until the joint stage re-enables
+    /// them holding at the measured pose (a fresh `Hold` or `SafeHold` command).
+    pub const TRIPPED: u32 = 1 << 6;
 
     /// Why the drives are off, in words (`None` when they are on).
     pub fn why_off(flags: u32) -> Option<&'static str> {
@@ -226,6 +230,8 @@ pub mod drive {
         }
         Some(if flags & COMMAND_TIMEOUT != 0 {
             "command timeout"
+        } else if flags & TRIPPED != 0 {
+            "tripped, awaiting re-enable at the measured pose"
         } else if flags & FAULT_COMMANDED != 0 {
             "Fault commanded"
         } else if flags & COMMANDED_OFF != 0 {

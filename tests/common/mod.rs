@@ -91,10 +91,13 @@ pub fn run_and_find(args: &[&str], dir: &std::path::Path, stage: &str) -> (Child
     (child, pid)
 }
 
-/// The pid of the running `exo stage NAME --domain D` process, from /proc (it changes when the
-/// supervisor restarts a stage).
-pub fn stage_pid(stage: &str, domain: &str) -> Option<i32> {
-    cmdline_pid(&format!("stage\0{stage}\0--domain\0{domain}\0"))
+/// The pid of the stage process `stage` that the supervisor `exo run` (pid `supervisor`)
+/// runs now (it changes when the supervisor restarts a stage), from the process's name and
+/// parent alone: reading a running stage's command line would take its memory-map lock
+/// (`exo_runtime::children::stage_child`).
+pub fn stage_pid(stage: &str, supervisor: u32) -> Option<i32> {
+    let stage = exo_types::Stage::from_lower(stage)?;
+    exo_runtime::children::stage_child(supervisor, stage).map(|p| p as i32)
 }
 
 /// The pid of a process whose command line (NUL-separated) contains `want`.
@@ -110,21 +113,37 @@ pub fn cmdline_pid(want: &str) -> Option<i32> {
         })
 }
 
-/// Whether a run's timing bounds are asserted: by default where every stage of the run got
-/// SCHED_FIFO (its figures then speak for the code, not for a machine that preempts it);
+/// The host's steal during a run (`steal_percent` of the summary: CPU time the hypervisor gave
+/// to others while this VM's CPUs wanted it) above which its timing is not asserted. No guest
+/// priority protects a thread from a descheduled virtual CPU: on the development VM an idle
+/// machine reads 0.00 %, both cores loaded 0.07–0.33 %, with stalls of 3–17 ms of SCHED_FIFO
+/// threads at those moments.
+pub const STEAL_BOUND_PERCENT: f64 = 0.05;
+
+/// Why a run's timing bounds are not asserted (`None`: they are). By default they are where
+/// every stage of the run got SCHED_FIFO (its figures then speak for the code, not for a
+/// machine that preempts it) and the host stole at most [`STEAL_BOUND_PERCENT`];
 /// `EXO_ASSERT_TIMING=1` asserts them anyway, `=0` never. Safety is asserted regardless.
-pub fn timing_asserted(s: &Value) -> bool {
+pub fn timing_not_asserted(s: &Value) -> Option<String> {
     match std::env::var("EXO_ASSERT_TIMING").as_deref() {
-        Ok("1") => true,
-        Ok("0") => false,
-        _ => s["processes"].as_array().is_some_and(|ps| {
-            ps.iter().all(|p| {
-                p["realtime"]
-                    .as_array()
-                    .is_some_and(|r| r.iter().any(|x| x == "SCHED_FIFO"))
-            })
-        }),
+        Ok("1") => return None,
+        Ok("0") => return Some("EXO_ASSERT_TIMING=0".into()),
+        _ => {}
     }
+    let fifo = s["processes"].as_array().is_some_and(|ps| {
+        ps.iter().all(|p| {
+            p["realtime"]
+                .as_array()
+                .is_some_and(|r| r.iter().any(|x| x == "SCHED_FIFO"))
+        })
+    });
+    if !fifo {
+        return Some("not every stage got SCHED_FIFO".into());
+    }
+    let steal = s["steal_percent"].as_f64().unwrap_or(0.0);
+    (steal > STEAL_BOUND_PERCENT).then(|| {
+        format!("the host stole {steal:.2} % of the CPU time, over {STEAL_BOUND_PERCENT} %")
+    })
 }
 
 /// Each process's real-time settings, late wake-ups, misses and longest cycle: what a failing
@@ -145,17 +164,19 @@ pub fn timing_report(s: &Value) -> String {
     out
 }
 
-/// A timing bound: printed always, asserted where [`timing_asserted`] says so (the failure
+/// A timing bound: printed always, asserted unless [`timing_not_asserted`] says why not (the failure
 /// names the bound and prints the processes' timing).
 pub fn timing_bound(s: &Value, ok: bool, what: &str) {
-    let asserted = timing_asserted(s);
+    let why_not = timing_not_asserted(s);
+    let asserted = why_not.is_none();
     eprintln!(
-        "timing {}: {what}",
-        match (ok, asserted) {
-            (true, _) => "ok",
-            (false, true) => "FAILED",
-            (false, false) => "missed (not asserted: no SCHED_FIFO)",
-        }
+        "timing {}: {what}; host steal {:.2} % during the run",
+        match (ok, why_not) {
+            (true, _) => "ok".to_string(),
+            (false, None) => "FAILED".to_string(),
+            (false, Some(why)) => format!("missed (not asserted: {why})"),
+        },
+        s["steal_percent"].as_f64().unwrap_or(f64::NAN)
     );
     assert!(!asserted || ok, "{what}\n{}", timing_report(s));
 }
@@ -180,7 +201,7 @@ pub fn events(s: &Value) -> Vec<(String, f64, f64)> {
 /// chain recovers), the commanded and the applied torque within the limit, zero torque applied
 /// whenever the drives were off, the joint stage never restarted. That nothing needed a joint
 /// `Fault` or a drive trip is a timing bound (a 1 kHz pair that keeps its deadlines never needs
-/// them): printed always, asserted where [`timing_asserted`] says so.
+/// them): printed always, asserted unless [`timing_not_asserted`] says why not.
 pub fn assert_safe_and_recovered(s: &Value) {
     let ev = events(s);
     for (i, (m, at, _)) in ev.iter().enumerate() {

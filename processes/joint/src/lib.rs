@@ -18,6 +18,9 @@
 //!   to `SafeHold` (hold the posture measured at entry); the outer loop is then ignored until a
 //!   `Reenable` command arrives *and* references are fresh. A joint state that is invalid or older
 //!   than `state_timeout_ms` moves it to `Fault`: zero torque (the drives disable on their own).
+//! - **Tripped drives**: a joint state saying the drives tripped (`drive::TRIPPED`, latched by the
+//!   drives on a command timeout) moves any torque mode to `SafeHold` at the pose measured now:
+//!   that hold re-enables the drives, and tracking waits for a `Reenable`.
 //! - **Limits**: one function, [`enforce`], clamps velocity references at the joint-angle limits
 //!   and torques at the actuator limit, and reports what it changed.
 //!
@@ -40,7 +43,7 @@ use exo_models::body::sagittal::{SagittalModel, SagittalParams};
 use exo_types::validate::{JointStateLimits, SeqTracker, ValidJointState, validate_joint_state};
 use exo_types::{
     Command, ControlCommand, Header, JointCommand, JointMode, JointReference, JointState,
-    LOWER_LIMB_JOINTS, MAX_JOINTS, MonoTime, Reject, Stage, StageCounters, Telemetry,
+    LOWER_LIMB_JOINTS, MAX_JOINTS, MonoTime, Reject, Stage, StageCounters, Telemetry, drive,
 };
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -396,6 +399,7 @@ impl JointStage {
 
     /// Step 1 of 3: validate and age the inputs, run the mode machine.
     fn take_inputs(&mut self, inputs: &Inputs<'_>, now: MonoTime) {
+        let mut drives_tripped = false;
         if let Some(s) = inputs.state {
             match self.state_seq.check(&s.header) {
                 Err(r) => self.counters.reject(r),
@@ -405,6 +409,7 @@ impl JointStage {
                     }
                     match validate_joint_state(s, &self.state_limits, now) {
                         Ok(v) => {
+                            drives_tripped = s.drive_flags & drive::TRIPPED != 0;
                             self.last_state = Some(v);
                             self.last_state_at = now;
                         }
@@ -435,6 +440,22 @@ impl JointStage {
         let ref_fresh = self.reference.is_some()
             && now.secs_since(self.reference_at) * 1e3 <= self.cfg.reference_timeout_ms;
         let measured = self.measured_angle();
+
+        // The drives tripped (a command timeout, latched): whatever this stage was doing, its
+        // torque is not being applied and the joints have moved on their own. Hold where they
+        // are measured now; that hold is what re-enables the drives, and tracking resumes only
+        // after an explicit re-enable.
+        if drives_tripped
+            && state_fresh
+            && matches!(
+                self.mode,
+                JointMode::Hold | JointMode::Track | JointMode::SafeHold
+            )
+        {
+            self.hold_target = measured;
+            self.reenable_pending = false;
+            self.enter(JointMode::SafeHold, now);
+        }
 
         match self.mode {
             JointMode::Inactive => {

@@ -377,3 +377,52 @@ fn reference_hold_ramps_over_one_outer_period() {
     let (v, a) = h.sample(MonoTime((3.0 * p * 1e9) as u64));
     assert_eq!((v.x, a.x), (1.0, 0.0));
 }
+
+#[test]
+fn tripped_drives_make_tracking_hold_at_the_pose_measured_then_wait_for_reenable() {
+    let mut rig = Rig::new(Config::default());
+    let c = rig.run(0, 1500, true);
+    assert_eq!(c.mode, JointMode::Track as u8);
+    // The drives tripped while this stage was away; the joints sagged to a new pose.
+    let sagged = [0.2, -0.1, 0.05];
+    let mut s = rig.state(1500 * MS, sagged, [0.0; 3]);
+    s.drive_flags = drive::BRAKE | drive::TRIPPED;
+    let r = rig.reference(1500 * MS, [0.05, -0.1, 0.05]);
+    let cmd = rig
+        .stage
+        .step(
+            &Inputs {
+                state: Some(&s),
+                reference: Some(&r),
+                control: None,
+            },
+            MonoTime(1500 * MS),
+        )
+        .command
+        .unwrap();
+    assert_eq!(cmd.mode, JointMode::SafeHold as u8);
+    // Held where measured: at that pose and at rest the PD asks for nothing (gravity
+    // feed-forward is off by default) ...
+    assert!(cmd.torque_nm[..3].iter().all(|t| t.abs() < 1e-9), "{cmd:?}");
+    // ... and away from it, it pulls back toward the sagged pose, not the one tracked before.
+    let s = rig.state(1501 * MS, [0.25, -0.1, 0.05], [0.0; 3]);
+    let cmd = rig
+        .stage
+        .step(
+            &Inputs {
+                state: Some(&s),
+                ..Inputs::default()
+            },
+            MonoTime(1501 * MS),
+        )
+        .command
+        .unwrap();
+    assert_eq!(cmd.mode, JointMode::SafeHold as u8);
+    assert!(cmd.torque_nm[0] < -1.0, "{cmd:?}");
+    // Fresh references alone do not resume tracking; a re-enable does.
+    let c = rig.run(1502, 1600, true);
+    assert_eq!(c.mode, JointMode::SafeHold as u8);
+    rig.control(1600, Command::Reenable);
+    let c = rig.run(1601, 1610, true);
+    assert_eq!(c.mode, JointMode::Track as u8);
+}

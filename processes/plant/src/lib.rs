@@ -15,7 +15,10 @@
 //! - **Drive side (safety layer 2)**: torque is applied only while commands keep arriving and
 //!   say `Hold`, `Track` or `SafeHold`. When the newest command is older than
 //!   `drive_timeout_ms`, the drives disable (zero motor torque) and the fail-safe brakes engage
-//!   (a strong viscous brake), as a real drive's watchdog would.
+//!   (a strong viscous brake), as a real drive's watchdog would, and stay off (a latched trip)
+//!   until a `Hold` or `SafeHold` command re-enables them. The watchdog counts the plant's own
+//!   periods, the simulated drive's clock, as its physics does: a stall of the plant process is a
+//!   pause of the simulated world (the loop skips ahead), not a command timeout.
 //! - **Model**: [`exo_models::body::sagittal`] with the thesis's tables 2.1/2.2 (per-leg masses,
 //!   calibrated trunk COG, uniform-rod inertias; see that module), viscous joint friction, hard
 //!   end stops, and each lumped joint driven by two motors (one per leg).
@@ -165,9 +168,10 @@ pub struct Config {
     pub initial_angle_rad: [f64; LOWER_LIMB_JOINTS],
     /// Viscous joint friction, lumped, N·m·s/rad.
     pub friction_nms: [f64; LOWER_LIMB_JOINTS],
-    /// The drives disable when the newest command is older than this, ms (2.5: the third
-    /// missed 1 kHz cycle; with the command taken at a tick and the timeout seen at a tick, the
-    /// drives are off 3 to 4 ms after the last command was published).
+    /// The drives disable when the newest command is older than this, ms of simulated time
+    /// (plant periods; 2.5: the third missed 1 kHz cycle; with the command taken at a tick and
+    /// the timeout seen at a tick, the drives are off 3 to 4 ms after the last command was
+    /// published).
     pub drive_timeout_ms: f64,
     /// Fail-safe brake, viscous, lumped, N·m·s/rad.
     pub brake_nms: f64,
@@ -502,13 +506,18 @@ pub struct Plant {
     q: Vector3<f64>,
     w: Vector3<f64>,
     acc: Vector3<f64>,
-    command: Option<(Vector3<f64>, JointMode, MonoTime)>,
+    /// The newest accepted command: torque, mode, and the tick it was taken at.
+    command: Option<(Vector3<f64>, JointMode, u64)>,
+    /// Whether that command was fresh at the last tick (the drive's watchdog).
+    command_fresh: bool,
     /// The newest command taken: (seq, when), echoed in the joint state.
     command_taken: (u64, u64),
     /// Whether the newest command that arrived was refused.
     refused: bool,
     applied: Vector3<f64>,
     enabled: bool,
+    /// The drives tripped (command timeout while on) and stay off until re-enabled.
+    tripped: bool,
     activation: [f64; 6],
     motion: [Option<Trajectory>; LOWER_LIMB_JOINTS],
     emg_filters: [(Biquad, Biquad); 6],
@@ -559,10 +568,12 @@ impl Plant {
             w: Vector3::zeros(),
             acc: Vector3::zeros(),
             command: None,
+            command_fresh: false,
             command_taken: (0, 0),
             refused: false,
             applied: Vector3::zeros(),
             enabled: false,
+            tripped: false,
             activation: cfg.patient.baseline_activation,
             motion: cfg
                 .patient
@@ -626,13 +637,13 @@ impl Plant {
             self.counters.reject(Reject::BadCode);
             return;
         };
-        self.command = Some((t, mode, now));
+        self.command = Some((t, mode, self.tick));
         self.command_taken = (cmd.header.seq, now.0);
         self.refused = false;
     }
 
     /// What the drives report now: on, or off and why (each cause its own flag).
-    fn drive_flags(&self, now: MonoTime) -> u32 {
+    fn drive_flags(&self) -> u32 {
         let refused = if self.refused {
             drive::COMMAND_REFUSED
         } else {
@@ -643,26 +654,37 @@ impl Plant {
         }
         let why = match self.command {
             None => 0,
-            Some((_, _, at)) if now.secs_since(at) * 1e3 > self.cfg.drive_timeout_ms => {
-                drive::COMMAND_TIMEOUT
-            }
+            Some(_) if !self.command_fresh => drive::COMMAND_TIMEOUT,
             Some((_, JointMode::Fault, _)) => drive::FAULT_COMMANDED,
+            Some(_) if self.tripped => 0,
             Some(_) => drive::COMMANDED_OFF,
         };
-        drive::BRAKE | why | refused
+        let tripped = if self.tripped { drive::TRIPPED } else { 0 };
+        drive::BRAKE | why | tripped | refused
     }
 
     /// Motor torque per leg the drives apply now, and whether they are enabled.
-    fn drive(&mut self, now: MonoTime) -> (Vector3<f64>, bool) {
-        let Some((t, mode, at)) = self.command else {
+    ///
+    /// A command timeout while the drives are on trips them, latched: they stay off, whatever
+    /// later commands ask, until a fresh `Hold` or `SafeHold` command (the joint stage holding
+    /// at the pose it measures) re-enables them. A stage that froze and wakes up still tracking
+    /// a trajectory the patient has left thus never gets torque on from where it stopped.
+    fn drive(&mut self) -> (Vector3<f64>, bool) {
+        let Some((t, mode, taken)) = self.command else {
             return (Vector3::zeros(), false);
         };
-        let fresh = now.secs_since(at) * 1e3 <= self.cfg.drive_timeout_ms;
-        let torque_mode = matches!(
-            mode,
-            JointMode::Hold | JointMode::Track | JointMode::SafeHold
-        );
-        if fresh && torque_mode {
+        let age_ms = self.tick.saturating_sub(taken) as f64 * self.dt * 1e3;
+        let fresh = age_ms <= self.cfg.drive_timeout_ms;
+        self.command_fresh = fresh;
+        if self.enabled && !fresh {
+            self.tripped = true;
+        }
+        let holding = matches!(mode, JointMode::Hold | JointMode::SafeHold);
+        if self.tripped && fresh && holding {
+            self.tripped = false;
+        }
+        let torque_mode = holding || mode == JointMode::Track;
+        if fresh && torque_mode && !self.tripped {
             (t, true)
         } else {
             (Vector3::zeros(), false)
@@ -754,7 +776,7 @@ impl Plant {
             s.torque_nm[j] = self.applied[j];
         }
         (s.command_seq, s.command_rx_ns) = self.command_taken;
-        s.drive_flags = self.drive_flags(now);
+        s.drive_flags = self.drive_flags();
         s
     }
 
@@ -922,7 +944,7 @@ impl Plant {
         if let Some(c) = inputs.command {
             self.take_command(c, now);
         }
-        let (motor, enabled) = self.drive(now);
+        let (motor, enabled) = self.drive();
         if self.enabled && !enabled {
             self.disable_events += 1;
         }

@@ -30,7 +30,12 @@ pub fn run(args: StageArgs) -> u8 {
                 let how = Periodically {
                     deferred_offset_ns: (cfg.sensor_offset_ms * 1e6).round() as u64,
                     first_after_a_period: true,
-                    max_catch_up: 50,
+                    // Late by a period or more (the process was descheduled): skip ahead
+                    // rather than run the missed periods back to back. The simulated world
+                    // pauses with its process; catching up would run drive periods faster than
+                    // the joint stage can answer them (three in 0.1 ms trip the drives) for a
+                    // stall that is the simulator's, not the controller's.
+                    max_catch_up: 0,
                     helper_outputs: &[],
                 };
                 run_periodic(ctx, &mut plant, how)

@@ -173,7 +173,15 @@ fn inactive_or_fault_commands_apply_no_torque() {
 fn the_drive_flags_say_why_the_drives_are_off() {
     use exo_types::drive::*;
     let mut p = Plant::new(&quiet()).unwrap();
-    let flags = |p: &mut Plant, cmd: Option<&JointCommand>, ms: u64| {
+    // Steps every millisecond up to `ms` (the drive's watchdog counts plant periods), the
+    // command at `ms`; the drive flags of that tick's joint state.
+    let mut tick = 0;
+    let mut flags = |p: &mut Plant, cmd: Option<&JointCommand>, ms: u64| {
+        while tick < ms {
+            p.step(&Inputs::default(), MonoTime(tick * MS));
+            tick += 1;
+        }
+        tick = ms + 1;
         p.step(&Inputs { command: cmd }, MonoTime(ms * MS))
             .joint_state
             .unwrap()
@@ -209,16 +217,37 @@ fn the_drive_flags_say_why_the_drives_are_off() {
     assert_eq!(flags(&mut p, Some(&nan), 8), ENABLED | COMMAND_REFUSED);
     let hold = hold_command(&p, 5);
     assert_eq!(flags(&mut p, Some(&hold), 9), ENABLED);
-    // Commands stop: on until the timeout, then a timeout (the drives stopped themselves).
+    // Commands stop: on until the timeout, then a timeout (the drives stopped themselves),
+    // latched as a trip.
     assert_eq!(flags(&mut p, None, 11), ENABLED);
     let f = flags(&mut p, None, 13);
-    assert_eq!(f, BRAKE | COMMAND_TIMEOUT);
+    assert_eq!(f, BRAKE | COMMAND_TIMEOUT | TRIPPED);
     assert_eq!(why_off(f), Some("command timeout"));
     // Refused while off: off for the old reason, and refused.
     let mut big = hold_command(&p, 6);
     big.torque_nm[1] = 1e4;
     let f = flags(&mut p, Some(&big), 14);
-    assert_eq!(f, BRAKE | COMMAND_TIMEOUT | COMMAND_REFUSED);
+    assert_eq!(f, BRAKE | COMMAND_TIMEOUT | TRIPPED | COMMAND_REFUSED);
+    // A fresh Track command does not re-enable a tripped drive: it stays off, no torque.
+    let mut track = hold_command(&p, 7);
+    track.mode = JointMode::Track as u8;
+    let f = flags(&mut p, Some(&track), 15);
+    assert_eq!(f, BRAKE | TRIPPED);
+    assert_eq!(
+        why_off(f),
+        Some("tripped, awaiting re-enable at the measured pose")
+    );
+    assert_eq!(p.truth().motor_torque, Vector3::zeros());
+    assert_eq!(flags(&mut p, Some(&track), 16), BRAKE | TRIPPED);
+    // A fresh SafeHold (the joint stage holding where it measures the joints) re-enables them
+    // and clears the latch; Track then keeps them on.
+    let mut safe = hold_command(&p, 8);
+    safe.mode = JointMode::SafeHold as u8;
+    assert_eq!(flags(&mut p, Some(&safe), 17), ENABLED);
+    assert_eq!(flags(&mut p, Some(&track), 18), ENABLED);
+    // Commanded off while on is no trip: a later Track command turns them back on.
+    assert_eq!(flags(&mut p, Some(&off), 19), BRAKE | COMMANDED_OFF);
+    assert_eq!(flags(&mut p, Some(&track), 20), ENABLED);
 }
 
 #[test]
@@ -367,4 +396,36 @@ fn the_sensor_offset_must_leave_the_period_room() {
         };
         assert_eq!(c.validate().unwrap_err().field, "sensor_offset_ms", "{bad}");
     }
+}
+
+#[test]
+fn the_drive_watchdog_counts_plant_periods_so_a_plant_stall_is_no_command_timeout() {
+    let mut p = Plant::new(&quiet()).unwrap();
+    let cmd = hold_command(&p, 1);
+    p.step(
+        &Inputs {
+            command: Some(&cmd),
+        },
+        MonoTime(0),
+    );
+    assert!(p.truth().drive_enabled);
+    // The plant process wakes 6 ms late (descheduled): one period of the simulated world has
+    // passed, the command is one period old, the drives stay on.
+    let s = p
+        .step(&Inputs::default(), MonoTime(6 * MS))
+        .joint_state
+        .unwrap();
+    assert!(p.truth().drive_enabled);
+    assert_eq!(s.drive_flags, exo_types::drive::ENABLED);
+    // Three periods without a command trip them, whatever the clock says.
+    for k in 0..2 {
+        p.step(&Inputs::default(), MonoTime((7 + k) * MS));
+    }
+    let s = p
+        .step(&Inputs::default(), MonoTime(7 * MS))
+        .joint_state
+        .unwrap();
+    assert!(!p.truth().drive_enabled);
+    use exo_types::drive::*;
+    assert_eq!(s.drive_flags, BRAKE | COMMAND_TIMEOUT | TRIPPED);
 }

@@ -228,6 +228,9 @@ pub fn run_stage(
     body: impl FnOnce(&StageContext) -> Result<(), StageError>,
 ) -> u8 {
     init_logging(args.verbose);
+    // `exo-joint` rather than `exo` in /proc/PID/comm: what `top` shows, and how the bench and
+    // the tests find a stage without reading its command line (see `children::stage_child`).
+    crate::children::set_process_name(&crate::children::stage_process_name(stage));
     if !signals::install() {
         tracing::warn!("could not install the SIGINT/SIGTERM handler");
     }
