@@ -7,9 +7,9 @@
 //! restarted). Timing (the safe hold within three outer periods, 25 ms, of the last valid
 //! reference; no joint `Fault` or drive trip; the 1 kHz rates within 2 %) is printed always and
 //! asserted where every stage got SCHED_FIFO and the host stole at most 0.05 % of the CPU time
-//! during the run, or with `EXO_ASSERT_TIMING=1`. The joint stage's
-//! own death (the drives off within 5 ms) is in `pipeline.rs`. Bounds are the safety
-//! requirements; the figures live in `exo bench --faults` and the README.
+//! during the run, or with `EXO_ASSERT_TIMING=1`. The joint stage's own death (the drives off
+//! within 5 ms) is in `pipeline.rs`. Bounds are the safety requirements; the figures live in
+//! `exo bench --faults` and the README.
 #![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
 
 mod common;
