@@ -61,6 +61,26 @@ impl Rig {
         last
     }
 
+    /// One step at `now_ms` with `state` and, if given, `reference`; its command.
+    fn step_with(
+        &mut self,
+        now_ms: u64,
+        state: &JointState,
+        reference: Option<&JointReference>,
+    ) -> JointCommand {
+        self.stage
+            .step(
+                &Inputs {
+                    state: Some(state),
+                    reference,
+                    control: None,
+                },
+                MonoTime(now_ms * MS),
+            )
+            .command
+            .unwrap()
+    }
+
     fn control(&mut self, now_ms: u64, cmd: Command) {
         let mut c = ControlCommand::zeroed();
         c.command = cmd as u16;
@@ -74,6 +94,17 @@ impl Rig {
             MonoTime(now_ms * MS),
         );
     }
+}
+
+/// The independent expectation of the stage's PD laws: the implicit-damping realisation
+/// `(M(q) + 2c·I)⁻¹·M(q)·pd`, with the thesis model's mass matrix (`c` in N·m·s/rad).
+fn implicit_pd(q: &Vector3<f64>, c: f64, pd: Vector3<f64>) -> Vector3<f64> {
+    let m = SagittalModel::new(SagittalParams::thesis()).mass_matrix(q);
+    (m + nalgebra::Matrix3::identity() * (2.0 * c))
+        .try_inverse()
+        .unwrap()
+        * m
+        * pd
 }
 
 #[test]
@@ -109,12 +140,7 @@ fn starts_inactive_holds_position_for_one_second_then_tracks() {
     // Position mode toward the start posture 0 from q = (0.01, −0.02, 0.01), at rest: the
     // implicit-damping PD (M + 2·kD·dt·I)⁻¹·M·kP·(0 − q), with kP = 1000, kD = 500, dt = 1 ms.
     let q = Vector3::new(0.01, -0.02, 0.01);
-    let m = rig.stage.model.mass_matrix(&q);
-    let expected = (m + nalgebra::Matrix3::identity() * (2.0 * 500.0 * 1e-3))
-        .try_inverse()
-        .unwrap()
-        * m
-        * (-q * 1000.0);
+    let expected = implicit_pd(&q, 500.0 * 1e-3, -q * 1000.0);
     for j in 0..3 {
         assert!(
             (cmd.torque_nm[j] - expected[j]).abs() < 1e-9,
@@ -141,12 +167,7 @@ fn track_mode_torque_is_the_velocity_law_with_the_acceleration_eliminated() {
     assert_eq!(cmd.mode, JointMode::Track as u8);
     let q = Vector3::new(0.01, -0.02, 0.01);
     let v_ref = Vector3::new(0.05, -0.1, 0.05);
-    let m = SagittalModel::new(SagittalParams::thesis()).mass_matrix(&q);
-    let expected = (m + nalgebra::Matrix3::identity() * (2.0 * 6.0))
-        .try_inverse()
-        .unwrap()
-        * m
-        * (v_ref * 1000.0);
+    let expected = implicit_pd(&q, 6.0, v_ref * 1000.0);
     for j in 0..3 {
         assert!(
             (cmd.torque_nm[j] - expected[j]).abs() < 1e-9,
@@ -209,25 +230,13 @@ fn safe_hold_holds_the_posture_measured_at_entry() {
     rig.run(1500, 1600, false);
     // Displace the joints from the hold posture: the torque must push back.
     let s = rig.state(1600 * MS, [0.11, -0.02, 0.01], [0.0; 3]);
-    let out = rig.stage.step(
-        &Inputs {
-            state: Some(&s),
-            ..Inputs::default()
-        },
-        MonoTime(1600 * MS),
-    );
-    let cmd = out.command.unwrap();
+    let cmd = rig.step_with(1600, &s, None);
     let q = Vector3::new(0.11, -0.02, 0.01);
     // Gravity feed-forward is off by default.
     let gravity = Vector3::<f64>::zeros();
     let pd = Vector3::new(-1000.0 * 0.1, 0.0, 0.0);
-    // Independent expectation: the implicit-damping PD (M + 2·kD·dt)⁻¹·M·pd.
-    let m = rig.stage.model.mass_matrix(&q);
-    let expected = (m + nalgebra::Matrix3::identity() * (2.0 * 500.0 * 1e-3))
-        .try_inverse()
-        .unwrap()
-        * m
-        * pd;
+    // Independent expectation: the implicit-damping PD with c = kD·dt.
+    let expected = implicit_pd(&q, 500.0 * 1e-3, pd);
     for j in 0..3 {
         let p = cmd.torque_nm[j] - gravity[j];
         assert!((p - expected[j]).abs() < 1e-6, "{p} vs {}", expected[j]);
@@ -388,35 +397,14 @@ fn tripped_drives_make_tracking_hold_at_the_pose_measured_then_wait_for_reenable
     let mut s = rig.state(1500 * MS, sagged, [0.0; 3]);
     s.drive_flags = drive::BRAKE | drive::TRIPPED;
     let r = rig.reference(1500 * MS, [0.05, -0.1, 0.05]);
-    let cmd = rig
-        .stage
-        .step(
-            &Inputs {
-                state: Some(&s),
-                reference: Some(&r),
-                control: None,
-            },
-            MonoTime(1500 * MS),
-        )
-        .command
-        .unwrap();
+    let cmd = rig.step_with(1500, &s, Some(&r));
     assert_eq!(cmd.mode, JointMode::SafeHold as u8);
     // Held where measured: at that pose and at rest the PD asks for nothing (gravity
     // feed-forward is off by default) ...
     assert!(cmd.torque_nm[..3].iter().all(|t| t.abs() < 1e-9), "{cmd:?}");
     // ... and away from it, it pulls back toward the sagged pose, not the one tracked before.
     let s = rig.state(1501 * MS, [0.25, -0.1, 0.05], [0.0; 3]);
-    let cmd = rig
-        .stage
-        .step(
-            &Inputs {
-                state: Some(&s),
-                ..Inputs::default()
-            },
-            MonoTime(1501 * MS),
-        )
-        .command
-        .unwrap();
+    let cmd = rig.step_with(1501, &s, None);
     assert_eq!(cmd.mode, JointMode::SafeHold as u8);
     assert!(cmd.torque_nm[0] < -1.0, "{cmd:?}");
     // Fresh references alone do not resume tracking; a re-enable does.
