@@ -5,6 +5,7 @@ crate with its default features):
   chain and the offline tools never depend on iceoryx2 (the IPC crate; its derive and marker
   crates are allowed in the wire types) or on exo-runtime, not even through another crate: only
   a stage's optional `process` feature may pull them in;
+- the model crates (models/*) never depend on a stage library or anything above one;
 - the stage libraries and the chain never depend on the offline tools, the supervisor or the
   bench; the supervisor never depends on the offline tools;
 - every crate named here exists in the workspace.
@@ -15,11 +16,14 @@ import sys
 
 STAGES = [f"exo-{s}" for s in
           ("acquisition", "fusion", "synergy", "cartesian", "joint", "plant")]
-IPC_FREE = STAGES + ["exo-types", "exo-models", "exo-devices", "exo-plot", "exo-chain",
-                     "exo-tools"]
+MODELS = [f"exo-{m}" for m in
+          ("signal", "orientation", "kinematics", "learning", "body", "analysis")]
+IPC_FREE = STAGES + MODELS + ["exo-types", "exo-devices", "exo-plot", "exo-chain", "exo-tools"]
 FORBIDDEN_IPC = {"iceoryx2", "exo-runtime"}
 # crate -> crates it must not reach
 NOT_ABOVE = {
+    **{m: set(STAGES) | {"exo-tools", "exo-supervisor", "exo-bench", "exo-chain", "exo"}
+       for m in MODELS},
     **{s: {"exo-tools", "exo-supervisor", "exo-bench", "exo-chain", "exo"} for s in STAGES},
     "exo-chain": {"exo-tools", "exo-supervisor", "exo-bench", "exo"},
     "exo-tools": {"exo-supervisor", "exo-bench", "exo"},

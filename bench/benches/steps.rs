@@ -8,8 +8,8 @@
 #![allow(missing_docs)]
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use exo_models::orientation::madgwick::Madgwick;
-use exo_models::signal::butterworth::{BandType, SosFilter, butter};
+use exo_orientation::madgwick::Madgwick;
+use exo_signal::butterworth::{BandType, SosFilter, butter};
 use exo_types::{
     BodyState, EmgFrame, FootLoad, ImuSample, JointReference, JointState, MonoTime, PatientIntent,
     RawEmg, RawFootLoad, RawImu,
@@ -362,9 +362,9 @@ fn synergy_parts(c: &mut Criterion) {
     g.bench_function(
         "EMG chain, one 120 Hz frame (6 channels x 8 samples)",
         |b| {
-            let cfg = exo_models::signal::emg::ChainConfig::default();
+            let cfg = exo_signal::emg::ChainConfig::default();
             let mut ch: Vec<_> = (0..6)
-                .map(|_| exo_models::signal::emg::Channel::new(&cfg, 1000.0).unwrap())
+                .map(|_| exo_signal::emg::Channel::new(&cfg, 1000.0).unwrap())
                 .collect();
             let mut x = 0.0f64;
             b.iter(|| {
@@ -380,7 +380,7 @@ fn synergy_parts(c: &mut Criterion) {
     let m = bench_model();
     g.bench_function("NNLS activations (k = 4, 6 channels)", |b| {
         let rows: Vec<&[f64]> = m.synergies.iter().map(|r| r.as_slice()).collect();
-        let s = exo_models::learning::nnls::Nnls::new(&rows).unwrap();
+        let s = exo_learning::nnls::Nnls::new(&rows).unwrap();
         let e = [0.3, 0.05, 0.4, 0.2, 0.1, 0.35];
         let mut h = [0.0; 4];
         b.iter(|| black_box(s.solve(black_box(&e), &mut h)))

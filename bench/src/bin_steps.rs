@@ -5,9 +5,9 @@
 //! 8.33 ms; both are timed on synthetic but valid inputs that keep them in tracking mode.
 #![allow(clippy::disallowed_methods)] // a benchmark reads the clock
 
+use exo_body::sagittal::{SagittalModel, SagittalParams};
 use exo_cartesian::{Cartesian, Config as CartesianConfig};
 use exo_joint::{Config as JointConfig, JointStage};
-use exo_models::body::sagittal::{SagittalModel, SagittalParams};
 use exo_types::{BodyState, Header, JointReference, JointState, MonoTime, Stage};
 use hdrhistogram::Histogram;
 use std::time::Instant;

@@ -171,10 +171,10 @@ impl ExoConfig {
     pub fn exercise_score(&self) -> exo_cartesian::ExerciseScore {
         let [x_min, x_max] = self.cartesian.support_x_m;
         exo_cartesian::ExerciseScore::new(
-            exo_models::body::support::SupportBox {
+            exo_body::support::SupportBox {
                 x_min,
                 x_max,
-                ..exo_models::body::support::SupportBox::THESIS
+                ..exo_body::support::SupportBox::THESIS
             },
             self.joint.hold_duration_s,
             self.cartesian.exercise.duration_s,

@@ -12,7 +12,7 @@
 //! - [`reach`]: the upper limb's reaching chain in lock-step (`exo arm reach`);
 //! - [`report`]: what a run or a simulation writes (the signal CSV, the exercise plots).
 //!
-//! It depends on the stage libraries (never their `process` feature), on `exo-models` and on
+//! It depends on the stage libraries (never their `process` feature), on the model crates and on
 //! `exo-plot`; never on iceoryx2 or `exo-runtime` (checked in CI).
 #![deny(missing_docs)]
 

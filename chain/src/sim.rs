@@ -87,7 +87,7 @@ impl ImuRow {
     /// north–west–up frame, then NWU → ENU.
     pub fn truth(&self) -> nalgebra::UnitQuaternion<f64> {
         use nalgebra::{UnitQuaternion, Vector3};
-        exo_models::orientation::attitude::nwu_to_enu(&UnitQuaternion::from_axis_angle(
+        exo_orientation::attitude::nwu_to_enu(&UnitQuaternion::from_axis_angle(
             &Vector3::y_axis(),
             self.true_pitch_rad,
         ))

@@ -66,7 +66,7 @@ fn the_synergy_network_path_allocates_nothing() {
 fn the_upper_limb_paths_allocate_nothing() {
     use exo_cartesian::arm::{ArmTask, ArmTaskConfig};
     use exo_joint::arm::{ArmPd, ArmPdConfig};
-    use exo_models::kinematics::arm7::{Arm7, ArmDynamics};
+    use exo_kinematics::arm7::{Arm7, ArmDynamics};
     let mut task = ArmTask::new(Arm7::default(), &ArmTaskConfig::default()).unwrap();
     let model = ArmDynamics::default();
     let mut pd = ArmPd::new(ArmPdConfig::default(), model);
@@ -76,15 +76,15 @@ fn the_upper_limb_paths_allocate_nothing() {
     let mut tracker =
         exo_fusion::arm::ArmTracker::new(&exo_fusion::arm::ArmConfig::default(), cal).unwrap();
     let [s1, s2] =
-        exo_models::kinematics::arm::sensors(&[0.3, 0.9, -0.2, 0.4, 0.6], &cal.params, &cal.t_sw());
+        exo_kinematics::arm::sensors(&[0.3, 0.9, -0.2, 0.4, 0.6], &cal.params, &cal.t_sw());
     let mut frame = exo_types::TrackerFrame::zeroed();
     frame.count = 2;
     frame.station_id[..2].copy_from_slice(&[1, 2]);
     for (i, s) in [s1, s2].iter().enumerate() {
-        let p = exo_models::kinematics::arm::translation(s);
+        let p = exo_kinematics::arm::translation(s);
         frame.position_m[i] = [p.x, p.y, p.z];
         frame.orientation_wxyz[i] =
-            exo_models::kinematics::arm::matrix_to_quat(&exo_models::kinematics::arm::rotation(s));
+            exo_kinematics::arm::matrix_to_quat(&exo_kinematics::arm::rotation(s));
         frame.arrival_ns[i] = 1_000_000_000;
     }
     let n = count_allocations(|| {

@@ -20,6 +20,9 @@
 //!   when upright.
 #![deny(missing_docs)]
 
+/// Standard gravity, m/s² (the one value every model and stage uses).
+pub const G: f64 = 9.81;
+
 pub mod alloc_count;
 pub mod codes;
 pub mod device;

@@ -6,7 +6,7 @@ use crate::lower::tap;
 use crate::summary::{JointError, Latency, ReachSummary, UpperLimbSummary, new_histogram};
 use crate::{Monitor, RunObserver};
 use exo_chain::config::ExoConfig;
-use exo_models::kinematics::arm7::Arm7;
+use exo_kinematics::arm7::Arm7;
 use exo_plot::{Figure, PALETTE, Panel, Series};
 use exo_runtime::topic::{SubscriberPort, TopicError};
 use exo_types::topology::{ChainSpec, Topic};
@@ -35,7 +35,7 @@ pub(crate) struct UpperLimb {
     joint_states: SubscriberPort<JointState>,
     references: SubscriberPort<JointReference>,
     calibration: String,
-    side: exo_models::kinematics::arm7::Side,
+    side: exo_kinematics::arm7::Side,
     arm7: Arm7,
     truth: VecDeque<ArmState>,
     states: VecDeque<(u64, [f64; 7])>,
@@ -189,7 +189,7 @@ impl Monitor for UpperLimb {
             for j in 0..5 {
                 est[j] = a.angle_rad[j];
                 tru[j] = t.angle_rad[j];
-                let e = exo_models::kinematics::arm::wrap(est[j] - tru[j]);
+                let e = exo_kinematics::arm::wrap(est[j] - tru[j]);
                 self.sq[j] += e * e;
                 self.max[j] = self.max[j].max(e.abs());
             }
@@ -253,9 +253,7 @@ impl Monitor for UpperLimb {
                 exo_cartesian::arm::swivel_of(&arm7, side, q),
                 exo_cartesian::arm::swivel_of(&arm7, side, &qr),
             ) {
-                let d = exo_models::kinematics::arm::wrap(pa - pr)
-                    .abs()
-                    .to_degrees();
+                let d = exo_kinematics::arm::wrap(pa - pr).abs().to_degrees();
                 self.swivel_sq += d * d;
                 self.swivel_n += 1;
                 self.reach.swivel_max_deg = self.reach.swivel_max_deg.max(d);

@@ -19,10 +19,10 @@ use crate::{Context, Report, Result, ToolError, bail, input, outln};
 use exo_chain::config::ExoConfig;
 use exo_fusion::arm::{ArmConfig as TrackConfig, ArmTracker};
 use exo_fusion::arm::{CalibrationFile, IkMethod};
-use exo_models::kinematics::arm::{self, JOINTS, transform};
-use exo_models::kinematics::arm_calibration::{self, FitOptions, StepReport};
-use exo_models::kinematics::arm_calibration::{Calibration, CalibrationRecording, Movement};
-use exo_models::kinematics::fit::SphereResidual;
+use exo_kinematics::arm::{self, JOINTS, transform};
+use exo_kinematics::arm_calibration::{self, FitOptions, StepReport};
+use exo_kinematics::arm_calibration::{Calibration, CalibrationRecording, Movement};
+use exo_kinematics::fit::SphereResidual;
 use exo_plant::arm::SimRecord;
 use exo_plot::{Figure, PALETTE, Panel, Series};
 use exo_types::{ArmState, MonoTime, TrackerFrame, arm_status};
@@ -520,9 +520,8 @@ fn table_rows(c: &Calibration) -> Vec<(&'static str, &'static str, &'static str,
     let (s1, s2) = (&p.sensor1, &p.sensor2);
     let t = c.t_sw();
     // Antenna relative to S: T_{W,S} (digest 000 §6.5: Trasl is T_{W,S}(1:3,4)).
-    let tws = exo_models::kinematics::arm::inverse(&t);
-    let (e, _) =
-        exo_models::kinematics::arm::zyz_angles(&exo_models::kinematics::arm::rotation(&tws));
+    let tws = exo_kinematics::arm::inverse(&t);
+    let (e, _) = exo_kinematics::arm::zyz_angles(&exo_kinematics::arm::rotation(&tws));
     vec![
         ("Subject", "L_b", "mm", mm(p.upper_arm_m)),
         ("", "L_av", "mm", mm(p.forearm_m)),

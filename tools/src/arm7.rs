@@ -2,7 +2,7 @@
 //! `exo arm reach`.
 
 use crate::{Context, Report, Result, ToolError, bail, input, outln};
-use exo_models::kinematics::arm7::{
+use exo_kinematics::arm7::{
     self, Arm7, GravityTorqueEffort, JOINTS, Limits, Side, SwivelIk, SwivelSet, human_like,
     least_effort,
 };

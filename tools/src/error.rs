@@ -35,13 +35,13 @@ pub enum ToolError {
     Csv(#[from] csv::Error),
     /// A sit-to-stand analysis that cannot run on the recording.
     #[error(transparent)]
-    Sts(#[from] exo_models::analysis::sts::StsError),
+    Sts(#[from] exo_analysis::sts::StsError),
     /// A calibration file that does not load.
     #[error(transparent)]
     Calibration(#[from] exo_fusion::arm::CalibrationFileError),
     /// A factorisation that cannot run on the data.
     #[error(transparent)]
-    Nmf(#[from] exo_models::learning::nmf::NmfError),
+    Nmf(#[from] exo_learning::nmf::NmfError),
     /// Training that cannot run on the data.
     #[error(transparent)]
     Train(#[from] exo_synergy::train::TrainError),

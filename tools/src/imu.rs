@@ -10,9 +10,9 @@
 //! native earth frame is x magnetic north, y west, z up; `q_ENU = (cos45°, 0, 0, sin45°) ⊗ q`.
 
 use crate::{Report, Result, bail, input, outln};
-use exo_models::orientation::attitude::quat_to_euler_zyx;
-use exo_models::orientation::attitude::{exp_step, nwu_to_enu};
-use exo_models::orientation::madgwick::Madgwick;
+use exo_orientation::attitude::quat_to_euler_zyx;
+use exo_orientation::attitude::{exp_step, nwu_to_enu};
+use exo_orientation::madgwick::Madgwick;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::collections::BTreeMap;
 use std::io::Read;

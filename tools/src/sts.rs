@@ -1,9 +1,9 @@
 //! Sit-to-stand analysis of recordings (`exo imu sts`): orientation by Madgwick, then
-//! [`exo_models::analysis::sts::analyse`]; scoring against labelled events.
+//! [`exo_analysis::sts::analyse`]; scoring against labelled events.
 
 use crate::imu::{FilterKind, Recording, fuse, parse_column_map, read_recording};
 use crate::{Report, Result, bail, input, outln};
-use exo_models::analysis::sts::{
+use exo_analysis::sts::{
     AccelBias, Analysis, FlexionAxis, MovementKind, Sex, StsParams, accel_bias, analyse,
     chair_stand_below_average, chair_stand_threshold,
 };

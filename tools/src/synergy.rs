@@ -17,9 +17,9 @@ use crate::{Context, Report, Result, ToolError, bail, input, outln};
 use exo_cartesian::{PatientMotion, Transition, TransitionShape};
 use exo_chain::config::ExoConfig;
 use exo_chain::sim::Chain;
-use exo_models::learning::nmf::{self, Solver};
-use exo_models::signal::emg::{self, ChainConfig};
+use exo_learning::nmf::{self, Solver};
 use exo_plot::{Figure, PALETTE, Panel, Series};
+use exo_signal::emg::{self, ChainConfig};
 use exo_synergy::model::SynergyModel;
 use exo_synergy::train::{Progress, Settings};
 use exo_synergy::train::{Setup, TrainingData};
@@ -775,7 +775,7 @@ pub fn train(base: &ExoConfig, a: &TrainOptions) -> Result<Report> {
     let settings = Settings {
         k: a.k,
         history: a.history,
-        mlp: exo_models::learning::mlp::TrainOptions {
+        mlp: exo_learning::mlp::TrainOptions {
             max_epochs: a.epochs,
             ..Settings::default().mlp
         },

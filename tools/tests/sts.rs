@@ -3,9 +3,9 @@
 //! labelled real waist-IMU recordings of `imu-sit-to-stand` (UCI HAPT, used where
 //! present: `exo_tools::data`).
 
+use exo_analysis::sts::{FlexionAxis, MovementKind, StsParams, analyse};
 use exo_chain::scenario;
 use exo_chain::sim::simulate;
-use exo_models::analysis::sts::{FlexionAxis, MovementKind, StsParams, analyse};
 use exo_tools::imu::{Recording, parse_column_map, read_recording};
 use exo_tools::sts::{analyse_recording, auto_acc_scale, match_labels, read_labels};
 use exo_types::StsPhase;
@@ -46,9 +46,8 @@ fn a_simulated_cycle_is_segmented_within_50_ms_of_the_true_motion_and_lands_in_t
         .collect();
     let true_q: Vec<_> = rows.iter().map(|x| x.truth()).collect();
     let truth = analyse(&rec.t, &true_gyro, &rec.acc, &true_q, FlexionAxis::Auto, &p).unwrap();
-    let kinds = |a: &exo_models::analysis::sts::Analysis| {
-        a.movements.iter().map(|m| m.kind).collect::<Vec<_>>()
-    };
+    let kinds =
+        |a: &exo_analysis::sts::Analysis| a.movements.iter().map(|m| m.kind).collect::<Vec<_>>();
     let expected = vec![MovementKind::StandToSit, MovementKind::SitToStand];
     assert_eq!(kinds(&truth), expected, "{truth:#?}");
     assert_eq!(kinds(&measured), expected, "{measured:#?}");

@@ -6,7 +6,7 @@
 //! when the device goes silent or away.
 
 use exo_devices::fastrak::{Command, Counters, Item, Layout, Parser, Record};
-use exo_models::kinematics::arm;
+use exo_kinematics::arm;
 use exo_types::{
     ConfigError, Header, LinkState, MAX_STATIONS, MonoTime, Reject, Stage, StageCounters,
     TrackerFrame,

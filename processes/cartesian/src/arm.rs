@@ -9,8 +9,8 @@
 //!   admissible set); one that fails is refused with its reason. A pose on the way that fails
 //!   holds the last reference (velocity 0) and says why, until the path is admissible again.
 
-use exo_models::kinematics::arm::{wrap, zyz};
-use exo_models::kinematics::arm7::{self, Arm7, ArmError, JOINTS, Side, SwivelIk, human_like};
+use exo_kinematics::arm::{wrap, zyz};
+use exo_kinematics::arm7::{self, Arm7, ArmError, JOINTS, Side, SwivelIk, human_like};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -297,7 +297,7 @@ mod tests {
         let cfg = ArmTaskConfig::default();
         let mut task = ArmTask::new(arm, &cfg).unwrap();
         let dt = 1.0 / 120.0;
-        let lim = exo_models::kinematics::arm7::Limits::right();
+        let lim = exo_kinematics::arm7::Limits::right();
         let mut t = 0.0;
         let mut prev: Option<ArmReference> = None;
         while t < task.duration_s() + 0.5 {

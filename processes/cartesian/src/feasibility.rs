@@ -9,8 +9,8 @@
 //! COG_z 0.8 m) is 6.5 cm above it.
 
 use crate::{Exercise, References};
-use exo_models::body::reference::lipm_zmp;
-use exo_models::body::sagittal::SagittalModel;
+use exo_body::reference::lipm_zmp;
+use exo_body::sagittal::SagittalModel;
 
 /// Sampling step of the check, s.
 const STEP_S: f64 = 1e-3;

@@ -40,11 +40,11 @@ pub use settings::{
     encode as encode_setting,
 };
 
-use exo_models::body::lsq::Dls;
-use exo_models::body::observer::omega_n_sq;
-use exo_models::body::reference::{Trajectory, lipm_zmp};
-use exo_models::body::sagittal::{SagittalModel, SagittalParams};
-use exo_models::body::support::SupportBox;
+use exo_body::lsq::Dls;
+use exo_body::observer::omega_n_sq;
+use exo_body::reference::{Trajectory, lipm_zmp};
+use exo_body::sagittal::{SagittalModel, SagittalParams};
+use exo_body::support::SupportBox;
 use exo_types::validate::{SeqCheck, SeqTracker, all_finite, check_times};
 use exo_types::{
     BodyState, Header, JointReference, LOWER_LIMB_JOINTS, MonoTime, PatientIntent, Reject, Stage,
@@ -55,9 +55,9 @@ use serde::{Deserialize, Serialize};
 
 /// The shape of a transition: the models' [`Shape`] (arctan by default, step, ramp, smooth,
 /// bell).
-pub use exo_models::body::reference::Shape as TransitionShape;
+pub use exo_body::reference::Shape as TransitionShape;
 
-pub use exo_models::body::reference::Transition;
+pub use exo_body::reference::Transition;
 
 /// Outer-loop gains, named as in the thesis's code (digest 003 §5.4).
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
@@ -116,7 +116,7 @@ impl Exercise {
 /// Patient joint motion imposed as the admittance output, as the thesis's mixed-control
 /// simulations do (digest 003 §8.2, eqs 3.18–3.20 reconstructed): for each joint given, `θ̇_p`
 /// is the rate of the transition instead of the synergy stage's estimate.
-pub use exo_models::body::reference::PatientMotion;
+pub use exo_body::reference::PatientMotion;
 
 /// Where λ goes in `J_ext`'s knee row (digest 003 §5.5, "[U] Where λ goes").
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]

@@ -10,7 +10,7 @@
 
 use crate::Cartesian;
 use crate::arm::{ArmReference, ArmStatus, ArmTask, ArmTaskConfig, Refusal};
-use exo_models::kinematics::arm7::{Arm7, JOINTS};
+use exo_kinematics::arm7::{Arm7, JOINTS};
 use exo_types::topology::{Io, Node, Topic};
 use exo_types::{
     BodyState, Header, JointReference, MonoTime, PatientIntent, Stage, StageCounters, Telemetry,

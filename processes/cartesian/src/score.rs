@@ -1,7 +1,7 @@
 //! The exercise outcome, accumulated from the task states: what the summary and the tests
 //! compare with the thesis's reported behaviour.
 
-use exo_models::body::support::SupportBox;
+use exo_body::support::SupportBox;
 use exo_types::TaskState;
 use serde::Serialize;
 

@@ -4,7 +4,7 @@
 
 use crate::{Cartesian, Config, Exercise, Feasibility, Gains, References, Roles, Transition};
 use crate::{ConfigError, TransitionShape, mask, mask_bits as bits};
-use exo_models::body::sagittal::{SagittalModel, SagittalParams};
+use exo_body::sagittal::{SagittalModel, SagittalParams};
 use exo_types::setting::{self, Refusal};
 use exo_types::{Header, Stage, TaskState, TherapistSetting};
 

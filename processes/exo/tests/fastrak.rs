@@ -111,8 +111,8 @@ fn one_percent_corrupted_bytes_lose_only_damaged_records() {
             continue;
         };
         let q: [f64; 5] = std::array::from_fn(|i| t.angle_rad[i]);
-        let poses = exo_models::kinematics::arm::sensors(&q, &arm.params, &t_sw);
-        let p = exo_models::kinematics::arm::translation(&poses[usize::from(station - 1)]);
+        let poses = exo_kinematics::arm::sensors(&q, &arm.params, &t_sw);
+        let p = exo_kinematics::arm::translation(&poses[usize::from(station - 1)]);
         let e = (nalgebra::Vector3::from(f.position_m[slot]) - p).norm();
         errors.push(e);
     }
@@ -284,7 +284,7 @@ fn exo_fastrak_record_writes_a_recording_the_calibration_reads() {
     stop_emu.store(true, Ordering::Relaxed);
     let _ = emu.join().unwrap();
     let rows = exo_tools::arm::read_recording(&rec).unwrap();
-    use exo_models::kinematics::arm_calibration::Movement;
+    use exo_kinematics::arm_calibration::Movement;
     let n1 = rows
         .iter()
         .filter(|r| r.movement == Some(Movement::ShoulderSphere))

@@ -3,8 +3,8 @@
 //! simulated protocol, online with its fallbacks.
 
 use exo_chain::config::ExoConfig;
-use exo_models::learning::nmf;
-use exo_models::learning::rng::SplitMix64;
+use exo_learning::nmf;
+use exo_learning::rng::SplitMix64;
 use exo_synergy::model::SynergyModel;
 use exo_synergy::train::{Settings, train};
 use exo_tools::synergy::{self as sy, Recording};

@@ -12,8 +12,8 @@
 //! - **Bad input**: a non-unit quaternion, a non-finite position, a missing station: counted
 //!   (rejections), no output.
 
-use exo_models::kinematics::arm::{self, IkOptions, transform};
-use exo_models::kinematics::arm_calibration::Calibration;
+use exo_kinematics::arm::{self, IkOptions, transform};
+use exo_kinematics::arm_calibration::Calibration;
 use exo_types::{
     ArmState, ConfigError, Header, LinkState, MonoTime, Reject, Stage, StageCounters, TrackerFrame,
     arm_status, flags,
@@ -333,7 +333,7 @@ impl ArmTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exo_models::kinematics::arm::ArmParams;
+    use exo_kinematics::arm::ArmParams;
 
     fn cal() -> Calibration {
         Calibration {

@@ -9,11 +9,11 @@
 //! - **Output**: [`BodyState`], one per IMU sample.
 //! - **Algorithms**: trunk orientation by the Madgwick filter (IMU form, gain β, gyro-bias gain
 //!   ζ; initialised from the first accelerometer sample), its pitch the tilt of the sensor's
-//!   z axis in the sagittal plane; `COG = f(θ)` and `COĠ = J(θ)·θ̇` from [`exo_models::body::sagittal`]; CoP by eq. 1.39 over
+//!   z axis in the sagittal plane; `COG = f(θ)` and `COĠ = J(θ)·θ̇` from [`exo_body::sagittal`]; CoP by eq. 1.39 over
 //!   the eight cells; the COG–ZMP observer of digest 003 §5.3 (a Kalman filter on
 //!   `[c, ċ, c̈, δ]` per horizontal direction, fusing the kinematic COG and its velocity with the
-//!   CoP; design and gains in [`exo_models::body::observer`]) gives `ĉ`, `ĉ̇`, `p̂` and `δ̂` for the
-//!   outer loop. The sit-to-stand phase by [`exo_models::analysis::sts::StsTracker`] on the Madgwick
+//!   CoP; design and gains in [`exo_body::observer`]) gives `ĉ`, `ĉ̇`, `p̂` and `δ̂` for the
+//!   outer loop. The sit-to-stand phase by [`exo_analysis::sts::StsTracker`] on the Madgwick
 //!   earth-frame tilt rate and vertical force (causal; its offline twin is `exo imu sts`).
 //!   Trunk pitch for control comes from kinematics, as in the thesis (digest 003
 //!   §1.3 "trunk values come straight from kinematics"); the IMU pitch is published beside it.
@@ -29,11 +29,11 @@ pub mod node;
 #[cfg(feature = "process")]
 pub mod process;
 
-use exo_models::analysis::sts::{Phase, StsParams, StsTracker};
-use exo_models::body::observer::{CogZmpObserver, ObserverTuning};
-use exo_models::body::sagittal::{SagittalModel, SagittalParams};
-use exo_models::body::support::{LOAD_CELL_POSITIONS, centre_of_pressure};
-use exo_models::orientation::madgwick::{Madgwick, Update};
+use exo_analysis::sts::{Phase, StsParams, StsTracker};
+use exo_body::observer::{CogZmpObserver, ObserverTuning};
+use exo_body::sagittal::{SagittalModel, SagittalParams};
+use exo_body::support::{LOAD_CELL_POSITIONS, centre_of_pressure};
+use exo_orientation::madgwick::{Madgwick, Update};
 use exo_types::validate::{
     JointStateLimits, SeqCheck, SeqTracker, ValidJointState, all_finite, check_times,
     validate_joint_state,
@@ -63,7 +63,7 @@ pub struct Config {
     pub min_load_n: f64,
     /// Load-cell positions, m, world frame (x, y).
     pub cell_positions_m: [[f64; 2]; LOAD_CELLS],
-    /// COG–ZMP observer tuning (digest 003 §5.3; design in `exo_models::body::observer`).
+    /// COG–ZMP observer tuning (digest 003 §5.3; design in `exo_body::observer`).
     pub observer: ObserverConfig,
     /// Arm tracking from the FASTRAK (upper-limb profile); off unless a calibration is set.
     pub arm: arm::ArmConfig,
@@ -467,7 +467,7 @@ impl Telemetry for Fusion {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exo_models::G;
+    use exo_types::G;
 
     const MS: u64 = 1_000_000;
 

@@ -3,7 +3,7 @@
 //! carried forward at its velocity), each joint's torque clamped, and a stale reference held
 //! safely (the posture at the moment it went stale, zero velocity).
 
-use exo_models::kinematics::arm7::{ArmDynamics, JOINTS};
+use exo_kinematics::arm7::{ArmDynamics, JOINTS};
 
 /// Gains and limits.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -86,7 +86,7 @@ impl ArmPd {
         let g = self.model.gravity(q);
         let mut limited = false;
         let tau = std::array::from_fn(|i| {
-            let e = exo_models::kinematics::arm::wrap(target[i] - q[i]);
+            let e = exo_kinematics::arm::wrap(target[i] - q[i]);
             let t = g[i] + self.cfg.kp[i] * e + self.cfg.kd[i] * (vel[i] - qd[i]);
             let lim = self.cfg.torque_limit_nm[i];
             if t.abs() > lim {

@@ -39,7 +39,7 @@ pub mod node;
 #[cfg(feature = "process")]
 pub mod process;
 
-use exo_models::body::sagittal::{SagittalModel, SagittalParams};
+use exo_body::sagittal::{SagittalModel, SagittalParams};
 use exo_types::validate::{JointStateLimits, SeqTracker, ValidJointState, validate_joint_state};
 use exo_types::{
     Command, ControlCommand, Header, JointCommand, JointMode, JointReference, JointState,

@@ -9,7 +9,7 @@
 
 use crate::JointStage;
 use crate::arm::{ArmPd, ArmPdConfig};
-use exo_models::kinematics::arm7::{ArmDynamics, JOINTS};
+use exo_kinematics::arm7::{ArmDynamics, JOINTS};
 use exo_types::topology::{Io, Node, Topic};
 use exo_types::{
     ControlCommand, Header, JointCommand, JointMode, JointReference, JointState, MonoTime, Stage,

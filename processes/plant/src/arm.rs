@@ -11,8 +11,8 @@
 
 use crate::Noise;
 use exo_devices::fastrak::{self, Command, CommandDecoder, Decoded, Layout, Record};
-use exo_models::kinematics::arm::{self, ArmParams, JOINTS, transform};
-use exo_models::kinematics::arm_calibration::{Calibration, Movement};
+use exo_kinematics::arm::{self, ArmParams, JOINTS, transform};
+use exo_kinematics::arm_calibration::{Calibration, Movement};
 use exo_types::ConfigError;
 use nalgebra::{Matrix4, Vector3};
 use serde::{Deserialize, Serialize};
@@ -279,7 +279,7 @@ pub struct ArmConfig {
     pub exo7: Exo7Config,
 }
 
-/// The simulated 7-DoF arm (`[plant.arm.exo7]`): [`exo_models::kinematics::arm7::ArmDynamics`] under the
+/// The simulated 7-DoF arm (`[plant.arm.exo7]`): [`exo_kinematics::arm7::ArmDynamics`] under the
 /// joint stage's torques, with the drive side's watchdog.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -742,7 +742,7 @@ pub fn silent_at(c: &Corruption, t_s: f64) -> bool {
 mod tests {
     use super::*;
     use exo_devices::fastrak::{Item, Parser};
-    use exo_models::kinematics::arm_calibration::{self, CalibrationRecording, FitOptions};
+    use exo_kinematics::arm_calibration::{self, CalibrationRecording, FitOptions};
 
     fn recording(records: &[SimRecord]) -> CalibrationRecording {
         let (rec, _) = CalibrationRecording::pair(

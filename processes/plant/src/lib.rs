@@ -19,7 +19,7 @@
 //!   until a `Hold` or `SafeHold` command re-enables them. The watchdog counts the plant's own
 //!   periods, the simulated drive's clock, as its physics does: a stall of the plant process is a
 //!   pause of the simulated world (the loop skips ahead), not a command timeout.
-//! - **Model**: [`exo_models::body::sagittal`] with the thesis's tables 2.1/2.2 (per-leg masses,
+//! - **Model**: [`exo_body::sagittal`] with the thesis's tables 2.1/2.2 (per-leg masses,
 //!   calibrated trunk COG, uniform-rod inertias; see that module), viscous joint friction, hard
 //!   end stops, and each lumped joint driven by two motors (one per leg).
 //! - **Patient**: muscle activations (baseline tone per muscle, first-order activation
@@ -38,11 +38,11 @@ mod noise;
 
 pub use noise::Noise;
 
-use exo_models::G;
-use exo_models::body::reference::Trajectory;
-use exo_models::body::sagittal::{SagittalModel, SagittalParams};
-use exo_models::body::support::LOAD_CELL_POSITIONS;
-use exo_models::signal::filters::Biquad;
+use exo_body::reference::Trajectory;
+use exo_body::sagittal::{SagittalModel, SagittalParams};
+use exo_body::support::LOAD_CELL_POSITIONS;
+use exo_signal::filters::Biquad;
+use exo_types::G;
 use exo_types::device;
 use exo_types::{
     Header, JointCommand, JointMode, JointState, LOWER_LIMB_JOINTS, MAX_EMG_BATCH,
@@ -119,7 +119,7 @@ pub struct PatientConfig {
 }
 
 /// The patient's intended joint motion (the type the cartesian stage imposes motion with).
-pub use exo_models::body::reference::PatientMotion;
+pub use exo_body::reference::PatientMotion;
 
 /// What a failing electrode does.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]

@@ -12,7 +12,7 @@
 
 use crate::Plant;
 use crate::arm::Exo7Config;
-use exo_models::kinematics::arm7::{ArmDynamics, JOINTS};
+use exo_kinematics::arm7::{ArmDynamics, JOINTS};
 use exo_types::topology::{Io, Node, Topic};
 use exo_types::{
     Header, JointCommand, JointMode, JointState, MonoTime, Stage, StageCounters, Telemetry, drive,

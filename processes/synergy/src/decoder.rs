@@ -3,8 +3,8 @@
 //! velocities. Nothing allocates after [`Decoder::new`].
 
 use crate::model::{MAX_HISTORY, ModelError, SynergyModel};
-use exo_models::learning::mlp::Scratch;
-use exo_models::learning::nnls::{MAX_K, MAX_M, Nnls};
+use exo_learning::mlp::Scratch;
+use exo_learning::nnls::{MAX_K, MAX_M, Nnls};
 use exo_types::LOWER_LIMB_JOINTS;
 
 /// Writes the network's features for frame `t` of `acts` into `out`: the activations of frames

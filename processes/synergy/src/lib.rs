@@ -3,7 +3,7 @@
 //! **Job.** Estimates what the patient is trying to do from surface EMG, per EMG frame (one per
 //! sensor tick, 120 Hz):
 //!
-//! 1. **Chain** per channel at the EMG rate ([`exo_models::signal::emg`]): band-pass (default 20–450 Hz;
+//! 1. **Chain** per channel at the EMG rate ([`exo_signal::emg`]): band-pass (default 20–450 Hz;
 //!    at 1 kHz the thesis's 10–500 Hz band would sit at Nyquist, digest 003 §7.4), optional
 //!    mains notch, rectification, linear envelope (6 Hz), moving RMS, MVC normalisation; channel
 //!    health (flat, saturated, electrode off).
@@ -36,7 +36,7 @@ pub mod process;
 pub mod train;
 
 use decoder::Decoder;
-use exo_models::signal::emg::{self, ChainConfig, Health};
+use exo_signal::emg::{self, ChainConfig, Health};
 use exo_types::validate::{SeqCheck, SeqTracker, check_times};
 use exo_types::{
     EmgFrame, Header, IntentSource, LOWER_LIMB_JOINTS, MAX_EMG_CHANNELS, MAX_SYNERGIES, MonoTime,

@@ -11,9 +11,9 @@
 //! another version, a model whose shapes disagree, or one trained for another EMG set-up than
 //! the stage's is refused with the reason.
 
-use exo_models::learning::mlp::Mlp;
-use exo_models::learning::nnls::{MAX_K, MAX_M};
-use exo_models::signal::emg::ChainConfig;
+use exo_learning::mlp::Mlp;
+use exo_learning::nnls::{MAX_K, MAX_M};
+use exo_signal::emg::ChainConfig;
 use exo_types::{LOWER_LIMB_JOINTS, MAX_EMG_CHANNELS};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -170,7 +170,7 @@ impl SynergyModel {
         let mut sizes = vec![f];
         sizes.extend_from_slice(hidden);
         sizes.push(joints.len());
-        let network = Mlp::new(&sizes, exo_models::learning::mlp::Activation::Tanh, seed)
+        let network = Mlp::new(&sizes, exo_learning::mlp::Activation::Tanh, seed)
             .map_err(|e| invalid(e.to_string()))?;
         let model = Self {
             sample_rate_hz: 1000.0,

@@ -5,10 +5,10 @@
 
 use crate::decoder::features_at;
 use crate::model::{MAX_HISTORY, SynergyModel, TrainingInfo};
-use exo_models::learning::mlp::{self, Activation, Mlp, TrainOptions};
-use exo_models::learning::nmf;
-use exo_models::learning::nnls::{MAX_K, Nnls};
-use exo_models::signal::emg::ChainConfig;
+use exo_learning::mlp::{self, Activation, Mlp, TrainOptions};
+use exo_learning::nmf;
+use exo_learning::nnls::{MAX_K, Nnls};
+use exo_signal::emg::ChainConfig;
 use exo_types::LOWER_LIMB_JOINTS;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -327,7 +327,7 @@ pub fn train(
 mod tests {
     use super::*;
     use crate::decoder::Decoder;
-    use exo_models::learning::rng::SplitMix64;
+    use exo_learning::rng::SplitMix64;
 
     /// Envelopes from two known synergies driven by a smooth velocity: the model must recover
     /// the velocity from them, online, frame by frame.
