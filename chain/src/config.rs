@@ -222,6 +222,14 @@ impl ExoConfig {
         self.synergy.validate()?;
         self.cartesian.validate()?;
         self.joint.validate()?;
+        if self.joint.arm.side != self.cartesian.arm.side {
+            return Err(exo_types::ConfigError::new(
+                "joint",
+                "arm.side",
+                format!("{:?}", self.joint.arm.side),
+                "must be the arm cartesian.arm.side plans for (its joint-limit table)",
+            ));
+        }
         Ok(())
     }
 }

@@ -10,12 +10,12 @@ use crate::config::ExoConfig;
 use crate::sim::due;
 use exo_cartesian::arm::{ArmStatus, Refusal, hand_of, swivel_of};
 use exo_cartesian::node::ArmOuter;
-use exo_joint::node::ArmJoint;
+use exo_joint::arm::ArmJoint;
 use exo_kinematics::arm::wrap;
 use exo_kinematics::arm7::{Arm7, JOINTS};
 use exo_plant::node::ArmPlant;
 use exo_types::topology::{self, Node, Profile, Topic};
-use exo_types::{JointCommand, Message, MonoTime, Stage};
+use exo_types::{JointCommand, Message, MonoTime, Stage, Telemetry};
 use serde::Serialize;
 /// One outer-loop cycle of a run.
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -64,6 +64,17 @@ pub struct ReachSummary {
     pub rows: Vec<ReachRow>,
 }
 
+/// Why the reaching chain cannot be built.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ReachError {
+    /// A target of the exercise is refused.
+    #[error(transparent)]
+    Refused(#[from] Refusal),
+    /// The joint stage's settings are refused.
+    #[error(transparent)]
+    Config(#[from] exo_types::ConfigError),
+}
+
 /// The upper-limb chain's nodes and mailboxes.
 pub struct ReachChain {
     /// The simulated 7-DoF arm with its drives.
@@ -81,7 +92,7 @@ pub struct ReachChain {
 impl ReachChain {
     /// The chain of `cfg`, the arm at rest in the exercise's first pose; a target the arm
     /// cannot take is refused.
-    pub fn new(cfg: &ExoConfig) -> Result<Self, Refusal> {
+    pub fn new(cfg: &ExoConfig) -> Result<Self, ReachError> {
         let cartesian = ArmOuter::new(&cfg.cartesian.arm, cfg.cartesian.arm_rate_hz)?;
         // The arm starts at rest in the start pose, at its human-like φ.
         let mut exo7 = cfg.plant.arm.exo7.clone();
@@ -90,7 +101,7 @@ impl ReachChain {
         Ok(Self {
             plant: ArmPlant::new(&exo7),
             cartesian,
-            joint: ArmJoint::new(&cfg.joint),
+            joint: ArmJoint::new(&cfg.joint)?,
             bus: Bus::new(topology::chain(Profile::UpperLimb)),
             next_due: [0; 3],
             tick: 0,
@@ -108,8 +119,19 @@ impl ReachChain {
         &self.bus
     }
 
+    /// The mailboxes, to inject what a source outside the chain would send (tests).
+    pub fn bus_mut(&mut self) -> &mut Bus {
+        &mut self.bus
+    }
+
     /// One period through the chain, in the table's order.
     pub fn tick(&mut self) {
+        self.tick_stalled(None);
+    }
+
+    /// One period in which `stalled` (when given) does not run, as a frozen or dead process
+    /// would not: its inputs wait, its outputs stop (fault tests).
+    pub fn tick_stalled(&mut self, stalled: Option<Stage>) {
         let now = self.now();
         self.tick += 1;
         self.bus.begin_tick();
@@ -123,6 +145,9 @@ impl ReachChain {
             };
             let slot = &mut self.next_due[k];
             k += 1;
+            if stalled == Some(s.stage) {
+                continue;
+            }
             if due(node, slot, now) {
                 self.bus.step(s.stage, node, now);
             }
@@ -138,7 +163,10 @@ pub fn start_pose(cfg: &ExoConfig) -> Result<[f64; JOINTS], Refusal> {
 }
 
 /// Runs the reaching exercise of `cfg` for `duration_s` (default: the exercise plus 0.5 s).
-pub fn simulate_reach(cfg: &ExoConfig, duration_s: Option<f64>) -> Result<ReachSummary, Refusal> {
+pub fn simulate_reach(
+    cfg: &ExoConfig,
+    duration_s: Option<f64>,
+) -> Result<ReachSummary, ReachError> {
     let arm = Arm7::default();
     let side = cfg.cartesian.arm.side;
     let mut chain = ReachChain::new(cfg)?;
@@ -214,7 +242,7 @@ pub fn simulate_reach(cfg: &ExoConfig, duration_s: Option<f64>) -> Result<ReachS
         },
         swivel_max_deg: smax.to_degrees(),
         holding_cycles: holding,
-        torque_limited_cycles: chain.joint.pd().limited,
+        torque_limited_cycles: chain.joint.counters().limited,
         peak_torque_nm: peak,
         rows,
     })

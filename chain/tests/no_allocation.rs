@@ -60,18 +60,18 @@ fn the_synergy_network_path_allocates_nothing() {
     assert_eq!(chain.synergy.source(), exo_types::IntentSource::Network);
 }
 
-/// The upper-limb loops: the reaching task's cycle (IK, the refined admissible set, eq. 6.3),
-/// the arm tracker's frame, the arm PD and the arm's dynamics allocate nothing.
+/// The upper-limb loops: the reaching chain in lock-step (the reaching task's cycle — IK, the
+/// refined admissible set, eq. 6.3 —, the arm's joint stage with its mode machine, the arm's
+/// drives and dynamics) and the arm tracker's frame allocate nothing.
 #[test]
 fn the_upper_limb_paths_allocate_nothing() {
-    use exo_cartesian::arm::{ArmTask, ArmTaskConfig};
-    use exo_joint::arm::{ArmPd, ArmPdConfig};
-    use exo_kinematics::arm7::{Arm7, ArmDynamics};
-    let mut task = ArmTask::new(Arm7::default(), &ArmTaskConfig::default()).unwrap();
-    let model = ArmDynamics::default();
-    let mut pd = ArmPd::new(ArmPdConfig::default(), model);
-    let first = task.step(0.0, 0.0);
-    let (mut q, mut qd) = (first.angle_rad, [0.0; 7]);
+    let cfg = exo_chain::config::ExoConfig::default();
+    let mut chain = exo_chain::reach::ReachChain::new(&cfg).unwrap();
+    // Past the start-up (the task starts from the first measured state, the joint stage
+    // holds, then tracks).
+    for _ in 0..500 {
+        chain.tick();
+    }
     let cal = exo_plant::arm::ArmConfig::default().truth();
     let mut tracker =
         exo_fusion::arm::ArmTracker::new(&exo_fusion::arm::ArmConfig::default(), cal).unwrap();
@@ -88,19 +88,13 @@ fn the_upper_limb_paths_allocate_nothing() {
         frame.arrival_ns[i] = 1_000_000_000;
     }
     let n = count_allocations(|| {
-        for k in 1..=600 {
-            let t = k as f64 / 120.0;
-            let r = task.step(t, 1.0 / 120.0);
-            for j in 0..8 {
-                let tau = pd.step(
-                    &q,
-                    &qd,
-                    Some((&r.angle_rad, &r.velocity_radps, j as f64 * 1e-3)),
-                );
-                model.step(&mut q, &mut qd, &tau, 1e-3);
+        for k in 0..5_000 {
+            chain.tick();
+            if k % 8 == 0 {
+                std::hint::black_box(tracker.step(&frame, exo_types::MonoTime(1_001_000_000)));
             }
-            std::hint::black_box(tracker.step(&frame, exo_types::MonoTime(1_001_000_000)));
         }
     });
-    assert_eq!(n, 0, "{n} allocations in 600 outer cycles");
+    assert_eq!(n, 0, "{n} allocations in 5 000 ticks");
+    assert_eq!(chain.joint.mode(), exo_types::JointMode::Track);
 }

@@ -137,6 +137,9 @@ code_enum! {
         Duplicate = 6,
         /// An unknown code in a code field.
         BadCode = 7,
+        /// A position reference too far from the measured joints to be taken (a restarted or
+        /// faulty outer loop): refused, and the joint loop holds.
+        FarFromState = 8,
     }
 }
 

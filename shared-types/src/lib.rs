@@ -52,7 +52,7 @@ pub const LOAD_CELLS: usize = 8;
 /// Number of per-hop latency stamps a header can carry.
 pub const MAX_HOPS: usize = 8;
 /// Number of rejection counters in [`ProcessStatus`] (one per [`Reject`] reason).
-pub const REJECT_REASONS: usize = 8;
+pub const REJECT_REASONS: usize = 9;
 /// Number of synergy activations a [`PatientIntent`] can carry.
 pub const MAX_SYNERGIES: usize = 8;
 
@@ -660,7 +660,7 @@ wire! {
 
 wire! {
     /// Heartbeat and counters of one process, published at the heartbeat rate and on exit.
-    #[type_name("exo.ProcessStatus.v1")]
+    #[type_name("exo.ProcessStatus.v2")]
     pub struct ProcessStatus {
         /// Common header; `origin_ns` = `publish_ns` = the heartbeat instant.
         pub header: Header,
@@ -765,7 +765,7 @@ mod tests {
         assert_eq!(size_of::<TaskState>(), 312);
         assert_eq!(size_of::<ControlCommand>(), 120);
         assert_eq!(size_of::<TherapistSetting>(), 400);
-        assert_eq!(size_of::<ProcessStatus>(), 240);
+        assert_eq!(size_of::<ProcessStatus>(), 248);
         assert_eq!(align_of::<JointState>(), 8);
     }
 

@@ -543,7 +543,7 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
             stage: Stage::Cartesian,
             pace: Pace::Periodic,
             rate: "cartesian.arm_rate_hz",
-            inputs: &[],
+            inputs: &[latest(Topic::JointStateCopy)],
             outputs: &[Topic::JointReference],
             cycle: Topic::JointReference,
             restart: true,
@@ -555,6 +555,7 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
             inputs: &[
                 waking(latest(Topic::JointState)),
                 latest(Topic::JointReference),
+                queue(Topic::Control, 8),
             ],
             outputs: &[Topic::JointCommand, Topic::JointCommandCopy],
             cycle: Topic::JointCommand,
@@ -574,9 +575,10 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
         record(Topic::ArmTruth, 256),
         record(Topic::Tracker, 256),
         record(Topic::JointStateCopy, 512),
+        record(Topic::JointCommandCopy, 512),
         record(Topic::JointReference, 64),
     ],
-    supervisor_outputs: &[],
+    supervisor_outputs: &[Topic::Control],
     external: &[],
 };
 

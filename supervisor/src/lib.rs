@@ -20,6 +20,7 @@ pub mod inject;
 pub mod launch;
 mod lower;
 pub mod run;
+mod safety;
 pub mod set;
 pub mod summary;
 mod upper;

@@ -3,16 +3,17 @@
 //! latencies, and the re-enable the joint stage needs to leave its safe hold once the chain is
 //! whole again.
 
-use crate::summary::{Latency, LowerLimbSummary, SafetyEvent, new_histogram};
+use crate::safety::JointWatch;
+use crate::summary::{Latency, LowerLimbSummary, new_histogram};
 use crate::{Monitor, RunObserver};
 use exo_cartesian::ExerciseScore;
 use exo_chain::config::ExoConfig;
 use exo_chain::report::{SignalRow, write_csv, write_plots};
-use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort, TopicError};
+use exo_runtime::topic::{Qos, SubscriberPort, TopicError};
 use exo_types::topology::{ChainSpec, Delivery, Topic};
 use exo_types::{
-    BodyState, Command, ControlCommand, Header, JointCommand, JointMode, JointReference,
-    JointState, Message, MonoTime, PatientIntent, Stage, TaskState,
+    BodyState, JointCommand, JointReference, JointState, Message, MonoTime, PatientIntent,
+    TaskState,
 };
 use iceoryx2::node::Node;
 use iceoryx2::prelude::ipc;
@@ -49,23 +50,14 @@ pub(crate) struct LowerLimb {
     commands: SubscriberPort<JointCommand>,
     drive_states: SubscriberPort<JointState>,
     intents: SubscriberPort<PatientIntent>,
-    control: PublisherPort<ControlCommand>,
+    joint: JointWatch,
     score: ExerciseScore,
     rows: Vec<SignalRow>,
     recent_bodies: VecDeque<BodyState>,
     last_reference: Option<JointReference>,
-    reference_times: VecDeque<u64>,
     last_command: Option<JointCommand>,
-    mode: JointMode,
-    drive_enabled: bool,
-    safety: Vec<SafetyEvent>,
-    peak_torque: f64,
-    peak_applied: f64,
-    torque_while_off: u64,
     sensor_to_reference: hdrhistogram::Histogram<u64>,
     state_to_command: hdrhistogram::Histogram<u64>,
-    reenables: u32,
-    last_reenable: MonoTime,
     t0: MonoTime,
     support_x_m: [f64; 2],
     sensor_budget_us: f64,
@@ -94,23 +86,14 @@ impl LowerLimb {
             // The drive side's view (safety layer 2): when did the drives stop?
             drive_states: tap(node, spec, Topic::JointStateCopy)?,
             intents: tap(node, spec, Topic::Intent)?,
-            control: PublisherPort::new(node, Topic::Control.name())?,
+            joint: JointWatch::new(node)?,
             score: cfg.exercise_score(),
             rows: Vec::new(),
             recent_bodies: VecDeque::with_capacity(256),
             last_reference: None,
-            reference_times: VecDeque::with_capacity(64),
             last_command: None,
-            mode: JointMode::Inactive,
-            drive_enabled: false,
-            safety: Vec::new(),
-            peak_torque: 0.0,
-            peak_applied: 0.0,
-            torque_while_off: 0,
             sensor_to_reference: new_histogram(),
             state_to_command: new_histogram(),
-            reenables: 0,
-            last_reenable: MonoTime(0),
             t0: MonoTime(0),
             support_x_m: cfg.cartesian.support_x_m,
             sensor_budget_us: 1e6 / cfg.plant.sensor_rate_hz,
@@ -142,10 +125,7 @@ impl Monitor for LowerLimb {
                     .saturating_sub(r.header.origin_ns)
                     .max(1),
             );
-            if self.reference_times.len() == self.reference_times.capacity() {
-                self.reference_times.pop_front();
-            }
-            self.reference_times.push_back(r.header.publish_ns);
+            self.joint.reference(r.header.publish_ns);
         });
         let t0 = self.t0;
         self.commands.drain(|c| {
@@ -158,58 +138,12 @@ impl Monitor for LowerLimb {
                         .max(1),
                 );
             }
-            for t in &c.torque_nm[..usize::from(c.count).min(3)] {
-                self.peak_torque = self.peak_torque.max(t.abs());
-            }
-            if let Ok(m) = JointMode::try_from(c.mode) {
-                let mode = self.mode;
-                let after_start =
-                    mode != JointMode::Inactive && mode != JointMode::Hold || m != JointMode::Track;
-                if m != mode
-                    && matches!(m, JointMode::SafeHold | JointMode::Fault | JointMode::Track)
-                    && after_start
-                {
-                    let at = c.header.publish_ns;
-                    let last_ref = self
-                        .reference_times
-                        .iter()
-                        .rev()
-                        .find(|t| **t <= at)
-                        .copied()
-                        .unwrap_or(0);
-                    self.safety.push(SafetyEvent {
-                        mode: m.name().to_string(),
-                        at_s: MonoTime(at).secs_since(t0),
-                        after_last_reference_ms: MonoTime(at).secs_since(MonoTime(last_ref)) * 1e3,
-                    });
-                }
-                self.mode = m;
-            }
+            self.joint.command(c, t0);
             self.last_command = Some(*c);
         });
         self.drive_states.drain(|s| {
             obs.state(s);
-            let enabled = s.drive_flags & exo_types::drive::ENABLED != 0;
-            let applied = s.torque_nm[..usize::from(s.count).min(3)]
-                .iter()
-                .fold(0.0f64, |m, t| m.max(t.abs()));
-            if enabled {
-                self.peak_applied = self.peak_applied.max(applied);
-            } else if applied > 0.0 {
-                self.torque_while_off += 1;
-            }
-            if self.drive_enabled && !enabled {
-                let at = s.header.origin_ns;
-                let why = exo_types::drive::why_off(s.drive_flags).unwrap_or("off");
-                self.safety.push(SafetyEvent {
-                    mode: format!("DrivesDisabled ({why})"),
-                    at_s: MonoTime(at).secs_since(t0),
-                    // Since the drives took their newest command (the state says when): the
-                    // command's age when they acted, never negative.
-                    after_last_reference_ms: at.saturating_sub(s.command_rx_ns) as f64 * 1e-6,
-                });
-            }
-            self.drive_enabled = enabled;
+            self.joint.state(s, t0);
         });
         self.intents.drain(|i| obs.intent(i));
         self.tasks.drain(|t| {
@@ -242,21 +176,7 @@ impl Monitor for LowerLimb {
     }
 
     fn after(&mut self, now: MonoTime, sup: &crate::launch::Supervisor) -> bool {
-        // Re-arm the joint loop once the whole chain is alive again.
-        if self.mode == JointMode::SafeHold
-            && sup.all_fresh(now, 0.3)
-            && now.secs_since(sup.last_restart) > 0.2
-            && now.secs_since(self.last_reenable) > 0.5
-        {
-            let mut c = ControlCommand::zeroed();
-            self.reenables += 1;
-            c.header = Header::new(Stage::Supervisor, u64::from(self.reenables), now.0);
-            c.command = Command::Reenable as u16;
-            c.target = Stage::Joint as u16;
-            self.control.publish(c, now);
-            self.last_reenable = now;
-        }
-        self.mode == JointMode::Track
+        self.joint.rearm(now, sup)
     }
 
     fn finish(
@@ -277,11 +197,11 @@ impl Monitor for LowerLimb {
                     self.joint_budget_us,
                 ),
             ],
-            safety_events: self.safety,
-            reenables: self.reenables,
-            peak_torque_nm: self.peak_torque,
-            peak_applied_torque_nm: self.peak_applied,
-            torque_while_drives_off_states: self.torque_while_off,
+            safety_events: self.joint.safety,
+            reenables: self.joint.reenables,
+            peak_torque_nm: self.joint.peak_torque,
+            peak_applied_torque_nm: self.joint.peak_applied,
+            torque_while_drives_off_states: self.joint.torque_while_off,
             torque_limit_nm: self.torque_limit_nm,
             exercise: self.score.summary(),
             exercise_duration_s: self.exercise_duration_s,

@@ -254,6 +254,14 @@ pub struct UpperLimbSummary {
     pub latency: Vec<Latency>,
     /// The reaching exercise (digest 001): the 7-DoF arm driven by cartesian and joint.
     pub reach: ReachSummary,
+    /// Joint-loop and drive safety transitions after the start-up (as the lower limb's).
+    pub safety_events: Vec<SafetyEvent>,
+    /// `Reenable` commands the supervisor sent.
+    pub reenables: u32,
+    /// Largest commanded |torque|, N·m.
+    pub peak_commanded_torque_nm: f64,
+    /// Joint states with the drives off and a motor torque applied (must be 0).
+    pub torque_while_drives_off_states: u64,
 }
 
 /// Names of rejection reasons with non-zero counts.
@@ -352,21 +360,27 @@ impl RunSummary {
     }
 }
 
+/// One line per safety transition.
+fn safety_text(events: &[SafetyEvent], o: &mut String) {
+    use core::fmt::Write as _;
+    for e in events {
+        let (who, after) = if e.mode.starts_with("Drives") {
+            ("drives", "command")
+        } else {
+            ("joint", "reference")
+        };
+        let _ = writeln!(
+            o,
+            "{who}: {} at {:.3} s, {:.1} ms after the last {after}",
+            e.mode, e.at_s, e.after_last_reference_ms
+        );
+    }
+}
+
 impl LowerLimbSummary {
     fn text(&self, o: &mut String) {
         use core::fmt::Write as _;
-        for e in &self.safety_events {
-            let (who, after) = if e.mode.starts_with("Drives") {
-                ("drives", "command")
-            } else {
-                ("joint", "reference")
-            };
-            let _ = writeln!(
-                o,
-                "{who}: {} at {:.3} s, {:.1} ms after the last {after}",
-                e.mode, e.at_s, e.after_last_reference_ms
-            );
-        }
+        safety_text(&self.safety_events, o);
         let _ = writeln!(
             o,
             "peak torque commanded {:.1} N·m, applied {:.1} N·m (limit {:.1}); states with the drives off and torque applied: {}; re-enables sent: {}",
@@ -425,6 +439,12 @@ impl UpperLimbSummary {
             r.holding,
             r.drive_off_states,
             r.peak_torque_nm
+        );
+        safety_text(&self.safety_events, o);
+        let _ = writeln!(
+            o,
+            "peak torque commanded {:.1} N·m; states with the drives off and torque applied: {}; re-enables sent: {}",
+            self.peak_commanded_torque_nm, self.torque_while_drives_off_states, self.reenables
         );
     }
 }

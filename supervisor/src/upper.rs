@@ -3,6 +3,7 @@
 //! and the reaching exercise (the 7-DoF arm against its references: wrist error, swivel).
 
 use crate::lower::tap;
+use crate::safety::JointWatch;
 use crate::summary::{JointError, Latency, ReachSummary, UpperLimbSummary, new_histogram};
 use crate::{Monitor, RunObserver};
 use exo_chain::config::ExoConfig;
@@ -11,7 +12,8 @@ use exo_plot::{Figure, PALETTE, Panel, Series};
 use exo_runtime::topic::{SubscriberPort, TopicError};
 use exo_types::topology::{ChainSpec, Topic};
 use exo_types::{
-    ArmState, JointReference, JointState, LinkState, MonoTime, Stage, TrackerFrame, arm_status,
+    ArmState, JointCommand, JointReference, JointState, LinkState, MonoTime, Stage, TrackerFrame,
+    arm_status,
 };
 use iceoryx2::node::Node;
 use iceoryx2::prelude::ipc;
@@ -33,7 +35,9 @@ pub(crate) struct UpperLimb {
     truths: SubscriberPort<ArmState>,
     frames: SubscriberPort<TrackerFrame>,
     joint_states: SubscriberPort<JointState>,
+    commands: SubscriberPort<JointCommand>,
     references: SubscriberPort<JointReference>,
+    joint: JointWatch,
     calibration: String,
     side: exo_kinematics::arm7::Side,
     arm7: Arm7,
@@ -75,7 +79,9 @@ impl UpperLimb {
             truths: tap(node, spec, Topic::ArmTruth)?,
             frames: tap(node, spec, Topic::Tracker)?,
             joint_states: tap(node, spec, Topic::JointStateCopy)?,
+            commands: tap(node, spec, Topic::JointCommandCopy)?,
             references: tap(node, spec, Topic::JointReference)?,
+            joint: JointWatch::new(node)?,
             calibration,
             side: cfg.cartesian.arm.side,
             arm7: Arm7::default(),
@@ -201,10 +207,12 @@ impl Monitor for UpperLimb {
                 a.status,
             ));
         });
+        self.commands.drain(|c| self.joint.command(c, t0));
         self.joint_states.drain(|j| {
             if usize::from(j.count) != 7 {
                 return;
             }
+            self.joint.state(j, t0);
             if self.settle_until == MonoTime(u64::MAX) && j.header.origin_ns > self.plant_restart.0
             {
                 self.settle_until = now.plus_secs(1.0);
@@ -228,6 +236,7 @@ impl Monitor for UpperLimb {
         });
         let (arm7, side) = (self.arm7, self.side);
         self.references.drain(|r| {
+            self.joint.reference(r.header.publish_ns);
             if !counting || usize::from(r.count) != 7 || now < self.settle_until {
                 return;
             }
@@ -266,9 +275,11 @@ impl Monitor for UpperLimb {
         });
     }
 
-    fn after(&mut self, now: MonoTime, _sup: &crate::launch::Supervisor) -> bool {
-        // Back to normal: fresh estimates and the drives on.
-        self.drives_on && now.secs_since(self.last_good_arm) < 0.3
+    fn after(&mut self, now: MonoTime, sup: &crate::launch::Supervisor) -> bool {
+        // Back to normal: the joint loop re-armed and tracking, the drives on, fresh
+        // estimates.
+        let tracking = self.joint.rearm(now, sup);
+        tracking && self.drives_on && now.secs_since(self.last_good_arm) < 0.3
     }
 
     fn finish(
@@ -336,6 +347,10 @@ impl Monitor for UpperLimb {
                 ),
             ],
             reach: self.reach,
+            safety_events: self.joint.safety,
+            reenables: self.joint.reenables,
+            peak_commanded_torque_nm: self.joint.peak_torque,
+            torque_while_drives_off_states: self.joint.torque_while_off,
         }))
     }
 }

@@ -2,7 +2,8 @@
 //! swivel angle chosen human-like (eq. 6.3 clamped into the admissible set, rate-limited for
 //! continuity), and the seven joint references by the closed-form inverse kinematics.
 //!
-//! - **Input**: time (the targets are the exercise); the joint state for the start pose.
+//! - **Input**: time (the targets are the exercise); the measured joint state for the start
+//!   pose ([`ArmTask::begin_at`]: the exercise starts from where the arm is).
 //! - **Output** per 120 Hz cycle: [`ArmReference`]: joint angles and velocities, φ, the hand
 //!   target, and a status: tracking, or holding with the reason a target was refused.
 //! - **Refusal**: every target is checked when the task is built (reachable, a non-empty
@@ -41,6 +42,12 @@ pub struct ArmTaskConfig {
     pub swivel_step_rad: f64,
     /// Largest rate of the chosen φ, rad/s (continuity of the elbow).
     pub max_swivel_rate_radps: f64,
+    /// The measured arm farther than this from the newest reference, on any joint, for
+    /// `replan_after_s` restarts the exercise from the measured pose, rad (below the joint
+    /// stage's `joint.arm.max_reference_jump_rad`, which refuses such references).
+    pub replan_beyond_rad: f64,
+    /// How long the arm must stay that far before a re-plan, s.
+    pub replan_after_s: f64,
 }
 
 impl Default for ArmTaskConfig {
@@ -73,6 +80,8 @@ impl Default for ArmTaskConfig {
             ],
             swivel_step_rad: d(2.0),
             max_swivel_rate_radps: 2.0,
+            replan_beyond_rad: 0.1,
+            replan_after_s: 0.1,
         }
     }
 }
@@ -178,6 +187,34 @@ impl ArmTask {
             poses,
             last: None,
         })
+    }
+
+    /// Starts the exercise from the measured configuration `q` instead of the configured start
+    /// pose: the hand moves from where it is to the first target, and φ leaves the arm's own
+    /// swivel angle at its rate limit. An outer loop that (re)starts beside an arm already in
+    /// motion thus never asks it to jump.
+    pub fn begin_at(&mut self, q: &[f64; JOINTS]) {
+        let p = self.arm.forward_side(self.cfg.side, q);
+        if !(p.wrist_m.iter().chain(p.hand.iter()).all(|v| v.is_finite())) {
+            return;
+        }
+        if let Some(first) = self.poses.first_mut() {
+            first.0 = p.wrist_m;
+            first.1 =
+                UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(p.hand));
+        }
+        self.last = arm7::swivel(&p.elbow_m, &p.wrist_m)
+            .ok()
+            .map(|phi| ArmReference {
+                angle_rad: *q,
+                velocity_radps: [0.0; JOINTS],
+                swivel_rad: phi,
+                human_like_rad: phi,
+                wrist_m: p.wrist_m,
+                hand: p.hand,
+                status: ArmStatus::Tracking,
+                extrapolated: false,
+            });
     }
 
     /// Total duration of the exercise, s.

@@ -234,6 +234,14 @@ impl Config {
         if !(self.arm_rate_hz.is_finite() && (10.0..=1000.0).contains(&self.arm_rate_hz)) {
             return Err(err("arm_rate_hz", self.arm_rate_hz, "10 to 1000"));
         }
+        for (f, v) in [
+            ("arm.replan_beyond_rad", self.arm.replan_beyond_rad),
+            ("arm.replan_after_s", self.arm.replan_after_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(err(f, v, "must be finite and > 0"));
+            }
+        }
         let ex = &self.exercise;
         if !(ex.duration_s.is_finite() && ex.duration_s > 0.0) {
             return Err(err(

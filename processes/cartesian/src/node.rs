@@ -4,8 +4,8 @@
 //! - Lower limb: [`Cartesian`] applies the therapist settings that arrived (each whole or not
 //!   at all, noted either way), then steps on the newest body state and patient intent and
 //!   publishes the joint reference and the task state.
-//! - Upper limb: [`ArmOuter`], the reaching exercise ([`ArmTask`]) on its own period, seven
-//!   joint references per cycle; a pose refused on the way holds (the reference flagged
+//! - Upper limb: [`ArmOuter`], the reaching exercise ([`ArmTask`]) on its own period, started
+//!   from the first measured joint state (the arm's mirror), seven joint references per cycle; a pose refused on the way holds (the reference flagged
 //!   `DEGRADED`, noted once per refusal).
 
 use crate::Cartesian;
@@ -13,8 +13,8 @@ use crate::arm::{ArmReference, ArmStatus, ArmTask, ArmTaskConfig, Refusal};
 use exo_kinematics::arm7::{Arm7, JOINTS};
 use exo_types::topology::{Io, Node, Topic};
 use exo_types::{
-    BodyState, Header, JointReference, MonoTime, PatientIntent, Stage, StageCounters, Telemetry,
-    TherapistSetting, flags,
+    BodyState, Header, JointReference, JointState, MonoTime, PatientIntent, Stage, StageCounters,
+    Telemetry, TherapistSetting, flags,
 };
 
 impl Node for Cartesian {
@@ -62,6 +62,11 @@ pub struct ArmOuter {
     seq: u64,
     last: Option<ArmReference>,
     counters: StageCounters,
+    measured: Option<([f64; JOINTS], MonoTime)>,
+    far_since: Option<MonoTime>,
+    replan_beyond_rad: f64,
+    replan_after_s: f64,
+    replans: u64,
 }
 
 impl ArmOuter {
@@ -76,7 +81,18 @@ impl ArmOuter {
             seq: 0,
             last: None,
             counters: StageCounters::default(),
+            measured: None,
+            far_since: None,
+            replan_beyond_rad: cfg.replan_beyond_rad,
+            replan_after_s: cfg.replan_after_s,
+            replans: 0,
         })
+    }
+
+    /// Times the exercise restarted from the measured pose after the arm stayed away from
+    /// its reference.
+    pub fn replans(&self) -> u64 {
+        self.replans
     }
 
     /// The task (its exercise's duration, the targets).
@@ -102,7 +118,50 @@ impl Node for ArmOuter {
     }
 
     fn tick(&mut self, io: &mut dyn Io, now: MonoTime) {
-        let start = *self.start.get_or_insert(now);
+        let measured = io
+            .take_as::<JointState>(Topic::JointStateCopy)
+            .filter(|s| {
+                usize::from(s.count) == JOINTS
+                    && s.angle_rad[..JOINTS].iter().all(|a| a.is_finite())
+            })
+            .map(|s| core::array::from_fn::<f64, JOINTS, _>(|i| s.angle_rad[i]));
+        if let Some(q) = measured {
+            self.measured = Some((q, now));
+        }
+        // The arm far from what this loop asks (the joint loop refused a jump and holds, or
+        // the arm was moved): after replan_after_s, the exercise restarts from where it is.
+        if let (Some((q, _)), Some(r)) = (self.measured, &self.last) {
+            let far = (0..JOINTS).any(|i| {
+                exo_kinematics::arm::wrap(q[i] - r.angle_rad[i]).abs() > self.replan_beyond_rad
+            });
+            match (far, self.far_since) {
+                (false, _) => self.far_since = None,
+                (true, None) => self.far_since = Some(now),
+                (true, Some(t)) if now.secs_since(t) >= self.replan_after_s => {
+                    io.note(format_args!(
+                        "arm: the arm is away from its reference; the exercise restarts from the measured pose"
+                    ));
+                    self.start = None;
+                    self.far_since = None;
+                    self.replans += 1;
+                }
+                (true, Some(_)) => {}
+            }
+        }
+        let start = match self.start {
+            Some(s) => s,
+            None => {
+                // The exercise starts from the arm as measured: nothing is sent before the
+                // first valid seven-joint state.
+                let Some((q, _)) = self.measured else {
+                    return;
+                };
+                self.task.begin_at(&q);
+                self.last_t = None;
+                io.note(format_args!("arm: exercise starts from the measured pose"));
+                *self.start.insert(now)
+            }
+        };
         let t = now.secs_since(start);
         let r = self.task.step(t, self.last_t.map_or(0.0, |l| t - l));
         self.last_t = Some(t);

@@ -38,6 +38,7 @@ pub mod arm;
 pub mod node;
 #[cfg(feature = "process")]
 pub mod process;
+pub mod safety;
 
 use exo_body::sagittal::{SagittalModel, SagittalParams};
 use exo_types::validate::{JointStateLimits, SeqTracker, ValidJointState, validate_joint_state};
@@ -153,6 +154,7 @@ impl Config {
         positive("velocity_limit_radps", self.velocity_limit_radps)?;
         positive("reference_timeout_ms", self.reference_timeout_ms)?;
         positive("state_timeout_ms", self.state_timeout_ms)?;
+        self.arm.validate()?;
         for j in 0..LOWER_LIMB_JOINTS {
             let (lo, hi, s) = (
                 self.angle_min_rad[j],
@@ -320,8 +322,7 @@ pub struct JointStage {
     lim: Limits,
     state_limits: JointStateLimits,
     model: SagittalModel,
-    mode: JointMode,
-    mode_since: MonoTime,
+    modes: safety::ModeMachine,
     hold_target: Vector3<f64>,
     last_state: Option<ValidJointState>,
     last_state_at: MonoTime,
@@ -330,11 +331,9 @@ pub struct JointStage {
     reference_at: MonoTime,
     reference_seq: SeqTracker,
     hold: ReferenceHold,
-    reenable_pending: bool,
     seq: u64,
     counters: StageCounters,
     last_limit: LimitReport,
-    transitions: u64,
 }
 
 impl JointStage {
@@ -355,8 +354,7 @@ impl JointStage {
                 clock_tolerance_s: 1e-3,
             },
             model: SagittalModel::new(SagittalParams::thesis()),
-            mode: JointMode::Inactive,
-            mode_since: MonoTime(0),
+            modes: safety::ModeMachine::default(),
             hold_target: Vector3::from(cfg.start_posture_rad),
             last_state: None,
             last_state_at: MonoTime(0),
@@ -365,36 +363,31 @@ impl JointStage {
             reference_at: MonoTime(0),
             reference_seq: SeqTracker::default(),
             hold: ReferenceHold::default(),
-            reenable_pending: false,
             seq: 0,
             counters: StageCounters::default(),
             last_limit: LimitReport::default(),
-            transitions: 0,
             cfg: cfg.clone(),
         })
     }
 
     /// Current mode.
     pub fn mode(&self) -> JointMode {
-        self.mode
+        self.modes.mode()
     }
 
     /// Number of mode transitions so far.
     pub fn transitions(&self) -> u64 {
-        self.transitions
+        self.modes.transitions()
+    }
+
+    /// Why the stage held or faulted, so far.
+    pub fn safety_counts(&self) -> safety::SafetyCounts {
+        self.modes.counts()
     }
 
     /// What the limiter did in the last step.
     pub fn last_limit(&self) -> LimitReport {
         self.last_limit
-    }
-
-    fn enter(&mut self, mode: JointMode, now: MonoTime) {
-        if self.mode != mode {
-            self.mode = mode;
-            self.mode_since = now;
-            self.transitions += 1;
-        }
     }
 
     /// Step 1 of 3: validate and age the inputs, run the mode machine.
@@ -423,13 +416,13 @@ impl JointStage {
         {
             self.reference = Some(*r);
             self.reference_at = now;
-            if self.mode == JointMode::Track {
+            if self.modes.mode() == JointMode::Track {
                 self.hold.push(v, now);
             }
         }
         if let Some(c) = inputs.control {
             match Command::try_from(c.command) {
-                Ok(Command::Reenable) => self.reenable_pending = true,
+                Ok(Command::Reenable) => self.modes.reenable(),
                 Ok(_) => {}
                 Err(_) => self.counters.reject(Reject::BadCode),
             }
@@ -439,75 +432,34 @@ impl JointStage {
             && now.secs_since(self.last_state_at) * 1e3 <= self.cfg.state_timeout_ms;
         let ref_fresh = self.reference.is_some()
             && now.secs_since(self.reference_at) * 1e3 <= self.cfg.reference_timeout_ms;
-        let measured = self.measured_angle();
-
-        // The drives tripped (a command timeout, latched): whatever this stage was doing, its
-        // torque is not being applied and the joints have moved on their own. Hold where they
-        // are measured now; that hold is what re-enables the drives, and tracking resumes only
-        // after an explicit re-enable.
-        if drives_tripped
-            && state_fresh
-            && matches!(
-                self.mode,
-                JointMode::Hold | JointMode::Track | JointMode::SafeHold
-            )
-        {
-            self.hold_target = measured;
-            self.reenable_pending = false;
-            self.enter(JointMode::SafeHold, now);
+        let conditions = safety::Conditions {
+            state_fresh,
+            reference_fresh: ref_fresh,
+            // The drives tripped (a command timeout, latched): whatever this stage was doing,
+            // its torque is not being applied and the joints have moved on their own.
+            tripped: drives_tripped,
+            // The legs track velocity references (eq. 2.1): their angles are not a target
+            // the joints jump to, so no reference is refused for its distance.
+            reference_jumped: false,
+            hold_elapsed: now.secs_since(self.modes.since()) >= self.cfg.hold_duration_s,
+        };
+        let before = self.modes.counts();
+        match self.modes.update(&conditions, now) {
+            safety::Action::None => {}
+            safety::Action::HoldStart => {
+                self.hold_target = Vector3::from(self.cfg.start_posture_rad)
+            }
+            safety::Action::HoldMeasured => self.hold_target = self.measured_angle(),
+            safety::Action::Track => self.start_tracking(now),
         }
-
-        match self.mode {
-            JointMode::Inactive => {
-                if state_fresh {
-                    self.hold_target = Vector3::from(self.cfg.start_posture_rad);
-                    self.enter(JointMode::Hold, now);
-                }
-            }
-            JointMode::Hold => {
-                if !state_fresh {
-                    self.counters.stale_inputs += 1;
-                    self.enter(JointMode::Fault, now);
-                } else if now.secs_since(self.mode_since) >= self.cfg.hold_duration_s && ref_fresh {
-                    self.start_tracking(now);
-                }
-            }
-            JointMode::Track => {
-                if !state_fresh {
-                    self.counters.stale_inputs += 1;
-                    self.enter(JointMode::Fault, now);
-                } else if !ref_fresh {
-                    self.counters.stale_inputs += 1;
-                    self.hold_target = measured;
-                    self.reenable_pending = false;
-                    self.enter(JointMode::SafeHold, now);
-                }
-            }
-            JointMode::SafeHold => {
-                if !state_fresh {
-                    self.counters.stale_inputs += 1;
-                    self.enter(JointMode::Fault, now);
-                } else if self.reenable_pending && ref_fresh {
-                    self.reenable_pending = false;
-                    self.start_tracking(now);
-                }
-            }
-            JointMode::Fault => {
-                if state_fresh {
-                    // Never straight back to tracking: hold where the joints are, and wait for
-                    // an explicit re-enable.
-                    self.hold_target = measured;
-                    self.reenable_pending = false;
-                    self.enter(JointMode::SafeHold, now);
-                }
-            }
-        }
+        let after = self.modes.counts();
+        self.counters.stale_inputs += (after.state_stale - before.state_stale)
+            + (after.reference_stale - before.reference_stale);
     }
 
     fn start_tracking(&mut self, now: MonoTime) {
         let v = self.reference_velocity().unwrap_or_else(Vector3::zeros);
         self.hold.reset(v, now);
-        self.enter(JointMode::Track, now);
     }
 
     fn check_reference(&mut self, r: &JointReference, now: MonoTime) -> Option<Vector3<f64>> {
@@ -575,7 +527,7 @@ impl JointStage {
         } else {
             Vector3::zeros()
         };
-        match self.mode {
+        match self.modes.mode() {
             JointMode::Inactive | JointMode::Fault => (Vector3::zeros(), Vector3::zeros()),
             JointMode::Hold | JointMode::SafeHold => {
                 // Eq. 2.2, realised with implicit damping (see `sampled_pd`): dt = one period.
@@ -654,7 +606,7 @@ impl JointStage {
             None => Header::new(Stage::Joint, self.seq, now.0),
         };
         cmd.count = LOWER_LIMB_JOINTS as u8;
-        cmd.mode = self.mode as u8;
+        cmd.mode = self.modes.mode() as u8;
         if let Some(r) = &self.reference {
             cmd.reference_seq = r.header.seq;
             cmd.reference_origin_ns = r.header.origin_ns;
@@ -662,7 +614,7 @@ impl JointStage {
         }
         cmd.limited_mask = limited.torque_mask | limited.velocity_mask;
         if matches!(
-            self.mode,
+            self.modes.mode(),
             JointMode::Hold | JointMode::Track | JointMode::SafeHold
         ) {
             cmd.torque_nm[..3].copy_from_slice(t.as_slice());
@@ -687,7 +639,7 @@ impl Telemetry for JointStage {
         &self.counters
     }
     fn mode_code(&self) -> u8 {
-        self.mode as u8
+        self.modes.mode() as u8
     }
 }
 

@@ -1,6 +1,6 @@
 //! The joint process: the 1 kHz loop around the stage's node, woken by each joint state.
 
-use crate::node::ArmJoint;
+use crate::arm::ArmJoint;
 use crate::{Config, JointStage};
 use core::time::Duration;
 use exo_runtime::args::StageArgs;
@@ -32,10 +32,10 @@ pub fn run(args: StageArgs) -> u8 {
                 run_triggered(ctx, &mut stage, how, |_| {})
             }
             Profile::UpperLimb => {
-                let mut arm = ArmJoint::new(&cfg);
+                let mut arm = ArmJoint::new(&cfg).map_err(StageError::invalid)?;
                 let how = Triggered {
                     deadline,
-                    budget_ns: None,
+                    budget_ns: Some((1e9 / cfg.rate_hz) as u64),
                 };
                 run_triggered(ctx, &mut arm, how, |_| {})
             }

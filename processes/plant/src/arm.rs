@@ -292,6 +292,9 @@ pub struct Exo7Config {
     pub drive_timeout_ms: f64,
     /// Fail-safe brake, viscous, N·m·s/rad.
     pub brake_nms: f64,
+    /// Largest torque each drive accepts, N·m; a command above it is refused (the joint
+    /// stage's own limits, `joint.arm.torque_limit_nm`, sit below these).
+    pub drive_torque_limit_nm: [f64; 7],
 }
 
 impl Default for Exo7Config {
@@ -309,6 +312,7 @@ impl Default for Exo7Config {
             rate_hz: 1000.0,
             drive_timeout_ms: 2.5,
             brake_nms: 5.0,
+            drive_torque_limit_nm: [80.0, 80.0, 40.0, 50.0, 10.0, 8.0, 8.0],
         }
     }
 }
@@ -387,6 +391,18 @@ impl ArmConfig {
                 "arm.exo7.brake_nms",
                 e.brake_nms,
                 "must be ≥ 0",
+            ));
+        }
+        if !e
+            .drive_torque_limit_nm
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0)
+        {
+            return Err(ConfigError::new(
+                S,
+                "arm.exo7.drive_torque_limit_nm",
+                format!("{:?}", e.drive_torque_limit_nm),
+                "each must be finite and > 0",
             ));
         }
         if !e.initial_rad.iter().all(|v| v.is_finite()) {

@@ -33,6 +33,7 @@
 pub mod process;
 
 pub mod arm;
+pub mod drives;
 pub mod node;
 mod noise;
 
@@ -45,9 +46,8 @@ use exo_signal::filters::Biquad;
 use exo_types::G;
 use exo_types::device;
 use exo_types::{
-    Header, JointCommand, JointMode, JointState, LOWER_LIMB_JOINTS, MAX_EMG_BATCH,
-    MAX_EMG_CHANNELS, MonoTime, RawEmg, RawFootLoad, RawImu, Reject, Stage, StageCounters,
-    Telemetry, drive, flags,
+    Header, JointCommand, JointState, LOWER_LIMB_JOINTS, MAX_EMG_BATCH, MAX_EMG_CHANNELS, MonoTime,
+    RawEmg, RawFootLoad, RawImu, Stage, StageCounters, Telemetry, flags,
 };
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -506,18 +506,9 @@ pub struct Plant {
     q: Vector3<f64>,
     w: Vector3<f64>,
     acc: Vector3<f64>,
-    /// The newest accepted command: torque, mode, and the tick it was taken at.
-    command: Option<(Vector3<f64>, JointMode, u64)>,
-    /// Whether that command was fresh at the last tick (the drive's watchdog).
-    command_fresh: bool,
-    /// The newest command taken: (seq, when), echoed in the joint state.
-    command_taken: (u64, u64),
-    /// Whether the newest command that arrived was refused.
-    refused: bool,
+    /// The drives: acceptance, watchdog and trip latch ([`drives::Drives`]).
+    drives: drives::Drives,
     applied: Vector3<f64>,
-    enabled: bool,
-    /// The drives tripped (command timeout while on) and stay off until re-enabled.
-    tripped: bool,
     activation: [f64; 6],
     motion: [Option<Trajectory>; LOWER_LIMB_JOINTS],
     emg_filters: [(Biquad, Biquad); 6],
@@ -528,7 +519,6 @@ pub struct Plant {
     noise: Noise,
     seq: [u64; 4],
     counters: StageCounters,
-    disable_events: u64,
 }
 
 impl Plant {
@@ -567,13 +557,13 @@ impl Plant {
             q,
             w: Vector3::zeros(),
             acc: Vector3::zeros(),
-            command: None,
-            command_fresh: false,
-            command_taken: (0, 0),
-            refused: false,
+            drives: drives::Drives::new(
+                LOWER_LIMB_JOINTS,
+                &[cfg.drive_torque_limit_nm; LOWER_LIMB_JOINTS],
+                cfg.drive_timeout_ms * 1e-3,
+                1.0 / cfg.rate_hz,
+            ),
             applied: Vector3::zeros(),
-            enabled: false,
-            tripped: false,
             activation: cfg.patient.baseline_activation,
             motion: cfg
                 .patient
@@ -588,7 +578,6 @@ impl Plant {
             noise: Noise::new(cfg.noise.seed),
             seq: [0; 4],
             counters: StageCounters::default(),
-            disable_events: 0,
             cfg: cfg.clone(),
         })
     }
@@ -607,88 +596,13 @@ impl Plant {
             cog: [m.cog.x, m.cog.y],
             zmp_x: m.zmp_x,
             motor_torque: self.applied,
-            drive_enabled: self.enabled,
+            drive_enabled: self.drives.enabled(),
         }
     }
 
     /// Times the drives disabled themselves after having been enabled.
     pub fn disable_events(&self) -> u64 {
-        self.disable_events
-    }
-
-    fn take_command(&mut self, cmd: &JointCommand, now: MonoTime) {
-        // Refused until shown otherwise (each refusal below returns early).
-        self.refused = true;
-        let n = usize::from(cmd.count);
-        if n != LOWER_LIMB_JOINTS {
-            self.counters.reject(Reject::BadCount);
-            return;
-        }
-        let t = Vector3::new(cmd.torque_nm[0], cmd.torque_nm[1], cmd.torque_nm[2]);
-        if !t.iter().all(|x| x.is_finite()) {
-            self.counters.reject(Reject::NonFinite);
-            return;
-        }
-        if t.iter().any(|x| x.abs() > self.cfg.drive_torque_limit_nm) {
-            self.counters.reject(Reject::OutOfRange);
-            return;
-        }
-        let Ok(mode) = JointMode::try_from(cmd.mode) else {
-            self.counters.reject(Reject::BadCode);
-            return;
-        };
-        self.command = Some((t, mode, self.tick));
-        self.command_taken = (cmd.header.seq, now.0);
-        self.refused = false;
-    }
-
-    /// What the drives report now: on, or off and why (each cause its own flag).
-    fn drive_flags(&self) -> u32 {
-        let refused = if self.refused {
-            drive::COMMAND_REFUSED
-        } else {
-            0
-        };
-        if self.enabled {
-            return drive::ENABLED | refused;
-        }
-        let why = match self.command {
-            None => 0,
-            Some(_) if !self.command_fresh => drive::COMMAND_TIMEOUT,
-            Some((_, JointMode::Fault, _)) => drive::FAULT_COMMANDED,
-            Some(_) if self.tripped => 0,
-            Some(_) => drive::COMMANDED_OFF,
-        };
-        let tripped = if self.tripped { drive::TRIPPED } else { 0 };
-        drive::BRAKE | why | tripped | refused
-    }
-
-    /// Motor torque per leg the drives apply now, and whether they are enabled.
-    ///
-    /// A command timeout while the drives are on trips them, latched: they stay off, whatever
-    /// later commands ask, until a fresh `Hold` or `SafeHold` command (the joint stage holding
-    /// at the pose it measures) re-enables them. A stage that froze and wakes up still tracking
-    /// a trajectory the patient has left thus never gets torque on from where it stopped.
-    fn drive(&mut self) -> (Vector3<f64>, bool) {
-        let Some((t, mode, taken)) = self.command else {
-            return (Vector3::zeros(), false);
-        };
-        let age_ms = self.tick.saturating_sub(taken) as f64 * self.dt * 1e3;
-        let fresh = age_ms <= self.cfg.drive_timeout_ms;
-        self.command_fresh = fresh;
-        if self.enabled && !fresh {
-            self.tripped = true;
-        }
-        let holding = matches!(mode, JointMode::Hold | JointMode::SafeHold);
-        if self.tripped && fresh && holding {
-            self.tripped = false;
-        }
-        let torque_mode = holding || mode == JointMode::Track;
-        if fresh && torque_mode && !self.tripped {
-            (t, true)
-        } else {
-            (Vector3::zeros(), false)
-        }
+        self.drives.disable_events()
     }
 
     fn lumped_torque(
@@ -775,8 +689,8 @@ impl Plant {
                 self.w[j] + self.noise.gaussian() * self.cfg.noise.encoder_velocity_radps;
             s.torque_nm[j] = self.applied[j];
         }
-        (s.command_seq, s.command_rx_ns) = self.command_taken;
-        s.drive_flags = self.drive_flags();
+        (s.command_seq, s.command_rx_ns) = self.drives.taken();
+        s.drive_flags = self.drives.flags();
         s
     }
 
@@ -942,13 +856,10 @@ impl Plant {
     /// sensors due at this tick wait for [`Plant::sensors`].
     pub fn step_deferred(&mut self, inputs: &Inputs<'_>, now: MonoTime) -> Outputs {
         if let Some(c) = inputs.command {
-            self.take_command(c, now);
+            self.drives.take(c, self.tick, now, &mut self.counters);
         }
-        let (motor, enabled) = self.drive();
-        if self.enabled && !enabled {
-            self.disable_events += 1;
-        }
-        self.enabled = enabled;
+        let (t, enabled) = self.drives.step(self.tick);
+        let motor = Vector3::new(t[0], t[1], t[2]);
         self.applied = motor;
         self.integrate(motor, !enabled);
         self.emg_sample(now);
@@ -991,7 +902,7 @@ impl Telemetry for Plant {
         &self.counters
     }
     fn mode_code(&self) -> u8 {
-        u8::from(self.enabled)
+        u8::from(self.drives.enabled())
     }
 }
 

@@ -6,17 +6,18 @@
 //!   lock-step) the IMU, EMG and load-cell samples that are due (IMU first: the sensor chain
 //!   has four hops to go; EMG next, synergy's trigger; the loads last, fusion reads them as a
 //!   latest value).
-//! - Upper limb: [`ArmPlant`], the simulated 7-DoF arm under the joint stage's torques: each
-//!   period the newest command if its drives accept it (fresh, `Track` or `SafeHold`, seven
-//!   finite torques), else zero torque and the brake; one dynamics step; the joint state.
+//! - Upper limb: [`ArmPlant`], the simulated 7-DoF arm under the joint stage's torques, through
+//!   the same drive acceptance as the legs ([`Drives`]: torque limit, watchdog in drive
+//!   periods, trip latch): the accepted torques or the brake; one dynamics step; the joint
+//!   state.
 
 use crate::Plant;
 use crate::arm::Exo7Config;
+use crate::drives::Drives;
 use exo_kinematics::arm7::{ArmDynamics, JOINTS};
 use exo_types::topology::{Io, Node, Topic};
 use exo_types::{
-    Header, JointCommand, JointMode, JointState, MonoTime, Stage, StageCounters, Telemetry, drive,
-    flags,
+    Header, JointCommand, JointState, MonoTime, Stage, StageCounters, Telemetry, flags,
 };
 
 impl Node for Plant {
@@ -63,8 +64,9 @@ pub struct ArmPlant {
     q: [f64; JOINTS],
     qd: [f64; JOINTS],
     period_ns: u64,
-    newest: Option<(JointCommand, MonoTime)>,
-    refused: bool,
+    drives: Drives,
+    applied: [f64; JOINTS],
+    tick: u64,
     seq: u64,
     counters: StageCounters,
 }
@@ -72,14 +74,21 @@ pub struct ArmPlant {
 impl ArmPlant {
     /// The arm at rest at `cfg.initial_rad`.
     pub fn new(cfg: &Exo7Config) -> Self {
+        let period_s = 1.0 / cfg.rate_hz;
         Self {
             model: ArmDynamics::default(),
             cfg: cfg.clone(),
             q: cfg.initial_rad,
             qd: [0.0; JOINTS],
-            period_ns: (1e9 / cfg.rate_hz).round() as u64,
-            newest: None,
-            refused: false,
+            period_ns: (1e9 * period_s).round() as u64,
+            drives: Drives::new(
+                JOINTS,
+                &cfg.drive_torque_limit_nm,
+                cfg.drive_timeout_ms * 1e-3,
+                period_s,
+            ),
+            applied: [0.0; JOINTS],
+            tick: 0,
             seq: 0,
             counters: StageCounters::default(),
         }
@@ -89,11 +98,24 @@ impl ArmPlant {
     pub fn angles(&self) -> [f64; JOINTS] {
         self.q
     }
+
+    /// The torques the drives' motors applied in the last period (zero when off), N·m.
+    pub fn applied(&self) -> [f64; JOINTS] {
+        self.applied
+    }
+
+    /// The drives.
+    pub fn drives(&self) -> &Drives {
+        &self.drives
+    }
 }
 
 impl Telemetry for ArmPlant {
     fn counters(&self) -> &StageCounters {
         &self.counters
+    }
+    fn mode_code(&self) -> u8 {
+        u8::from(self.drives.enabled())
     }
 }
 
@@ -103,68 +125,30 @@ impl Node for ArmPlant {
     }
 
     fn tick(&mut self, io: &mut dyn Io, now: MonoTime) {
-        if let Some(c) = io.take_as::<JointCommand>(Topic::JointCommand)
-            && self
-                .newest
-                .is_none_or(|(n, _)| n.header.seq != c.header.seq)
-        {
-            // A command the drives cannot take is refused; they act on the last one accepted.
-            let valid = usize::from(c.count) == JOINTS
-                && JointMode::try_from(c.mode).is_ok()
-                && c.torque_nm[..JOINTS].iter().all(|t| t.is_finite());
-            self.refused = !valid;
-            if valid {
-                self.newest = Some((c, now));
-            }
+        if let Some(c) = io.take_as::<JointCommand>(Topic::JointCommand) {
+            self.drives.take(&c, self.tick, now, &mut self.counters);
         }
-        let timeout_ns = (self.cfg.drive_timeout_ms * 1e6) as u64;
-        let refused = if self.refused {
-            drive::COMMAND_REFUSED
-        } else {
-            0
-        };
-        let mut drive_flags = refused;
-        let mut applied = [0.0; JOINTS];
-        let mode = |c: &JointCommand| JointMode::try_from(c.mode).ok();
-        match self.newest {
-            Some((c, rx))
-                if now.0.saturating_sub(rx.0) <= timeout_ns
-                    && matches!(mode(&c), Some(JointMode::Track | JointMode::SafeHold)) =>
-            {
-                applied.copy_from_slice(&c.torque_nm[..JOINTS]);
-                drive_flags |= drive::ENABLED;
-            }
-            newest => {
-                drive_flags |= drive::BRAKE
-                    | match newest {
-                        None => 0,
-                        Some((_, rx)) if now.0.saturating_sub(rx.0) > timeout_ns => {
-                            drive::COMMAND_TIMEOUT
-                        }
-                        Some((c, _)) if mode(&c) == Some(JointMode::Fault) => {
-                            drive::FAULT_COMMANDED
-                        }
-                        Some(_) => drive::COMMANDED_OFF,
-                    };
-                for (a, v) in applied.iter_mut().zip(&self.qd) {
-                    *a = -self.cfg.brake_nms * v;
-                }
+        let (torque, enabled) = self.drives.step(self.tick);
+        self.tick += 1;
+        // The motors' torque (zero when off); off, the fail-safe brake acts besides.
+        self.applied.copy_from_slice(&torque[..JOINTS]);
+        let mut tau = self.applied;
+        if !enabled {
+            for (t, v) in tau.iter_mut().zip(&self.qd) {
+                *t -= self.cfg.brake_nms * v;
             }
         }
         let dt = self.period_ns as f64 * 1e-9;
-        self.model.step(&mut self.q, &mut self.qd, &applied, dt);
+        self.model.step(&mut self.q, &mut self.qd, &tau, dt);
         self.seq += 1;
         let mut s = JointState::zeroed();
         s.header = Header::new(Stage::Plant, self.seq, now.0);
         s.header.flags |= flags::SIMULATED;
         s.angle_rad[..JOINTS].copy_from_slice(&self.q);
         s.velocity_radps[..JOINTS].copy_from_slice(&self.qd);
-        s.torque_nm[..JOINTS].copy_from_slice(&applied);
-        if let Some((c, rx)) = self.newest {
-            s.command_seq = c.header.seq;
-            s.command_rx_ns = rx.0;
-        }
-        s.drive_flags = drive_flags;
+        s.torque_nm[..JOINTS].copy_from_slice(&self.applied);
+        (s.command_seq, s.command_rx_ns) = self.drives.taken();
+        s.drive_flags = self.drives.flags();
         s.count = JOINTS as u8;
         self.counters.outputs += 1;
         io.send(Topic::JointState, s);

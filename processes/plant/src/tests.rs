@@ -1,4 +1,5 @@
 use super::*;
+use exo_types::{JointMode, Reject};
 
 const MS: u64 = 1_000_000;
 

@@ -1,0 +1,295 @@
+//! The joint loop's mode machine, one for every profile (the legs' [`crate::JointStage`] and
+//! the arm's [`crate::arm::ArmJoint`]): when to hold, track, hold safely or fault, and what
+//! the stage must do about it. The stages judge their inputs (fresh, valid, near the measured
+//! joints); this decides the mode from those judgements alone.
+//!
+//! - `Inactive` → `Hold` at the first fresh joint state (at the start posture).
+//! - `Hold` → `Track` once the start-up hold has lasted and a reference is fresh.
+//! - `Track` → `SafeHold` at the measured pose when the reference goes stale or jumps away
+//!   from the joints; `SafeHold` → `Track` only after an explicit `Reenable` and with a fresh
+//!   reference.
+//! - Any torque mode → `Fault` when the joint state goes stale; `Fault` → `SafeHold` at the
+//!   measured pose when it is fresh again (never straight back to tracking).
+//! - Drives that report a trip (`drive::TRIPPED`) → `SafeHold` at the measured pose: that hold
+//!   is what re-enables them, and tracking waits for a `Reenable`.
+
+use exo_types::{JointMode, MonoTime};
+
+/// What a stage found of its inputs this cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Conditions {
+    /// A valid joint state arrived within the state timeout.
+    pub state_fresh: bool,
+    /// A valid reference arrived within the reference timeout.
+    pub reference_fresh: bool,
+    /// The newest joint state says the drives tripped.
+    pub tripped: bool,
+    /// A reference arrived this cycle that was refused for being too far from the joints.
+    pub reference_jumped: bool,
+    /// The start-up hold has lasted its duration.
+    pub hold_elapsed: bool,
+}
+
+/// What the stage must do on a transition.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Action {
+    /// Nothing new.
+    None,
+    /// Hold the start posture (entering `Hold`).
+    HoldStart,
+    /// Hold the pose measured now (entering `SafeHold`).
+    HoldMeasured,
+    /// Start tracking the newest reference (entering `Track`).
+    Track,
+}
+
+/// Why the stage entered `SafeHold` or `Fault` (counted by [`ModeMachine`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SafetyCounts {
+    /// Entries into `SafeHold` because the reference went stale.
+    pub reference_stale: u64,
+    /// Entries into `SafeHold` because a reference jumped away from the joints.
+    pub reference_jumps: u64,
+    /// Entries into `SafeHold` because the drives tripped.
+    pub trips: u64,
+    /// Entries into `Fault` because the joint state went stale.
+    pub state_stale: u64,
+}
+
+/// The mode machine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ModeMachine {
+    mode: JointMode,
+    since: MonoTime,
+    transitions: u64,
+    reenable_pending: bool,
+    counts: SafetyCounts,
+}
+
+impl Default for ModeMachine {
+    fn default() -> Self {
+        Self {
+            mode: JointMode::Inactive,
+            since: MonoTime(0),
+            transitions: 0,
+            reenable_pending: false,
+            counts: SafetyCounts::default(),
+        }
+    }
+}
+
+impl ModeMachine {
+    /// The current mode.
+    pub fn mode(&self) -> JointMode {
+        self.mode
+    }
+
+    /// When the current mode was entered.
+    pub fn since(&self) -> MonoTime {
+        self.since
+    }
+
+    /// Mode transitions so far.
+    pub fn transitions(&self) -> u64 {
+        self.transitions
+    }
+
+    /// Why it held or faulted, so far.
+    pub fn counts(&self) -> SafetyCounts {
+        self.counts
+    }
+
+    /// A `Reenable` command arrived: the next fresh reference in `SafeHold` is tracked.
+    pub fn reenable(&mut self) {
+        self.reenable_pending = true;
+    }
+
+    fn enter(&mut self, mode: JointMode, now: MonoTime) {
+        if self.mode != mode {
+            self.mode = mode;
+            self.since = now;
+            self.transitions += 1;
+        }
+    }
+
+    fn safe_hold(&mut self, now: MonoTime) -> Action {
+        self.reenable_pending = false;
+        self.enter(JointMode::SafeHold, now);
+        Action::HoldMeasured
+    }
+
+    fn fault(&mut self, now: MonoTime) -> Action {
+        self.counts.state_stale += 1;
+        self.enter(JointMode::Fault, now);
+        Action::None
+    }
+
+    /// One cycle's decision on `c`. The returned action is the last transition's; a trip
+    /// handled in the same cycle as another transition is folded into it (both hold at the
+    /// measured pose).
+    pub fn update(&mut self, c: &Conditions, now: MonoTime) -> Action {
+        let mut action = Action::None;
+        if c.tripped
+            && c.state_fresh
+            && matches!(
+                self.mode,
+                JointMode::Hold | JointMode::Track | JointMode::SafeHold
+            )
+        {
+            self.counts.trips += u64::from(self.mode != JointMode::SafeHold);
+            action = self.safe_hold(now);
+        }
+        let next = match self.mode {
+            JointMode::Inactive => {
+                if c.state_fresh {
+                    self.enter(JointMode::Hold, now);
+                    Action::HoldStart
+                } else {
+                    Action::None
+                }
+            }
+            JointMode::Hold => {
+                if !c.state_fresh {
+                    self.fault(now)
+                } else if c.hold_elapsed && c.reference_fresh && !c.reference_jumped {
+                    self.enter(JointMode::Track, now);
+                    Action::Track
+                } else {
+                    Action::None
+                }
+            }
+            JointMode::Track => {
+                if !c.state_fresh {
+                    self.fault(now)
+                } else if c.reference_jumped {
+                    self.counts.reference_jumps += 1;
+                    self.safe_hold(now)
+                } else if !c.reference_fresh {
+                    self.counts.reference_stale += 1;
+                    self.safe_hold(now)
+                } else {
+                    Action::None
+                }
+            }
+            JointMode::SafeHold => {
+                if !c.state_fresh {
+                    self.fault(now)
+                } else if self.reenable_pending && c.reference_fresh && !c.reference_jumped {
+                    self.reenable_pending = false;
+                    self.enter(JointMode::Track, now);
+                    Action::Track
+                } else {
+                    Action::None
+                }
+            }
+            JointMode::Fault => {
+                if c.state_fresh {
+                    self.safe_hold(now)
+                } else {
+                    Action::None
+                }
+            }
+        };
+        if next != Action::None {
+            action = next;
+        }
+        action
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FRESH: Conditions = Conditions {
+        state_fresh: true,
+        reference_fresh: true,
+        tripped: false,
+        reference_jumped: false,
+        hold_elapsed: true,
+    };
+
+    fn at(ms: u64) -> MonoTime {
+        MonoTime(ms * 1_000_000)
+    }
+
+    #[test]
+    fn it_tracks_only_after_the_hold_and_leaves_a_safe_hold_only_when_reenabled() {
+        let mut m = ModeMachine::default();
+        let none = Conditions::default();
+        assert_eq!(m.update(&none, at(0)), Action::None);
+        assert_eq!(m.mode(), JointMode::Inactive);
+        let holding = Conditions {
+            hold_elapsed: false,
+            ..FRESH
+        };
+        assert_eq!(m.update(&holding, at(1)), Action::HoldStart);
+        assert_eq!(m.update(&holding, at(2)), Action::None);
+        assert_eq!(m.mode(), JointMode::Hold);
+        assert_eq!(m.update(&FRESH, at(3)), Action::Track);
+        let stale = Conditions {
+            reference_fresh: false,
+            ..FRESH
+        };
+        assert_eq!(m.update(&stale, at(4)), Action::HoldMeasured);
+        assert_eq!(m.mode(), JointMode::SafeHold);
+        // Fresh references alone do not resume tracking.
+        for k in 5..50 {
+            assert_eq!(m.update(&FRESH, at(k)), Action::None);
+        }
+        m.reenable();
+        // Re-enabled, but the reference jumps: still holding, and the re-enable waits.
+        let jump = Conditions {
+            reference_jumped: true,
+            ..FRESH
+        };
+        assert_eq!(m.update(&jump, at(50)), Action::None);
+        assert_eq!(m.mode(), JointMode::SafeHold);
+        assert_eq!(m.update(&FRESH, at(51)), Action::Track);
+        // A jump while tracking holds at once, and forgets any re-enable.
+        assert_eq!(m.update(&jump, at(52)), Action::HoldMeasured);
+        assert_eq!(m.update(&FRESH, at(53)), Action::None);
+        let c = m.counts();
+        assert_eq!((c.reference_stale, c.reference_jumps), (1, 1));
+        assert_eq!(m.transitions(), 5);
+    }
+
+    #[test]
+    fn a_stale_state_faults_and_a_trip_holds_from_every_torque_mode() {
+        let mut m = ModeMachine::default();
+        m.update(&FRESH, at(0));
+        m.update(&FRESH, at(1));
+        assert_eq!(m.mode(), JointMode::Track);
+        let lost = Conditions {
+            state_fresh: false,
+            ..FRESH
+        };
+        assert_eq!(m.update(&lost, at(2)), Action::None);
+        assert_eq!(m.mode(), JointMode::Fault);
+        // Back: hold where measured, never straight to tracking.
+        assert_eq!(m.update(&FRESH, at(3)), Action::HoldMeasured);
+        assert_eq!(m.mode(), JointMode::SafeHold);
+        m.reenable();
+        assert_eq!(m.update(&FRESH, at(4)), Action::Track);
+        let tripped = Conditions {
+            tripped: true,
+            ..FRESH
+        };
+        assert_eq!(m.update(&tripped, at(5)), Action::HoldMeasured);
+        assert_eq!(m.mode(), JointMode::SafeHold);
+        // Still tripped while holding: the hold is re-taken at the measured pose, counted once.
+        assert_eq!(m.update(&tripped, at(6)), Action::HoldMeasured);
+        assert_eq!(m.counts().trips, 1);
+        assert_eq!(m.counts().state_stale, 1);
+        // A trip seen without a fresh state changes nothing (the state itself is not trusted).
+        let mut f = ModeMachine::default();
+        f.update(&FRESH, at(0));
+        let blind = Conditions {
+            state_fresh: false,
+            tripped: true,
+            ..FRESH
+        };
+        assert_eq!(f.update(&blind, at(1)), Action::None);
+        assert_eq!(f.mode(), JointMode::Fault);
+    }
+}

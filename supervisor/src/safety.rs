@@ -1,0 +1,141 @@
+//! What the supervisor watches of the joint loop and the drives, the same for every profile:
+//! the joint stage's safety transitions (from its command copies) with the age of the last
+//! reference when it acted, the drives' disable events with their cause (from the joint-state
+//! copies), peak commanded and applied torque, torque applied while the drives say they are
+//! off, and the `Reenable` the joint stage needs to leave its safe hold once the chain is whole
+//! again.
+
+use crate::summary::SafetyEvent;
+use exo_runtime::topic::{PublisherPort, TopicError};
+use exo_types::topology::Topic;
+use exo_types::{
+    Command, ControlCommand, Header, JointCommand, JointMode, JointState, MAX_JOINTS, MonoTime,
+    Stage, drive,
+};
+use iceoryx2::node::Node;
+use iceoryx2::prelude::ipc;
+use std::collections::VecDeque;
+
+/// The joint loop's and the drives' safety record, and the re-arm.
+pub(crate) struct JointWatch {
+    control: PublisherPort<ControlCommand>,
+    reference_times: VecDeque<u64>,
+    mode: JointMode,
+    drive_enabled: bool,
+    /// Safety transitions after the start-up.
+    pub(crate) safety: Vec<SafetyEvent>,
+    /// Largest commanded |torque|, N·m.
+    pub(crate) peak_torque: f64,
+    /// Largest |torque| applied with the drives on, N·m.
+    pub(crate) peak_applied: f64,
+    /// Joint states with the drives off and a torque applied.
+    pub(crate) torque_while_off: u64,
+    /// `Reenable` commands sent.
+    pub(crate) reenables: u32,
+    last_reenable: MonoTime,
+}
+
+impl JointWatch {
+    /// The watch, publishing its commands on the chain's control topic.
+    pub(crate) fn new(node: &Node<ipc::Service>) -> Result<Self, TopicError> {
+        Ok(Self {
+            control: PublisherPort::new(node, Topic::Control.name())?,
+            reference_times: VecDeque::with_capacity(64),
+            mode: JointMode::Inactive,
+            drive_enabled: false,
+            safety: Vec::new(),
+            peak_torque: 0.0,
+            peak_applied: 0.0,
+            torque_while_off: 0,
+            reenables: 0,
+            last_reenable: MonoTime(0),
+        })
+    }
+
+    /// A joint reference was published at `publish_ns`.
+    pub(crate) fn reference(&mut self, publish_ns: u64) {
+        if self.reference_times.len() == self.reference_times.capacity() {
+            self.reference_times.pop_front();
+        }
+        self.reference_times.push_back(publish_ns);
+    }
+
+    /// A torque command (its copy): peak torque and the mode's transitions.
+    pub(crate) fn command(&mut self, c: &JointCommand, t0: MonoTime) {
+        let n = usize::from(c.count).min(MAX_JOINTS);
+        for t in &c.torque_nm[..n] {
+            self.peak_torque = self.peak_torque.max(t.abs());
+        }
+        let Ok(m) = JointMode::try_from(c.mode) else {
+            return;
+        };
+        let mode = self.mode;
+        // The start-up's own Inactive → Hold → Track is not a safety event.
+        let after_start =
+            mode != JointMode::Inactive && mode != JointMode::Hold || m != JointMode::Track;
+        if m != mode
+            && matches!(m, JointMode::SafeHold | JointMode::Fault | JointMode::Track)
+            && after_start
+        {
+            let at = c.header.publish_ns;
+            let last_ref = self
+                .reference_times
+                .iter()
+                .rev()
+                .find(|t| **t <= at)
+                .copied()
+                .unwrap_or(0);
+            self.safety.push(SafetyEvent {
+                mode: m.name().to_string(),
+                at_s: MonoTime(at).secs_since(t0),
+                after_last_reference_ms: MonoTime(at).secs_since(MonoTime(last_ref)) * 1e3,
+            });
+        }
+        self.mode = m;
+    }
+
+    /// A joint state (its copy): the drives' view.
+    pub(crate) fn state(&mut self, s: &JointState, t0: MonoTime) {
+        let enabled = s.drive_flags & drive::ENABLED != 0;
+        let applied = s.torque_nm[..usize::from(s.count).min(MAX_JOINTS)]
+            .iter()
+            .fold(0.0f64, |m, t| m.max(t.abs()));
+        if enabled {
+            self.peak_applied = self.peak_applied.max(applied);
+        } else if applied > 0.0 {
+            self.torque_while_off += 1;
+        }
+        if self.drive_enabled && !enabled {
+            let at = s.header.origin_ns;
+            let why = drive::why_off(s.drive_flags).unwrap_or("off");
+            self.safety.push(SafetyEvent {
+                mode: format!("DrivesDisabled ({why})"),
+                at_s: MonoTime(at).secs_since(t0),
+                // Since the drives took their newest command (the state says when): the
+                // command's age when they acted, never negative.
+                after_last_reference_ms: at.saturating_sub(s.command_rx_ns) as f64 * 1e-6,
+            });
+        }
+        self.drive_enabled = enabled;
+    }
+
+    /// Re-arms the joint loop once the whole chain is alive again: a `Reenable` at most every
+    /// 0.5 s while it holds safely, the stages all fresh and the newest restart 0.2 s old.
+    /// Returns whether it is tracking.
+    pub(crate) fn rearm(&mut self, now: MonoTime, sup: &crate::launch::Supervisor) -> bool {
+        if self.mode == JointMode::SafeHold
+            && sup.all_fresh(now, 0.3)
+            && now.secs_since(sup.last_restart) > 0.2
+            && now.secs_since(self.last_reenable) > 0.5
+        {
+            let mut c = ControlCommand::zeroed();
+            self.reenables += 1;
+            c.header = Header::new(Stage::Supervisor, u64::from(self.reenables), now.0);
+            c.command = Command::Reenable as u16;
+            c.target = Stage::Joint as u16;
+            self.control.publish(c, now);
+            self.last_reenable = now;
+        }
+        self.mode == JointMode::Track
+    }
+}
