@@ -226,11 +226,23 @@ fn a_bad_config_is_refused_with_exit_status_two_and_names_the_field() {
 
 #[test]
 fn killing_the_joint_stage_ends_the_run_with_status_one_and_is_never_restarted() {
+    joint_stage_killed("g", &[]);
+}
+
+#[test]
+fn killing_the_arms_joint_stage_stops_its_drives_as_the_legs_do() {
+    joint_stage_killed("ga", &["--profile", "upper-limb"]);
+}
+
+/// Either profile: the joint stage killed ends the run (status 1), it is never restarted, and
+/// the drives disable within 5 ms of its last command, applying no torque while off.
+fn joint_stage_killed(tag: &str, profile: &[&str]) {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let d = domain("g");
-    let dir = report_dir("g");
-    let (mut child, joint_pid) =
-        run_and_find(&["run", "--duration", "20", "--domain", &d], &dir, "joint");
+    let d = domain(tag);
+    let dir = report_dir(tag);
+    let mut args = vec!["run", "--duration", "20", "--domain", &d];
+    args.extend_from_slice(profile);
+    let (mut child, joint_pid) = run_and_find(&args, &dir, "joint");
     std::thread::sleep(Duration::from_millis(2000));
     // SAFETY: plain syscall on a child process of ours.
     assert_eq!(unsafe { libc::kill(joint_pid, libc::SIGKILL) }, 0);

@@ -222,6 +222,14 @@ impl ExoConfig {
         self.synergy.validate()?;
         self.cartesian.validate()?;
         self.joint.validate()?;
+        if self.plant.arm.exo7.side != self.cartesian.arm.side {
+            return Err(exo_types::ConfigError::new(
+                "plant",
+                "arm.exo7.side",
+                format!("{:?}", self.plant.arm.exo7.side),
+                "must be the arm cartesian.arm.side plans for",
+            ));
+        }
         if self.joint.arm.side != self.cartesian.arm.side {
             return Err(exo_types::ConfigError::new(
                 "joint",

@@ -202,6 +202,10 @@ pub mod flags {
     pub const SIMULATED: u16 = 1 << 2;
     /// The producer fell back (e.g. a sensor dropped out) and says so.
     pub const DEGRADED: u16 = 1 << 3;
+    /// On a joint reference: the outer loop asks the joint loop to hold where the joints are
+    /// (a safety monitor of its own tripped: the patient is not following); the joint loop
+    /// enters `SafeHold` and tracks again only after a `Reenable`, once the flag is gone.
+    pub const HOLD: u16 = 1 << 4;
 }
 
 /// Drive flag bits in [`crate::JointState::drive_flags`].

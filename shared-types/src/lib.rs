@@ -304,6 +304,13 @@ pub mod arm_status {
     pub const LENGTHS_VALID: u8 = 1 << 1;
     /// A sensor record was older than the freshness deadline: the angles are held, not new.
     pub const STALE: u8 = 1 << 2;
+    /// On a deviation (`Topic::ArmDeviation`): some joint is beyond the monitor's bound.
+    pub const BEYOND_BOUND: u8 = 1 << 3;
+    /// On a deviation: beyond the bound for longer than allowed; the arm was stopped.
+    pub const STOPPED: u8 = 1 << 4;
+    /// On a deviation (follow mode): `angle_rad[5]` holds the human-like predictor's φ minus
+    /// the tracked arm's own, rad. (A deviation's `lengths_m[0]` is the wrist distance, m.)
+    pub const SWIVEL_COMPARED: u8 = 1 << 5;
 }
 
 wire! {

@@ -20,6 +20,8 @@ pub const TRACKER: &str = "acq/tracker";
 pub const ARM: &str = "fusion/arm";
 /// The simulated arm's true joint angles, plant to the supervisor (upper-limb profile).
 pub const ARM_TRUTH: &str = "sim/arm_truth";
+/// The tracked arm against the exoskeleton's pose, cartesian to the supervisor (upper limb).
+pub const ARM_DEVIATION: &str = "cartesian/arm_deviation";
 /// Joint encoder states, plant/drives to the joint stage (its only subscriber: a 1 kHz topic).
 pub const JOINT_STATE: &str = "drive/joint_state";
 /// Every joint state again, off the 1 kHz loop: for fusion, the supervisor, the bench.

@@ -240,6 +240,9 @@ topics_table! {
     Arm = topics::ARM, ArmState, false;
     /// The simulated arm's true joint angles, plant to the supervisor.
     ArmTruth = topics::ARM_TRUTH, ArmState, false;
+    /// The tracked arm's deviation from the exoskeleton's pose per model joint, cartesian to
+    /// the supervisor (upper-limb profile).
+    ArmDeviation = topics::ARM_DEVIATION, ArmState, false;
     /// Joint encoder states, the drive side to the joint stage only.
     JointState = topics::JOINT_STATE, JointState, true;
     /// Every joint state again, published off the 1 kHz loop (for fusion, the supervisor).
@@ -543,8 +546,8 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
             stage: Stage::Cartesian,
             pace: Pace::Periodic,
             rate: "cartesian.arm_rate_hz",
-            inputs: &[latest(Topic::JointStateCopy)],
-            outputs: &[Topic::JointReference],
+            inputs: &[latest(Topic::JointStateCopy), queue(Topic::Arm, 8)],
+            outputs: &[Topic::JointReference, Topic::ArmDeviation],
             cycle: Topic::JointReference,
             restart: true,
         },
@@ -577,6 +580,7 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
         record(Topic::JointStateCopy, 512),
         record(Topic::JointCommandCopy, 512),
         record(Topic::JointReference, 64),
+        record(Topic::ArmDeviation, 64),
     ],
     supervisor_outputs: &[Topic::Control],
     external: &[],

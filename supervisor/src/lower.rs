@@ -86,7 +86,11 @@ impl LowerLimb {
             // The drive side's view (safety layer 2): when did the drives stop?
             drive_states: tap(node, spec, Topic::JointStateCopy)?,
             intents: tap(node, spec, Topic::Intent)?,
-            joint: JointWatch::new(node)?,
+            joint: JointWatch::new(
+                node,
+                &[cfg.joint.torque_limit_nm; 3],
+                &[cfg.plant.drive_torque_limit_nm; 3],
+            )?,
             score: cfg.exercise_score(),
             rows: Vec::new(),
             recent_bodies: VecDeque::with_capacity(256),

@@ -33,11 +33,30 @@ pub(crate) struct JointWatch {
     /// `Reenable` commands sent.
     pub(crate) reenables: u32,
     last_reenable: MonoTime,
+    /// The joint stage's torque limit per joint, N·m.
+    command_limit_nm: [f64; MAX_JOINTS],
+    /// The drives' torque limit per joint, N·m.
+    drive_limit_nm: [f64; MAX_JOINTS],
+    /// Commands with a torque above the joint stage's limit.
+    pub(crate) over_limit_commands: u64,
+    /// Joint states with an applied torque above the drives' limit.
+    pub(crate) over_limit_states: u64,
 }
 
 impl JointWatch {
     /// The watch, publishing its commands on the chain's control topic.
-    pub(crate) fn new(node: &Node<ipc::Service>) -> Result<Self, TopicError> {
+    pub(crate) fn new(
+        node: &Node<ipc::Service>,
+        command_limit_nm: &[f64],
+        drive_limit_nm: &[f64],
+    ) -> Result<Self, TopicError> {
+        let pad = |l: &[f64]| {
+            let mut a = [f64::INFINITY; MAX_JOINTS];
+            for (a, l) in a.iter_mut().zip(l) {
+                *a = *l;
+            }
+            a
+        };
         Ok(Self {
             control: PublisherPort::new(node, Topic::Control.name())?,
             reference_times: VecDeque::with_capacity(64),
@@ -49,6 +68,10 @@ impl JointWatch {
             torque_while_off: 0,
             reenables: 0,
             last_reenable: MonoTime(0),
+            command_limit_nm: pad(command_limit_nm),
+            drive_limit_nm: pad(drive_limit_nm),
+            over_limit_commands: 0,
+            over_limit_states: 0,
         })
     }
 
@@ -65,6 +88,13 @@ impl JointWatch {
         let n = usize::from(c.count).min(MAX_JOINTS);
         for t in &c.torque_nm[..n] {
             self.peak_torque = self.peak_torque.max(t.abs());
+        }
+        if c.torque_nm[..n]
+            .iter()
+            .zip(&self.command_limit_nm)
+            .any(|(t, l)| t.abs() > *l)
+        {
+            self.over_limit_commands += 1;
         }
         let Ok(m) = JointMode::try_from(c.mode) else {
             return;
@@ -97,9 +127,15 @@ impl JointWatch {
     /// A joint state (its copy): the drives' view.
     pub(crate) fn state(&mut self, s: &JointState, t0: MonoTime) {
         let enabled = s.drive_flags & drive::ENABLED != 0;
-        let applied = s.torque_nm[..usize::from(s.count).min(MAX_JOINTS)]
+        let n = usize::from(s.count).min(MAX_JOINTS);
+        let applied = s.torque_nm[..n].iter().fold(0.0f64, |m, t| m.max(t.abs()));
+        if s.torque_nm[..n]
             .iter()
-            .fold(0.0f64, |m, t| m.max(t.abs()));
+            .zip(&self.drive_limit_nm)
+            .any(|(t, l)| t.abs() > *l)
+        {
+            self.over_limit_states += 1;
+        }
         if enabled {
             self.peak_applied = self.peak_applied.max(applied);
         } else if applied > 0.0 {

@@ -206,6 +206,32 @@ pub struct JointError {
     pub max_deg: f64,
 }
 
+/// Therapy verification (issue 18): the tracked arm against the exoskeleton's pose, from the
+/// outer loop's deviation messages.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct TherapySummary {
+    /// Comparisons.
+    pub compared: u64,
+    /// Deviation per model joint (tracked minus exoskeleton), RMS and largest, degrees.
+    pub joints: Vec<JointError>,
+    /// Wrist distance, RMS, m.
+    pub wrist_rms_m: f64,
+    /// Largest wrist distance, m.
+    pub wrist_max_m: f64,
+    /// Time some joint was beyond the bound, s.
+    pub beyond_bound_s: f64,
+    /// Times the monitor stopped the arm.
+    pub stops: u64,
+    /// Run time of the first stop, s.
+    pub first_stop_s: Option<f64>,
+    /// Follow mode: cycles the tracked arm's φ was compared with the predictor's.
+    pub swivel_compared: u64,
+    /// Predictor minus tracked φ, RMS, degrees.
+    pub swivel_rms_deg: f64,
+    /// The largest |predictor − tracked φ| with its sign, degrees.
+    pub swivel_max_deg: f64,
+}
+
 /// The reaching exercise as the supervisor saw it: the simulated arm against its references.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct ReachSummary {
@@ -254,6 +280,8 @@ pub struct UpperLimbSummary {
     pub latency: Vec<Latency>,
     /// The reaching exercise (digest 001): the 7-DoF arm driven by cartesian and joint.
     pub reach: ReachSummary,
+    /// The tracked arm against the exoskeleton's pose.
+    pub therapy: TherapySummary,
     /// Joint-loop and drive safety transitions after the start-up (as the lower limb's).
     pub safety_events: Vec<SafetyEvent>,
     /// `Reenable` commands the supervisor sent.
@@ -262,6 +290,15 @@ pub struct UpperLimbSummary {
     pub peak_commanded_torque_nm: f64,
     /// Joint states with the drives off and a motor torque applied (must be 0).
     pub torque_while_drives_off_states: u64,
+    /// Commands with a torque above the joint stage's limit (`joint.arm.torque_limit_nm`;
+    /// must be 0).
+    pub torque_over_limit_commands: u64,
+    /// Joint states with a torque above the drives' limit (`plant.arm.exo7.
+    /// drive_torque_limit_nm`; must be 0).
+    pub torque_over_limit_states: u64,
+    /// Joint states with a joint more than 0.01 rad outside the enforced range (digest 001's
+    /// table widened by `joint.arm.limit_margin_rad`; must be 0).
+    pub joint_limit_states: u64,
 }
 
 /// Names of rejection reasons with non-zero counts.
@@ -440,11 +477,42 @@ impl UpperLimbSummary {
             r.drive_off_states,
             r.peak_torque_nm
         );
+        let t = &self.therapy;
+        let j: Vec<String> = t
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, e)| format!("θ{} {:.2}/{:.2}", i + 1, e.rms_deg, e.max_deg))
+            .collect();
+        let _ = writeln!(
+            o,
+            "therapy verification ({} comparisons): deviation RMS/max ° {}; wrist {:.1} mm RMS, {:.1} mm max; beyond the bound {:.2} s; {} stops{}",
+            t.compared,
+            j.join(", "),
+            t.wrist_rms_m * 1e3,
+            t.wrist_max_m * 1e3,
+            t.beyond_bound_s,
+            t.stops,
+            t.first_stop_s
+                .map_or(String::new(), |s| format!(" (first at {s:.3} s)"))
+        );
+        if t.swivel_compared > 0 {
+            let _ = writeln!(
+                o,
+                "follow mode: human-like φ against the tracked arm's, {} cycles: RMS {:.2}°, max {:+.2}°",
+                t.swivel_compared, t.swivel_rms_deg, t.swivel_max_deg
+            );
+        }
         safety_text(&self.safety_events, o);
         let _ = writeln!(
             o,
-            "peak torque commanded {:.1} N·m; states with the drives off and torque applied: {}; re-enables sent: {}",
-            self.peak_commanded_torque_nm, self.torque_while_drives_off_states, self.reenables
+            "peak torque commanded {:.1} N·m; over a limit: {} commands, {} states; states with the drives off and torque applied: {}; outside the joint ranges: {}; re-enables sent: {}",
+            self.peak_commanded_torque_nm,
+            self.torque_over_limit_commands,
+            self.torque_over_limit_states,
+            self.torque_while_drives_off_states,
+            self.joint_limit_states,
+            self.reenables
         );
     }
 }

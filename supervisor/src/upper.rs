@@ -4,7 +4,9 @@
 
 use crate::lower::tap;
 use crate::safety::JointWatch;
-use crate::summary::{JointError, Latency, ReachSummary, UpperLimbSummary, new_histogram};
+use crate::summary::{
+    JointError, Latency, ReachSummary, TherapySummary, UpperLimbSummary, new_histogram,
+};
 use crate::{Monitor, RunObserver};
 use exo_chain::config::ExoConfig;
 use exo_kinematics::arm7::Arm7;
@@ -36,6 +38,10 @@ pub(crate) struct UpperLimb {
     frames: SubscriberPort<TrackerFrame>,
     joint_states: SubscriberPort<JointState>,
     commands: SubscriberPort<JointCommand>,
+    deviations: SubscriberPort<ArmState>,
+    therapy: Therapy,
+    limits: exo_joint::arm::ArmLimits,
+    joint_limit_states: u64,
     references: SubscriberPort<JointReference>,
     joint: JointWatch,
     calibration: String,
@@ -80,8 +86,19 @@ impl UpperLimb {
             frames: tap(node, spec, Topic::Tracker)?,
             joint_states: tap(node, spec, Topic::JointStateCopy)?,
             commands: tap(node, spec, Topic::JointCommandCopy)?,
+            deviations: tap(node, spec, Topic::ArmDeviation)?,
+            therapy: Therapy::default(),
             references: tap(node, spec, Topic::JointReference)?,
-            joint: JointWatch::new(node)?,
+            joint: JointWatch::new(
+                node,
+                &cfg.joint.arm.torque_limit_nm,
+                &cfg.plant.arm.exo7.drive_torque_limit_nm,
+            )?,
+            limits: exo_joint::arm::ArmLimits::new(
+                cfg.joint.arm.side,
+                cfg.joint.arm.limit_margin_rad,
+            ),
+            joint_limit_states: 0,
             calibration,
             side: cfg.cartesian.arm.side,
             arm7: Arm7::default(),
@@ -208,11 +225,22 @@ impl Monitor for UpperLimb {
             ));
         });
         self.commands.drain(|c| self.joint.command(c, t0));
+        let therapy = &mut self.therapy;
+        self.deviations.drain(|d| {
+            if counting {
+                therapy.add(d, t0);
+            }
+        });
         self.joint_states.drain(|j| {
             if usize::from(j.count) != 7 {
                 return;
             }
             self.joint.state(j, t0);
+            // A small tolerance over the limits the joint stage enforces: the arm's tracking
+            // error at a clamped target.
+            if counting && (0..7).any(|i| self.limits.excess(i, j.angle_rad[i]).abs() > 0.01) {
+                self.joint_limit_states += 1;
+            }
             if self.settle_until == MonoTime(u64::MAX) && j.header.origin_ns > self.plant_restart.0
             {
                 self.settle_until = now.plus_secs(1.0);
@@ -347,10 +375,14 @@ impl Monitor for UpperLimb {
                 ),
             ],
             reach: self.reach,
+            therapy: self.therapy.summary(),
             safety_events: self.joint.safety,
             reenables: self.joint.reenables,
             peak_commanded_torque_nm: self.joint.peak_torque,
             torque_while_drives_off_states: self.joint.torque_while_off,
+            torque_over_limit_commands: self.joint.over_limit_commands,
+            torque_over_limit_states: self.joint.over_limit_states,
+            joint_limit_states: self.joint_limit_states,
         }))
     }
 }
@@ -405,4 +437,90 @@ fn write_angles(dir: &Path, rows: &[(f64, [f64; 5], [f64; 5], u8)]) -> std::io::
         x_label: "TIME [S]".into(),
     }
     .save(&dir.join("angles.png"))
+}
+
+/// The deviation messages, accumulated.
+#[derive(Default)]
+struct Therapy {
+    n: u64,
+    sq: [f64; 5],
+    max: [f64; 5],
+    wrist_sq: f64,
+    wrist_max: f64,
+    beyond_s: f64,
+    last: Option<(u64, bool)>,
+    stopped: bool,
+    stops: u64,
+    first_stop_s: Option<f64>,
+    swivel_n: u64,
+    swivel_sq: f64,
+    swivel_max: f64,
+}
+
+impl Therapy {
+    fn add(&mut self, d: &ArmState, t0: MonoTime) {
+        if usize::from(d.count) != 5 {
+            return;
+        }
+        self.n += 1;
+        for j in 0..5 {
+            let e = d.angle_rad[j];
+            self.sq[j] += e * e;
+            self.max[j] = self.max[j].max(e.abs());
+        }
+        let w = d.lengths_m[0];
+        self.wrist_sq += w * w;
+        self.wrist_max = self.wrist_max.max(w);
+        let t = d.header.origin_ns;
+        let beyond = d.status & arm_status::BEYOND_BOUND != 0;
+        if let Some((t_prev, b_prev)) = self.last
+            && b_prev
+        {
+            self.beyond_s += t.saturating_sub(t_prev) as f64 * 1e-9;
+        }
+        self.last = Some((t, beyond));
+        let stopped = d.status & arm_status::STOPPED != 0;
+        if stopped && !self.stopped {
+            self.stops += 1;
+            self.first_stop_s
+                .get_or_insert(MonoTime(d.header.publish_ns).secs_since(t0));
+        }
+        self.stopped = stopped;
+        if d.status & arm_status::SWIVEL_COMPARED != 0 {
+            let e = d.angle_rad[5].to_degrees();
+            self.swivel_n += 1;
+            self.swivel_sq += e * e;
+            if e.abs() > self.swivel_max.abs() {
+                self.swivel_max = e;
+            }
+        }
+    }
+
+    fn summary(&self) -> TherapySummary {
+        let rms = |sq: f64, n: u64| {
+            if n > 0 {
+                (sq / n as f64).sqrt()
+            } else {
+                f64::NAN
+            }
+        };
+        TherapySummary {
+            compared: self.n,
+            joints: (0..5)
+                .map(|j| JointError {
+                    joint: JOINT_NAMES[j].into(),
+                    rms_deg: rms(self.sq[j], self.n).to_degrees(),
+                    max_deg: self.max[j].to_degrees(),
+                })
+                .collect(),
+            wrist_rms_m: rms(self.wrist_sq, self.n),
+            wrist_max_m: self.wrist_max,
+            beyond_bound_s: self.beyond_s,
+            stops: self.stops,
+            first_stop_s: self.first_stop_s,
+            swivel_compared: self.swivel_n,
+            swivel_rms_deg: rms(self.swivel_sq, self.swivel_n),
+            swivel_max_deg: self.swivel_max,
+        }
+    }
 }

@@ -244,3 +244,47 @@ pub fn assert_safe_and_recovered(s: &Value) {
         &format!("no joint Fault and no drive trip: {trips:?}"),
     );
 }
+
+/// The upper limb's safety, asserted on any machine: every `SafeHold` or `Fault` followed by
+/// `Track`, no command above the joint stage's torque limits and no applied torque above the
+/// drives', none while the drives are off, no joint outside its enforced range, the joint
+/// stage never restarted. No joint `Fault` or drive trip is a timing bound, as for the legs.
+pub fn assert_arm_safe_and_recovered(s: &Value) {
+    let ev = events(s);
+    for (i, (m, at, _)) in ev.iter().enumerate() {
+        if m == "SafeHold" || m == "Fault" {
+            assert!(
+                ev[i + 1..].iter().any(|(m2, _, _)| m2 == "Track"),
+                "no Track after the {m} at {at} s: {ev:?}"
+            );
+        }
+    }
+    for k in [
+        "torque_over_limit_commands",
+        "torque_over_limit_states",
+        "torque_while_drives_off_states",
+        "joint_limit_states",
+    ] {
+        assert_eq!(s[k].as_u64(), Some(0), "{k}: {s}");
+    }
+    let joint = s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == "joint")
+        .expect("the joint stage in the summary");
+    assert_eq!(
+        joint["restarts"].as_u64(),
+        Some(0),
+        "the joint stage restarted"
+    );
+    let trips: Vec<_> = ev
+        .iter()
+        .filter(|(m, _, _)| m == "Fault" || m.starts_with("DrivesDisabled"))
+        .collect();
+    timing_bound(
+        s,
+        trips.is_empty(),
+        &format!("no joint Fault and no drive trip: {trips:?}"),
+    );
+}

@@ -173,6 +173,16 @@ impl Arm7 {
         }
     }
 
+    /// The orientation of every link frame in the base frame, `R_i^0` for `i = 1..7` (index
+    /// `i − 1`): `R_3^0` is the upper arm's, `R_5^0` the forearm's after prono-supination.
+    pub fn link_rotations(q: &[f64; JOINTS]) -> [Matrix3<f64>; JOINTS] {
+        let mut r = Matrix3::identity();
+        std::array::from_fn(|i| {
+            r *= rz_rx(q[i], ALPHA[i]);
+            r
+        })
+    }
+
     /// The closed forms of eq. 4.1a (used to check the DH product).
     pub fn forward_closed(&self, q: &[f64; JOINTS]) -> Pose7 {
         let r30 = rz_rx(q[0], ALPHA[0]) * rz_rx(q[1], ALPHA[1]) * rz_rx(q[2], ALPHA[2]);

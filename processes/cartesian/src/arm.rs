@@ -48,6 +48,43 @@ pub struct ArmTaskConfig {
     pub replan_beyond_rad: f64,
     /// How long the arm must stay that far before a re-plan, s.
     pub replan_after_s: f64,
+    /// What the arm does: the reaching exercise, or follow the tracked arm's wrist.
+    pub mode: ArmMode,
+    /// Follow mode's limits.
+    pub follow: FollowConfig,
+    /// The therapy verification: the tracked arm against the exoskeleton's pose.
+    pub deviation: crate::deviation::DeviationConfig,
+}
+
+/// What the upper-limb outer loop does.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmMode {
+    /// The reaching exercise of `targets`.
+    #[default]
+    Reach,
+    /// The exoskeleton's wrist follows the tracked arm's (a therapist guiding the patient's
+    /// other arm, or a demonstration), φ from the human-like predictor.
+    Follow,
+}
+
+/// `[cartesian.arm.follow]`: how fast the followed hand target may move.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct FollowConfig {
+    /// Largest speed of the wrist target, m/s.
+    pub max_wrist_speed_mps: f64,
+    /// Largest rotation rate of the hand target, rad/s.
+    pub max_hand_rate_radps: f64,
+}
+
+impl Default for FollowConfig {
+    fn default() -> Self {
+        Self {
+            max_wrist_speed_mps: 0.5,
+            max_hand_rate_radps: 3.0,
+        }
+    }
 }
 
 impl Default for ArmTaskConfig {
@@ -82,6 +119,9 @@ impl Default for ArmTaskConfig {
             max_swivel_rate_radps: 2.0,
             replan_beyond_rad: 0.1,
             replan_after_s: 0.1,
+            mode: ArmMode::Reach,
+            follow: FollowConfig::default(),
+            deviation: crate::deviation::DeviationConfig::default(),
         }
     }
 }
@@ -109,6 +149,9 @@ pub enum Refusal {
         /// Target index.
         index: usize,
     },
+    /// Follow mode: no fresh tracked arm to follow.
+    #[error("no fresh tracked arm to follow")]
+    NoTrackedArm,
 }
 
 /// What the outer loop is doing.
@@ -248,21 +291,53 @@ impl ArmTask {
     /// One outer-loop cycle at `t_s`, `dt` s after the previous one.
     pub fn step(&mut self, t_s: f64, dt: f64) -> ArmReference {
         let (x, r, done) = self.target(t_s);
-        let hold = |last: Option<ArmReference>, why: Refusal| {
-            let mut h = last.unwrap_or(ArmReference {
-                angle_rad: [0.0; JOINTS],
-                velocity_radps: [0.0; JOINTS],
-                swivel_rad: 0.0,
-                human_like_rad: 0.0,
-                wrist_m: x,
-                hand: r,
-                status: ArmStatus::Holding(why),
-                extrapolated: false,
+        self.step_to(&x, &r, done, dt)
+    }
+
+    /// Holds the last reference (velocity 0) for `why`.
+    pub fn hold(&mut self, why: Refusal) -> ArmReference {
+        let (x, r) = self
+            .last
+            .map_or((Vector3::zeros(), Matrix3::identity()), |l| {
+                (l.wrist_m, l.hand)
             });
-            h.velocity_radps = [0.0; JOINTS];
-            h.status = ArmStatus::Holding(why);
-            h
-        };
+        let h = Self::held(self.last, why, x, r);
+        self.last = Some(h);
+        h
+    }
+
+    fn held(
+        last: Option<ArmReference>,
+        why: Refusal,
+        x: Vector3<f64>,
+        r: Matrix3<f64>,
+    ) -> ArmReference {
+        let mut h = last.unwrap_or(ArmReference {
+            angle_rad: [0.0; JOINTS],
+            velocity_radps: [0.0; JOINTS],
+            swivel_rad: 0.0,
+            human_like_rad: 0.0,
+            wrist_m: x,
+            hand: r,
+            status: ArmStatus::Holding(why),
+            extrapolated: false,
+        });
+        h.velocity_radps = [0.0; JOINTS];
+        h.status = ArmStatus::Holding(why);
+        h
+    }
+
+    /// One outer-loop cycle toward the hand pose (`x` wrist, `r` hand), `dt` s after the
+    /// previous one; `done` marks the exercise's last pose.
+    pub fn step_to(
+        &mut self,
+        x: &Vector3<f64>,
+        r: &Matrix3<f64>,
+        done: bool,
+        dt: f64,
+    ) -> ArmReference {
+        let (x, r) = (*x, *r);
+        let hold = |last: Option<ArmReference>, why: Refusal| Self::held(last, why, x, r);
         let ik = match SwivelIk::new(&self.arm, self.cfg.side, &x, &r) {
             Ok(ik) => ik,
             Err(source) => {

@@ -26,6 +26,7 @@
 pub mod process;
 
 pub mod arm;
+pub mod deviation;
 mod feasibility;
 mod inhibitor;
 pub mod node;
@@ -234,9 +235,18 @@ impl Config {
         if !(self.arm_rate_hz.is_finite() && (10.0..=1000.0).contains(&self.arm_rate_hz)) {
             return Err(err("arm_rate_hz", self.arm_rate_hz, "10 to 1000"));
         }
+        self.arm.deviation.validate()?;
         for (f, v) in [
             ("arm.replan_beyond_rad", self.arm.replan_beyond_rad),
             ("arm.replan_after_s", self.arm.replan_after_s),
+            (
+                "arm.follow.max_wrist_speed_mps",
+                self.arm.follow.max_wrist_speed_mps,
+            ),
+            (
+                "arm.follow.max_hand_rate_radps",
+                self.arm.follow.max_hand_rate_radps,
+            ),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(err(f, v, "must be finite and > 0"));

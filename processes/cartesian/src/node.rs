@@ -9,13 +9,17 @@
 //!   `DEGRADED`, noted once per refusal).
 
 use crate::Cartesian;
-use crate::arm::{ArmReference, ArmStatus, ArmTask, ArmTaskConfig, Refusal};
+use crate::arm::{ArmMode, ArmReference, ArmStatus, ArmTask, ArmTaskConfig, Refusal};
+use crate::deviation::{DeviationMonitor, tracked_angles};
+use exo_kinematics::arm::ArmParams;
+use exo_kinematics::arm_map::ArmMap;
 use exo_kinematics::arm7::{Arm7, JOINTS};
 use exo_types::topology::{Io, Node, Topic};
 use exo_types::{
-    BodyState, Header, JointReference, JointState, MonoTime, PatientIntent, Stage, StageCounters,
-    Telemetry, TherapistSetting, flags,
+    ArmState, BodyState, Header, JointReference, JointState, MonoTime, PatientIntent, Stage,
+    StageCounters, Telemetry, TherapistSetting, flags,
 };
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 impl Node for Cartesian {
     fn tick(&mut self, io: &mut dyn Io, now: MonoTime) {
@@ -55,6 +59,8 @@ impl Node for Cartesian {
 #[derive(Clone, Debug)]
 pub struct ArmOuter {
     task: ArmTask,
+    arm7: Arm7,
+    cfg: ArmTaskConfig,
     period_ns: u64,
     start: Option<MonoTime>,
     last_t: Option<f64>,
@@ -62,18 +68,56 @@ pub struct ArmOuter {
     seq: u64,
     last: Option<ArmReference>,
     counters: StageCounters,
-    measured: Option<([f64; JOINTS], MonoTime)>,
+    measured: Option<[f64; JOINTS]>,
     far_since: Option<MonoTime>,
-    replan_beyond_rad: f64,
-    replan_after_s: f64,
     replans: u64,
+    monitor: Option<DeviationMonitor>,
+    was_stopping: bool,
+    /// Follow mode: the newest tracked angles and the hand target moving toward them.
+    tracked: Option<[f64; 5]>,
+    follow_target: Option<(Vector3<f64>, UnitQuaternion<f64>)>,
+    neutral_wrist: Matrix3<f64>,
+    swivel: SwivelStats,
+}
+
+/// Follow mode: the tracked arm's own swivel angle against the human-like predictor's for its
+/// hand pose (digest 001's predictor on tracked motion).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SwivelStats {
+    /// Cycles compared.
+    pub n: u64,
+    /// Sum of squared differences, rad².
+    pub sum_sq: f64,
+    /// Largest |difference|, rad.
+    pub max_abs: f64,
+    /// The difference of the largest |difference| (its sign), rad.
+    pub max_signed: f64,
+}
+
+impl SwivelStats {
+    /// RMS difference, rad.
+    pub fn rms(&self) -> f64 {
+        if self.n == 0 {
+            f64::NAN
+        } else {
+            (self.sum_sq / self.n as f64).sqrt()
+        }
+    }
 }
 
 impl ArmOuter {
     /// The exercise of `cfg` at `rate_hz`; a target the arm cannot take is refused here.
     pub fn new(cfg: &ArmTaskConfig, rate_hz: f64) -> Result<Self, Refusal> {
+        let arm7 = Arm7::default();
+        let map = ArmMap::new(arm7, cfg.side, ArmParams::phantom())
+            .map_err(|source| Refusal::Kinematics { index: 0, source })?;
+        let neutral_wrist = map
+            .neutral_wrist()
+            .map_err(|source| Refusal::Kinematics { index: 0, source })?;
         Ok(Self {
-            task: ArmTask::new(Arm7::default(), cfg)?,
+            task: ArmTask::new(arm7, cfg)?,
+            arm7,
+            cfg: cfg.clone(),
             period_ns: (1e9 / rate_hz).round() as u64,
             start: None,
             last_t: None,
@@ -83,9 +127,22 @@ impl ArmOuter {
             counters: StageCounters::default(),
             measured: None,
             far_since: None,
-            replan_beyond_rad: cfg.replan_beyond_rad,
-            replan_after_s: cfg.replan_after_s,
             replans: 0,
+            monitor: Some(DeviationMonitor::new(
+                crate::deviation::DeviationConfig {
+                    // Following, the tracked arm is another arm (a demonstration, the guided
+                    // healthy arm): its deviation is the follow error, reported, never a stop.
+                    stops_the_arm: cfg.deviation.stops_the_arm && cfg.mode == ArmMode::Reach,
+                    ..cfg.deviation
+                },
+                map,
+                arm7,
+            )),
+            was_stopping: false,
+            tracked: None,
+            follow_target: None,
+            neutral_wrist,
+            swivel: SwivelStats::default(),
         })
     }
 
@@ -93,6 +150,16 @@ impl ArmOuter {
     /// its reference.
     pub fn replans(&self) -> u64 {
         self.replans
+    }
+
+    /// The deviation monitor.
+    pub fn monitor(&self) -> Option<&DeviationMonitor> {
+        self.monitor.as_ref()
+    }
+
+    /// Follow mode: the tracked arm's swivel against the predictor's.
+    pub fn swivel(&self) -> SwivelStats {
+        self.swivel
     }
 
     /// The task (its exercise's duration, the targets).
@@ -103,6 +170,95 @@ impl ArmOuter {
     /// The last cycle's output (the hand target and the human-like φ beside the references).
     pub fn last(&self) -> Option<&ArmReference> {
         self.last.as_ref()
+    }
+
+    /// Takes the tracked estimates: the deviation of the newest usable one from the
+    /// exoskeleton's measured pose, published.
+    fn verify(&mut self, io: &mut dyn Io, now: MonoTime) -> Option<ArmState> {
+        let mut newest = None;
+        while let Some(a) = io.take_as::<ArmState>(Topic::Arm) {
+            if let Some(t) = tracked_angles(&a) {
+                newest = Some((a, t));
+            }
+        }
+        let (Some((a, (theta, singular))), Some(q), Some(monitor)) =
+            (newest, self.measured, self.monitor.as_mut())
+        else {
+            return None;
+        };
+        self.tracked = Some(theta);
+        let d = monitor.compare(&theta, singular, &q, now);
+        let m = monitor.message(&d, &a.header);
+        if d.stopped && !self.was_stopping {
+            io.note(format_args!(
+                "arm: the tracked arm is not following (beyond {:.1}° for {:.2} s, now {:.1}°): the arm is stopped",
+                self.cfg.deviation.bound_rad.to_degrees(),
+                self.cfg.deviation.sustain_s,
+                d.joint_rad
+                    .iter()
+                    .fold(0.0f64, |m, x| m.max(x.abs()))
+                    .to_degrees(),
+            ));
+        } else if !d.stopped && self.was_stopping {
+            io.note(format_args!(
+                "arm: the tracked arm is back with the exoskeleton's pose"
+            ));
+        }
+        self.was_stopping = d.stopped;
+        Some(m)
+    }
+
+    /// Follow mode's hand target: toward the tracked wrist and hand at the configured rates.
+    fn follow_step(&mut self, dt: f64, fresh: bool) -> (ArmReference, Option<f64>) {
+        let (Some(theta), Some(monitor), true) = (self.tracked, self.monitor.as_ref(), fresh)
+        else {
+            return (self.task.hold(Refusal::NoTrackedArm), None);
+        };
+        let (elbow, wrist, hand) = monitor.map().from_model(&theta, &self.neutral_wrist);
+        let goal_r = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(hand));
+        let (x, r) = match self.follow_target {
+            Some((x0, r0)) => {
+                let step = wrist - x0;
+                let max = self.cfg.follow.max_wrist_speed_mps * dt;
+                let x = if step.norm() > max {
+                    x0 + step * (max / step.norm())
+                } else {
+                    wrist
+                };
+                let angle = r0.angle_to(&goal_r);
+                let max_a = self.cfg.follow.max_hand_rate_radps * dt;
+                let r = if angle > max_a {
+                    r0.slerp(&goal_r, max_a / angle)
+                } else {
+                    goal_r
+                };
+                (x, r)
+            }
+            None => (wrist, goal_r),
+        };
+        self.follow_target = Some((x, r));
+        let out = self
+            .task
+            .step_to(&x, &r.to_rotation_matrix().into_inner(), false, dt);
+        // The tracked arm's own φ (from its elbow) against the predictor's for its hand pose
+        // (the target reached: the hand pose is the tracked one, not one on the way to it).
+        let reached = (x - wrist).norm() < 1e-9;
+        let mut diff = None;
+        if reached
+            && matches!(out.status, ArmStatus::Tracking)
+            && let Ok(phi) = exo_kinematics::arm7::swivel(&elbow, &wrist)
+        {
+            let d = exo_kinematics::arm::wrap(out.human_like_rad - phi);
+            let s = &mut self.swivel;
+            s.n += 1;
+            s.sum_sq += d * d;
+            if d.abs() > s.max_abs {
+                s.max_abs = d.abs();
+                s.max_signed = d;
+            }
+            diff = Some(d);
+        }
+        (out, diff)
     }
 }
 
@@ -118,28 +274,29 @@ impl Node for ArmOuter {
     }
 
     fn tick(&mut self, io: &mut dyn Io, now: MonoTime) {
-        let measured = io
+        if let Some(q) = io
             .take_as::<JointState>(Topic::JointStateCopy)
             .filter(|s| {
                 usize::from(s.count) == JOINTS
                     && s.angle_rad[..JOINTS].iter().all(|a| a.is_finite())
             })
-            .map(|s| core::array::from_fn::<f64, JOINTS, _>(|i| s.angle_rad[i]));
-        if let Some(q) = measured {
-            self.measured = Some((q, now));
+            .map(|s| core::array::from_fn::<f64, JOINTS, _>(|i| s.angle_rad[i]))
+        {
+            self.measured = Some(q);
         }
+        let deviation = self.verify(io, now);
         // The arm far from what this loop asks (the joint loop refused a jump and holds, or
         // the arm was moved): after replan_after_s, the exercise restarts from where it is.
-        if let (Some((q, _)), Some(r)) = (self.measured, &self.last) {
+        if let (Some(q), Some(r)) = (self.measured, &self.last) {
             let far = (0..JOINTS).any(|i| {
-                exo_kinematics::arm::wrap(q[i] - r.angle_rad[i]).abs() > self.replan_beyond_rad
+                exo_kinematics::arm::wrap(q[i] - r.angle_rad[i]).abs() > self.cfg.replan_beyond_rad
             });
             match (far, self.far_since) {
                 (false, _) => self.far_since = None,
                 (true, None) => self.far_since = Some(now),
-                (true, Some(t)) if now.secs_since(t) >= self.replan_after_s => {
+                (true, Some(t)) if now.secs_since(t) >= self.cfg.replan_after_s => {
                     io.note(format_args!(
-                        "arm: the arm is away from its reference; the exercise restarts from the measured pose"
+                        "arm: the arm is away from its reference; the motion restarts from the measured pose"
                     ));
                     self.start = None;
                     self.far_since = None;
@@ -151,19 +308,36 @@ impl Node for ArmOuter {
         let start = match self.start {
             Some(s) => s,
             None => {
-                // The exercise starts from the arm as measured: nothing is sent before the
+                // The motion starts from the arm as measured: nothing is sent before the
                 // first valid seven-joint state.
-                let Some((q, _)) = self.measured else {
+                let Some(q) = self.measured else {
                     return;
                 };
                 self.task.begin_at(&q);
+                let p = self.arm7.forward_side(self.cfg.side, &q);
+                self.follow_target = Some((
+                    p.wrist_m,
+                    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(p.hand)),
+                ));
                 self.last_t = None;
-                io.note(format_args!("arm: exercise starts from the measured pose"));
+                io.note(format_args!("arm: motion starts from the measured pose"));
                 *self.start.insert(now)
             }
         };
         let t = now.secs_since(start);
-        let r = self.task.step(t, self.last_t.map_or(0.0, |l| t - l));
+        let dt = self.last_t.map_or(0.0, |l| t - l);
+        let fresh = self.monitor.as_ref().is_some_and(|m| m.tracked_fresh(now));
+        let (r, swivel_diff) = match self.cfg.mode {
+            ArmMode::Reach => (self.task.step(t, dt), None),
+            ArmMode::Follow => self.follow_step(dt, fresh),
+        };
+        if let Some(mut m) = deviation {
+            if let Some(d) = swivel_diff {
+                m.angle_rad[5] = d;
+                m.status |= exo_types::arm_status::SWIVEL_COMPARED;
+            }
+            io.send(Topic::ArmDeviation, m);
+        }
         self.last_t = Some(t);
         let holding = matches!(r.status, ArmStatus::Holding(_));
         if let ArmStatus::Holding(why) = r.status
@@ -178,6 +352,18 @@ impl Node for ArmOuter {
         m.header = Header::new(Stage::Cartesian, self.seq, now.0);
         if holding {
             m.header.flags |= flags::DEGRADED;
+        }
+        if self
+            .monitor
+            .as_ref()
+            .is_some_and(DeviationMonitor::stopping)
+        {
+            m.header.flags |= flags::HOLD;
+        }
+        if !fresh {
+            // Reaching, the tracked arm only verifies the therapy: without it the exercise
+            // goes on, unverified, and says so (following, it already holds).
+            m.header.flags |= flags::STALE_INPUT;
         }
         m.angle_rad[..JOINTS].copy_from_slice(&r.angle_rad);
         m.velocity_radps[..JOINTS].copy_from_slice(&r.velocity_radps);

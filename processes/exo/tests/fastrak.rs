@@ -30,9 +30,11 @@ fn serve(
     master.link(&link).unwrap();
     std::thread::spawn(move || {
         let mut truth = Vec::new();
+        let motion = arm.motion;
         let k = serve_fastrak(
             &master,
             &arm,
+            &mut |t| motion.at(t),
             &|| stop.load(Ordering::Relaxed),
             &mut |m| truth.push(m),
             &mut |_| {},

@@ -347,6 +347,9 @@ impl ArmJoint {
             tripped,
             reference_jumped: jumped,
             hold_elapsed: now.secs_since(self.modes.since()) >= self.cfg.hold_duration_s,
+            hold_requested: self
+                .reference
+                .is_some_and(|r| r.header.has(exo_types::flags::HOLD)),
         };
         let before = self.modes.counts();
         match self.modes.update(&conditions, now) {

@@ -442,6 +442,10 @@ impl JointStage {
             // the joints jump to, so no reference is refused for its distance.
             reference_jumped: false,
             hold_elapsed: now.secs_since(self.modes.since()) >= self.cfg.hold_duration_s,
+            hold_requested: ref_fresh
+                && self
+                    .reference
+                    .is_some_and(|r| r.header.has(exo_types::flags::HOLD)),
         };
         let before = self.modes.counts();
         match self.modes.update(&conditions, now) {

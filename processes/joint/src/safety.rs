@@ -5,8 +5,8 @@
 //!
 //! - `Inactive` → `Hold` at the first fresh joint state (at the start posture).
 //! - `Hold` → `Track` once the start-up hold has lasted and a reference is fresh.
-//! - `Track` → `SafeHold` at the measured pose when the reference goes stale or jumps away
-//!   from the joints; `SafeHold` → `Track` only after an explicit `Reenable` and with a fresh
+//! - `Track` → `SafeHold` at the measured pose when the reference goes stale, jumps away
+//!   from the joints or asks for a hold (`flags::HOLD`); `SafeHold` → `Track` only after an explicit `Reenable` and with a fresh
 //!   reference.
 //! - Any torque mode → `Fault` when the joint state goes stale; `Fault` → `SafeHold` at the
 //!   measured pose when it is fresh again (never straight back to tracking).
@@ -28,6 +28,8 @@ pub struct Conditions {
     pub reference_jumped: bool,
     /// The start-up hold has lasted its duration.
     pub hold_elapsed: bool,
+    /// The newest reference asks for a hold (`flags::HOLD`: a monitor of the outer loop).
+    pub hold_requested: bool,
 }
 
 /// What the stage must do on a transition.
@@ -54,6 +56,8 @@ pub struct SafetyCounts {
     pub trips: u64,
     /// Entries into `Fault` because the joint state went stale.
     pub state_stale: u64,
+    /// Entries into `SafeHold` because the outer loop asked for a hold.
+    pub hold_requests: u64,
 }
 
 /// The mode machine.
@@ -151,7 +155,11 @@ impl ModeMachine {
             JointMode::Hold => {
                 if !c.state_fresh {
                     self.fault(now)
-                } else if c.hold_elapsed && c.reference_fresh && !c.reference_jumped {
+                } else if c.hold_elapsed
+                    && c.reference_fresh
+                    && !c.reference_jumped
+                    && !c.hold_requested
+                {
                     self.enter(JointMode::Track, now);
                     Action::Track
                 } else {
@@ -164,6 +172,9 @@ impl ModeMachine {
                 } else if c.reference_jumped {
                     self.counts.reference_jumps += 1;
                     self.safe_hold(now)
+                } else if c.hold_requested {
+                    self.counts.hold_requests += 1;
+                    self.safe_hold(now)
                 } else if !c.reference_fresh {
                     self.counts.reference_stale += 1;
                     self.safe_hold(now)
@@ -174,7 +185,11 @@ impl ModeMachine {
             JointMode::SafeHold => {
                 if !c.state_fresh {
                     self.fault(now)
-                } else if self.reenable_pending && c.reference_fresh && !c.reference_jumped {
+                } else if self.reenable_pending
+                    && c.reference_fresh
+                    && !c.reference_jumped
+                    && !c.hold_requested
+                {
                     self.reenable_pending = false;
                     self.enter(JointMode::Track, now);
                     Action::Track
@@ -207,6 +222,7 @@ mod tests {
         tripped: false,
         reference_jumped: false,
         hold_elapsed: true,
+        hold_requested: false,
     };
 
     fn at(ms: u64) -> MonoTime {
@@ -291,5 +307,24 @@ mod tests {
         };
         assert_eq!(f.update(&blind, at(1)), Action::None);
         assert_eq!(f.mode(), JointMode::Fault);
+    }
+
+    #[test]
+    fn a_hold_request_stops_tracking_and_blocks_it_while_it_lasts() {
+        let mut m = ModeMachine::default();
+        m.update(&FRESH, at(0));
+        m.update(&FRESH, at(1));
+        assert_eq!(m.mode(), JointMode::Track);
+        let hold = Conditions {
+            hold_requested: true,
+            ..FRESH
+        };
+        assert_eq!(m.update(&hold, at(2)), Action::HoldMeasured);
+        m.reenable();
+        assert_eq!(m.update(&hold, at(3)), Action::None);
+        assert_eq!(m.mode(), JointMode::SafeHold);
+        // The request gone, the pending re-enable resumes tracking.
+        assert_eq!(m.update(&FRESH, at(4)), Action::Track);
+        assert_eq!(m.counts().hold_requests, 1);
     }
 }

@@ -277,6 +277,101 @@ pub struct ArmConfig {
     pub fastrak: EmulatorConfig,
     /// The 7-DoF arm the upper-limb exoskeleton drives (digest 001), simulated at 1 kHz.
     pub exo7: Exo7Config,
+    /// What the tracked arm does.
+    pub patient: PatientArmConfig,
+}
+
+/// What the tracked patient's arm does (`[plant.arm.patient]`).
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PatientMotion {
+    /// It is in the exoskeleton and follows its pose (the 7-DoF joints mapped to the tracked
+    /// model, [`exo_kinematics::arm_map`]), with a first-order lag: the reaching exercise.
+    #[default]
+    Follows,
+    /// It performs `motion` on its own (a demonstration for `cartesian.arm.mode = "follow"`,
+    /// or the tracker's own checks).
+    Moves,
+}
+
+/// `[plant.arm.patient]`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PatientArmConfig {
+    /// What the arm does.
+    pub motion: PatientMotion,
+    /// Lag of a following arm behind the exoskeleton, s (first order).
+    pub lag_s: f64,
+    /// Intervals `[start_s, end_s]` (since the emulator started) in which the arm stops where
+    /// it is: the patient stops following (a spasm, discomfort) — the fault the deviation
+    /// monitor must catch.
+    pub freeze_s: Vec<[f64; 2]>,
+}
+
+impl Default for PatientArmConfig {
+    fn default() -> Self {
+        Self {
+            motion: PatientMotion::Follows,
+            lag_s: 0.03,
+            freeze_s: Vec::new(),
+        }
+    }
+}
+
+/// The tracked arm's angles over time: following the exoskeleton or moving on its own, frozen
+/// in the configured intervals.
+#[derive(Clone, Debug)]
+pub struct PatientArm {
+    cfg: PatientArmConfig,
+    motion: ArmMotion,
+    map: exo_kinematics::arm_map::ArmMap,
+    q: Option<[f64; JOINTS]>,
+    last_t: f64,
+}
+
+impl PatientArm {
+    /// The arm of `cfg` (its `motion` when it moves on its own) beside the exoskeleton `map`.
+    pub fn new(a: &ArmConfig, map: exo_kinematics::arm_map::ArmMap) -> Self {
+        Self {
+            cfg: a.patient.clone(),
+            motion: a.motion,
+            map,
+            q: None,
+            last_t: 0.0,
+        }
+    }
+
+    /// Whether the arm is frozen at `t_s`.
+    pub fn frozen(&self, t_s: f64) -> bool {
+        self.cfg
+            .freeze_s
+            .iter()
+            .any(|[a, b]| (*a..*b).contains(&t_s))
+    }
+
+    /// The arm's angles at `t_s` with the exoskeleton at `exo` (rad; `None`: not known yet).
+    pub fn at(&mut self, t_s: f64, exo: Option<&[f64; 7]>) -> [f64; JOINTS] {
+        let dt = (t_s - self.last_t).max(0.0);
+        self.last_t = t_s;
+        if let (true, Some(q)) = (self.frozen(t_s), self.q) {
+            return q;
+        }
+        let q = match (self.cfg.motion, exo) {
+            (PatientMotion::Moves, _) | (PatientMotion::Follows, None) => self.motion.at(t_s),
+            (PatientMotion::Follows, Some(e)) => {
+                let (target, _) = self.map.to_model(e);
+                match self.q {
+                    Some(q) if self.cfg.lag_s > 0.0 => {
+                        let k = 1.0 - (-dt / self.cfg.lag_s).exp();
+                        std::array::from_fn(|j| q[j] + arm::wrap(target[j] - q[j]) * k)
+                    }
+                    _ => target,
+                }
+            }
+        };
+        self.q = Some(q);
+        q
+    }
 }
 
 /// The simulated 7-DoF arm (`[plant.arm.exo7]`): [`exo_kinematics::arm7::ArmDynamics`] under the
@@ -295,6 +390,8 @@ pub struct Exo7Config {
     /// Largest torque each drive accepts, N·m; a command above it is refused (the joint
     /// stage's own limits, `joint.arm.torque_limit_nm`, sit below these).
     pub drive_torque_limit_nm: [f64; 7],
+    /// Which arm (must be `cartesian.arm.side`): the patient's tracked arm is mapped to it.
+    pub side: exo_kinematics::arm7::Side,
 }
 
 impl Default for Exo7Config {
@@ -313,6 +410,7 @@ impl Default for Exo7Config {
             drive_timeout_ms: 2.5,
             brake_nms: 5.0,
             drive_torque_limit_nm: [80.0, 80.0, 40.0, 50.0, 10.0, 8.0, 8.0],
+            side: exo_kinematics::arm7::Side::Right,
         }
     }
 }
@@ -327,6 +425,7 @@ impl Default for ArmConfig {
             noise: TrackerNoise::default(),
             fastrak: EmulatorConfig::default(),
             exo7: Exo7Config::default(),
+            patient: PatientArmConfig::default(),
         }
     }
 }
@@ -367,6 +466,27 @@ impl ArmConfig {
             if !(v >= 0.0) {
                 return Err(ConfigError::new(S, f, v, "must be ≥ 0"));
             }
+        }
+        let p = &self.patient;
+        if !(p.lag_s.is_finite() && p.lag_s >= 0.0) {
+            return Err(ConfigError::new(
+                S,
+                "arm.patient.lag_s",
+                p.lag_s,
+                "must be ≥ 0",
+            ));
+        }
+        if let Some([a, b]) = p
+            .freeze_s
+            .iter()
+            .find(|[a, b]| !(a.is_finite() && b.is_finite() && a <= b))
+        {
+            return Err(ConfigError::new(
+                S,
+                "arm.patient.freeze_s",
+                format!("[{a}, {b}]"),
+                "each [start, end] needs start ≤ end",
+            ));
         }
         let e = &self.exo7;
         if !(e.rate_hz.is_finite() && (100.0..=20_000.0).contains(&e.rate_hz)) {

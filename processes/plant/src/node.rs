@@ -56,6 +56,25 @@ impl Node for Plant {
     }
 }
 
+/// The 7-DoF arm's newest joint angles, shared with a thread beside the physics loop (the
+/// emulated tracker, whose patient arm follows the exoskeleton). The loop never waits for it:
+/// a write that finds the lock taken is skipped (the next period writes again).
+#[derive(Clone, Debug, Default)]
+pub struct SharedPose(std::sync::Arc<std::sync::Mutex<Option<[f64; JOINTS]>>>);
+
+impl SharedPose {
+    /// The newest angles, rad.
+    pub fn get(&self) -> Option<[f64; JOINTS]> {
+        self.0.lock().map_or(None, |g| *g)
+    }
+
+    fn offer(&self, q: &[f64; JOINTS]) {
+        if let Ok(mut g) = self.0.try_lock() {
+            *g = Some(*q);
+        }
+    }
+}
+
 /// The simulated 7-DoF arm with its drives, as a periodic node.
 #[derive(Clone, Debug)]
 pub struct ArmPlant {
@@ -69,6 +88,7 @@ pub struct ArmPlant {
     tick: u64,
     seq: u64,
     counters: StageCounters,
+    shared: Option<SharedPose>,
 }
 
 impl ArmPlant {
@@ -91,7 +111,14 @@ impl ArmPlant {
             tick: 0,
             seq: 0,
             counters: StageCounters::default(),
+            shared: None,
         }
+    }
+
+    /// The plant offering its angles every period to `pose`.
+    pub fn sharing_pose(mut self, pose: SharedPose) -> Self {
+        self.shared = Some(pose);
+        self
     }
 
     /// The joint angles, rad.
@@ -140,6 +167,9 @@ impl Node for ArmPlant {
         }
         let dt = self.period_ns as f64 * 1e-9;
         self.model.step(&mut self.q, &mut self.qd, &tau, dt);
+        if let Some(p) = &self.shared {
+            p.offer(&self.q);
+        }
         self.seq += 1;
         let mut s = JointState::zeroed();
         s.header = Header::new(Stage::Plant, self.seq, now.0);

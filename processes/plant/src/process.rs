@@ -2,7 +2,7 @@
 //! with the emulated FASTRAK on a pseudo-terminal (upper limb); its node on absolute 1 kHz
 //! deadlines.
 
-use crate::node::ArmPlant;
+use crate::node::{ArmPlant, SharedPose};
 use crate::{Config, Plant};
 use exo_runtime::args::StageArgs;
 use exo_runtime::clock::{self, Periodic};
@@ -66,15 +66,17 @@ fn run_arm(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
         link.display()
     );
     let (arm, helper) = (cfg.arm.clone(), ctx.helper());
+    let pose = SharedPose::default();
+    let exo_pose = pose.clone();
     let emulator = std::thread::Builder::new()
         .name("fastrak-emulator".into())
         .spawn(move || {
-            if let Err(e) = emulate(&master, &arm, &helper) {
+            if let Err(e) = emulate(&master, &arm, &exo_pose, &helper) {
                 tracing::error!("FASTRAK emulator stopped: {e}");
             }
         })
         .map_err(|e| StageError::runtime("cannot start the FASTRAK emulator", e))?;
-    let mut exo7 = ArmPlant::new(&cfg.arm.exo7);
+    let mut exo7 = ArmPlant::new(&cfg.arm.exo7).sharing_pose(pose);
     let how = Periodically {
         deferred_offset_ns: 0,
         first_after_a_period: true,
@@ -92,13 +94,22 @@ fn run_arm(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
 fn emulate(
     master: &exo_runtime::pty::PtyMaster,
     arm: &crate::arm::ArmConfig,
+    exo_pose: &SharedPose,
     helper: &Helper,
 ) -> Result<(), StageError> {
     let node = helper.node("exo-plant-fastrak")?;
     let mut truth = helper.output::<exo_types::ArmState>(&node, Topic::ArmTruth)?;
+    let map = exo_kinematics::arm_map::ArmMap::new(
+        exo_kinematics::arm7::Arm7::default(),
+        arm.exo7.side,
+        arm.params,
+    )
+    .map_err(|e| StageError::runtime("the patient's arm", std::io::Error::other(e)))?;
+    let mut patient = crate::arm::PatientArm::new(arm, map);
     let k = serve_fastrak(
         master,
         arm,
+        &mut |t| patient.at(t, exo_pose.get().as_ref()),
         &signals::requested,
         &mut |m| {
             truth.publish(m, clock::now());
@@ -137,13 +148,15 @@ pub struct EmulatorCycle {
 }
 
 /// Runs the emulated FASTRAK on `master` until `stop()`: each measurement cycle (absolute
-/// deadlines at `rate_hz`) samples the next active station at the arm's pose and queues its
+/// deadlines at `rate_hz`) samples the next active station at the arm's pose (`arm_at(t_s)`, the
+/// tracked model's angles `t_s` after the start) and queues its
 /// record, written when its last byte would have crossed the line (`latency_s` plus the bytes
 /// at `baud`); commands from the host are read every cycle. `truth` gets the true angles of
 /// every record (`status` = station, origin = sample time); `cycle` is called once per cycle.
 pub fn serve_fastrak(
     master: &exo_runtime::pty::PtyMaster,
     a: &crate::arm::ArmConfig,
+    arm_at: &mut dyn FnMut(f64) -> [f64; 5],
     stop: &dyn Fn() -> bool,
     truth: &mut dyn FnMut(exo_types::ArmState),
     cycle: &mut dyn FnMut(EmulatorCycle),
@@ -206,7 +219,7 @@ pub fn serve_fastrak(
         }
         for st in stations {
             bytes.clear();
-            let q = a.motion.at(t_s);
+            let q = arm_at(t_s);
             let pose = crate::arm::sensor_pose(&cal, &t_sw, &q, st, &a.noise, &mut noise);
             emu.record(st, &pose, &mut bytes);
             emu.corrupt(&mut bytes, &f.corruption, silent_at(&f.corruption, t_s));

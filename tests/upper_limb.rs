@@ -1,0 +1,236 @@
+//! The upper limb's fault suite over real processes (issue 18), each test in its own domain,
+//! beside the legs' `faults.rs`: every stage but the joint stage killed and frozen at seeded
+//! random moments, the tracker's line damaged (garbage bytes, a silent device) throughout, the
+//! patient's arm freezing while the exoskeleton moves it (the deviation monitor must stop the
+//! arm), and follow mode (the exoskeleton's wrist on the tracked wrist). Safety is asserted on
+//! any machine (`assert_arm_safe_and_recovered`); timing bounds (the safe hold within 25 ms of
+//! the last fresh reference) are printed always and asserted as in `faults.rs`. The plant's
+//! own death (the pseudo-terminal closed: the tracker unplugged) is in `pipeline.rs`.
+#![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
+
+mod common;
+use common::*;
+use serde_json::Value;
+use std::time::Duration;
+
+/// The seeded generator of `faults.rs` (`EXO_FAULT_SEED` replays a run).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn signal(pid: i32, sig: i32) {
+    // SAFETY: plain syscall on a process of this test's own run.
+    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
+}
+
+fn config(name: &str, text: &str) -> std::path::PathBuf {
+    let p = std::env::temp_dir().join(format!("exo-test-{}-{name}.toml", std::process::id()));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn process<'a>(s: &'a Value, stage: &str) -> &'a Value {
+    s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == stage)
+        .unwrap()
+}
+
+#[test]
+fn upper_limb_stages_killed_and_frozen_with_a_damaged_tracker_line_leave_the_arm_safe() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let seed = std::env::var("EXO_FAULT_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| u64::from(std::process::id()) | 1);
+    eprintln!("EXO_FAULT_SEED={seed}");
+    let mut rng = Rng(seed);
+    // Garbage on the line all along (flipped and dropped bytes, cut records) and the device
+    // silent for 0.6 s.
+    let cfg = config(
+        "arm-faults",
+        "[runtime]\nprofile = \"upper-limb\"\n\
+         [plant.arm.fastrak.corruption]\nflip_probability = 0.0005\ndrop_probability = 0.0005\n\
+         cut_probability = 0.002\nsilence_s = [[5.0, 5.6]]\n",
+    );
+    let d = domain("uk");
+    let dir = report_dir("uk");
+    let (mut child, _) = run_and_find(
+        &[
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "20",
+            "--domain",
+            &d,
+        ],
+        &dir,
+        "plant",
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    // Each stage killed twice and frozen once (SIGSTOP past the 500 ms heartbeat timeout: the
+    // supervisor kills it as frozen), in a shuffled order.
+    let mut order = Vec::new();
+    for st in ["acquisition", "fusion", "cartesian"] {
+        order.extend([(st, false), (st, false), (st, true)]);
+    }
+    for i in (1..order.len()).rev() {
+        let j = (rng.next() * (i + 1) as f64) as usize;
+        order.swap(i, j.min(i));
+    }
+    let mut done = Vec::new();
+    for (stage, freeze) in &order {
+        std::thread::sleep(Duration::from_secs_f64(1.0 + 0.6 * rng.next()));
+        let pid = stage_pid(stage, child.id()).unwrap_or_else(|| panic!("{stage} is not running"));
+        if *freeze {
+            signal(pid, libc::SIGSTOP);
+        } else {
+            signal(pid, libc::SIGKILL);
+        }
+        done.push((*stage, *freeze, pid));
+    }
+    let st = wait_with_timeout(&mut child, Duration::from_secs(60));
+    assert!(st.success(), "exit status {st}");
+    let s = summary(&dir);
+    let faults = s["faults"].as_array().unwrap();
+    eprintln!("done {done:?}\nfaults {faults:?}\nevents {:?}", events(&s));
+    assert_eq!(faults.len(), done.len(), "{faults:?}");
+    for ((stage, freeze, pid), f) in done.iter().zip(faults) {
+        assert_eq!(f["stage"].as_str(), Some(*stage), "{f}");
+        assert_eq!(f["pid"].as_i64(), Some(i64::from(*pid)), "{f}");
+        let what = f["what"].as_str().unwrap();
+        if *freeze {
+            assert!(what.starts_with("frozen"), "{f}");
+        } else {
+            assert_eq!(what, "killed by signal 9", "{f}");
+        }
+        assert!(f["restarted"].as_bool().unwrap(), "{f}");
+        assert!(f["recovered"].as_bool().unwrap(), "{f}");
+    }
+    // Each outer-loop death or freeze held the arm within 25 ms of its last reference.
+    let holds: Vec<_> = events(&s)
+        .into_iter()
+        .filter(|(m, _, _)| m == "SafeHold")
+        .collect();
+    let cartesian = done.iter().filter(|(st, _, _)| *st == "cartesian").count();
+    assert!(holds.len() >= cartesian, "{holds:?}");
+    for (_, at, after) in &holds {
+        timing_bound(
+            &s,
+            *after <= 25.0,
+            &format!("SafeHold at {at} s, {after} ms after the last reference (bound 25 ms)"),
+        );
+    }
+    assert!(s["reenables"].as_u64().unwrap() >= cartesian as u64);
+    assert_arm_safe_and_recovered(&s);
+    // The damaged line was noticed and survived: bad records rejected by the driver, the
+    // silence and every acquisition or fusion loss seen as stale estimates, never as data.
+    let acq = &process(&s, "acquisition")["rejections"];
+    assert!(
+        acq.as_object()
+            .unwrap()
+            .values()
+            .any(|v| v.as_u64().unwrap() > 0),
+        "{acq}"
+    );
+    assert!(s["stale"].as_u64().unwrap() > 0);
+    // The patient followed throughout: the monitor never stopped the arm.
+    assert_eq!(s["therapy"]["stops"].as_u64(), Some(0), "{}", s["therapy"]);
+    assert!(shm_files(&d).is_empty());
+}
+
+#[test]
+fn a_patient_who_stops_following_stops_the_arm_which_resumes_when_they_follow_again() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // The patient's arm freezes 3 s into the emulator's run, for 2 s, while the exercise
+    // moves the exoskeleton on.
+    let cfg = config(
+        "arm-freeze",
+        "[runtime]\nprofile = \"upper-limb\"\n[plant.arm.patient]\nfreeze_s = [[3.0, 5.0]]\n",
+    );
+    let d = domain("uf");
+    let dir = report_dir("uf");
+    let (mut child, _) = run_and_find(
+        &[
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "8",
+            "--domain",
+            &d,
+        ],
+        &dir,
+        "plant",
+    );
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "exit status {st}");
+    let s = summary(&dir);
+    let t = &s["therapy"];
+    eprintln!("therapy {t}\nevents {:?}", events(&s));
+    // Stopped once, by the monitor: the joint loop held (the drives stayed on), then tracked
+    // again once the patient followed.
+    assert_eq!(t["stops"].as_u64(), Some(1), "{t}");
+    let first = t["first_stop_s"].as_f64().unwrap();
+    let ev = events(&s);
+    let hold = ev
+        .iter()
+        .find(|(m, at, _)| m == "SafeHold" && (*at - first).abs() < 0.05)
+        .unwrap_or_else(|| panic!("no SafeHold at the stop ({first} s): {ev:?}"));
+    assert!(
+        ev.iter()
+            .any(|(m, at, _)| m == "Track" && *at > hold.1 + 1.0),
+        "{ev:?}"
+    );
+    assert!(
+        !ev.iter().any(|(m, _, _)| m.starts_with("DrivesDisabled")),
+        "{ev:?}"
+    );
+    // Beyond the 12° bound for the 0.3 s it takes to stop, and while the patient stayed
+    // away; the largest deviation is the elbow's, the exercise's main motion.
+    assert!(t["beyond_bound_s"].as_f64().unwrap() >= 0.3, "{t}");
+    assert!(t["joints"][3]["max_deg"].as_f64().unwrap() > 12.0, "{t}");
+    let joint = process(&s, "joint");
+    assert!(joint["cycles"].as_u64().unwrap() > 7000);
+    assert_arm_safe_and_recovered(&s);
+    assert!(shm_files(&d).is_empty());
+}
+
+#[test]
+fn in_follow_mode_the_exoskeletons_wrist_tracks_the_tracked_wrist() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let d = domain("uw");
+    let dir = report_dir("uw");
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/arm-follow.toml");
+    let (mut child, _) = run_and_find(
+        &["run", "--config", cfg, "--duration", "10", "--domain", &d],
+        &dir,
+        "plant",
+    );
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "exit status {st}");
+    let s = summary(&dir);
+    let t = &s["therapy"];
+    eprintln!("therapy {t}");
+    // The tracked wrist at the exoskeleton's lengths: within a centimetre RMS (the wrist
+    // target moves at most 0.5 m/s; the lag is the tracker's, the chain's and the arm's).
+    assert!(t["compared"].as_u64().unwrap() > 1000, "{t}");
+    assert!(t["wrist_rms_m"].as_f64().unwrap() < 0.01, "{t}");
+    assert!(t["wrist_max_m"].as_f64().unwrap() < 0.05, "{t}");
+    // Following, the deviation never stops the arm (the tracked arm is another arm).
+    assert_eq!(t["stops"].as_u64(), Some(0));
+    // The predictor met the tracked arm's own φ on most cycles.
+    assert!(t["swivel_compared"].as_u64().unwrap() > 800, "{t}");
+    assert!(t["swivel_rms_deg"].as_f64().unwrap().is_finite());
+    assert_arm_safe_and_recovered(&s);
+    assert!(shm_files(&d).is_empty());
+}
