@@ -3,7 +3,9 @@
 //! [`ArmOuter`] (the reaching task choosing φ and the seven joint references at
 //! `cartesian.arm_rate_hz`), the joint loop's [`ArmJoint`], the simulated arm [`ArmPlant`].
 //! The same nodes run in `exo run --profile upper-limb`; the tracker's stages (a device and its
-//! frames) have no lock-step counterpart. Deterministic.
+//! frames) have no lock-step counterpart: the patient's arm ([`PatientArm`], following the
+//! exoskeleton or not, freezing where configured) is injected as fusion's estimate would be,
+//! without the device's noise. Deterministic.
 
 use crate::bus::Bus;
 use crate::config::ExoConfig;
@@ -12,10 +14,12 @@ use exo_cartesian::arm::{ArmStatus, Refusal, hand_of, swivel_of};
 use exo_cartesian::node::ArmOuter;
 use exo_joint::arm::ArmJoint;
 use exo_kinematics::arm::wrap;
+use exo_kinematics::arm_map::ArmMap;
 use exo_kinematics::arm7::{Arm7, JOINTS};
+use exo_plant::arm::PatientArm;
 use exo_plant::node::ArmPlant;
 use exo_types::topology::{self, Node, Profile, Topic};
-use exo_types::{JointCommand, Message, MonoTime, Stage, Telemetry};
+use exo_types::{ArmState, JointCommand, Message, MonoTime, Stage, Telemetry};
 use serde::Serialize;
 /// One outer-loop cycle of a run.
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -83,8 +87,14 @@ pub struct ReachChain {
     pub cartesian: ArmOuter,
     /// The inner loop.
     pub joint: ArmJoint,
+    /// The tracked patient's arm: what fusion would publish from the tracker (the simulated
+    /// truth at the tracker's rate, no device noise), injected on `Arm` at 120 Hz; `None`
+    /// leaves the outer loop without a tracked arm.
+    pub patient: Option<PatientArm>,
     bus: Bus,
     next_due: [u64; 3],
+    next_tracked_ns: u64,
+    tracked_seq: u64,
     tick: u64,
     period_ns: u64,
 }
@@ -102,8 +112,19 @@ impl ReachChain {
             plant: ArmPlant::new(&exo7),
             cartesian,
             joint: ArmJoint::new(&cfg.joint)?,
+            patient: Some(PatientArm::new(
+                &cfg.plant.arm,
+                ArmMap::new(
+                    Arm7::default(),
+                    cfg.plant.arm.exo7.side,
+                    cfg.plant.arm.params,
+                )
+                .map_err(|source| Refusal::Kinematics { index: 0, source })?,
+            )),
             bus: Bus::new(topology::chain(Profile::UpperLimb)),
             next_due: [0; 3],
+            next_tracked_ns: 0,
+            tracked_seq: 0,
             tick: 0,
             period_ns,
         })
@@ -133,6 +154,24 @@ impl ReachChain {
     /// would not: its inputs wait, its outputs stop (fault tests).
     pub fn tick_stalled(&mut self, stalled: Option<Stage>) {
         let now = self.now();
+        if let Some(p) = self.patient.as_mut()
+            && now.0 >= self.next_tracked_ns
+        {
+            let t0 = 1_000_000_000;
+            if self.next_tracked_ns == 0 {
+                self.next_tracked_ns = now.0;
+            }
+            self.next_tracked_ns += (1e9 / 120.0) as u64;
+            let q = p.at(now.secs_since(MonoTime(t0)), Some(&self.plant.angles()));
+            self.tracked_seq += 1;
+            let mut m = ArmState::zeroed();
+            m.header = exo_types::Header::new(Stage::Fusion, self.tracked_seq, now.0);
+            m.header.flags |= exo_types::flags::SIMULATED;
+            m.angle_rad[..5].copy_from_slice(&q);
+            m.count = 5;
+            self.bus
+                .inject(Topic::Arm, exo_types::topology::Msg::ArmState(m));
+        }
         self.tick += 1;
         self.bus.begin_tick();
         let mut k = 0;
@@ -283,8 +322,8 @@ mod tests {
         }
         let (v, n) = chain.bus().violations();
         assert_eq!(n, 0, "{v:?}");
-        // Every port of the three stages it runs is used; the tracker's two have no
-        // lock-step counterpart.
+        // Every port of the three stages it runs is used (the tracked arm is injected as
+        // fusion's output); the tracker's stages have no lock-step counterpart.
         let unused: Vec<_> = chain
             .bus()
             .unused()

@@ -159,3 +159,56 @@ fn the_drives_refuse_torques_above_their_own_limit_whatever_the_joint_stage_send
     );
     assert!(chain.plant.drives().tripped());
 }
+
+#[test]
+fn a_patient_arm_that_freezes_is_caught_by_the_deviation_monitor_and_the_arm_holds() {
+    let mut cfg = ExoConfig::default();
+    cfg.plant.arm.patient.freeze_s = vec![[2.0, 4.5]];
+    let mut chain = ReachChain::new(&cfg).unwrap();
+    let (mut stop_at, mut hold_at, mut q_at_hold) = (None, None, None);
+    let mut reenabled = false;
+    let mut tracked_again = None;
+    for k in 0..6000u64 {
+        chain.tick();
+        let t = k as f64 * 1e-3;
+        let stopping = chain.cartesian.monitor().is_some_and(|m| m.stopping());
+        if stopping && stop_at.is_none() {
+            stop_at = Some(t);
+        }
+        if hold_at.is_none() && chain.joint.mode() == JointMode::SafeHold {
+            hold_at = Some(t);
+            q_at_hold = Some(chain.plant.angles());
+        }
+        // While stopped the arm holds still, its drives on.
+        if stopping && let Some(q0) = q_at_hold {
+            assert!(
+                max_diff(&chain.plant.angles(), &q0) < 0.01,
+                "moved at {t} s"
+            );
+            assert!(chain.plant.drives().enabled());
+        }
+        // The supervisor's re-enable, once the monitor let go.
+        if stop_at.is_some() && !stopping && !reenabled {
+            reenable(&mut chain, 1);
+            reenabled = true;
+        }
+        if reenabled && tracked_again.is_none() && chain.joint.mode() == JointMode::Track {
+            tracked_again = Some(t);
+        }
+    }
+    let (stop, hold) = (
+        stop_at.expect("never stopped"),
+        hold_at.expect("never held"),
+    );
+    eprintln!("stopped {stop:.3} s, held {hold:.3} s, tracking again {tracked_again:?}");
+    // The freeze at 2 s, as the first reach ends (slowly, minimum jerk) and the second
+    // starts: 12° away about a second later, then 0.3 s more.
+    assert!(stop > 2.3 && stop < 4.0, "{stop}");
+    // The joint loop holds at the next reference (120 Hz), by the outer loop's request.
+    assert!(hold >= stop && hold - stop < 0.01, "{hold} vs {stop}");
+    assert_eq!(chain.joint.safety_counts().hold_requests, 1);
+    assert_eq!(chain.cartesian.monitor().unwrap().stops(), 1);
+    // The patient follows again from 4.5 s: the arm tracks once re-enabled.
+    let back = tracked_again.expect("never tracked again");
+    assert!(back > 4.5, "{back}");
+}
