@@ -17,23 +17,6 @@ use common::*;
 use serde_json::Value;
 use std::time::Duration;
 
-/// A small seeded generator for the kill moments (the seed is printed, so a failure can be
-/// replayed with `EXO_FAULT_SEED`).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
-fn kill(pid: i32, sig: i32) {
-    // SAFETY: plain syscall on a process of this test's own run.
-    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
-}
-
 fn rejections(s: &Value, stage: &str) -> Value {
     s["processes"]
         .as_array()
@@ -47,12 +30,7 @@ fn rejections(s: &Value, stage: &str) -> Value {
 #[test]
 fn every_stage_but_joint_killed_in_turn_at_random_moments_is_restarted_and_the_patient_held() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let seed = std::env::var("EXO_FAULT_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| u64::from(std::process::id()) | 1);
-    eprintln!("EXO_FAULT_SEED={seed}");
-    let mut rng = Rng(seed);
+    let mut rng = Rng::from_env();
     let d = domain("k");
     let dir = report_dir("k");
     let (mut child, _) = run_and_find(&["run", "--duration", "15", "--domain", &d], &dir, "plant");
@@ -69,7 +47,7 @@ fn every_stage_but_joint_killed_in_turn_at_random_moments_is_restarted_and_the_p
         // A random moment 1.2–2.2 s after the previous kill (time to restart and re-enable).
         std::thread::sleep(Duration::from_secs_f64(1.2 + rng.next()));
         let pid = stage_pid(stage, child.id()).unwrap_or_else(|| panic!("{stage} is not running"));
-        kill(pid, libc::SIGKILL);
+        signal(pid, libc::SIGKILL);
         killed.push((*stage, pid));
     }
     let st = wait_with_timeout(&mut child, Duration::from_secs(60));
@@ -131,9 +109,9 @@ fn a_stall_bad_values_repeated_and_reordered_messages_and_a_slow_consumer_leave_
     let mut slow = inject("body", "slow-consumer", "8");
     std::thread::sleep(Duration::from_millis(700));
     // A stall shorter than the freeze timeout (500 ms).
-    kill(cartesian, libc::SIGSTOP);
+    signal(cartesian, libc::SIGSTOP);
     std::thread::sleep(Duration::from_millis(250));
-    kill(cartesian, libc::SIGCONT);
+    signal(cartesian, libc::SIGCONT);
     std::thread::sleep(Duration::from_millis(1000));
     for (topic, fault) in [
         ("reference", "nan"),

@@ -13,22 +13,6 @@ use common::*;
 use serde_json::Value;
 use std::time::Duration;
 
-/// The seeded generator of `faults.rs` (`EXO_FAULT_SEED` replays a run).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
-fn signal(pid: i32, sig: i32) {
-    // SAFETY: plain syscall on a process of this test's own run.
-    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
-}
-
 fn config(name: &str, text: &str) -> std::path::PathBuf {
     let p = std::env::temp_dir().join(format!("exo-test-{}-{name}.toml", std::process::id()));
     std::fs::write(&p, text).unwrap();
@@ -47,12 +31,7 @@ fn process<'a>(s: &'a Value, stage: &str) -> &'a Value {
 #[test]
 fn upper_limb_stages_killed_and_frozen_with_a_damaged_tracker_line_leave_the_arm_safe() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let seed = std::env::var("EXO_FAULT_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| u64::from(std::process::id()) | 1);
-    eprintln!("EXO_FAULT_SEED={seed}");
-    let mut rng = Rng(seed);
+    let mut rng = Rng::from_env();
     // Garbage on the line all along (flipped and dropped bytes, cut records) and the device
     // silent for 0.6 s.
     let cfg = config(

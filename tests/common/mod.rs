@@ -203,15 +203,6 @@ pub fn events(s: &Value) -> Vec<(String, f64, f64)> {
 /// `Fault` or a drive trip is a timing bound (a 1 kHz pair that keeps its deadlines never needs
 /// them): printed always, asserted unless [`timing_not_asserted`] says why not.
 pub fn assert_safe_and_recovered(s: &Value) {
-    let ev = events(s);
-    for (i, (m, at, _)) in ev.iter().enumerate() {
-        if m == "SafeHold" || m == "Fault" {
-            assert!(
-                ev[i + 1..].iter().any(|(m2, _, _)| m2 == "Track"),
-                "no Track after the {m} at {at} s: {ev:?}"
-            );
-        }
-    }
     let limit = s["torque_limit_nm"].as_f64().unwrap();
     assert!(s["peak_torque_nm"].as_f64().unwrap() <= limit, "{s}");
     assert!(
@@ -223,6 +214,21 @@ pub fn assert_safe_and_recovered(s: &Value) {
         Some(0),
         "torque applied with the drives off"
     );
+    assert_recovered_never_restarted_no_trip(s);
+}
+
+/// What both limbs' safety checks share: every `SafeHold` or `Fault` followed by `Track`, the
+/// joint stage never restarted, and (a timing bound) no joint `Fault` or drive trip.
+fn assert_recovered_never_restarted_no_trip(s: &Value) {
+    let ev = events(s);
+    for (i, (m, at, _)) in ev.iter().enumerate() {
+        if m == "SafeHold" || m == "Fault" {
+            assert!(
+                ev[i + 1..].iter().any(|(m2, _, _)| m2 == "Track"),
+                "no Track after the {m} at {at} s: {ev:?}"
+            );
+        }
+    }
     let joint = s["processes"]
         .as_array()
         .unwrap()
@@ -245,20 +251,11 @@ pub fn assert_safe_and_recovered(s: &Value) {
     );
 }
 
-/// The upper limb's safety, asserted on any machine: every `SafeHold` or `Fault` followed by
-/// `Track`, no command above the joint stage's torque limits and no applied torque above the
-/// drives', none while the drives are off, no joint outside its enforced range, the joint
-/// stage never restarted. No joint `Fault` or drive trip is a timing bound, as for the legs.
+/// The upper limb's safety, asserted on any machine: no command above the joint stage's
+/// torque limits and no applied torque above the drives', none while the drives are off, no
+/// joint outside its enforced range; and what the legs' check shares (every hold followed by
+/// `Track`, the joint stage never restarted, no `Fault` or trip as a timing bound).
 pub fn assert_arm_safe_and_recovered(s: &Value) {
-    let ev = events(s);
-    for (i, (m, at, _)) in ev.iter().enumerate() {
-        if m == "SafeHold" || m == "Fault" {
-            assert!(
-                ev[i + 1..].iter().any(|(m2, _, _)| m2 == "Track"),
-                "no Track after the {m} at {at} s: {ev:?}"
-            );
-        }
-    }
     for k in [
         "torque_over_limit_commands",
         "torque_over_limit_states",
@@ -267,24 +264,34 @@ pub fn assert_arm_safe_and_recovered(s: &Value) {
     ] {
         assert_eq!(s[k].as_u64(), Some(0), "{k}: {s}");
     }
-    let joint = s["processes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["stage"] == "joint")
-        .expect("the joint stage in the summary");
-    assert_eq!(
-        joint["restarts"].as_u64(),
-        Some(0),
-        "the joint stage restarted"
-    );
-    let trips: Vec<_> = ev
-        .iter()
-        .filter(|(m, _, _)| m == "Fault" || m.starts_with("DrivesDisabled"))
-        .collect();
-    timing_bound(
-        s,
-        trips.is_empty(),
-        &format!("no joint Fault and no drive trip: {trips:?}"),
-    );
+    assert_recovered_never_restarted_no_trip(s);
+}
+
+/// A small seeded generator for fault moments (the seed is printed, so a failure can be
+/// replayed with `EXO_FAULT_SEED`).
+pub struct Rng(pub u64);
+impl Rng {
+    /// The seed of `EXO_FAULT_SEED`, else one from the process id (printed either way).
+    pub fn from_env() -> Self {
+        let seed = std::env::var("EXO_FAULT_SEED")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| u64::from(std::process::id()) | 1);
+        eprintln!("EXO_FAULT_SEED={seed}");
+        Self(seed)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Sends `sig` to a process of the test's own run.
+pub fn signal(pid: i32, sig: i32) {
+    // SAFETY: plain syscall on a process of this test's own run.
+    assert_eq!(unsafe { libc::kill(pid, sig) }, 0, "kill({pid}, {sig})");
 }

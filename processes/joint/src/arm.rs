@@ -24,12 +24,10 @@ use crate::safety::{Action, Conditions, ModeMachine, SafetyCounts};
 use crate::{Inputs, LimitReport, Outputs};
 use exo_kinematics::arm::wrap;
 use exo_kinematics::arm7::{ArmDynamics, JOINTS, Limits, Side};
-use exo_types::validate::{
-    JointStateLimits, SeqCheck, SeqTracker, ValidJointState, check_times, validate_joint_state,
-};
+use exo_types::validate::{JointStateLimits, SeqCheck, SeqTracker, ValidJointState, check_times};
 use exo_types::{
     Command, ConfigError, Header, JointCommand, JointMode, JointReference, MonoTime, Reject, Stage,
-    StageCounters, Telemetry, drive,
+    StageCounters, Telemetry,
 };
 use std::f64::consts::TAU;
 
@@ -297,23 +295,18 @@ impl ArmJoint {
     /// Step 1 of 3: validate and age the inputs, run the mode machine.
     fn take_inputs(&mut self, inputs: &Inputs<'_>, now: MonoTime) {
         let mut tripped = false;
-        if let Some(s) = inputs.state {
-            match self.state_seq.check(&s.header) {
-                Err(r) => self.counters.reject(r),
-                Ok(seq) => {
-                    if matches!(seq, SeqCheck::Gap(_)) {
-                        self.counters.reject(Reject::SeqGap);
-                    }
-                    match validate_joint_state(s, &self.state_limits, now) {
-                        Ok(v) => {
-                            tripped = s.drive_flags & drive::TRIPPED != 0;
-                            self.last_state = Some(v);
-                            self.last_state_at = now;
-                        }
-                        Err(r) => self.counters.reject(r),
-                    }
-                }
-            }
+        if let Some((v, t)) = inputs.state.and_then(|s| {
+            crate::take_state(
+                s,
+                &mut self.state_seq,
+                &self.state_limits,
+                now,
+                &mut self.counters,
+            )
+        }) {
+            tripped = t;
+            self.last_state = Some(v);
+            self.last_state_at = now;
         }
         let mut jumped = false;
         if let Some(r) = inputs.reference {

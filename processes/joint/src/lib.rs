@@ -315,6 +315,36 @@ impl ReferenceHold {
     }
 }
 
+/// A joint state checked as both joint stages check it: its sequence (a gap counted, the
+/// state still used; a duplicate or a step back refused), then its values and times. Returns
+/// the valid state and whether it says the drives tripped; a refusal is counted by reason.
+pub(crate) fn take_state(
+    s: &JointState,
+    seq: &mut SeqTracker,
+    limits: &JointStateLimits,
+    now: MonoTime,
+    counters: &mut StageCounters,
+) -> Option<(ValidJointState, bool)> {
+    match seq.check(&s.header) {
+        Err(r) => {
+            counters.reject(r);
+            None
+        }
+        Ok(check) => {
+            if matches!(check, exo_types::validate::SeqCheck::Gap(_)) {
+                counters.reject(Reject::SeqGap);
+            }
+            match validate_joint_state(s, limits, now) {
+                Ok(v) => Some((v, s.drive_flags & drive::TRIPPED != 0)),
+                Err(r) => {
+                    counters.reject(r);
+                    None
+                }
+            }
+        }
+    }
+}
+
 /// The joint stage.
 #[derive(Clone, Debug)]
 pub struct JointStage {
@@ -393,23 +423,18 @@ impl JointStage {
     /// Step 1 of 3: validate and age the inputs, run the mode machine.
     fn take_inputs(&mut self, inputs: &Inputs<'_>, now: MonoTime) {
         let mut drives_tripped = false;
-        if let Some(s) = inputs.state {
-            match self.state_seq.check(&s.header) {
-                Err(r) => self.counters.reject(r),
-                Ok(seq) => {
-                    if matches!(seq, exo_types::validate::SeqCheck::Gap(_)) {
-                        self.counters.reject(Reject::SeqGap);
-                    }
-                    match validate_joint_state(s, &self.state_limits, now) {
-                        Ok(v) => {
-                            drives_tripped = s.drive_flags & drive::TRIPPED != 0;
-                            self.last_state = Some(v);
-                            self.last_state_at = now;
-                        }
-                        Err(r) => self.counters.reject(r),
-                    }
-                }
-            }
+        if let Some((v, tripped)) = inputs.state.and_then(|s| {
+            take_state(
+                s,
+                &mut self.state_seq,
+                &self.state_limits,
+                now,
+                &mut self.counters,
+            )
+        }) {
+            drives_tripped = tripped;
+            self.last_state = Some(v);
+            self.last_state_at = now;
         }
         if let Some(r) = inputs.reference
             && let Some(v) = self.check_reference(r, now)
