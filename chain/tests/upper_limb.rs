@@ -171,7 +171,7 @@ fn a_patient_arm_that_freezes_is_caught_by_the_deviation_monitor_and_the_arm_hol
     for k in 0..6000u64 {
         chain.tick();
         let t = k as f64 * 1e-3;
-        let stopping = chain.cartesian.monitor().is_some_and(|m| m.stopping());
+        let stopping = chain.cartesian.monitor().stopping();
         if stopping && stop_at.is_none() {
             stop_at = Some(t);
         }
@@ -207,7 +207,7 @@ fn a_patient_arm_that_freezes_is_caught_by_the_deviation_monitor_and_the_arm_hol
     // The joint loop holds at the next reference (120 Hz), by the outer loop's request.
     assert!(hold >= stop && hold - stop < 0.01, "{hold} vs {stop}");
     assert_eq!(chain.joint.safety_counts().hold_requests, 1);
-    assert_eq!(chain.cartesian.monitor().unwrap().stops(), 1);
+    assert_eq!(chain.cartesian.monitor().stops(), 1);
     // The patient follows again from 4.5 s: the arm tracks once re-enabled.
     let back = tracked_again.expect("never tracked again");
     assert!(back > 4.5, "{back}");

@@ -71,7 +71,7 @@ pub struct ArmOuter {
     measured: Option<[f64; JOINTS]>,
     far_since: Option<MonoTime>,
     replans: u64,
-    monitor: Option<DeviationMonitor>,
+    monitor: DeviationMonitor,
     was_stopping: bool,
     /// Follow mode: the newest tracked angles and the hand target moving toward them.
     tracked: Option<[f64; 5]>,
@@ -128,7 +128,7 @@ impl ArmOuter {
             measured: None,
             far_since: None,
             replans: 0,
-            monitor: Some(DeviationMonitor::new(
+            monitor: DeviationMonitor::new(
                 crate::deviation::DeviationConfig {
                     // Following, the tracked arm is another arm (a demonstration, the guided
                     // healthy arm): its deviation is the follow error, reported, never a stop.
@@ -137,7 +137,7 @@ impl ArmOuter {
                 },
                 map,
                 arm7,
-            )),
+            ),
             was_stopping: false,
             tracked: None,
             follow_target: None,
@@ -153,8 +153,8 @@ impl ArmOuter {
     }
 
     /// The deviation monitor.
-    pub fn monitor(&self) -> Option<&DeviationMonitor> {
-        self.monitor.as_ref()
+    pub fn monitor(&self) -> &DeviationMonitor {
+        &self.monitor
     }
 
     /// Follow mode: the tracked arm's swivel against the predictor's.
@@ -181,14 +181,12 @@ impl ArmOuter {
                 newest = Some((a, t));
             }
         }
-        let (Some((a, (theta, singular))), Some(q), Some(monitor)) =
-            (newest, self.measured, self.monitor.as_mut())
-        else {
+        let (Some((a, (theta, singular))), Some(q)) = (newest, self.measured) else {
             return None;
         };
         self.tracked = Some(theta);
-        let d = monitor.compare(&theta, singular, &q, now);
-        let m = monitor.message(&d, &a.header);
+        let d = self.monitor.compare(&theta, singular, &q, now);
+        let m = self.monitor.message(&d, &a.header);
         if d.stopped && !self.was_stopping {
             io.note(format_args!(
                 "arm: the tracked arm is not following (beyond {:.1}° for {:.2} s, now {:.1}°): the arm is stopped",
@@ -210,11 +208,10 @@ impl ArmOuter {
 
     /// Follow mode's hand target: toward the tracked wrist and hand at the configured rates.
     fn follow_step(&mut self, dt: f64, fresh: bool) -> (ArmReference, Option<f64>) {
-        let (Some(theta), Some(monitor), true) = (self.tracked, self.monitor.as_ref(), fresh)
-        else {
+        let (Some(theta), true) = (self.tracked, fresh) else {
             return (self.task.hold(Refusal::NoTrackedArm), None);
         };
-        let (elbow, wrist, hand) = monitor.map().from_model(&theta, &self.neutral_wrist);
+        let (elbow, wrist, hand) = self.monitor.map().from_model(&theta, &self.neutral_wrist);
         let goal_r = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(hand));
         let (x, r) = match self.follow_target {
             Some((x0, r0)) => {
@@ -326,7 +323,7 @@ impl Node for ArmOuter {
         };
         let t = now.secs_since(start);
         let dt = self.last_t.map_or(0.0, |l| t - l);
-        let fresh = self.monitor.as_ref().is_some_and(|m| m.tracked_fresh(now));
+        let fresh = self.monitor.tracked_fresh(now);
         let (r, swivel_diff) = match self.cfg.mode {
             ArmMode::Reach => (self.task.step(t, dt), None),
             ArmMode::Follow => self.follow_step(dt, fresh),
@@ -353,11 +350,7 @@ impl Node for ArmOuter {
         if holding {
             m.header.flags |= flags::DEGRADED;
         }
-        if self
-            .monitor
-            .as_ref()
-            .is_some_and(DeviationMonitor::stopping)
-        {
+        if self.monitor.stopping() {
             m.header.flags |= flags::HOLD;
         }
         if !fresh {
