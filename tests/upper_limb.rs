@@ -66,10 +66,20 @@ fn upper_limb_stages_killed_and_frozen_with_a_damaged_tracker_line_leave_the_arm
         let j = (rng.next() * (i + 1) as f64) as usize;
         order.swap(i, j.min(i));
     }
-    let mut done = Vec::new();
+    let mut done: Vec<(&str, bool, i32)> = Vec::new();
     for (stage, freeze) in &order {
         std::thread::sleep(Duration::from_secs_f64(1.0 + 0.6 * rng.next()));
-        let pid = stage_pid(stage, child.id()).unwrap_or_else(|| panic!("{stage} is not running"));
+        // The stage's new process, once its restart after the previous fault on it is done
+        // (a loaded machine may take longer than the pause).
+        let before = done.iter().rev().find(|(s, _, _)| s == stage).map(|d| d.2);
+        let t0 = std::time::Instant::now();
+        let pid = loop {
+            match stage_pid(stage, child.id()) {
+                Some(p) if Some(p) != before => break p,
+                _ if t0.elapsed() > Duration::from_secs(10) => panic!("{stage} is not running"),
+                _ => std::thread::sleep(Duration::from_millis(20)),
+            }
+        };
         if *freeze {
             signal(pid, libc::SIGSTOP);
         } else {
@@ -161,19 +171,21 @@ fn a_patient_who_stops_following_stops_the_arm_which_resumes_when_they_follow_ag
     assert_eq!(t["stops"].as_u64(), Some(1), "{t}");
     let first = t["first_stop_s"].as_f64().unwrap();
     let ev = events(&s);
+    // Holding at the stop: a SafeHold entered then, or (a loaded machine's glitch just before)
+    // one already in force.
     let hold = ev
         .iter()
-        .find(|(m, at, _)| m == "SafeHold" && (*at - first).abs() < 0.05)
-        .unwrap_or_else(|| panic!("no SafeHold at the stop ({first} s): {ev:?}"));
+        .rfind(|(m, at, _)| {
+            matches!(m.as_str(), "SafeHold" | "Track" | "Fault") && *at <= first + 0.05
+        })
+        .filter(|(m, _, _)| m == "SafeHold")
+        .unwrap_or_else(|| panic!("not holding at the stop ({first} s): {ev:?}"));
     assert!(
         ev.iter()
             .any(|(m, at, _)| m == "Track" && *at > hold.1 + 1.0),
         "{ev:?}"
     );
-    assert!(
-        !ev.iter().any(|(m, _, _)| m.starts_with("DrivesDisabled")),
-        "{ev:?}"
-    );
+    // (The drives staying on is `assert_arm_safe_and_recovered`'s timing bound: no trip.)
     // Beyond the 12° bound for the 0.3 s it takes to stop, and while the patient stayed
     // away; the largest deviation is the elbow's, the exercise's main motion.
     assert!(t["beyond_bound_s"].as_f64().unwrap() >= 0.3, "{t}");

@@ -572,7 +572,7 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
         Stage::Joint,
         Stage::Plant,
     ],
-    start_last: &[],
+    start_last: &[Stage::Plant],
     supervisor_inputs: &[
         record(Topic::Arm, 256),
         record(Topic::ArmTruth, 256),

@@ -75,6 +75,11 @@ impl JointWatch {
         })
     }
 
+    /// The joint stage's mode, from its newest command.
+    pub(crate) fn mode(&self) -> JointMode {
+        self.mode
+    }
+
     /// A joint reference was published at `publish_ns`.
     pub(crate) fn reference(&mut self, publish_ns: u64) {
         if self.reference_times.len() == self.reference_times.capacity() {

@@ -249,6 +249,8 @@ pub struct ReachSummary {
     pub swivel_range_deg: [f64; 2],
     /// References flagged holding (a refused pose on the way).
     pub holding: u64,
+    /// References not compared because the joint loop was not tracking (a safety hold).
+    pub not_tracking: u64,
     /// Joint states with the drives off after they were first on.
     pub drive_off_states: u64,
     /// Largest applied torque, N·m.

@@ -263,6 +263,7 @@ impl Monitor for UpperLimb {
                 .push_back((j.header.origin_ns, core::array::from_fn(|i| j.angle_rad[i])));
         });
         let (arm7, side) = (self.arm7, self.side);
+        let joint_mode = self.joint.mode();
         self.references.drain(|r| {
             self.joint.reference(r.header.publish_ns);
             if !counting || usize::from(r.count) != 7 || now < self.settle_until {
@@ -270,6 +271,12 @@ impl Monitor for UpperLimb {
             }
             if r.header.has(exo_types::flags::DEGRADED) {
                 self.reach.holding += 1;
+                return;
+            }
+            // The arm's error against its reference means something only while the joint loop
+            // tracks it (holding safely, it stays where it was, by design).
+            if joint_mode != exo_types::JointMode::Track {
+                self.reach.not_tracking += 1;
                 return;
             }
             // The arm's state at the reference's instant (the newest sample not after it).
