@@ -24,9 +24,9 @@ use crate::safety::{Action, Conditions, ModeMachine, SafetyCounts};
 use crate::{Inputs, LimitReport, Outputs};
 use exo_kinematics::arm::wrap;
 use exo_kinematics::arm7::{ArmDynamics, JOINTS, Limits, Side};
-use exo_types::validate::{JointStateLimits, SeqCheck, SeqTracker, ValidJointState, check_times};
+use exo_types::validate::{JointStateLimits, SeqCheck, SeqTracker, check_times};
 use exo_types::{
-    Command, ConfigError, Header, JointCommand, JointMode, JointReference, MonoTime, Reject, Stage,
+    ConfigError, Header, JointCommand, JointMode, JointReference, MonoTime, Reject, Stage,
     StageCounters, Telemetry,
 };
 use std::f64::consts::TAU;
@@ -145,13 +145,10 @@ pub struct ArmJoint {
     cfg: ArmPdConfig,
     model: ArmDynamics,
     limits: ArmLimits,
-    state_limits: JointStateLimits,
     state_timeout_s: f64,
     modes: ModeMachine,
     hold_target: [f64; JOINTS],
-    last_state: Option<ValidJointState>,
-    last_state_at: MonoTime,
-    state_seq: SeqTracker,
+    state: crate::StateInput,
     reference: Option<JointReference>,
     reference_at: MonoTime,
     reference_seq: SeqTracker,
@@ -181,19 +178,16 @@ impl ArmJoint {
             limits: ArmLimits::new(gains.side, gains.limit_margin_rad),
             cfg: gains,
             model: ArmDynamics::default(),
-            state_limits: JointStateLimits {
+            state: crate::StateInput::new(JointStateLimits {
                 joints: JOINTS,
                 // The tables' ranges reach 270°.
                 max_abs_angle_rad: 2.0 * TAU,
                 max_abs_velocity_radps: 30.0,
                 clock_tolerance_s: 1e-3,
-            },
+            }),
             state_timeout_s: state_timeout_ms * 1e-3,
             modes: ModeMachine::default(),
             hold_target: [0.0; JOINTS],
-            last_state: None,
-            last_state_at: MonoTime(0),
-            state_seq: SeqTracker::default(),
             reference: None,
             reference_at: MonoTime(0),
             reference_seq: SeqTracker::default(),
@@ -229,7 +223,7 @@ impl ArmJoint {
     }
 
     fn measured(&self) -> Option<([f64; JOINTS], [f64; JOINTS])> {
-        self.last_state.map(|s| {
+        self.state.last().map(|s| {
             let s = s.get();
             (
                 std::array::from_fn(|i| s.angle_rad[i]),
@@ -294,20 +288,7 @@ impl ArmJoint {
 
     /// Step 1 of 3: validate and age the inputs, run the mode machine.
     fn take_inputs(&mut self, inputs: &Inputs<'_>, now: MonoTime) {
-        let mut tripped = false;
-        if let Some((v, t)) = inputs.state.and_then(|s| {
-            crate::take_state(
-                s,
-                &mut self.state_seq,
-                &self.state_limits,
-                now,
-                &mut self.counters,
-            )
-        }) {
-            tripped = t;
-            self.last_state = Some(v);
-            self.last_state_at = now;
-        }
+        let tripped = self.state.take(inputs.state, now, &mut self.counters);
         let mut jumped = false;
         if let Some(r) = inputs.reference {
             match self.check_reference(r, now) {
@@ -325,16 +306,16 @@ impl ArmJoint {
                 }
             }
         }
-        if let Some(c) = inputs.control {
-            match Command::try_from(c.command) {
-                Ok(Command::Reenable) => self.modes.reenable(),
-                Ok(_) => {}
-                Err(_) => self.counters.reject(Reject::BadCode),
-            }
+        if let Some(c) = inputs.control
+            && let Err(r) = self.modes.command(c)
+        {
+            self.counters.reject(r);
         }
         let conditions = Conditions {
-            state_fresh: self.last_state.is_some()
-                && now.secs_since(self.last_state_at) <= self.state_timeout_s,
+            state_fresh: self
+                .state
+                .age_s(now)
+                .is_some_and(|a| a <= self.state_timeout_s),
             reference_fresh: self.reference.is_some()
                 && now.secs_since(self.reference_at) <= self.cfg.reference_timeout_s,
             tripped,
@@ -416,7 +397,7 @@ impl ArmJoint {
         self.last_limit = rep;
         self.seq += 1;
         let mut c = JointCommand::zeroed();
-        c.header = match self.last_state {
+        c.header = match self.state.last() {
             Some(s) => Header::derived(&s.get().header, Stage::Joint, self.seq),
             None => Header::new(Stage::Joint, self.seq, now.0),
         };

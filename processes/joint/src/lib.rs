@@ -43,8 +43,8 @@ pub mod safety;
 use exo_body::sagittal::{SagittalModel, SagittalParams};
 use exo_types::validate::{JointStateLimits, SeqTracker, ValidJointState, validate_joint_state};
 use exo_types::{
-    Command, ControlCommand, Header, JointCommand, JointMode, JointReference, JointState,
-    LOWER_LIMB_JOINTS, MAX_JOINTS, MonoTime, Reject, Stage, StageCounters, Telemetry, drive,
+    ControlCommand, Header, JointCommand, JointMode, JointReference, JointState, LOWER_LIMB_JOINTS,
+    MAX_JOINTS, MonoTime, Reject, Stage, StageCounters, Telemetry, drive,
 };
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -315,33 +315,65 @@ impl ReferenceHold {
     }
 }
 
-/// A joint state checked as both joint stages check it: its sequence (a gap counted, the
-/// state still used; a duplicate or a step back refused), then its values and times. Returns
-/// the valid state and whether it says the drives tripped; a refusal is counted by reason.
-pub(crate) fn take_state(
-    s: &JointState,
-    seq: &mut SeqTracker,
-    limits: &JointStateLimits,
-    now: MonoTime,
-    counters: &mut StageCounters,
-) -> Option<(ValidJointState, bool)> {
-    match seq.check(&s.header) {
-        Err(r) => {
-            counters.reject(r);
-            None
+/// The newest valid joint state, kept as both joint stages keep it: each arriving state
+/// checked for its sequence (a gap counted, the state still used; a duplicate or a step back
+/// refused), then for its values and times; a refusal counted by reason.
+#[derive(Clone, Debug)]
+pub(crate) struct StateInput {
+    limits: JointStateLimits,
+    seq: SeqTracker,
+    last: Option<ValidJointState>,
+    at: MonoTime,
+}
+
+impl StateInput {
+    pub(crate) fn new(limits: JointStateLimits) -> Self {
+        Self {
+            limits,
+            seq: SeqTracker::default(),
+            last: None,
+            at: MonoTime(0),
         }
-        Ok(check) => {
-            if matches!(check, exo_types::validate::SeqCheck::Gap(_)) {
-                counters.reject(Reject::SeqGap);
-            }
-            match validate_joint_state(s, limits, now) {
-                Ok(v) => Some((v, s.drive_flags & drive::TRIPPED != 0)),
-                Err(r) => {
-                    counters.reject(r);
-                    None
+    }
+
+    /// Takes what arrived (if anything); returns whether a valid new state says the drives
+    /// tripped.
+    pub(crate) fn take(
+        &mut self,
+        s: Option<&JointState>,
+        now: MonoTime,
+        counters: &mut StageCounters,
+    ) -> bool {
+        let Some(s) = s else {
+            return false;
+        };
+        match self.seq.check(&s.header) {
+            Err(r) => counters.reject(r),
+            Ok(check) => {
+                if matches!(check, exo_types::validate::SeqCheck::Gap(_)) {
+                    counters.reject(Reject::SeqGap);
+                }
+                match validate_joint_state(s, &self.limits, now) {
+                    Ok(v) => {
+                        self.last = Some(v);
+                        self.at = now;
+                        return s.drive_flags & drive::TRIPPED != 0;
+                    }
+                    Err(r) => counters.reject(r),
                 }
             }
         }
+        false
+    }
+
+    /// The newest valid state.
+    pub(crate) fn last(&self) -> Option<ValidJointState> {
+        self.last
+    }
+
+    /// Seconds since the newest valid state arrived (`None`: none yet).
+    pub(crate) fn age_s(&self, now: MonoTime) -> Option<f64> {
+        self.last.map(|_| now.secs_since(self.at))
     }
 }
 
@@ -350,13 +382,10 @@ pub(crate) fn take_state(
 pub struct JointStage {
     cfg: Config,
     lim: Limits,
-    state_limits: JointStateLimits,
     model: SagittalModel,
     modes: safety::ModeMachine,
     hold_target: Vector3<f64>,
-    last_state: Option<ValidJointState>,
-    last_state_at: MonoTime,
-    state_seq: SeqTracker,
+    state: StateInput,
     reference: Option<JointReference>,
     reference_at: MonoTime,
     reference_seq: SeqTracker,
@@ -377,18 +406,15 @@ impl JointStage {
                 angle_min: Vector3::from(cfg.angle_min_rad),
                 angle_max: Vector3::from(cfg.angle_max_rad),
             },
-            state_limits: JointStateLimits {
+            model: SagittalModel::new(SagittalParams::thesis()),
+            modes: safety::ModeMachine::default(),
+            hold_target: Vector3::from(cfg.start_posture_rad),
+            state: StateInput::new(JointStateLimits {
                 joints: LOWER_LIMB_JOINTS,
                 max_abs_angle_rad: 3.5,
                 max_abs_velocity_radps: 30.0,
                 clock_tolerance_s: 1e-3,
-            },
-            model: SagittalModel::new(SagittalParams::thesis()),
-            modes: safety::ModeMachine::default(),
-            hold_target: Vector3::from(cfg.start_posture_rad),
-            last_state: None,
-            last_state_at: MonoTime(0),
-            state_seq: SeqTracker::default(),
+            }),
             reference: None,
             reference_at: MonoTime(0),
             reference_seq: SeqTracker::default(),
@@ -422,20 +448,7 @@ impl JointStage {
 
     /// Step 1 of 3: validate and age the inputs, run the mode machine.
     fn take_inputs(&mut self, inputs: &Inputs<'_>, now: MonoTime) {
-        let mut drives_tripped = false;
-        if let Some((v, tripped)) = inputs.state.and_then(|s| {
-            take_state(
-                s,
-                &mut self.state_seq,
-                &self.state_limits,
-                now,
-                &mut self.counters,
-            )
-        }) {
-            drives_tripped = tripped;
-            self.last_state = Some(v);
-            self.last_state_at = now;
-        }
+        let drives_tripped = self.state.take(inputs.state, now, &mut self.counters);
         if let Some(r) = inputs.reference
             && let Some(v) = self.check_reference(r, now)
         {
@@ -445,16 +458,16 @@ impl JointStage {
                 self.hold.push(v, now);
             }
         }
-        if let Some(c) = inputs.control {
-            match Command::try_from(c.command) {
-                Ok(Command::Reenable) => self.modes.reenable(),
-                Ok(_) => {}
-                Err(_) => self.counters.reject(Reject::BadCode),
-            }
+        if let Some(c) = inputs.control
+            && let Err(r) = self.modes.command(c)
+        {
+            self.counters.reject(r);
         }
 
-        let state_fresh = self.last_state.is_some()
-            && now.secs_since(self.last_state_at) * 1e3 <= self.cfg.state_timeout_ms;
+        let state_fresh = self
+            .state
+            .age_s(now)
+            .is_some_and(|a| a * 1e3 <= self.cfg.state_timeout_ms);
         let ref_fresh = self.reference.is_some()
             && now.secs_since(self.reference_at) * 1e3 <= self.cfg.reference_timeout_ms;
         let conditions = safety::Conditions {
@@ -535,13 +548,15 @@ impl JointStage {
     }
 
     fn measured_angle(&self) -> Vector3<f64> {
-        self.last_state
+        self.state
+            .last()
             .map(|s| Vector3::from_fn(|i, _| s.angles().get(i).copied().unwrap_or(0.0)))
             .unwrap_or_else(Vector3::zeros)
     }
 
     fn measured_velocity(&self) -> Vector3<f64> {
-        self.last_state
+        self.state
+            .last()
             .map(|s| Vector3::from_fn(|i, _| s.velocities().get(i).copied().unwrap_or(0.0)))
             .unwrap_or_else(Vector3::zeros)
     }
@@ -630,7 +645,7 @@ impl JointStage {
         self.last_limit = limited;
         let mut cmd = JointCommand::zeroed();
         self.seq += 1;
-        cmd.header = match self.last_state {
+        cmd.header = match self.state.last() {
             Some(s) => Header::derived(&s.get().header, Stage::Joint, self.seq),
             None => Header::new(Stage::Joint, self.seq, now.0),
         };

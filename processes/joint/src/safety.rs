@@ -13,7 +13,7 @@
 //! - Drives that report a trip (`drive::TRIPPED`) → `SafeHold` at the measured pose: that hold
 //!   is what re-enables them, and tracking waits for a `Reenable`.
 
-use exo_types::{JointMode, MonoTime};
+use exo_types::{Command, ControlCommand, JointMode, MonoTime, Reject};
 
 /// What a stage found of its inputs this cycle.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -106,6 +106,19 @@ impl ModeMachine {
     /// A `Reenable` command arrived: the next fresh reference in `SafeHold` is tracked.
     pub fn reenable(&mut self) {
         self.reenable_pending = true;
+    }
+
+    /// A control command addressed to the joint stage: `Reenable` taken, others ignored, an
+    /// unknown code refused.
+    pub fn command(&mut self, c: &ControlCommand) -> Result<(), Reject> {
+        match Command::try_from(c.command) {
+            Ok(Command::Reenable) => {
+                self.reenable();
+                Ok(())
+            }
+            Ok(_) => Ok(()),
+            Err(_) => Err(Reject::BadCode),
+        }
     }
 
     fn enter(&mut self, mode: JointMode, now: MonoTime) {

@@ -1,4 +1,5 @@
 use super::*;
+use exo_types::Command;
 
 const MS: u64 = 1_000_000;
 

@@ -2,7 +2,7 @@
 //! the same modes, rejections and limits as the legs'.
 
 use super::*;
-use exo_types::{ControlCommand, JointState, drive};
+use exo_types::{Command, ControlCommand, JointState, drive};
 
 const MS: u64 = 1_000_000;
 
