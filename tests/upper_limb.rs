@@ -19,6 +19,29 @@ fn config(name: &str, text: &str) -> std::path::PathBuf {
     p
 }
 
+/// `exo run --config CFG --duration SECONDS` in a domain of its own, to its end: the summary
+/// and the domain.
+fn run_to_end(tag: &str, cfg: &str, seconds: &str) -> (Value, String) {
+    let d = domain(tag);
+    let dir = report_dir(tag);
+    let (mut child, _) = run_and_find(
+        &[
+            "run",
+            "--config",
+            cfg,
+            "--duration",
+            seconds,
+            "--domain",
+            &d,
+        ],
+        &dir,
+        "plant",
+    );
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "exit status {st}");
+    (summary(&dir), d)
+}
+
 fn process<'a>(s: &'a Value, stage: &str) -> &'a Value {
     s["processes"]
         .as_array()
@@ -146,24 +169,7 @@ fn a_patient_who_stops_following_stops_the_arm_which_resumes_when_they_follow_ag
         "arm-freeze",
         "[runtime]\nprofile = \"upper-limb\"\n[plant.arm.patient]\nfreeze_s = [[3.0, 5.0]]\n",
     );
-    let d = domain("uf");
-    let dir = report_dir("uf");
-    let (mut child, _) = run_and_find(
-        &[
-            "run",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--duration",
-            "8",
-            "--domain",
-            &d,
-        ],
-        &dir,
-        "plant",
-    );
-    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
-    assert!(st.success(), "exit status {st}");
-    let s = summary(&dir);
+    let (s, d) = run_to_end("uf", cfg.to_str().unwrap(), "8");
     let t = &s["therapy"];
     eprintln!("therapy {t}\nevents {:?}", events(&s));
     // Stopped once, by the monitor: the joint loop held (the drives stayed on), then tracked
@@ -199,17 +205,8 @@ fn a_patient_who_stops_following_stops_the_arm_which_resumes_when_they_follow_ag
 #[test]
 fn in_follow_mode_the_exoskeletons_wrist_tracks_the_tracked_wrist() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let d = domain("uw");
-    let dir = report_dir("uw");
     let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/arm-follow.toml");
-    let (mut child, _) = run_and_find(
-        &["run", "--config", cfg, "--duration", "10", "--domain", &d],
-        &dir,
-        "plant",
-    );
-    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
-    assert!(st.success(), "exit status {st}");
-    let s = summary(&dir);
+    let (s, d) = run_to_end("uw", cfg, "10");
     let t = &s["therapy"];
     eprintln!("therapy {t}");
     // The tracked wrist at the exoskeleton's lengths: within a centimetre RMS (the wrist

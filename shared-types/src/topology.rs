@@ -912,6 +912,18 @@ pub trait Node: Telemetry {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The lower limb's table with `stage`'s inputs replaced (a table under test).
+    fn lower_with_inputs(stage: Stage, inputs: Vec<Input>) -> ChainSpec {
+        let mut stages = LOWER_LIMB.stages.to_vec();
+        if let Some(s) = stages.iter_mut().find(|s| s.stage == stage) {
+            s.inputs = Box::leak(inputs.into_boxed_slice());
+        }
+        ChainSpec {
+            stages: Box::leak(stages.into_boxed_slice()),
+            ..LOWER_LIMB
+        }
+    }
     use crate::Message;
 
     #[test]
@@ -951,24 +963,10 @@ mod tests {
             assert_eq!(c.publisher(Topic::JointCommandCopy), Some(Stage::Joint));
         }
         // Fusion reading the joint states themselves is refused.
-        let mut stages = LOWER_LIMB.stages.to_vec();
-        stages[2].inputs = &[
-            Input {
-                topic: Topic::Imu,
-                delivery: Delivery::Queue(8),
-                wakes: true,
-            },
-            Input {
-                topic: Topic::JointState,
-                delivery: Delivery::Latest,
-                wakes: false,
-            },
-        ];
-        let leaked: &'static [StageSpec] = Box::leak(stages.into_boxed_slice());
-        let bad = ChainSpec {
-            stages: leaked,
-            ..LOWER_LIMB
-        };
+        let bad = lower_with_inputs(
+            Stage::Fusion,
+            vec![waking(queue(Topic::Imu, 8)), latest(Topic::JointState)],
+        );
         assert!(matches!(
             bad.check(),
             Err(TopologyError::Critical {
@@ -979,30 +977,14 @@ mod tests {
         assert_eq!(Topic::JointState.mirror(), Some(Topic::JointStateCopy));
         assert_eq!(Topic::JointStateCopy.kind(), Topic::JointState.kind());
         // The joint stage woken by its references (received off its loop) is refused.
-        let mut stages = LOWER_LIMB.stages.to_vec();
-        let j = stages.iter().position(|s| s.stage == Stage::Joint).unwrap();
-        stages[j].inputs = &[
-            Input {
-                topic: Topic::JointState,
-                delivery: Delivery::Latest,
-                wakes: true,
-            },
-            Input {
-                topic: Topic::JointReference,
-                delivery: Delivery::Latest,
-                wakes: true,
-            },
-            Input {
-                topic: Topic::Control,
-                delivery: Delivery::Queue(8),
-                wakes: false,
-            },
-        ];
-        let leaked: &'static [StageSpec] = Box::leak(stages.into_boxed_slice());
-        let bad = ChainSpec {
-            stages: leaked,
-            ..LOWER_LIMB
-        };
+        let bad = lower_with_inputs(
+            Stage::Joint,
+            vec![
+                waking(latest(Topic::JointState)),
+                waking(latest(Topic::JointReference)),
+                queue(Topic::Control, 8),
+            ],
+        );
         assert!(matches!(
             bad.check(),
             Err(TopologyError::Critical {
@@ -1014,25 +996,14 @@ mod tests {
 
     #[test]
     fn a_table_with_an_unpublished_input_or_two_publishers_is_refused() {
-        let mut stages = LOWER_LIMB.stages.to_vec();
         // Fusion reads a topic nobody publishes in this chain.
-        stages[2].inputs = &[
-            Input {
-                topic: Topic::Tracker,
-                delivery: Delivery::Queue(4),
-                wakes: true,
-            },
-            Input {
-                topic: Topic::Imu,
-                delivery: Delivery::Queue(8),
-                wakes: true,
-            },
-        ];
-        let leaked: &'static [StageSpec] = Box::leak(stages.into_boxed_slice());
-        let bad = ChainSpec {
-            stages: leaked,
-            ..LOWER_LIMB
-        };
+        let bad = lower_with_inputs(
+            Stage::Fusion,
+            vec![
+                waking(queue(Topic::Tracker, 4)),
+                waking(queue(Topic::Imu, 8)),
+            ],
+        );
         assert_eq!(
             bad.check(),
             Err(TopologyError::Unpublished {

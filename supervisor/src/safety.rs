@@ -80,6 +80,11 @@ impl JointWatch {
         self.mode
     }
 
+    /// Whether the newest joint state said the drives were on.
+    pub(crate) fn drives_on(&self) -> bool {
+        self.drive_enabled
+    }
+
     /// A joint reference was published at `publish_ns`.
     pub(crate) fn reference(&mut self, publish_ns: u64) {
         if self.reference_times.len() == self.reference_times.capacity() {

@@ -54,7 +54,6 @@ pub(crate) struct UpperLimb {
     swivel_sq: f64,
     swivel_n: usize,
     drives_seen_on: bool,
-    drives_on: bool,
     settle_until: MonoTime,
     plant_restart: MonoTime,
     sq: [f64; 5],
@@ -112,7 +111,6 @@ impl UpperLimb {
             swivel_sq: 0.0,
             swivel_n: 0,
             drives_seen_on: false,
-            drives_on: false,
             settle_until: MonoTime(0),
             plant_restart: MonoTime(0),
             sq: [0.0; 5],
@@ -245,8 +243,7 @@ impl Monitor for UpperLimb {
             {
                 self.settle_until = now.plus_secs(1.0);
             }
-            self.drives_on = j.drive_flags & exo_types::drive::ENABLED != 0;
-            if self.drives_on {
+            if self.joint.drives_on() {
                 self.drives_seen_on = true;
             } else if counting && self.drives_seen_on {
                 self.reach.drive_off_states += 1;
@@ -314,7 +311,7 @@ impl Monitor for UpperLimb {
         // Back to normal: the joint loop re-armed and tracking, the drives on, fresh
         // estimates.
         let tracking = self.joint.rearm(now, sup);
-        tracking && self.drives_on && now.secs_since(self.last_good_arm) < 0.3
+        tracking && self.joint.drives_on() && now.secs_since(self.last_good_arm) < 0.3
     }
 
     fn finish(
@@ -345,17 +342,7 @@ impl Monitor for UpperLimb {
             }
         }
         let compared = self.compared;
-        let errors = (0..5)
-            .map(|j| JointError {
-                joint: JOINT_NAMES[j].into(),
-                rms_deg: if compared > 0 {
-                    (self.sq[j] / compared as f64).sqrt().to_degrees()
-                } else {
-                    f64::NAN
-                },
-                max_deg: self.max[j].to_degrees(),
-            })
-            .collect();
+        let errors = joint_errors(&self.sq, &self.max, compared as u64);
         if let Some(dir) = report {
             write_angles(dir, &self.rows)?;
         }
@@ -446,6 +433,21 @@ fn write_angles(dir: &Path, rows: &[(f64, [f64; 5], [f64; 5], u8)]) -> std::io::
     .save(&dir.join("angles.png"))
 }
 
+/// RMS and largest per model joint, degrees, from sums of squares and maxima in rad over `n`.
+fn joint_errors(sq: &[f64; 5], max: &[f64; 5], n: u64) -> Vec<JointError> {
+    (0..5)
+        .map(|j| JointError {
+            joint: JOINT_NAMES[j].into(),
+            rms_deg: if n > 0 {
+                (sq[j] / n as f64).sqrt().to_degrees()
+            } else {
+                f64::NAN
+            },
+            max_deg: max[j].to_degrees(),
+        })
+        .collect()
+}
+
 /// The deviation messages, accumulated.
 #[derive(Default)]
 struct Therapy {
@@ -513,13 +515,7 @@ impl Therapy {
         };
         TherapySummary {
             compared: self.n,
-            joints: (0..5)
-                .map(|j| JointError {
-                    joint: JOINT_NAMES[j].into(),
-                    rms_deg: rms(self.sq[j], self.n).to_degrees(),
-                    max_deg: self.max[j].to_degrees(),
-                })
-                .collect(),
+            joints: joint_errors(&self.sq, &self.max, self.n),
             wrist_rms_m: rms(self.wrist_sq, self.n),
             wrist_max_m: self.wrist_max,
             beyond_bound_s: self.beyond_s,

@@ -72,37 +72,10 @@ pub struct ArmOuter {
     far_since: Option<MonoTime>,
     replans: u64,
     monitor: DeviationMonitor,
-    was_stopping: bool,
     /// Follow mode: the newest tracked angles and the hand target moving toward them.
     tracked: Option<[f64; 5]>,
     follow_target: Option<(Vector3<f64>, UnitQuaternion<f64>)>,
     neutral_wrist: Matrix3<f64>,
-    swivel: SwivelStats,
-}
-
-/// Follow mode: the tracked arm's own swivel angle against the human-like predictor's for its
-/// hand pose (digest 001's predictor on tracked motion).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct SwivelStats {
-    /// Cycles compared.
-    pub n: u64,
-    /// Sum of squared differences, rad².
-    pub sum_sq: f64,
-    /// Largest |difference|, rad.
-    pub max_abs: f64,
-    /// The difference of the largest |difference| (its sign), rad.
-    pub max_signed: f64,
-}
-
-impl SwivelStats {
-    /// RMS difference, rad.
-    pub fn rms(&self) -> f64 {
-        if self.n == 0 {
-            f64::NAN
-        } else {
-            (self.sum_sq / self.n as f64).sqrt()
-        }
-    }
 }
 
 impl ArmOuter {
@@ -138,11 +111,9 @@ impl ArmOuter {
                 map,
                 arm7,
             ),
-            was_stopping: false,
             tracked: None,
             follow_target: None,
             neutral_wrist,
-            swivel: SwivelStats::default(),
         })
     }
 
@@ -155,11 +126,6 @@ impl ArmOuter {
     /// The deviation monitor.
     pub fn monitor(&self) -> &DeviationMonitor {
         &self.monitor
-    }
-
-    /// Follow mode: the tracked arm's swivel against the predictor's.
-    pub fn swivel(&self) -> SwivelStats {
-        self.swivel
     }
 
     /// The task (its exercise's duration, the targets).
@@ -185,9 +151,10 @@ impl ArmOuter {
             return None;
         };
         self.tracked = Some(theta);
+        let was_stopping = self.monitor.stopping();
         let d = self.monitor.compare(&theta, singular, &q, now);
         let m = self.monitor.message(&d, &a.header);
-        if d.stopped && !self.was_stopping {
+        if d.stopped && !was_stopping {
             io.note(format_args!(
                 "arm: the tracked arm is not following (beyond {:.1}° for {:.2} s, now {:.1}°): the arm is stopped",
                 self.cfg.deviation.bound_rad.to_degrees(),
@@ -197,12 +164,11 @@ impl ArmOuter {
                     .fold(0.0f64, |m, x| m.max(x.abs()))
                     .to_degrees(),
             ));
-        } else if !d.stopped && self.was_stopping {
+        } else if !d.stopped && was_stopping {
             io.note(format_args!(
                 "arm: the tracked arm is back with the exoskeleton's pose"
             ));
         }
-        self.was_stopping = d.stopped;
         Some(m)
     }
 
@@ -238,23 +204,13 @@ impl ArmOuter {
             .task
             .step_to(&x, &r.to_rotation_matrix().into_inner(), false, dt);
         // The tracked arm's own φ (from its elbow) against the predictor's for its hand pose
-        // (the target reached: the hand pose is the tracked one, not one on the way to it).
+        // (the target reached: the hand pose is the tracked one, not one on the way to it);
+        // published with the deviation, summarised by the supervisor.
         let reached = (x - wrist).norm() < 1e-9;
-        let mut diff = None;
-        if reached
-            && matches!(out.status, ArmStatus::Tracking)
-            && let Ok(phi) = exo_kinematics::arm7::swivel(&elbow, &wrist)
-        {
-            let d = exo_kinematics::arm::wrap(out.human_like_rad - phi);
-            let s = &mut self.swivel;
-            s.n += 1;
-            s.sum_sq += d * d;
-            if d.abs() > s.max_abs {
-                s.max_abs = d.abs();
-                s.max_signed = d;
-            }
-            diff = Some(d);
-        }
+        let diff = (reached && matches!(out.status, ArmStatus::Tracking))
+            .then(|| exo_kinematics::arm7::swivel(&elbow, &wrist).ok())
+            .flatten()
+            .map(|phi| exo_kinematics::arm::wrap(out.human_like_rad - phi));
         (out, diff)
     }
 }

@@ -24,7 +24,7 @@ use crate::safety::{Action, Conditions, ModeMachine, SafetyCounts};
 use crate::{Inputs, LimitReport, Outputs};
 use exo_kinematics::arm::wrap;
 use exo_kinematics::arm7::{ArmDynamics, JOINTS, Limits, Side};
-use exo_types::validate::{JointStateLimits, SeqCheck, SeqTracker, check_times};
+use exo_types::validate::{JointStateLimits, SeqTracker};
 use exo_types::{
     ConfigError, Header, JointCommand, JointMode, JointReference, MonoTime, Reject, Stage,
     StageCounters, Telemetry,
@@ -239,29 +239,14 @@ impl ArmJoint {
 
     /// Validates a reference; `Err(true)` when refused for its distance from the arm.
     fn check_reference(&mut self, r: &JointReference, now: MonoTime) -> Result<(), bool> {
-        if usize::from(r.count) != JOINTS {
-            self.counters.reject(Reject::BadCount);
-            return Err(false);
-        }
-        match self.reference_seq.check(&r.header) {
-            Err(e) => {
-                self.counters.reject(e);
-                return Err(false);
-            }
-            Ok(SeqCheck::Gap(_)) => self.counters.reject(Reject::SeqGap),
-            Ok(_) => {}
-        }
-        let (a, v) = (&r.angle_rad[..JOINTS], &r.velocity_radps[..JOINTS]);
-        if !a.iter().chain(v).all(|x| x.is_finite()) {
-            self.counters.reject(Reject::NonFinite);
-            return Err(false);
-        }
-        if v.iter().any(|x| x.abs() > 20.0) || a.iter().any(|x| x.abs() > 2.0 * TAU) {
-            self.counters.reject(Reject::OutOfRange);
-            return Err(false);
-        }
-        if let Err(e) = check_times(&r.header, now, 1e-3) {
-            self.counters.reject(e);
+        if !crate::check_reference(
+            r,
+            JOINTS,
+            2.0 * TAU,
+            &mut self.reference_seq,
+            now,
+            &mut self.counters,
+        ) {
             return Err(false);
         }
         let Some((q, _)) = self.measured() else {

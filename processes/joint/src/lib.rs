@@ -377,6 +377,46 @@ impl StateInput {
     }
 }
 
+/// A joint reference checked as both joint stages check it: `joints` angles and velocities,
+/// its sequence (a gap counted, the reference still used), every value finite, velocities
+/// within 20 rad/s and angles within `max_abs_angle_rad`, no time from the future. A refusal
+/// is counted by reason; returns whether the reference may be used.
+pub(crate) fn check_reference(
+    r: &JointReference,
+    joints: usize,
+    max_abs_angle_rad: f64,
+    seq: &mut SeqTracker,
+    now: MonoTime,
+    counters: &mut StageCounters,
+) -> bool {
+    if usize::from(r.count) != joints {
+        counters.reject(Reject::BadCount);
+        return false;
+    }
+    match seq.check(&r.header) {
+        Err(e) => {
+            counters.reject(e);
+            return false;
+        }
+        Ok(exo_types::validate::SeqCheck::Gap(_)) => counters.reject(Reject::SeqGap),
+        Ok(_) => {}
+    }
+    let (a, v) = (&r.angle_rad[..joints], &r.velocity_radps[..joints]);
+    if !a.iter().chain(v).all(|x| x.is_finite()) {
+        counters.reject(Reject::NonFinite);
+        return false;
+    }
+    if v.iter().any(|x| x.abs() > 20.0) || a.iter().any(|x| x.abs() > max_abs_angle_rad) {
+        counters.reject(Reject::OutOfRange);
+        return false;
+    }
+    if let Err(e) = exo_types::validate::check_times(&r.header, now, 1e-3) {
+        counters.reject(e);
+        return false;
+    }
+    true
+}
+
 /// The joint stage.
 #[derive(Clone, Debug)]
 pub struct JointStage {
@@ -505,36 +545,22 @@ impl JointStage {
     }
 
     fn check_reference(&mut self, r: &JointReference, now: MonoTime) -> Option<Vector3<f64>> {
-        if usize::from(r.count) != LOWER_LIMB_JOINTS {
-            self.counters.reject(Reject::BadCount);
-            return None;
-        }
-        match self.reference_seq.check(&r.header) {
-            Err(e) => {
-                self.counters.reject(e);
-                return None;
-            }
-            Ok(exo_types::validate::SeqCheck::Gap(_)) => self.counters.reject(Reject::SeqGap),
-            Ok(_) => {}
-        }
-        let v = Vector3::new(
-            r.velocity_radps[0],
-            r.velocity_radps[1],
-            r.velocity_radps[2],
-        );
-        if !v.iter().all(|x| x.is_finite()) || !r.angle_rad[..3].iter().all(|x| x.is_finite()) {
-            self.counters.reject(Reject::NonFinite);
-            return None;
-        }
-        if v.iter().any(|x| x.abs() > 20.0) {
-            self.counters.reject(Reject::OutOfRange);
-            return None;
-        }
-        if let Err(e) = exo_types::validate::check_times(&r.header, now, 1e-3) {
-            self.counters.reject(e);
-            return None;
-        }
-        Some(v)
+        // The legs' angles are not a target (velocity mode): no bound on them.
+        check_reference(
+            r,
+            LOWER_LIMB_JOINTS,
+            f64::INFINITY,
+            &mut self.reference_seq,
+            now,
+            &mut self.counters,
+        )
+        .then(|| {
+            Vector3::new(
+                r.velocity_radps[0],
+                r.velocity_radps[1],
+                r.velocity_radps[2],
+            )
+        })
     }
 
     fn reference_velocity(&self) -> Option<Vector3<f64>> {

@@ -343,10 +343,7 @@ impl PatientArm {
 
     /// Whether the arm is frozen at `t_s`.
     pub fn frozen(&self, t_s: f64) -> bool {
-        self.cfg
-            .freeze_s
-            .iter()
-            .any(|[a, b]| (*a..*b).contains(&t_s))
+        within(&self.cfg.freeze_s, t_s)
     }
 
     /// The arm's angles at `t_s` with the exoskeleton at `exo` (rad; `None`: not known yet).
@@ -476,18 +473,7 @@ impl ArmConfig {
                 "must be ≥ 0",
             ));
         }
-        if let Some([a, b]) = p
-            .freeze_s
-            .iter()
-            .find(|[a, b]| !(a.is_finite() && b.is_finite() && a <= b))
-        {
-            return Err(ConfigError::new(
-                S,
-                "arm.patient.freeze_s",
-                format!("[{a}, {b}]"),
-                "each [start, end] needs start ≤ end",
-            ));
-        }
+        check_intervals("arm.patient.freeze_s", &p.freeze_s)?;
         let e = &self.exo7;
         if !(e.rate_hz.is_finite() && (100.0..=20_000.0).contains(&e.rate_hz)) {
             return Err(ConfigError::new(
@@ -622,18 +608,7 @@ impl EmulatorConfig {
                 return Err(ConfigError::new(S, f, v, "must be in [0, 1]"));
             }
         }
-        if let Some([a, b]) = c
-            .silence_s
-            .iter()
-            .find(|[a, b]| !(a.is_finite() && b.is_finite() && a <= b))
-        {
-            return Err(ConfigError::new(
-                S,
-                "arm.fastrak.corruption.silence_s",
-                format!("[{a}, {b}]"),
-                "each [start, end] needs start ≤ end",
-            ));
-        }
+        check_intervals("arm.fastrak.corruption.silence_s", &c.silence_s)?;
         if self.link.is_empty() {
             return Err(ConfigError::new(
                 S,
@@ -871,7 +846,29 @@ impl Emulator {
 
 /// Whether `t_s` falls in one of the silences.
 pub fn silent_at(c: &Corruption, t_s: f64) -> bool {
-    c.silence_s.iter().any(|[a, b]| (*a..*b).contains(&t_s))
+    within(&c.silence_s, t_s)
+}
+
+/// Whether `t_s` falls in one of the `[start, end)` intervals.
+fn within(intervals: &[[f64; 2]], t_s: f64) -> bool {
+    intervals.iter().any(|[a, b]| (*a..*b).contains(&t_s))
+}
+
+/// Refuses an interval `[start, end]` of the setting `field` that is not finite or ends
+/// before it starts.
+fn check_intervals(field: &'static str, intervals: &[[f64; 2]]) -> Result<(), ConfigError> {
+    match intervals
+        .iter()
+        .find(|[a, b]| !(a.is_finite() && b.is_finite() && a <= b))
+    {
+        Some([a, b]) => Err(ConfigError::new(
+            "plant",
+            field,
+            format!("[{a}, {b}]"),
+            "each [start, end] needs start ≤ end",
+        )),
+        None => Ok(()),
+    }
 }
 
 #[cfg(test)]
