@@ -374,8 +374,17 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
     assert!(st.success(), "{st}\n{stderr}");
     let c: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("compare.json")).unwrap()).unwrap();
-    let names = ["iceoryx2-events", "iceoryx2-poll", "uds", "threads"];
-    for (name, transport) in names.iter().zip(["iceoryx2", "iceoryx2", "uds", "threads"]) {
+    // Busy-polling runs only on a machine with a core per polling process.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut names = vec!["iceoryx2-socket", "iceoryx2-futex"];
+    let mut transports = vec!["iceoryx2", "iceoryx2"];
+    if cores >= 8 {
+        names.push("iceoryx2-poll");
+        transports.push("iceoryx2");
+    }
+    names.extend(["uds", "threads"]);
+    transports.extend(["uds", "threads"]);
+    for (name, transport) in names.iter().zip(transports) {
         let b: Value = serde_json::from_str(
             &std::fs::read_to_string(dir.join(name).join("bench.json")).unwrap(),
         )
@@ -401,6 +410,15 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
             hops[6]
         );
         assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 500, "{name}");
+        // Every process-to-process hop splits into wake + drain + step, each sample of the
+        // hop from the stamps of its own message.
+        let hop_index = [1, 2, 3, 9, 10];
+        for (k, part) in hop_index.iter().zip(b["breakdown"].as_array().unwrap()) {
+            let whole = hops[*k]["samples"].as_u64().unwrap();
+            for term in &part["parts"].as_array().unwrap()[..1] {
+                assert_eq!(term["samples"].as_u64(), Some(whole), "{name}: {part}");
+            }
+        }
         if *name == "uds" {
             // Nothing lost between the stage processes (SCHED_FIFO, as the default gives): a
             // timing bound, so asserted only while the host stole no more than the bound.
@@ -437,7 +455,7 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
     assert_eq!(rows.len(), 9);
     for r in rows {
         let t = r["transports"].as_array().unwrap();
-        assert_eq!(t.len(), 4, "{r}");
+        assert_eq!(t.len(), names.len(), "{r}");
         assert!(
             (t[0]["p50_ratio"].as_f64().unwrap() - 1.0).abs() < 1e-12,
             "{r}"
@@ -604,4 +622,64 @@ fn exo_set_against_a_domain_with_no_pipeline_fails_and_leaves_nothing_behind() {
     );
     assert!(shm_files(&d).is_empty(), "{:?}", shm_files(&d));
     assert!(!std::path::Path::new(&format!("/tmp/exo-pipeline/{d}")).exists());
+}
+
+#[test]
+fn iceoryx2s_socket_wake_up_still_runs_the_chain_and_a_process_that_wakes_otherwise_is_refused() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (d, d2) = (domain("w1"), domain("w2"));
+    let dir = report_dir("w1");
+    std::fs::create_dir_all(&dir).unwrap();
+    let socket = dir.join("socket.toml");
+    std::fs::write(&socket, "[runtime]\nwake = \"socket\"\n").unwrap();
+    // The other wake-up (the default is the futex doorbell): the whole chain, no fault.
+    let mut child = exo()
+        .arg("--config")
+        .arg(&socket)
+        .args(["run", "--duration", "2", "--domain", &d, "--report"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "exit status {st}");
+    let s = summary(&dir);
+    assert!(
+        s["faults"].as_array().unwrap().is_empty(),
+        "{}",
+        s["faults"]
+    );
+    for p in s["processes"].as_array().unwrap() {
+        assert!(p["cycles"].as_u64().unwrap() > 0, "{p}");
+    }
+    assert!(shm_files(&d).is_empty());
+    // A stage started by hand with the socket wake-up into a run on doorbells: a clear
+    // error (exit status 3) naming the setting, not a stage asleep until its deadlines.
+    let mut run = exo()
+        .args(["run", "--duration", "6", "--domain", &d2])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let bells = PathBuf::from(format!("/dev/shm/exo-bells_{d2}"));
+    let t0 = std::time::Instant::now();
+    while !bells.exists() && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(bells.exists(), "the run created its doorbells");
+    let out = exo()
+        .arg("--config")
+        .arg(&socket)
+        .args(["--domain", &d2, "stage", "fusion"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.contains("[runtime] wake") && stderr.contains("Socket") && stderr.contains("Futex"),
+        "{stderr}"
+    );
+    let st = wait_with_timeout(&mut run, Duration::from_secs(40));
+    assert!(st.success(), "the run was not disturbed: {st}");
+    assert!(!bells.exists(), "the run removed its doorbells");
 }

@@ -325,7 +325,7 @@ fn publish(c: &mut Criterion) {
     .unwrap();
     let mut g = c.benchmark_group("iceoryx2");
     g.bench_function(
-        "publish a JointReference (288 B) and notify, one subscriber",
+        "publish a JointReference (384 B) and ring, one subscriber not asleep",
         |b| {
             let mut m = JointReference::zeroed();
             b.iter(|| {

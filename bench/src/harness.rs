@@ -16,7 +16,7 @@ use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
 use exo_supervisor::RunObserver;
 use exo_supervisor::summary::{Latency, new_histogram};
 use exo_types::Message;
-use exo_types::topology::Topic;
+use exo_types::topology::{self, Profile, Topic};
 use exo_types::{Header, JointReference, MonoTime, Stage};
 use std::io::Read;
 use std::process::Child;
@@ -127,7 +127,18 @@ impl RunObserver for Observer {
     fn chain_up(&mut self, pids: &[(Stage, u32)]) {
         let now = clock::now();
         self.warm_until_ns = now.plus_secs(WARM_UP_S).0;
-        let args = ["--domain", &self.domain, "bench-peer"].map(String::from);
+        // The run's effective configuration, as the stages get it (same wait and wake-up).
+        let run_config = Domain::new(&self.domain)
+            .map(|d| d.root().join("run.toml").display().to_string())
+            .unwrap_or_default();
+        let args = [
+            "--domain",
+            &self.domain,
+            "--config",
+            &run_config,
+            "bench-peer",
+        ]
+        .map(String::from);
         match spawn_piped(&self.exe, &args) {
             Ok(c) => self.peer = Some(c),
             Err(e) => self.error = Some(format!("cannot start the raw-hop peer: {e}")),
@@ -211,10 +222,12 @@ pub fn peer(cli: &Cli, uds: Option<&std::path::Path>) -> u8 {
         event_loop::set_mode(rt.wait);
         woken_like_acquisition(&rt);
         let domain = Domain::new(cli.domain.as_deref().unwrap_or("default"))?;
+        domain.set_wake(rt.wake)?;
         let node = domain.node("exo-bench-peer")?;
         let sub = SubscriberPort::<JointReference>::new(&node, PING_TOPIC, Qos::Queue(64))?;
         event_loop::run(
-            &[sub.listener()],
+            &[&sub],
+            exo_runtime::bell::Party::Other,
             core::time::Duration::from_secs(1),
             core::time::Duration::from_millis(50),
             |_, _| {
@@ -891,15 +904,52 @@ fn compare(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
             return Ok(exit::CONFIG);
         }
     };
+    use exo_types::runtime::WakeMode;
     let runs = [
-        ("iceoryx2-events", Transport::Iceoryx2, WaitMode::Events),
-        ("iceoryx2-poll", Transport::Iceoryx2, WaitMode::Poll),
-        ("uds", Transport::Uds, WaitMode::Events),
-        ("threads", Transport::Threads, WaitMode::Events),
+        (
+            "iceoryx2-socket",
+            Transport::Iceoryx2,
+            WaitMode::Events,
+            WakeMode::Socket,
+        ),
+        (
+            "iceoryx2-futex",
+            Transport::Iceoryx2,
+            WaitMode::Events,
+            WakeMode::Futex,
+        ),
+        (
+            "iceoryx2-poll",
+            Transport::Iceoryx2,
+            WaitMode::Poll,
+            WakeMode::Futex,
+        ),
+        ("uds", Transport::Uds, WaitMode::Events, WakeMode::Socket),
+        (
+            "threads",
+            Transport::Threads,
+            WaitMode::Events,
+            WakeMode::Socket,
+        ),
     ];
+    // Busy-polling needs a core per polling stage and the bench's own processes: with fewer
+    // (the 2-vCPU development VM) the spinning stages starve the rest and the run measures
+    // the scheduler, not the transport.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let poll_cores = topology::chain(Profile::LowerLimb).stages.len() + 2;
+    if cores < poll_cores {
+        eprintln!(
+            "exo bench --compare: iceoryx2-poll left out: {cores} cores, it needs {poll_cores} \
+             (a core per stage, the supervisor and the raw-hop peer)"
+        );
+    }
+    let runs: Vec<_> = runs
+        .into_iter()
+        .filter(|r| r.2 != WaitMode::Poll || cores >= poll_cores)
+        .collect();
     let mut results: Vec<(&str, serde_json::Value)> = Vec::new();
     let mut worst = exit::OK;
-    for (i, (name, t, wait)) in runs.iter().enumerate() {
+    for (i, (name, t, wait, wake)) in runs.iter().enumerate() {
         if exo_runtime::signals::requested() {
             break;
         }
@@ -907,6 +957,7 @@ fn compare(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
         std::fs::create_dir_all(&dir).io(|| format!("{}: cannot create", dir.display()))?;
         let mut cfg = base.clone();
         cfg.runtime.wait = *wait;
+        cfg.runtime.wake = *wake;
         if cfg.runtime.validate().is_err() {
             // Too many SCHED_FIFO spinners for this machine's cores (see
             // `RuntimeConfig::validate`): poll with real-time priority for the 1 kHz pair only.
@@ -954,7 +1005,7 @@ fn compare(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
     };
     let base_json = results
         .iter()
-        .find(|(n, _)| *n == "iceoryx2-events")
+        .find(|(n, _)| *n == "iceoryx2-socket")
         .map(|(_, j)| j.clone());
     let mut rows = Vec::new();
     let keys: Vec<Option<usize>> = COMPARED.iter().map(|&k| Some(k)).chain([None]).collect();
@@ -997,8 +1048,12 @@ fn compare(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
         "machine": machine(),
         "seconds_each": args.seconds,
         "load": args.load,
-        "baseline": "iceoryx2-events",
+        "baseline": "iceoryx2-socket",
         "rows": rows,
+        "breakdown": results
+            .iter()
+            .map(|(n, j)| serde_json::json!({"transport": n, "hops": j["breakdown"]}))
+            .collect::<Vec<_>>(),
         "budgets": misses,
     });
     std::fs::create_dir_all(&args.out)?;
@@ -1020,6 +1075,28 @@ fn compare(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
                     let (p50, p99) = cell(j, *k);
                     let r = base_json.as_ref().map_or(f64::NAN, |b| p50 / cell(b, *k).0);
                     print!(" {:>24}", format!("{p50:.0} / {p99:.0} ({r:.2}×)"));
+                }
+                println!();
+            }
+            println!("each hop as wake + drain + step, p50 µs (send, part of wake, in brackets):");
+            for (h, hop_name) in hop::PROCESS_HOPS.iter().enumerate() {
+                print!("{:<46}", crate::hops::HOPS[*hop_name].0);
+                for (_, j) in &results {
+                    let part = |p: usize| {
+                        j["breakdown"][h]["parts"][p]["p50_us"]
+                            .as_f64()
+                            .unwrap_or(f64::NAN)
+                    };
+                    print!(
+                        " {:>24}",
+                        format!(
+                            "{:.0}({:.0})+{:.0}+{:.0}",
+                            part(0),
+                            part(1),
+                            part(2),
+                            part(3)
+                        )
+                    );
                 }
                 println!();
             }
@@ -1083,6 +1160,11 @@ fn report(
             })
         })
         .collect();
+    let breakdown: Vec<serde_json::Value> = rec
+        .breakdown()
+        .into_iter()
+        .map(|(name, parts)| serde_json::json!({"hop": name, "parts": parts}))
+        .collect();
     // The joint stage is woken by each joint state, so its own deadline is the 1 ms from the
     // state to its command; the plant's periodic loop counts its own overruns.
     let state_to_command = &hops[hop::STATE_TO_COMMAND];
@@ -1098,12 +1180,16 @@ fn report(
         "wait": exo_chain::config::ExoConfig::load(cli.config.as_deref())
             .map(|c| format!("{:?}", c.runtime.wait).to_lowercase())
             .unwrap_or_default(),
+        "wake": exo_chain::config::ExoConfig::load(cli.config.as_deref())
+            .map(|c| format!("{:?}", c.runtime.wake).to_lowercase())
+            .unwrap_or_default(),
         "exit_code": code,
         "hops": hops,
         "transport": r.transport,
         "raw_hop": raw,
         "raw_pings_sent": r.pings,
         "overhead_vs_raw": overhead,
+        "breakdown": breakdown,
         "joint": {
             "cycles": joint_cycles,
             "deadline_misses": joint_misses,
@@ -1184,6 +1270,19 @@ fn report(
                     o["hop"].as_str().unwrap_or(""),
                     o["p50_ratio"].as_f64().unwrap_or(f64::NAN),
                     o["p99_ratio"].as_f64().unwrap_or(f64::NAN)
+                );
+            }
+            println!(
+                "each hop X -> Y as wake + drain + step (µs, p50 / p99; send is part of wake):"
+            );
+            for (name, parts) in rec.breakdown() {
+                let cell = |l: &Latency| format!("{:.1} / {:.1}", l.p50_us, l.p99_us);
+                println!(
+                    "  {name:<40} wake {:>15}  (send {:>13})  drain {:>13}  step {:>15}",
+                    cell(&parts[0]),
+                    cell(&parts[1]),
+                    cell(&parts[2]),
+                    cell(&parts[3]),
                 );
             }
             println!(

@@ -89,6 +89,52 @@ pub mod hop {
     ];
 }
 
+/// The terms of a process-to-process hop X → Y, in report order: the hop is wake + drain +
+/// step exactly (each from the stamps of the same message); "send" is part of "wake".
+pub const PARTS: [&str; 4] = [
+    "wake: X's publish stamp -> Y woken (X's send and notify, the kernel's wake-up, Y scheduled)",
+    "  of which X's send + notify (X's previous message of the topic)",
+    "drain: Y woken -> Y's last input taken",
+    "step: Y's last input taken -> Y's publish stamp",
+];
+
+/// The stages at the ends of each of [`hop::PROCESS_HOPS`], and whether the hop is in the
+/// reference's trace (else the intent's).
+const PROCESS_HOP_ENDS: [(Stage, Stage, bool); 5] = [
+    (Stage::Plant, Stage::Acquisition, true),
+    (Stage::Acquisition, Stage::Fusion, true),
+    (Stage::Fusion, Stage::Cartesian, true),
+    (Stage::Plant, Stage::Acquisition, false),
+    (Stage::Acquisition, Stage::Synergy, false),
+];
+
+/// The breakdown of hop `from` → `to` in a message's trace: (wake, send, drain, step) ns,
+/// when `to`'s entry follows `from`'s and is stamped.
+fn parts_of(h: &exo_types::Header, from: Stage, to: Stage) -> Option<[u64; 4]> {
+    let trace: Vec<(u8, u64)> = h.trace().collect();
+    let i = trace.iter().position(|(s, _)| *s == to as u8)?;
+    let (prev_stage, prev_ns) = *trace.get(i.checked_sub(1)?)?;
+    if prev_stage != from as u8 {
+        return None;
+    }
+    let (publish, woken, drained, _) = h.cycle_at(i)?;
+    let send = h.cycle_at(i - 1).map_or(0, |c| u64::from(c.3));
+    let woken_at = publish.checked_sub(u64::from(woken))?;
+    let drained_at = publish.checked_sub(u64::from(drained))?;
+    if publish < prev_ns {
+        return None;
+    }
+    // A stage already awake when the message came (woken by another input of the cycle):
+    // no wake-up for this one, its drain counts from the publish.
+    let awake_from = woken_at.max(prev_ns);
+    Some([
+        awake_from - prev_ns,
+        send,
+        drained_at.saturating_sub(awake_from),
+        publish - drained_at.max(awake_from),
+    ])
+}
+
 /// An empty latency histogram: 1 ns to 60 s at 3 significant digits (the bounds are
 /// Matches messages across topics and records every hop, in ns.
 pub struct HopRecorder {
@@ -104,6 +150,8 @@ pub struct HopRecorder {
     intents: VecDeque<(u64, u64)>,
     last_intent_used: u64,
     last_command: Option<(u64, u64)>,
+    /// Per process hop (as [`hop::PROCESS_HOPS`]), its terms (as [`PARTS`]), ns.
+    parts: Vec<[Histogram<u64>; 4]>,
     /// Messages whose partner was not found (too old, or lost): counted, not silently dropped.
     pub unmatched: u64,
 }
@@ -135,8 +183,52 @@ impl HopRecorder {
             intents: VecDeque::with_capacity(KEEP),
             last_intent_used: 0,
             last_command: None,
+            parts: hop::PROCESS_HOPS
+                .iter()
+                .map(|_| core::array::from_fn(|_| new_histogram()))
+                .collect(),
             unmatched: 0,
         }
+    }
+
+    fn rec_parts(&mut self, h: &exo_types::Header, reference: bool) {
+        for (k, &(from, to, in_reference)) in PROCESS_HOP_ENDS.iter().enumerate() {
+            if in_reference != reference {
+                continue;
+            }
+            if let Some(p) = parts_of(h, from, to) {
+                for (i, (hist, v)) in self.parts[k].iter_mut().zip(p).enumerate() {
+                    // A send not stamped (the first message, a relay) is 0: not a sample.
+                    if i != 1 || v > 0 {
+                        let _ = hist.record(v.max(1));
+                    }
+                }
+            }
+        }
+    }
+
+    /// The terms of process hop `k` (index into [`hop::PROCESS_HOPS`], terms as [`PARTS`]).
+    pub fn parts(&self, k: usize) -> Option<&[Histogram<u64>; 4]> {
+        self.parts.get(k)
+    }
+
+    /// Every process hop's terms as percentiles: (hop name, one per [`PARTS`]).
+    pub fn breakdown(&self) -> Vec<(&'static str, Vec<Latency>)> {
+        hop::PROCESS_HOPS
+            .iter()
+            .zip(&self.parts)
+            .map(|(&k, parts)| {
+                let (name, budget) = HOPS[k];
+                (
+                    name,
+                    PARTS
+                        .iter()
+                        .zip(parts)
+                        .map(|(p, h)| Latency::from_histogram(p, h, budget))
+                        .collect(),
+                )
+            })
+            .collect()
     }
 
     fn rec(&mut self, hop: usize, from_ns: u64, to_ns: u64) {
@@ -163,6 +255,7 @@ impl HopRecorder {
                 self.rec(hop::ACQ_TO_FUSION, a, f);
                 self.rec(hop::FUSION_TO_CART, f, c);
                 self.rec(hop::SENSOR_TO_REFERENCE, h.origin_ns, c);
+                self.rec_parts(h, true);
             }
             _ => self.unmatched += 1,
         }
@@ -223,6 +316,7 @@ impl HopRecorder {
             (Some(p), Some(a), Some(y)) => {
                 self.rec(hop::EMG_TO_ACQ, p, a);
                 self.rec(hop::ACQ_TO_SYNERGY, a, y);
+                self.rec_parts(h, false);
             }
             _ => self.unmatched += 1,
         }
@@ -338,6 +432,51 @@ mod tests {
         let l = r.latencies();
         assert_eq!(l.len(), HOPS.len());
         assert_eq!(l[hop::SENSOR_TO_REFERENCE].misses, 0);
+    }
+
+    #[test]
+    fn a_hop_splits_into_wake_drain_and_step_that_add_up_to_it() {
+        let mut r = HopRecorder::new();
+        let mut reference = JointReference::zeroed();
+        reference.header = Header::new(Stage::Plant, 1, 1000);
+        // Plant publishes at 10 000 after a 700 ns send of its previous message; acquisition
+        // wakes at 10 050 + 30, takes its last input at 10 400 and publishes at 11 000.
+        stamped(&mut reference.header, Stage::Plant, 10_000);
+        reference.header.stamp_cycle(9_000, 9_500, 700);
+        stamped(&mut reference.header, Stage::Acquisition, 11_000);
+        reference.header.stamp_cycle(10_080, 10_400, 900);
+        stamped(&mut reference.header, Stage::Fusion, 12_000);
+        // Fusion's entry unstamped (a relay's publish): no breakdown for that hop.
+        stamped(&mut reference.header, Stage::Cartesian, 13_000);
+        reference.header.stamp_cycle(12_100, 12_100, 0);
+        r.on_reference(&reference);
+        let p50 = |k: usize, part: usize| r.parts(k).unwrap()[part].value_at_quantile(0.5);
+        // plant -> acquisition: wake 80, send 700, drain 320, step 600 (sum 1000 = the hop).
+        assert_near(p50(0, 0), 80);
+        assert_near(p50(0, 1), 700);
+        assert_near(p50(0, 2), 320);
+        assert_near(p50(0, 3), 600);
+        assert_near(
+            r.histogram(hop::PLANT_TO_ACQ).value_at_quantile(0.5),
+            80 + 320 + 600,
+        );
+        assert_eq!(r.parts(1).unwrap()[0].len(), 0, "fusion not stamped");
+        // fusion -> cartesian: wake 100, no drain, step 900; fusion's send unknown.
+        assert_near(p50(2, 0), 100);
+        assert!(p50(2, 2) <= 1);
+        assert_eq!(r.parts(2).unwrap()[1].len(), 0);
+        assert_near(p50(2, 3), 900);
+        assert_eq!(r.breakdown().len(), hop::PROCESS_HOPS.len());
+        // Acquisition already awake (woken by another input at 19 990) when the plant's
+        // message was published at 20 000: no wake-up, its drain counts from the publish.
+        let mut early = JointReference::zeroed();
+        early.header = Header::new(Stage::Plant, 2, 19_000);
+        stamped(&mut early.header, Stage::Plant, 20_000);
+        stamped(&mut early.header, Stage::Acquisition, 20_500);
+        early.header.stamp_cycle(19_990, 20_200, 0);
+        let parts = parts_of(&early.header, Stage::Plant, Stage::Acquisition).unwrap();
+        assert_eq!(parts, [0, 0, 200, 300]);
+        assert_eq!(parts[0] + parts[2] + parts[3], 500, "the hop, whole");
     }
 
     #[test]

@@ -178,6 +178,12 @@ struct PortIo<'a, P: Port> {
     port: &'a mut P,
     counts: &'a Counts,
     slots: Vec<(Topic, usize, VecDeque<Msg>)>,
+    /// When the stage woke for this cycle, ns.
+    woken: u64,
+    /// When it took its latest input, ns.
+    drained: u64,
+    /// Per topic (index in [`Topic::ALL`]), how long its previous delivery took, ns.
+    last_send: Vec<u32>,
 }
 
 impl<'a, P: Port> PortIo<'a, P> {
@@ -198,6 +204,9 @@ impl<'a, P: Port> PortIo<'a, P> {
             port,
             counts,
             slots,
+            woken: 0,
+            drained: 0,
+            last_send: vec![0; Topic::ALL.len()],
         }
     }
 
@@ -224,13 +233,15 @@ impl<'a, P: Port> PortIo<'a, P> {
 
 impl<P: Port> Io for PortIo<'_, P> {
     fn take(&mut self, topic: Topic) -> Option<Msg> {
-        match self.slots.iter_mut().find(|(t, _, _)| *t == topic) {
+        let m = match self.slots.iter_mut().find(|(t, _, _)| *t == topic) {
             Some((_, _, q)) => q.pop_front(),
             None => {
                 self.counts.unexpected.fetch_add(1, Ordering::Relaxed);
                 None
             }
-        }
+        };
+        self.drained = clock::now().0;
+        m
     }
 
     fn publish(&mut self, topic: Topic, mut msg: Msg) {
@@ -241,8 +252,13 @@ impl<P: Port> Io for PortIo<'_, P> {
             self.counts.unexpected.fetch_add(1, Ordering::Relaxed);
             return;
         }
-        msg.header_mut().stamp_publish(clock::now().0);
+        let t = Topic::ALL.iter().position(|x| *x == topic).unwrap_or(0);
+        let h = msg.header_mut();
+        h.stamp_publish(clock::now().0);
+        h.stamp_cycle(self.woken, self.drained, self.last_send[t]);
+        let sent = clock::now().0;
         self.deliver((topic, msg));
+        self.last_send[t] = u32::try_from(clock::now().0.saturating_sub(sent)).unwrap_or(u32::MAX);
         // The topic's mirror, where the table gives the stage one: the same message.
         if let Some(m) = topic.mirror().filter(|m| spec.publishes(*m)) {
             self.deliver((m, msg));
@@ -329,7 +345,9 @@ pub fn run_stage<P: Port>(
                 let deadline = next;
                 next = MonoTime(next.0 + period_ns);
                 io.drain_side();
-                n.tick(&mut io, clock::now());
+                let now = clock::now();
+                io.woken = now.0;
+                n.tick(&mut io, now);
                 // The second phase (the sensors) at its offset into the period.
                 if n.deferred_due() {
                     if offset_ns > 0 {
@@ -342,6 +360,7 @@ pub fn run_stage<P: Port>(
         None => {
             while running() {
                 let Some(e) = io.port.recv() else { continue };
+                io.woken = clock::now().0;
                 io.stash(e);
                 // Only what arrived since the last step, as the process's latest-value
                 // subscribers give it.

@@ -151,6 +151,16 @@ wire! {
         pub trace_len: u8,
         /// Explicit padding, always zero.
         pub _reserved: [u8; 3],
+        /// Per trace entry: how long before its publish stamp the stage woke for this cycle,
+        /// ns (0: not stamped, e.g. published by a relay thread).
+        pub trace_woken_ns: [u32; MAX_HOPS],
+        /// Per trace entry: how long before its publish stamp the stage had taken its last
+        /// input of the cycle, ns (0: not stamped).
+        pub trace_drained_ns: [u32; MAX_HOPS],
+        /// Per trace entry: how long the stage's previous send of this topic took, from the
+        /// copy into shared memory to the last subscriber woken, ns (a message cannot carry
+        /// the end of its own send; 0: not stamped).
+        pub trace_send_ns: [u32; MAX_HOPS],
     }
 }
 
@@ -187,6 +197,43 @@ impl Header {
         }
     }
 
+    /// Stamps the newest trace entry's breakdown: when its stage woke and took its inputs
+    /// (ns, CLOCK_MONOTONIC, at or before the publish stamp) and how long its previous send
+    /// of the topic took (ns). Call right after [`Header::stamp_publish`].
+    pub fn stamp_cycle(&mut self, woken_ns: u64, drained_ns: u64, previous_send_ns: u32) {
+        let Some(i) = usize::from(self.trace_len).checked_sub(1) else {
+            return;
+        };
+        let before = |t: u64| u32::try_from(self.publish_ns.saturating_sub(t)).unwrap_or(u32::MAX);
+        let (w, d) = (before(woken_ns), before(drained_ns.max(woken_ns)));
+        if let (Some(tw), Some(td), Some(ts)) = (
+            self.trace_woken_ns.get_mut(i),
+            self.trace_drained_ns.get_mut(i),
+            self.trace_send_ns.get_mut(i),
+        ) {
+            *tw = w;
+            *td = d;
+            *ts = previous_send_ns;
+        }
+    }
+
+    /// The breakdown of trace entry `i` (see [`Header::stamp_cycle`]): (publish ns, woken ns
+    /// before it, drained ns before it, previous send ns), if stamped.
+    pub fn cycle_at(&self, i: usize) -> Option<(u64, u32, u32, u32)> {
+        if i >= usize::from(self.trace_len).min(MAX_HOPS) {
+            return None;
+        }
+        let w = self.trace_woken_ns[i];
+        (w != 0).then(|| {
+            (
+                self.trace_ns[i],
+                w,
+                self.trace_drained_ns[i],
+                self.trace_send_ns[i],
+            )
+        })
+    }
+
     /// The valid part of the trace as `(stage code, ns)` pairs; empty if `trace_len` is corrupt.
     pub fn trace(&self) -> impl Iterator<Item = (u8, u64)> + '_ {
         let n = usize::from(self.trace_len);
@@ -212,7 +259,7 @@ impl Header {
 
 wire! {
     /// Raw IMU sample as the device reports it, in device counts (acquisition converts to SI).
-    #[type_name("exo.RawImu.v1")]
+    #[type_name("exo.RawImu.v2")]
     pub struct RawImu {
         /// Common header; `origin_ns` is the sample instant.
         pub header: Header,
@@ -231,7 +278,7 @@ wire! {
 
 wire! {
     /// IMU sample in SI units, validated by acquisition.
-    #[type_name("exo.ImuSample.v1")]
+    #[type_name("exo.ImuSample.v2")]
     pub struct ImuSample {
         /// Common header; `origin_ns` is the sample instant.
         pub header: Header,
@@ -251,7 +298,7 @@ wire! {
 wire! {
     /// The newest FASTRAK record of every active station (receiver), published by acquisition
     /// each time a record arrives (the 120 Hz shared among the stations).
-    #[type_name("exo.TrackerFrame.v2")]
+    #[type_name("exo.TrackerFrame.v3")]
     pub struct TrackerFrame {
         /// Common header; `origin_ns` is the arrival time of the record that triggered it.
         pub header: Header,
@@ -277,7 +324,7 @@ wire! {
 wire! {
     /// The five arm joint angles of the upper-limb model (digest 000), published by fusion at the
     /// tracker rate; the plant publishes the simulated truth with the same type.
-    #[type_name("exo.ArmState.v1")]
+    #[type_name("exo.ArmState.v2")]
     pub struct ArmState {
         /// Common header; `origin_ns` is the arrival (plant: sample) time of the newest record used.
         pub header: Header,
@@ -315,7 +362,7 @@ pub mod arm_status {
 
 wire! {
     /// Raw EMG batch in ADC counts, `counts[sample][channel]` (acquisition converts to volts).
-    #[type_name("exo.RawEmg.v1")]
+    #[type_name("exo.RawEmg.v2")]
     pub struct RawEmg {
         /// Common header; `origin_ns` is the instant of the first sample.
         pub header: Header,
@@ -334,7 +381,7 @@ wire! {
 
 wire! {
     /// EMG batch in volts at the electrode, validated by acquisition.
-    #[type_name("exo.EmgFrame.v1")]
+    #[type_name("exo.EmgFrame.v2")]
     pub struct EmgFrame {
         /// Common header; `origin_ns` is the instant of the first sample.
         pub header: Header,
@@ -355,7 +402,7 @@ wire! {
 
 wire! {
     /// Raw foot load-cell readings in ADC counts (acquisition converts to newtons).
-    #[type_name("exo.RawFootLoad.v1")]
+    #[type_name("exo.RawFootLoad.v2")]
     pub struct RawFootLoad {
         /// Common header; `origin_ns` is the sample instant.
         pub header: Header,
@@ -366,7 +413,7 @@ wire! {
 
 wire! {
     /// Foot load-cell forces in newtons, validated by acquisition.
-    #[type_name("exo.FootLoad.v1")]
+    #[type_name("exo.FootLoad.v2")]
     pub struct FootLoad {
         /// Common header; `origin_ns` is the sample instant.
         pub header: Header,
@@ -377,7 +424,7 @@ wire! {
 
 wire! {
     /// Measured joint state (encoders and drive), published by the plant or the drive side.
-    #[type_name("exo.JointState.v2")]
+    #[type_name("exo.JointState.v3")]
     pub struct JointState {
         /// Common header; `origin_ns` is the encoder sample instant.
         pub header: Header,
@@ -403,7 +450,7 @@ wire! {
 
 wire! {
     /// Estimated body state, published by fusion at the sensor rate.
-    #[type_name("exo.BodyState.v2")]
+    #[type_name("exo.BodyState.v3")]
     pub struct BodyState {
         /// Common header; `origin_ns` is the IMU sample instant that triggered this estimate.
         pub header: Header,
@@ -448,7 +495,7 @@ wire! {
 
 wire! {
     /// Patient intent, estimated from EMG by the synergy stage at the outer-loop rate.
-    #[type_name("exo.PatientIntent.v2")]
+    #[type_name("exo.PatientIntent.v3")]
     pub struct PatientIntent {
         /// Common header; `origin_ns` is the instant of the newest EMG sample used.
         pub header: Header,
@@ -480,7 +527,7 @@ wire! {
 
 wire! {
     /// Joint references from the outer (Cartesian) loop to the joint loop.
-    #[type_name("exo.JointReference.v1")]
+    #[type_name("exo.JointReference.v2")]
     pub struct JointReference {
         /// Common header; `origin_ns` is the sensor sample the references were computed from.
         pub header: Header,
@@ -501,7 +548,7 @@ wire! {
 
 wire! {
     /// Motor torque commands from the joint loop to the drives.
-    #[type_name("exo.JointCommand.v2")]
+    #[type_name("exo.JointCommand.v3")]
     pub struct JointCommand {
         /// Common header; `origin_ns` is the joint-state sample this command answers.
         pub header: Header,
@@ -526,7 +573,7 @@ wire! {
 
 wire! {
     /// The Cartesian loop's tasks: references, estimates and the solver's health, per outer cycle.
-    #[type_name("exo.TaskState.v3")]
+    #[type_name("exo.TaskState.v4")]
     pub struct TaskState {
         /// Common header; `origin_ns` is the sensor sample the cycle used.
         pub header: Header,
@@ -589,7 +636,7 @@ wire! {
     /// A therapist's setting for the outer loop, sent by `exo set` to a running pipeline
     /// (digest 003 §8.1: β is the therapist's GUI parameter). Only the parts whose bit is set in
     /// `fields` change; the cartesian stage checks the whole and applies all of it or nothing.
-    #[type_name("exo.TherapistSetting.v2")]
+    #[type_name("exo.TherapistSetting.v3")]
     pub struct TherapistSetting {
         /// Common header; `seq` identifies the setting (echoed in `TaskState::settings_seq`).
         pub header: Header,
@@ -650,7 +697,7 @@ pub mod setting {
 
 wire! {
     /// Supervisor and therapist commands to the stages.
-    #[type_name("exo.ControlCommand.v1")]
+    #[type_name("exo.ControlCommand.v2")]
     pub struct ControlCommand {
         /// Common header.
         pub header: Header,
@@ -667,7 +714,7 @@ wire! {
 
 wire! {
     /// Heartbeat and counters of one process, published at the heartbeat rate and on exit.
-    #[type_name("exo.ProcessStatus.v2")]
+    #[type_name("exo.ProcessStatus.v3")]
     pub struct ProcessStatus {
         /// Common header; `origin_ns` = `publish_ns` = the heartbeat instant.
         pub header: Header,
@@ -755,24 +802,24 @@ mod tests {
     #[test]
     fn wire_sizes_are_pinned_so_a_layout_change_needs_a_version_bump() {
         // If one of these changes, bump the `.vN` of that type's name.
-        assert_eq!(size_of::<Header>(), 104);
-        assert_eq!(size_of::<RawImu>(), 128);
-        assert_eq!(size_of::<ImuSample>(), 184);
-        assert_eq!(size_of::<TrackerFrame>(), 368);
-        assert_eq!(size_of::<ArmState>(), 208);
-        assert_eq!(size_of::<RawEmg>(), 632);
-        assert_eq!(size_of::<EmgFrame>(), 2168);
-        assert_eq!(size_of::<RawFootLoad>(), 136);
-        assert_eq!(size_of::<FootLoad>(), 168);
-        assert_eq!(size_of::<JointState>(), 296);
-        assert_eq!(size_of::<BodyState>(), 424);
-        assert_eq!(size_of::<PatientIntent>(), 472);
-        assert_eq!(size_of::<JointReference>(), 288);
-        assert_eq!(size_of::<JointCommand>(), 192);
-        assert_eq!(size_of::<TaskState>(), 312);
-        assert_eq!(size_of::<ControlCommand>(), 120);
-        assert_eq!(size_of::<TherapistSetting>(), 400);
-        assert_eq!(size_of::<ProcessStatus>(), 248);
+        assert_eq!(size_of::<Header>(), 200);
+        assert_eq!(size_of::<RawImu>(), 224);
+        assert_eq!(size_of::<ImuSample>(), 280);
+        assert_eq!(size_of::<TrackerFrame>(), 464);
+        assert_eq!(size_of::<ArmState>(), 304);
+        assert_eq!(size_of::<RawEmg>(), 728);
+        assert_eq!(size_of::<EmgFrame>(), 2264);
+        assert_eq!(size_of::<RawFootLoad>(), 232);
+        assert_eq!(size_of::<FootLoad>(), 264);
+        assert_eq!(size_of::<JointState>(), 392);
+        assert_eq!(size_of::<BodyState>(), 520);
+        assert_eq!(size_of::<PatientIntent>(), 568);
+        assert_eq!(size_of::<JointReference>(), 384);
+        assert_eq!(size_of::<JointCommand>(), 288);
+        assert_eq!(size_of::<TaskState>(), 408);
+        assert_eq!(size_of::<ControlCommand>(), 216);
+        assert_eq!(size_of::<TherapistSetting>(), 496);
+        assert_eq!(size_of::<ProcessStatus>(), 344);
         assert_eq!(align_of::<JointState>(), 8);
     }
 

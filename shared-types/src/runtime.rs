@@ -16,6 +16,21 @@ pub enum WaitMode {
     Poll,
 }
 
+/// How a publisher wakes the processes that wait for its topic.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WakeMode {
+    /// iceoryx2's event service: a Unix datagram per listener and notify, an epoll WaitSet
+    /// per wait.
+    Socket,
+    /// One futex doorbell per waiting process in a shared-memory segment of the domain
+    /// (`exo_runtime::bell`): one system call to sleep, one to wake. The default: in `exo
+    /// bench --compare` on the 2-vCPU development VM it cut sensor → reference p50 by a
+    /// third against `socket` and put it ahead of Unix-domain sockets (README, performance).
+    #[default]
+    Futex,
+}
+
 /// Real-time settings, applied when permitted and reported when not; never required.
 ///
 /// By default every stage asks for SCHED_FIFO: the 1 kHz pair (joint stage and plant/drive
@@ -87,6 +102,10 @@ pub struct RuntimeConfig {
     /// default) or `poll` (spin on the listeners; for `exo bench`'s comparison only: on a
     /// machine with fewer cores than processes it starves the others).
     pub wait: WaitMode,
+    /// How publishers wake the waiting processes: `socket` (iceoryx2's event service) or
+    /// `futex` (one doorbell per process, `exo_runtime::bell`). Every process of a domain
+    /// must use the same one (checked when it starts).
+    pub wake: WakeMode,
     /// Real-time settings.
     pub realtime: RealTime,
 }
@@ -100,6 +119,7 @@ impl Default for RuntimeConfig {
             max_restarts: 3,
             shutdown_poll_ms: 50.0,
             wait: WaitMode::Events,
+            wake: WakeMode::default(),
             realtime: RealTime::default(),
         }
     }

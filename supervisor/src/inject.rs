@@ -134,7 +134,8 @@ fn republish<T: Corrupt>(
     let mut sent: std::collections::VecDeque<u64> = std::collections::VecDeque::with_capacity(16);
     let mut n = 0u64;
     event_loop::run(
-        &[sub.listener()],
+        &[&sub],
+        exo_runtime::bell::Party::Other,
         core::time::Duration::from_millis(100),
         core::time::Duration::from_millis(50),
         |now, _| {

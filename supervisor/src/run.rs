@@ -69,6 +69,8 @@ pub fn run(opts: &RunOptions, obs: &mut dyn RunObserver) -> Result<RunOutcome, S
     });
     let domain = Domain::new(&domain_name)?;
     domain.remove_leftovers();
+    // The doorbells are created here with the run's wake-up, before any stage starts.
+    domain.set_wake(cfg.runtime.wake)?;
     eprintln!(
         "exo run: domain {domain_name}, {} profile (`exo --domain {domain_name} set ...` changes its therapist settings)",
         profile.name()

@@ -51,7 +51,7 @@ pub fn shm_files(domain: &str) -> Vec<String> {
         .unwrap()
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&format!("exo_{domain}_")))
+        .filter(|n| n.starts_with(&format!("exo_{domain}_")) || *n == format!("exo-bells_{domain}"))
         .collect()
 }
 

@@ -21,7 +21,8 @@ fn main() {
         .expect("a subscriber");
     let mut received = 0u64;
     event_loop::run(
-        &[sub.listener()],
+        &[&sub],
+        exo_runtime::bell::Party::Other,
         Duration::from_millis(100),
         Duration::from_millis(50),
         |now, wake| {

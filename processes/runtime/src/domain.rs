@@ -18,6 +18,9 @@ pub enum DomainError {
     /// iceoryx2 refused the root path or the prefix.
     #[error("domain {0}: iceoryx2 refused its root path or prefix")]
     Config(String),
+    /// The domain's doorbells could not be opened, or its processes wake otherwise.
+    #[error(transparent)]
+    Wake(#[from] crate::bell::BellError),
     /// The iceoryx2 node could not be created.
     #[error("domain {domain}: cannot create the iceoryx2 node {node}: {detail}")]
     Node {
@@ -100,6 +103,14 @@ impl Domain {
             .map_err(|e| err(format!("{e:?}")))
     }
 
+    /// Opens the domain's doorbells for this process, checking that the domain's other
+    /// processes wake the same way (`[runtime] wake`); every process started from a
+    /// configuration calls it once before opening a port.
+    pub fn set_wake(&self, mode: exo_types::runtime::WakeMode) -> Result<(), DomainError> {
+        crate::bell::for_domain(&self.name, Some(mode))?;
+        Ok(())
+    }
+
     /// Removes the resources of every dead node of the domain; returns how many were dead.
     pub fn cleanup_dead_nodes(&self) -> usize {
         let mut dead = 0;
@@ -147,11 +158,14 @@ impl Domain {
         }
     }
 
-    /// Removes what a run left behind: dead nodes, then the domain's shared-memory files and
-    /// its root directory. Only for a domain no live process uses. Returns the names of the
-    /// shared-memory files that had to be removed by hand.
+    /// Removes what a run left behind: dead nodes, then the domain's shared-memory files, its
+    /// doorbells ([`crate::bell`]) and its root directory. Only for a domain no live process
+    /// uses. Returns the names of iceoryx2's shared-memory files that had to be removed by
+    /// hand (the doorbells are always removed here: nothing else owns them).
     pub fn remove_leftovers(&self) -> Vec<String> {
         self.cleanup_dead_nodes();
+        let _ = std::fs::remove_file(crate::bell::segment_path(&self.name));
+        crate::bell::forget(&self.name);
         let files = self.leftover_shm_files();
         for f in &files {
             let _ = std::fs::remove_file(f);
@@ -162,6 +176,14 @@ impl Domain {
             .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
             .collect()
     }
+}
+
+/// The domain a node of this runtime belongs to (from its service prefix `exo_<name>_`).
+pub fn name_of(node: &Node<ipc::Service>) -> Option<String> {
+    let prefix = node.config().global.prefix.as_bytes();
+    let s = core::str::from_utf8(prefix).ok()?;
+    let name = s.strip_prefix("exo_")?.strip_suffix('_')?;
+    (!name.is_empty()).then(|| name.to_string())
 }
 
 #[cfg(test)]

@@ -4,8 +4,10 @@
 //!   domain, so two pipelines on one machine never see each other; dead nodes cleaned at start.
 //! - [`topic`]: typed publishers and subscribers, each topic paired with an event service so
 //!   consumers sleep until data; latest-value topics have buffer 1 and safe overflow.
-//! - [`event_loop`]: the event-driven loop (WaitSet over the inputs' events, bounded waits, a
-//!   freshness deadline per input).
+//! - [`event_loop`]: the event-driven loop (WaitSet over the inputs' events, or one futex
+//!   doorbell, bounded waits, a freshness deadline per input).
+//! - [`bell`]: the futex doorbells of `[runtime] wake = "futex"` (a second place with
+//!   `unsafe` system calls: mmap and futex).
 //! - [`node`]: a stage's node as a process: its ports opened from the topology table, its
 //!   loop (triggered or periodic), its heartbeat, its wiring checked.
 //! - [`clock`]: the monotonic clock, absolute-deadline sleeps and the periodic loop.
@@ -19,6 +21,7 @@
 #![deny(missing_docs)]
 
 pub mod args;
+pub mod bell;
 pub mod children;
 pub mod clock;
 pub mod config;

@@ -12,6 +12,7 @@
 //! budget).
 
 use crate::clock::{self, Periodic};
+use crate::event_loop::Waits;
 use crate::process::{StageContext, StageError};
 use crate::relay::{self, InRelay, OutRelay};
 use crate::status::StatusReporter;
@@ -20,15 +21,14 @@ use crate::{event_loop, signals};
 use core::time::Duration;
 use exo_types::topology::{Delivery, Io, Msg, MsgKind, Node, Pace, StageSpec, Topic};
 use exo_types::{Message, MonoTime, Stage};
-use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 
 /// An input of any message type.
 pub(crate) trait AnyInput {
     /// The newest message (`latest`) or the oldest buffered one.
     fn take(&self, latest: bool) -> Option<Msg>;
-    /// The listener of its topic's event (`None` for an input a relay thread receives).
-    fn listener(&self) -> Option<&Listener<ipc::Service>>;
+    /// What a loop waits on for it (`None` for an input a relay thread receives).
+    fn waits(&self) -> Option<&dyn Waits>;
 }
 
 impl<T: Message> AnyInput for SubscriberPort<T> {
@@ -39,8 +39,8 @@ impl<T: Message> AnyInput for SubscriberPort<T> {
             self.next().map(T::into_msg)
         }
     }
-    fn listener(&self) -> Option<&Listener<ipc::Service>> {
-        Some(SubscriberPort::listener(self))
+    fn waits(&self) -> Option<&dyn Waits> {
+        Some(self)
     }
 }
 
@@ -51,6 +51,8 @@ pub(crate) type LoopInput = (Topic, bool, Box<dyn AnyInput>);
 pub(crate) trait AnyOutput {
     /// Sends `msg` as it is (stamped by the caller).
     fn publish_as_is(&mut self, msg: Msg) -> Result<bool, MsgKind>;
+    /// How long its previous send and wake-up took, ns.
+    fn last_send_ns(&self) -> u32;
 }
 
 impl<T: Message> AnyOutput for PublisherPort<T> {
@@ -59,6 +61,9 @@ impl<T: Message> AnyOutput for PublisherPort<T> {
             Some(m) => Ok(PublisherPort::publish_as_is(self, m)),
             None => Err(msg.kind()),
         }
+    }
+    fn last_send_ns(&self) -> u32 {
+        PublisherPort::last_send_ns(self)
     }
 }
 
@@ -125,13 +130,13 @@ struct InputPorts {
 }
 
 impl InputPorts {
-    fn wakers(&self, spec: &StageSpec) -> Vec<&Listener<ipc::Service>> {
+    fn wakers(&self, spec: &StageSpec) -> Vec<&dyn Waits> {
         spec.wakers()
             .filter_map(|w| {
                 self.list
                     .iter()
                     .find(|(t, _, _)| *t == w.topic)
-                    .and_then(|(_, _, i)| i.listener())
+                    .and_then(|(_, _, i)| i.waits())
             })
             .collect()
     }
@@ -145,6 +150,8 @@ pub struct OutputPorts {
     count_cycles: bool,
     budget_ns: Option<u64>,
     wake: MonoTime,
+    /// When the cycle's latest input was taken.
+    drained: MonoTime,
     /// The heartbeat.
     pub status: StatusReporter,
     violations: u64,
@@ -264,6 +271,7 @@ impl Ports {
                 count_cycles: spec.pace == Pace::Triggered,
                 budget_ns: None,
                 wake: clock::now(),
+                drained: MonoTime(0),
                 status: ctx.status()?,
                 violations: 0,
                 logged: Vec::new(),
@@ -277,7 +285,11 @@ impl Ports {
 impl Io for Wired<'_> {
     fn take(&mut self, topic: Topic) -> Option<Msg> {
         match self.inputs.list.iter().find(|(t, _, _)| *t == topic) {
-            Some((_, latest, i)) => i.take(*latest),
+            Some((_, latest, i)) => {
+                let m = i.take(*latest);
+                self.out.drained = clock::now();
+                m
+            }
             None => {
                 self.out.refuse(false, topic, "takes");
                 None
@@ -290,7 +302,9 @@ impl Io for Wired<'_> {
         let stamp = clock::now().0;
         match o.list.iter_mut().find(|(t, _)| *t == topic) {
             Some((_, port)) => {
-                msg.header_mut().stamp_publish(stamp);
+                let h = msg.header_mut();
+                h.stamp_publish(stamp);
+                h.stamp_cycle(o.wake.0, o.drained.0, port.last_send_ns());
                 if port.publish_as_is(msg).is_err() {
                     o.refuse(true, topic, "publishes a message of another type on");
                     return;
@@ -377,7 +391,8 @@ pub fn run_triggered<N: Node>(
     } = Ports::open(ctx, spec, &[])?;
     out.budget_ns = how.budget_ns;
     let listeners = inputs.wakers(spec);
-    event_loop::run(&listeners, how.deadline, ctx.poll(), |now, _| {
+    let party = crate::bell::Party::Stage(spec.stage);
+    event_loop::run(&listeners, party, how.deadline, ctx.poll(), |now, _| {
         out.wake = now;
         node.tick(
             &mut Wired {

@@ -238,6 +238,7 @@ pub fn run_stage(
         let runtime = load_runtime(args.config.as_deref())?;
         crate::event_loop::set_mode(runtime.wait);
         let domain = Domain::new(&args.domain)?;
+        domain.set_wake(runtime.wake)?;
         let node = domain.node(&format!("exo-{}", stage.lower()))?;
         let rt = apply(&runtime.realtime, stage.lower());
         for r in &rt.refused {

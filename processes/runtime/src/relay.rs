@@ -20,6 +20,8 @@
 //! A stage of the pair wakes only on critical topics (the table checks it), so a relayed input
 //! is never a waking one.
 
+use crate::bell::Party;
+use crate::event_loop::{self, Waits};
 use crate::node::{AnyInput, AnyOutput, LoopInput, open_input, open_output};
 use crate::process::{StageContext, StageError};
 use crate::{clock, rt};
@@ -27,8 +29,7 @@ use core::time::Duration;
 use crossbeam::channel::{self, Receiver, Sender, TryRecvError, TrySendError};
 use exo_types::Stage;
 use exo_types::topology::{Delivery, Input, Msg, StageSpec, Topic};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder, ipc};
+use iceoryx2::prelude::ipc;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -201,7 +202,7 @@ impl AnyInput for Relayed {
         last
     }
 
-    fn listener(&self) -> Option<&Listener<ipc::Service>> {
+    fn waits(&self) -> Option<&dyn Waits> {
         None
     }
 }
@@ -310,41 +311,28 @@ impl InRelay {
     }
 }
 
-/// The input relay's loop: wait on every input's event, move what arrived into its queue.
+/// The input relay's loop: wait on every input's wake-up (its own doorbell with `wake =
+/// "futex"`), move what arrived into its queue.
 fn forward(
     stage: Stage,
     ports: &[Box<dyn AnyInput>],
     sinks: &mut [Sink],
     stop: &AtomicBool,
 ) -> Result<(), String> {
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| format!("cannot create the WaitSet: {e:?}"))?;
-    let mut guards = Vec::with_capacity(ports.len());
-    for p in ports {
-        let Some(l) = p.listener() else { continue };
-        guards.push(
-            waitset
-                .attach_notification(l)
-                .map_err(|e| format!("cannot attach a listener: {e:?}"))?,
-        );
-    }
-    while !stop.load(Ordering::Relaxed) {
-        waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, STOP_POLL)
-            .map_err(|e| format!("wait failed: {e:?}"))?;
-        for (p, sink) in ports.iter().zip(sinks.iter_mut()) {
-            if let Some(l) = p.listener() {
-                let _ = l.try_wait(|_| {});
-            }
-            // Everything buffered, oldest first (the subscriber's own buffer is the table's).
-            while let Some(m) = p.take(false) {
-                sink.push(stage, m);
+    let inputs: Vec<&dyn Waits> = ports.iter().filter_map(|p| p.waits()).collect();
+    event_loop::waiting(&inputs, Party::Relay(stage), |wait| {
+        while !stop.load(Ordering::Relaxed) {
+            wait(clock::now().plus_secs(STOP_POLL.as_secs_f64()))?;
+            for (p, sink) in ports.iter().zip(sinks.iter_mut()) {
+                // Everything buffered, oldest first (the subscriber's own buffer is the table's).
+                while let Some(m) = p.take(false) {
+                    sink.push(stage, m);
+                }
             }
         }
-    }
-    Ok(())
+        Ok(())
+    })
+    .map_err(|e| e.to_string())
 }
 
 impl Drop for InRelay {

@@ -1,11 +1,16 @@
-//! Typed topics: a publish-subscribe service paired with an event service (`<topic>/event`)
-//! that the publisher notifies, so subscribers sleep until data arrives.
+//! Typed topics: a publish-subscribe service paired with a wake-up, so subscribers sleep
+//! until data arrives: an event service (`<topic>/event`) that the publisher notifies
+//! (`[runtime] wake = "socket"`), or the doorbells of the parties registered for the topic
+//! (`wake = "futex"`, [`crate::bell`]). The domain's mode is its processes' (see
+//! [`crate::bell::for_domain`]).
 //!
 //! Every topic is created with the same service settings (so any process may create or open
 //! it): safe overflow, no history, at most [`MAX_BUFFER`] samples buffered per subscriber.
 //! A subscriber chooses its own buffer: 1 for latest-value topics (a new sample replaces the
 //! old), more for streams that must not lose a sample.
 
+use crate::bell::{self, Ringer};
+use exo_types::runtime::WakeMode;
 use exo_types::{Message, MonoTime};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
@@ -91,34 +96,69 @@ pub enum Qos {
     Queue(usize),
 }
 
-/// A publisher and its notifier; stamps the header's publish time and trace on every send.
+/// The domain's doorbells for a node's process (the node's service prefix names its domain).
+pub(crate) fn bells_of(
+    node: &Node<ipc::Service>,
+    topic: &str,
+) -> Result<std::sync::Arc<bell::Bells>, TopicError> {
+    let domain = crate::domain::name_of(node)
+        .ok_or_else(|| err(topic, "find the node's domain", "not an exo-pipeline node"))?;
+    bell::for_domain(&domain, None).map_err(|e| TopicError {
+        topic: topic.to_string(),
+        what: "open the domain's doorbells",
+        detail: e.to_string(),
+    })
+}
+
+/// How a publisher wakes its topic's subscribers.
+enum Wake {
+    /// iceoryx2's event: a notification to every listener.
+    Socket(Box<Notifier<ipc::Service>>),
+    /// The doorbells registered for the topic.
+    Futex(Ringer),
+}
+
+/// A publisher and its wake-up; stamps the header's publish time and trace on every send.
 pub struct PublisherPort<T: Message> {
     topic: String,
     publisher: Publisher<ipc::Service, T, ()>,
-    notifier: Notifier<ipc::Service>,
+    wake: Wake,
     sent: u64,
     failed: u64,
+    last_send_ns: u32,
 }
 
 impl<T: Message> PublisherPort<T> {
-    /// Opens (or creates) `topic` and its event, and a publisher on them.
+    /// Opens (or creates) `topic` and its wake-up (the domain's mode), and a publisher.
     pub fn new(node: &Node<ipc::Service>, topic: &str) -> Result<Self, TopicError> {
         let (service, ev) = open_services::<T>(node, topic)?;
         let publisher = service
             .publisher_builder()
             .create()
             .map_err(|e| err(topic, "create the publisher", e))?;
-        let notifier = ev
-            .notifier_builder()
-            .create()
-            .map_err(|e| err(topic, "create the notifier", e))?;
+        let bells = bells_of(node, topic)?;
+        let wake = match bells.mode() {
+            WakeMode::Socket => Wake::Socket(Box::new(
+                ev.notifier_builder()
+                    .create()
+                    .map_err(|e| err(topic, "create the notifier", e))?,
+            )),
+            WakeMode::Futex => Wake::Futex(bells.ringer(topic)),
+        };
         Ok(Self {
             topic: topic.to_string(),
             publisher,
-            notifier,
+            wake,
             sent: 0,
             failed: 0,
+            last_send_ns: 0,
         })
+    }
+
+    /// How long the latest send and wake-up took (from the copy into shared memory to the
+    /// last subscriber notified or rung), ns, saturated at `u32::MAX`.
+    pub fn last_send_ns(&self) -> u32 {
+        self.last_send_ns
     }
 
     /// Stamps `msg`'s publish time (and appends it to the trace), sends it and wakes the
@@ -131,10 +171,20 @@ impl<T: Message> PublisherPort<T> {
     /// Sends `msg` as it is (its header already stamped: a mirror of another topic's message)
     /// and wakes the subscribers. A failed send is counted, never fatal.
     pub fn publish_as_is(&mut self, msg: T) -> bool {
+        let t0 = crate::clock::now().0;
         match self.publisher.send_copy(msg) {
             Ok(_) => {
                 self.sent += 1;
-                let _ = self.notifier.notify();
+                match &self.wake {
+                    Wake::Socket(n) => {
+                        let _ = n.notify();
+                    }
+                    Wake::Futex(r) => {
+                        r.ring();
+                    }
+                }
+                let dt = crate::clock::now().0.saturating_sub(t0);
+                self.last_send_ns = u32::try_from(dt).unwrap_or(u32::MAX);
                 true
             }
             Err(e) => {
@@ -153,11 +203,15 @@ impl<T: Message> PublisherPort<T> {
     }
 }
 
-/// A subscriber and the listener of its topic's event.
+/// A subscriber, and the listener of its topic's event once something waits on it.
 pub struct SubscriberPort<T: Message> {
     topic: String,
     subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    event: Event,
+    bells: std::sync::Arc<bell::Bells>,
+    /// Created by the first [`SubscriberPort::listener`] call: a subscriber nobody waits on
+    /// (a latest value read when woken by another input) costs its publisher no notification.
+    listener: std::cell::OnceCell<Listener<ipc::Service>>,
     errors: core::cell::Cell<u64>,
 }
 
@@ -174,26 +228,45 @@ impl<T: Message> SubscriberPort<T> {
             .buffer_size(buffer)
             .create()
             .map_err(|e| err(topic, "create the subscriber", e))?;
-        let listener = ev
-            .listener_builder()
-            .create()
-            .map_err(|e| err(topic, "create the listener", e))?;
         Ok(Self {
             topic: topic.to_string(),
             subscriber,
-            listener,
+            event: ev,
+            bells: bells_of(node, topic)?,
+            listener: std::cell::OnceCell::new(),
             errors: core::cell::Cell::new(0),
         })
     }
 
-    /// The listener to wait on.
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+    /// The topic's name.
+    pub fn topic(&self) -> &str {
+        &self.topic
     }
 
-    /// Clears pending wake-ups of this topic's event.
+    /// The doorbells of the subscriber's domain (what a loop waits on with `wake = "futex"`).
+    pub fn bells(&self) -> &std::sync::Arc<bell::Bells> {
+        &self.bells
+    }
+
+    /// The listener to wait on with `wake = "socket"` (created on the first call; notified
+    /// from then on).
+    pub fn listener(&self) -> Result<&Listener<ipc::Service>, TopicError> {
+        if let Some(l) = self.listener.get() {
+            return Ok(l);
+        }
+        let l = self
+            .event
+            .listener_builder()
+            .create()
+            .map_err(|e| err(&self.topic, "create the listener", e))?;
+        Ok(self.listener.get_or_init(|| l))
+    }
+
+    /// Clears pending wake-ups of this topic's event (if it has a listener).
     pub fn clear_events(&self) {
-        let _ = self.listener.try_wait(|_| {});
+        if let Some(l) = self.listener.get() {
+            let _ = l.try_wait(|_| {});
+        }
     }
 
     /// The newest sample, if any arrived since the last call (older ones are dropped).

@@ -5,6 +5,7 @@ use exo_runtime::domain::Domain;
 use exo_runtime::event_loop::{self, Flow, Wake};
 use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
 use exo_runtime::{clock, load_runtime, load_section};
+use exo_types::runtime::WakeMode;
 use exo_types::{Header, JointState, MonoTime, Stage};
 
 fn domain(tag: &str) -> Domain {
@@ -61,15 +62,23 @@ fn two_domains_never_see_each_other() {
 }
 
 #[test]
-fn the_event_loop_wakes_on_data_and_reports_a_missing_input() {
-    let d = domain("c");
+fn the_event_loop_wakes_on_data_and_reports_a_missing_input_with_either_wake_up() {
+    wakes_on_data(WakeMode::Socket, "cs");
+    wakes_on_data(WakeMode::Futex, "cf");
+}
+
+fn wakes_on_data(mode: WakeMode, tag: &str) {
+    let d = domain(tag);
+    d.set_wake(mode).unwrap();
     let node = d.node("t").unwrap();
-    let sub = SubscriberPort::<JointState>::new(&node, "test/c", Qos::Latest).unwrap();
+    let sub =
+        SubscriberPort::<JointState>::new(&node, &format!("test/{tag}"), Qos::Latest).unwrap();
     let d2 = d.clone();
+    let tag = tag.to_string();
     // A second thread publishes three samples 20 ms apart, then goes silent.
     let publisher = std::thread::spawn(move || {
         let node = d2.node("p").unwrap();
-        let mut p = PublisherPort::<JointState>::new(&node, "test/c").unwrap();
+        let mut p = PublisherPort::<JointState>::new(&node, &format!("test/{tag}")).unwrap();
         for k in 1..=3 {
             clock::sleep_until(clock::now().plus_secs(0.02));
             p.publish(state(k), clock::now());
@@ -81,13 +90,14 @@ fn the_event_loop_wakes_on_data_and_reports_a_missing_input() {
     let mut got = Vec::new();
     let start = clock::now();
     event_loop::run(
-        &[sub.listener()],
+        &[&sub],
+        exo_runtime::bell::Party::Other,
         Duration::from_millis(60),
         Duration::from_millis(20),
         |now, w| {
             match w {
                 Wake::Events(mask) => {
-                    assert_eq!(mask, 1);
+                    assert_eq!(mask, 1, "{mode:?}");
                     events += 1;
                     if let Some(s) = sub.latest() {
                         got.push(s.header.seq);
@@ -104,10 +114,29 @@ fn the_event_loop_wakes_on_data_and_reports_a_missing_input() {
     )
     .unwrap();
     publisher.join().unwrap();
-    assert_eq!(got, vec![1, 2, 3]);
-    assert!(events >= 3);
-    assert_eq!(deadlines, 1);
+    assert_eq!(got, vec![1, 2, 3], "{mode:?}");
+    assert!(events >= 3, "{mode:?}");
+    assert_eq!(deadlines, 1, "{mode:?}");
     drop((sub, node));
+    d.remove_leftovers();
+    assert!(
+        !exo_runtime::bell::segment_path(d.name()).exists(),
+        "the doorbells go with the domain"
+    );
+}
+
+#[test]
+fn a_node_names_its_domain_through_iceoryx2s_service_prefix() {
+    // The ports find their domain's doorbells from the node's iceoryx2 configuration
+    // (`config.global.prefix`, set by `Domain::new`): if a later iceoryx2 stored or spelled it
+    // otherwise, every port would fail to open here, loudly, rather than wake nobody.
+    let d = domain("n");
+    let node = d.node("t").unwrap();
+    assert_eq!(
+        exo_runtime::domain::name_of(&node).as_deref(),
+        Some(d.name())
+    );
+    drop(node);
     d.remove_leftovers();
 }
 
