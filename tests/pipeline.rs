@@ -412,7 +412,7 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
         assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 500, "{name}");
         // Every process-to-process hop splits into wake + drain + step, each sample of the
         // hop from the stamps of its own message.
-        let hop_index = [1, 2, 3, 9, 10];
+        let hop_index = [1, 2, 3, 9, 10, 0];
         for (k, part) in hop_index.iter().zip(b["breakdown"].as_array().unwrap()) {
             let whole = hops[*k]["samples"].as_u64().unwrap();
             for term in &part["parts"].as_array().unwrap()[..1] {

@@ -1079,7 +1079,7 @@ fn compare(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
                 println!();
             }
             println!("each hop as wake + drain + step, p50 µs (send, part of wake, in brackets):");
-            for (h, hop_name) in hop::PROCESS_HOPS.iter().enumerate() {
+            for (h, hop_name) in crate::hops::BROKEN_DOWN.iter().enumerate() {
                 print!("{:<46}", crate::hops::HOPS[*hop_name].0);
                 for (_, j) in &results {
                     let part = |p: usize| {

@@ -100,25 +100,45 @@ pub const PARTS: [&str; 4] = [
 
 /// The stages at the ends of each of [`hop::PROCESS_HOPS`], and whether the hop is in the
 /// reference's trace (else the intent's).
-const PROCESS_HOP_ENDS: [(Stage, Stage, bool); 5] = [
-    (Stage::Plant, Stage::Acquisition, true),
-    (Stage::Acquisition, Stage::Fusion, true),
-    (Stage::Fusion, Stage::Cartesian, true),
-    (Stage::Plant, Stage::Acquisition, false),
-    (Stage::Acquisition, Stage::Synergy, false),
+const PROCESS_HOP_ENDS: [(Option<Stage>, Stage, bool); 6] = [
+    (Some(Stage::Plant), Stage::Acquisition, true),
+    (Some(Stage::Acquisition), Stage::Fusion, true),
+    (Some(Stage::Fusion), Stage::Cartesian, true),
+    (Some(Stage::Plant), Stage::Acquisition, false),
+    (Some(Stage::Acquisition), Stage::Synergy, false),
+    (None, Stage::Plant, true),
+];
+
+/// The hops [`HopRecorder::breakdown`] splits: the process hops, then the sample instant to
+/// the plant's publish (the sensors' hand-over to the plant's output relay thread: "wake" is
+/// the sample instant to the relay thread woken).
+pub const BROKEN_DOWN: [usize; 6] = [
+    hop::PLANT_TO_ACQ,
+    hop::ACQ_TO_FUSION,
+    hop::FUSION_TO_CART,
+    hop::EMG_TO_ACQ,
+    hop::ACQ_TO_SYNERGY,
+    hop::IMU_TO_PLANT,
 ];
 
 /// The breakdown of hop `from` → `to` in a message's trace: (wake, send, drain, step) ns,
-/// when `to`'s entry follows `from`'s and is stamped.
-fn parts_of(h: &exo_types::Header, from: Stage, to: Stage) -> Option<[u64; 4]> {
+/// when `to`'s entry follows `from`'s and is stamped; `from` `None`: from the sample instant
+/// (`origin_ns`) to the trace's first entry.
+fn parts_of(h: &exo_types::Header, from: Option<Stage>, to: Stage) -> Option<[u64; 4]> {
     let trace: Vec<(u8, u64)> = h.trace().collect();
     let i = trace.iter().position(|(s, _)| *s == to as u8)?;
-    let (prev_stage, prev_ns) = *trace.get(i.checked_sub(1)?)?;
-    if prev_stage != from as u8 {
-        return None;
-    }
+    let (prev_ns, send) = match from {
+        Some(from) => {
+            let (prev_stage, prev_ns) = *trace.get(i.checked_sub(1)?)?;
+            if prev_stage != from as u8 {
+                return None;
+            }
+            (prev_ns, h.cycle_at(i - 1).map_or(0, |c| u64::from(c.3)))
+        }
+        None if i == 0 => (h.origin_ns, 0),
+        None => return None,
+    };
     let (publish, woken, drained, _) = h.cycle_at(i)?;
-    let send = h.cycle_at(i - 1).map_or(0, |c| u64::from(c.3));
     let woken_at = publish.checked_sub(u64::from(woken))?;
     let drained_at = publish.checked_sub(u64::from(drained))?;
     if publish < prev_ns {
@@ -150,7 +170,7 @@ pub struct HopRecorder {
     intents: VecDeque<(u64, u64)>,
     last_intent_used: u64,
     last_command: Option<(u64, u64)>,
-    /// Per process hop (as [`hop::PROCESS_HOPS`]), its terms (as [`PARTS`]), ns.
+    /// Per hop of [`BROKEN_DOWN`], its terms (as [`PARTS`]), ns.
     parts: Vec<[Histogram<u64>; 4]>,
     /// Messages whose partner was not found (too old, or lost): counted, not silently dropped.
     pub unmatched: u64,
@@ -183,7 +203,7 @@ impl HopRecorder {
             intents: VecDeque::with_capacity(KEEP),
             last_intent_used: 0,
             last_command: None,
-            parts: hop::PROCESS_HOPS
+            parts: BROKEN_DOWN
                 .iter()
                 .map(|_| core::array::from_fn(|_| new_histogram()))
                 .collect(),
@@ -207,14 +227,14 @@ impl HopRecorder {
         }
     }
 
-    /// The terms of process hop `k` (index into [`hop::PROCESS_HOPS`], terms as [`PARTS`]).
+    /// The terms of hop `k` (index into [`BROKEN_DOWN`], terms as [`PARTS`]).
     pub fn parts(&self, k: usize) -> Option<&[Histogram<u64>; 4]> {
         self.parts.get(k)
     }
 
-    /// Every process hop's terms as percentiles: (hop name, one per [`PARTS`]).
+    /// Every hop of [`BROKEN_DOWN`] as its terms' percentiles: (hop name, one per [`PARTS`]).
     pub fn breakdown(&self) -> Vec<(&'static str, Vec<Latency>)> {
-        hop::PROCESS_HOPS
+        BROKEN_DOWN
             .iter()
             .zip(&self.parts)
             .map(|(&k, parts)| {
@@ -466,7 +486,11 @@ mod tests {
         assert!(p50(2, 2) <= 1);
         assert_eq!(r.parts(2).unwrap()[1].len(), 0);
         assert_near(p50(2, 3), 900);
-        assert_eq!(r.breakdown().len(), hop::PROCESS_HOPS.len());
+        assert_eq!(r.breakdown().len(), BROKEN_DOWN.len());
+        // The sample instant (1000) to the plant's publish (10 000), its relay woken at 9000.
+        assert_near(p50(5, 0), 8000);
+        assert_near(p50(5, 2), 500);
+        assert_near(p50(5, 3), 500);
         // Acquisition already awake (woken by another input at 19 990) when the plant's
         // message was published at 20 000: no wake-up, its drain counts from the publish.
         let mut early = JointReference::zeroed();
@@ -474,7 +498,7 @@ mod tests {
         stamped(&mut early.header, Stage::Plant, 20_000);
         stamped(&mut early.header, Stage::Acquisition, 20_500);
         early.header.stamp_cycle(19_990, 20_200, 0);
-        let parts = parts_of(&early.header, Stage::Plant, Stage::Acquisition).unwrap();
+        let parts = parts_of(&early.header, Some(Stage::Plant), Stage::Acquisition).unwrap();
         assert_eq!(parts, [0, 0, 200, 300]);
         assert_eq!(parts[0] + parts[2] + parts[3], 500, "the hop, whole");
     }

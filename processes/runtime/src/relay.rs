@@ -129,9 +129,14 @@ impl OutRelay {
         let serve = move |mut ports: Vec<(Topic, Box<dyn AnyOutput>)>| {
             // Ends when the loop's side closes the queue, after publishing what is left.
             while let Ok((topic, mut msg, stamp)) = rx.recv() {
+                let woken = clock::now().0;
                 if let Some((_, p)) = ports.iter_mut().find(|(t, _)| *t == topic) {
                     if stamp {
-                        msg.header_mut().stamp_publish(clock::now().0);
+                        // Woken = when the hand-over reached this thread, so a trace shows
+                        // the relay's own delay; nothing to drain.
+                        let h = msg.header_mut();
+                        h.stamp_publish(clock::now().0);
+                        h.stamp_cycle(woken, woken, p.last_send_ns());
                     }
                     let _ = p.publish_as_is(msg);
                 }
