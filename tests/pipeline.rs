@@ -24,17 +24,7 @@ fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
         "[runtime.realtime.fifo_priority]\njoint = 60\nplant = 60\n",
     )
     .unwrap();
-    let mut child = exo()
-        .arg("--config")
-        .arg(&cfg)
-        .args(["run", "--duration", "3", "--domain", &d, "--report"])
-        .arg(&dir)
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
-    assert!(st.success(), "exit status {st}");
-    let s = summary(&dir);
+    let s = run_with_config(&cfg, "3", &d, &dir);
     let procs = s["processes"].as_array().unwrap();
     let names: Vec<&str> = procs.iter().map(|p| p["stage"].as_str().unwrap()).collect();
     for want in [
@@ -89,6 +79,22 @@ fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
     let csv = std::fs::read_to_string(dir.join("signals.csv")).unwrap();
     assert!(csv.starts_with("t_s,cog_x_ref_m"));
     assert!(csv.lines().count() > 300, "{} rows", csv.lines().count());
+}
+
+/// `exo --config CFG run --duration SECONDS` in `domain`, its report in `dir`: must succeed
+/// within 40 s; its summary.
+fn run_with_config(cfg: &std::path::Path, seconds: &str, domain: &str, dir: &PathBuf) -> Value {
+    let mut child = exo()
+        .arg("--config")
+        .arg(cfg)
+        .args(["run", "--duration", seconds, "--domain", domain, "--report"])
+        .arg(dir)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
+    assert!(st.success(), "exit status {st}");
+    summary(dir)
 }
 
 #[test]
@@ -633,17 +639,7 @@ fn iceoryx2s_socket_wake_up_still_runs_the_chain_and_a_process_that_wakes_otherw
     let socket = dir.join("socket.toml");
     std::fs::write(&socket, "[runtime]\nwake = \"socket\"\n").unwrap();
     // The other wake-up (the default is the futex doorbell): the whole chain, no fault.
-    let mut child = exo()
-        .arg("--config")
-        .arg(&socket)
-        .args(["run", "--duration", "2", "--domain", &d, "--report"])
-        .arg(&dir)
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let st = wait_with_timeout(&mut child, Duration::from_secs(40));
-    assert!(st.success(), "exit status {st}");
-    let s = summary(&dir);
+    let s = run_with_config(&socket, "2", &d, &dir);
     assert!(
         s["faults"].as_array().unwrap().is_empty(),
         "{}",
