@@ -418,12 +418,20 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
         assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 500, "{name}");
         // Every process-to-process hop splits into wake + drain + step, each sample of the
         // hop from the stamps of its own message.
-        let hop_index = [1, 2, 3, 9, 10, 0];
-        for (k, part) in hop_index.iter().zip(b["breakdown"].as_array().unwrap()) {
-            let whole = hops[*k]["samples"].as_u64().unwrap();
-            for term in &part["parts"].as_array().unwrap()[..1] {
-                assert_eq!(term["samples"].as_u64(), Some(whole), "{name}: {part}");
-            }
+        let breakdown = b["breakdown"].as_array().unwrap();
+        assert_eq!(
+            breakdown.len(),
+            6,
+            "five process hops and the sample to the plant"
+        );
+        for part in breakdown {
+            let hop = hops.iter().find(|h| h["hop"] == part["hop"]).unwrap();
+            let whole = hop["samples"].as_u64();
+            assert_eq!(
+                part["parts"][0]["samples"].as_u64(),
+                whole,
+                "{name}: {part}"
+            );
         }
         if *name == "uds" {
             // Nothing lost between the stage processes (SCHED_FIFO, as the default gives): a

@@ -1079,8 +1079,8 @@ fn compare(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
                 println!();
             }
             println!("each hop as wake + drain + step, p50 µs (send, part of wake, in brackets):");
-            for (h, hop_name) in crate::hops::BROKEN_DOWN.iter().enumerate() {
-                print!("{:<46}", crate::hops::HOPS[*hop_name].0);
+            for (h, &(k, ..)) in crate::hops::BROKEN_DOWN.iter().enumerate() {
+                print!("{:<46}", crate::hops::HOPS[k].0);
                 for (_, j) in &results {
                     let part = |p: usize| {
                         j["breakdown"][h]["parts"][p]["p50_us"]
@@ -1170,6 +1170,9 @@ fn report(
     let state_to_command = &hops[hop::STATE_TO_COMMAND];
     let joint_cycles = state_to_command.samples;
     let joint_misses = state_to_command.misses;
+    let runtime = exo_chain::config::ExoConfig::load(cli.config.as_deref())
+        .ok()
+        .map(|c| c.runtime);
     let json = serde_json::json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "machine": machine(),
@@ -1177,12 +1180,8 @@ fn report(
         "seconds": args.seconds,
         "warm_up_s": WARM_UP_S,
         "load": args.load,
-        "wait": exo_chain::config::ExoConfig::load(cli.config.as_deref())
-            .map(|c| format!("{:?}", c.runtime.wait).to_lowercase())
-            .unwrap_or_default(),
-        "wake": exo_chain::config::ExoConfig::load(cli.config.as_deref())
-            .map(|c| format!("{:?}", c.runtime.wake).to_lowercase())
-            .unwrap_or_default(),
+        "wait": runtime.as_ref().map(|r| format!("{:?}", r.wait).to_lowercase()),
+        "wake": runtime.as_ref().map(|r| format!("{:?}", r.wake).to_lowercase()),
         "exit_code": code,
         "hops": hops,
         "transport": r.transport,

@@ -98,38 +98,52 @@ pub const PARTS: [&str; 4] = [
     "step: Y's last input taken -> Y's publish stamp",
 ];
 
-/// The stages at the ends of each of [`hop::PROCESS_HOPS`], and whether the hop is in the
-/// reference's trace (else the intent's).
-const PROCESS_HOP_ENDS: [(Option<Stage>, Stage, bool); 6] = [
-    (Some(Stage::Plant), Stage::Acquisition, true),
-    (Some(Stage::Acquisition), Stage::Fusion, true),
-    (Some(Stage::Fusion), Stage::Cartesian, true),
-    (Some(Stage::Plant), Stage::Acquisition, false),
-    (Some(Stage::Acquisition), Stage::Synergy, false),
-    (None, Stage::Plant, true),
-];
-
-/// The hops [`HopRecorder::breakdown`] splits: the process hops, then the sample instant to
-/// the plant's publish (the sensors' hand-over to the plant's output relay thread: "wake" is
-/// the sample instant to the relay thread woken).
-pub const BROKEN_DOWN: [usize; 6] = [
-    hop::PLANT_TO_ACQ,
-    hop::ACQ_TO_FUSION,
-    hop::FUSION_TO_CART,
-    hop::EMG_TO_ACQ,
-    hop::ACQ_TO_SYNERGY,
-    hop::IMU_TO_PLANT,
+/// The hops [`HopRecorder::breakdown`] splits, with the stages at their ends and whether the
+/// hop is in the reference's trace (else the intent's): the process hops, then the sample
+/// instant to the plant's publish (`from` `None`: the sensors' hand-over to the plant's output
+/// relay thread, "wake" being the sample instant to the relay thread woken).
+pub const BROKEN_DOWN: [(usize, Option<Stage>, Stage, bool); 6] = [
+    (
+        hop::PLANT_TO_ACQ,
+        Some(Stage::Plant),
+        Stage::Acquisition,
+        true,
+    ),
+    (
+        hop::ACQ_TO_FUSION,
+        Some(Stage::Acquisition),
+        Stage::Fusion,
+        true,
+    ),
+    (
+        hop::FUSION_TO_CART,
+        Some(Stage::Fusion),
+        Stage::Cartesian,
+        true,
+    ),
+    (
+        hop::EMG_TO_ACQ,
+        Some(Stage::Plant),
+        Stage::Acquisition,
+        false,
+    ),
+    (
+        hop::ACQ_TO_SYNERGY,
+        Some(Stage::Acquisition),
+        Stage::Synergy,
+        false,
+    ),
+    (hop::IMU_TO_PLANT, None, Stage::Plant, true),
 ];
 
 /// The breakdown of hop `from` → `to` in a message's trace: (wake, send, drain, step) ns,
 /// when `to`'s entry follows `from`'s and is stamped; `from` `None`: from the sample instant
 /// (`origin_ns`) to the trace's first entry.
 fn parts_of(h: &exo_types::Header, from: Option<Stage>, to: Stage) -> Option<[u64; 4]> {
-    let trace: Vec<(u8, u64)> = h.trace().collect();
-    let i = trace.iter().position(|(s, _)| *s == to as u8)?;
+    let i = h.trace().position(|(s, _)| s == to as u8)?;
     let (prev_ns, send) = match from {
         Some(from) => {
-            let (prev_stage, prev_ns) = *trace.get(i.checked_sub(1)?)?;
+            let (prev_stage, prev_ns) = h.trace().nth(i.checked_sub(1)?)?;
             if prev_stage != from as u8 {
                 return None;
             }
@@ -212,7 +226,7 @@ impl HopRecorder {
     }
 
     fn rec_parts(&mut self, h: &exo_types::Header, reference: bool) {
-        for (k, &(from, to, in_reference)) in PROCESS_HOP_ENDS.iter().enumerate() {
+        for (k, &(_, from, to, in_reference)) in BROKEN_DOWN.iter().enumerate() {
             if in_reference != reference {
                 continue;
             }
@@ -237,7 +251,7 @@ impl HopRecorder {
         BROKEN_DOWN
             .iter()
             .zip(&self.parts)
-            .map(|(&k, parts)| {
+            .map(|(&(k, ..), parts)| {
                 let (name, budget) = HOPS[k];
                 (
                     name,

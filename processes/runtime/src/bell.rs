@@ -119,12 +119,10 @@ fn mode_code(m: WakeMode) -> u32 {
     }
 }
 
-fn mode_name(code: u32) -> String {
-    match code {
-        1 => "Socket".into(),
-        2 => "Futex".into(),
-        c => format!("an unknown mode (code {c})"),
-    }
+fn mode_of(code: u32) -> Option<WakeMode> {
+    [WakeMode::Socket, WakeMode::Futex]
+        .into_iter()
+        .find(|m| mode_code(*m) == code)
 }
 
 /// The entry of a topic name in the masks.
@@ -206,27 +204,24 @@ impl Bells {
         };
         let want = MAGIC | LAYOUT_VERSION << 8 | mode_code(bells.mode);
         let magic = &bells.segment().magic;
-        match magic.compare_exchange(0, want, Ordering::SeqCst, Ordering::SeqCst) {
-            Ok(_) => {}
-            Err(found) if found == want => {}
-            Err(found) if mode.is_none() && found & 0xFFFF_FF00 == want & 0xFFFF_FF00 => {
-                bells.mode = if found & 0xFF == 2 {
-                    WakeMode::Futex
-                } else {
-                    WakeMode::Socket
-                };
-            }
-            Err(found) => {
-                let theirs = if found & 0xFFFF_FF00 == want & 0xFFFF_FF00 {
-                    mode_name(found & 0xFF)
-                } else {
-                    format!("a segment of another layout (magic {found:#x})")
-                };
-                return Err(BellError::ModeMismatch {
-                    domain: domain.to_string(),
-                    ours: bells.mode,
-                    theirs,
-                });
+        if let Err(found) = magic.compare_exchange(0, want, Ordering::SeqCst, Ordering::SeqCst) {
+            let theirs = (found & 0xFFFF_FF00 == want & 0xFFFF_FF00)
+                .then(|| mode_of(found & 0xFF))
+                .flatten();
+            match theirs {
+                Some(m) if m == bells.mode => {}
+                // A process that states no mode (a tool) takes the domain's.
+                Some(m) if mode.is_none() => bells.mode = m,
+                _ => {
+                    return Err(BellError::ModeMismatch {
+                        domain: domain.to_string(),
+                        ours: bells.mode,
+                        theirs: theirs.map_or_else(
+                            || format!("a segment of another layout (magic {found:#x})"),
+                            |m| format!("{m:?}"),
+                        ),
+                    });
+                }
             }
         }
         Ok(bells)
@@ -253,7 +248,7 @@ impl Bells {
             Party::Other => (FIRST_OTHER..PARTIES)
                 .find(|&i| {
                     let owner = s.slots[i].owner_pid.load(Ordering::SeqCst);
-                    (owner == 0 || !process_alive(owner))
+                    (owner == 0 || !crate::children::is_alive(owner))
                         && s.slots[i]
                             .owner_pid
                             .compare_exchange(owner, pid, Ordering::SeqCst, Ordering::SeqCst)
@@ -294,15 +289,6 @@ impl Drop for Bells {
     }
 }
 
-fn process_alive(pid: u32) -> bool {
-    let Ok(p) = libc::pid_t::try_from(pid) else {
-        return false;
-    };
-    // SAFETY: signal 0 only checks that the process exists.
-    let r = unsafe { libc::kill(p, 0) };
-    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
-}
-
 /// Rings the doorbells a topic's messages wake.
 #[derive(Clone)]
 pub struct Ringer {
@@ -316,6 +302,9 @@ impl Ringer {
     pub fn ring(&self) -> u32 {
         let s = self.bells.segment();
         let mut mask = s.masks[self.topic].load(Ordering::SeqCst);
+        if mask == 0 {
+            return 0;
+        }
         let mut n = 0;
         let now = clock::now().0;
         while mask != 0 {
@@ -465,7 +454,7 @@ pub fn for_domain(domain: &str, mode: Option<WakeMode>) -> Result<Arc<Bells>, Be
             return Err(BellError::ModeMismatch {
                 domain: domain.to_string(),
                 ours: m,
-                theirs: mode_name(mode_code(b.mode)),
+                theirs: format!("{:?}", b.mode),
             });
         }
         return Ok(Arc::clone(b));
@@ -480,11 +469,6 @@ pub fn for_domain(domain: &str, mode: Option<WakeMode>) -> Result<Arc<Bells>, Be
 pub fn forget(domain: &str) {
     let mut open = OPEN.lock().unwrap_or_else(|p| p.into_inner());
     open.retain(|(d, _)| d != domain);
-}
-
-/// The deadline `timeout` from now.
-pub fn deadline_in(timeout: core::time::Duration) -> MonoTime {
-    MonoTime(clock::now().0.saturating_add(timeout.as_nanos() as u64))
 }
 
 #[cfg(test)]

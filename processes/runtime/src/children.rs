@@ -71,6 +71,16 @@ pub fn signal(pid: u32, sig: i32) {
     }
 }
 
+/// Whether process `pid` exists (signal 0: nothing is sent; a process of another user counts).
+pub fn is_alive(pid: u32) -> bool {
+    let Ok(pid) = i32::try_from(pid) else {
+        return false;
+    };
+    // SAFETY: plain syscall with integer arguments; signal 0 only checks that it exists.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
 /// Asks the kernel to send this process SIGTERM when its parent dies (a child of the
 /// benchmark must not outlive it).
 pub fn die_with_parent() {

@@ -1,5 +1,4 @@
 use super::*;
-use core::time::Duration;
 
 /// A fresh domain's doorbells, removed when dropped.
 struct Scratch(String);
@@ -32,7 +31,7 @@ fn a_ring_wakes_the_party_registered_for_the_topic_and_only_it() {
     let (f0, s0) = (fusion.seq(), synergy.seq());
     let ringer = b.ringer(Topic::Imu.name());
     let waiter = std::thread::spawn(move || {
-        let r = fusion.wait_until(f0, deadline_in(Duration::from_secs(10)));
+        let r = fusion.wait_until(f0, clock::now().plus_secs(10.0));
         (r, fusion.rung_ns())
     });
     // Whether the ring comes before or after the waiter sleeps, it must not be lost.
@@ -55,10 +54,10 @@ fn a_ring_before_the_wait_is_not_lost_and_a_silent_bell_times_out_at_its_deadlin
     b.ringer("test/x").ring();
     // The party drained before the ring and waits on the value it saw: no sleep.
     assert_eq!(
-        d.wait_until(seen, deadline_in(Duration::from_secs(10))),
+        d.wait_until(seen, clock::now().plus_secs(10.0)),
         Rung::Rung(seen.wrapping_add(1))
     );
-    let deadline = deadline_in(Duration::from_millis(30));
+    let deadline = clock::now().plus_secs(0.03);
     assert_eq!(d.wait_until(d.seq(), deadline), Rung::Timeout);
     assert!(clock::now() >= deadline, "a timeout is never early");
     // A deadline already past returns at once.
