@@ -56,11 +56,8 @@ fn every_stage_but_joint_killed_in_turn_at_random_moments_is_restarted_and_the_p
     let faults = s["faults"].as_array().unwrap();
     assert_eq!(faults.len(), killed.len(), "{faults:?}");
     for ((stage, pid), f) in killed.iter().zip(faults) {
-        assert_eq!(f["stage"].as_str(), Some(*stage), "{f}");
-        assert_eq!(f["pid"].as_i64(), Some(i64::from(*pid)), "{f}");
-        assert_eq!(f["what"].as_str(), Some("killed by signal 9"), "{f}");
-        assert!(f["restarted"].as_bool().unwrap(), "{f}");
-        assert!(f["recovered"].as_bool().unwrap(), "{f}");
+        let what = assert_restarted_and_recovered(f, stage, *pid);
+        assert_eq!(what, "killed by signal 9", "{f}");
     }
     // The chain stages (not synergy, whose loss is tutoring) put the joint loop in SafeHold
     // within three outer periods of the last reference.

@@ -117,16 +117,12 @@ fn upper_limb_stages_killed_and_frozen_with_a_damaged_tracker_line_leave_the_arm
     eprintln!("done {done:?}\nfaults {faults:?}\nevents {:?}", events(&s));
     assert_eq!(faults.len(), done.len(), "{faults:?}");
     for ((stage, freeze, pid), f) in done.iter().zip(faults) {
-        assert_eq!(f["stage"].as_str(), Some(*stage), "{f}");
-        assert_eq!(f["pid"].as_i64(), Some(i64::from(*pid)), "{f}");
-        let what = f["what"].as_str().unwrap();
+        let what = assert_restarted_and_recovered(f, stage, *pid);
         if *freeze {
             assert!(what.starts_with("frozen"), "{f}");
         } else {
             assert_eq!(what, "killed by signal 9", "{f}");
         }
-        assert!(f["restarted"].as_bool().unwrap(), "{f}");
-        assert!(f["recovered"].as_bool().unwrap(), "{f}");
     }
     // Each outer-loop death or freeze held the arm within 25 ms of its last reference.
     let holds: Vec<_> = events(&s)

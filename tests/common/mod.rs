@@ -255,6 +255,16 @@ fn assert_recovered_never_restarted_no_trip(s: &Value) {
 /// torque limits and no applied torque above the drives', none while the drives are off, no
 /// joint outside its enforced range; and what the legs' check shares (every hold followed by
 /// `Track`, the joint stage never restarted, no `Fault` or trip as a timing bound).
+/// Asserts that fault record `f` names `stage` and its process `pid`, and that the supervisor
+/// restarted the stage and the chain recovered; returns what happened to it.
+pub fn assert_restarted_and_recovered<'a>(f: &'a Value, stage: &str, pid: i32) -> &'a str {
+    assert_eq!(f["stage"].as_str(), Some(stage), "{f}");
+    assert_eq!(f["pid"].as_i64(), Some(i64::from(pid)), "{f}");
+    assert!(f["restarted"].as_bool().unwrap(), "{f}");
+    assert!(f["recovered"].as_bool().unwrap(), "{f}");
+    f["what"].as_str().unwrap()
+}
+
 pub fn assert_arm_safe_and_recovered(s: &Value) {
     for k in [
         "torque_over_limit_commands",

@@ -32,6 +32,14 @@ pub struct Conditions {
     pub hold_requested: bool,
 }
 
+impl Conditions {
+    /// Whether the newest reference may be tracked: fresh, not refused for its distance, not
+    /// asking for a hold (what leaving `Hold` or `SafeHold` for `Track` takes).
+    pub fn reference_trackable(&self) -> bool {
+        self.reference_fresh && !self.reference_jumped && !self.hold_requested
+    }
+}
+
 /// What the stage must do on a transition.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Action {
@@ -168,11 +176,7 @@ impl ModeMachine {
             JointMode::Hold => {
                 if !c.state_fresh {
                     self.fault(now)
-                } else if c.hold_elapsed
-                    && c.reference_fresh
-                    && !c.reference_jumped
-                    && !c.hold_requested
-                {
+                } else if c.hold_elapsed && c.reference_trackable() {
                     self.enter(JointMode::Track, now);
                     Action::Track
                 } else {
@@ -198,11 +202,7 @@ impl ModeMachine {
             JointMode::SafeHold => {
                 if !c.state_fresh {
                     self.fault(now)
-                } else if self.reenable_pending
-                    && c.reference_fresh
-                    && !c.reference_jumped
-                    && !c.hold_requested
-                {
+                } else if self.reenable_pending && c.reference_trackable() {
                     self.reenable_pending = false;
                     self.enter(JointMode::Track, now);
                     Action::Track
