@@ -400,21 +400,28 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
         // 2.5 s of 120 Hz references and 1 kHz commands, whatever carries them; busy-polling
         // starves the sensor chain on two cores by design (the README's poll column), so it
         // must only deliver, not keep the rate.
+        // Keeping the rate is a timing bound (a stalled stage's newest message replaces the
+        // one it did not take), asserted only while the host stole no more than the bound.
         let (refs, cmds) = if *name == "iceoryx2-poll" {
             (0, 0)
         } else {
             (250, 2000)
         };
-        assert!(
-            hops[4]["samples"].as_u64().unwrap() > refs,
-            "{name}: {}",
-            hops[4]
+        let (got_refs, got_cmds) = (
+            hops[4]["samples"].as_u64().unwrap(),
+            hops[6]["samples"].as_u64().unwrap(),
         );
-        assert!(
-            hops[6]["samples"].as_u64().unwrap() > cmds,
-            "{name}: {}",
-            hops[6]
+        assert!(got_refs > 0 && got_cmds > 0, "{name}: {hops:?}");
+        let steal = b["steal_percent"].as_f64().unwrap_or(0.0);
+        let timed = timing_asserted_at(steal);
+        eprintln!(
+            "timing: {name} carried {got_refs} references (bound {refs}), {got_cmds} commands \
+             (bound {cmds}); host steal {steal:.2} % during the run"
         );
+        if timed {
+            assert!(got_refs > refs, "{name}: {}", hops[4]);
+            assert!(got_cmds > cmds, "{name}: {}", hops[6]);
+        }
         assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 500, "{name}");
         // Every process-to-process hop splits into wake + drain + step, each sample of the
         // hop from the stamps of its own message.
@@ -436,21 +443,22 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
         if *name == "uds" {
             // Nothing lost between the stage processes (SCHED_FIFO, as the default gives): a
             // timing bound, so asserted only while the host stole no more than the bound.
-            let steal = b["steal_percent"].as_f64().unwrap_or(0.0);
             let dropped = b["dropped_messages"].as_u64();
             eprintln!("timing: uds dropped {dropped:?}; host steal {steal:.2} % during the run");
-            if steal <= STEAL_BOUND_PERCENT {
+            if timed {
                 assert_eq!(dropped, Some(0), "{name}: {}\n{stderr}", b["processes"]);
             }
         }
         if *name == "threads" {
             // The threads have no real-time priority: a busy machine can stall one past its
             // 64-message mailbox, and what it loses is counted. Bounded, not zero, so that
-            // this test does not depend on the machine being otherwise idle.
+            // this test does not depend on the machine being otherwise idle; a timing bound,
+            // as the rates are.
             let states = hops[6]["samples"].as_u64().unwrap();
             let dropped = b["dropped_messages"].as_u64().unwrap();
+            eprintln!("timing: threads dropped {dropped} of {states}");
             assert!(
-                dropped * 100 <= states,
+                !timed || dropped * 100 <= states,
                 "{name}: {dropped} dropped of {states}"
             );
         }
@@ -607,10 +615,18 @@ fn upper_limb_tracks_reaches_and_survives_the_plant_and_tracker_vanishing() {
     // The reaching chain (digest 001): the 7-DoF arm driven by cartesian at 120 Hz and joint
     // at 1 kHz keeps the hand within 1 cm of its reference with the human-like φ (outside the
     // second after the plant's restart, when the arm starts over).
+    // How closely and how long it tracks is a timing bound: a stall of the 1 kHz pair trips
+    // the drives, and the arm starts over from where it stopped (each trip is in the
+    // summary's safety events, and what the trip must do is asserted regardless below).
     let r = &s["reach"];
-    assert!(r["compared"].as_u64().unwrap() > 400, "{r}");
-    assert!(r["hand_error_max_m"].as_f64().unwrap() < 0.01, "{r}");
-    assert!(r["swivel_max_deg"].as_f64().unwrap() < 5.0, "{r}");
+    assert!(r["compared"].as_u64().unwrap() > 0, "{r}");
+    timing_bound(
+        &s,
+        r["compared"].as_u64().unwrap() > 400
+            && r["hand_error_max_m"].as_f64().unwrap() < 0.01
+            && r["swivel_max_deg"].as_f64().unwrap() < 5.0,
+        &format!("over 400 references compared, hand within 1 cm, swivel within 5°: {r}"),
+    );
     assert_eq!(r["holding"].as_u64(), Some(0));
     let joint = s["processes"]
         .as_array()

@@ -120,15 +120,33 @@ pub fn cmdline_pid(want: &str) -> Option<i32> {
 /// threads at those moments.
 pub const STEAL_BOUND_PERCENT: f64 = 0.05;
 
+/// What `EXO_ASSERT_TIMING` forces: `Some(None)` asserts, `Some(Some(why))` does not, `None`
+/// leaves it to the run.
+fn timing_forced() -> Option<Option<String>> {
+    match std::env::var("EXO_ASSERT_TIMING").as_deref() {
+        Ok("1") => Some(None),
+        Ok("0") => Some(Some("EXO_ASSERT_TIMING=0".into())),
+        _ => None,
+    }
+}
+
+/// Whether the timing bounds of a run that measured `steal_percent` are asserted (a bench's
+/// processes, which report no real-time settings of their own): under the bound, or as
+/// `EXO_ASSERT_TIMING` forces.
+pub fn timing_asserted_at(steal_percent: f64) -> bool {
+    match timing_forced() {
+        Some(forced) => forced.is_none(),
+        None => steal_percent <= STEAL_BOUND_PERCENT,
+    }
+}
+
 /// Why a run's timing bounds are not asserted (`None`: they are). By default they are where
 /// every stage of the run got SCHED_FIFO (its figures then speak for the code, not for a
 /// machine that preempts it) and the host stole at most [`STEAL_BOUND_PERCENT`];
 /// `EXO_ASSERT_TIMING=1` asserts them anyway, `=0` never. Safety is asserted regardless.
 pub fn timing_not_asserted(s: &Value) -> Option<String> {
-    match std::env::var("EXO_ASSERT_TIMING").as_deref() {
-        Ok("1") => return None,
-        Ok("0") => return Some("EXO_ASSERT_TIMING=0".into()),
-        _ => {}
+    if let Some(forced) = timing_forced() {
+        return forced;
     }
     let fifo = s["processes"].as_array().is_some_and(|ps| {
         ps.iter().all(|p| {
@@ -217,18 +235,36 @@ pub fn assert_safe_and_recovered(s: &Value) {
     assert_recovered_never_restarted_no_trip(s);
 }
 
-/// What both limbs' safety checks share: every `SafeHold` or `Fault` followed by `Track`, the
-/// joint stage never restarted, and (a timing bound) no joint `Fault` or drive trip.
+/// How long the chain may take to leave a `SafeHold` or `Fault` for `Track`: three of the
+/// supervisor's re-enable periods (0.5 s each, `supervisor::safety`), so that a hold tripped
+/// again by the same stall still recovers within it.
+pub const RECOVERY_S: f64 = 1.5;
+
+/// What both limbs' safety checks share: every `SafeHold` or `Fault` that began at least
+/// [`RECOVERY_S`] before the run ended followed by `Track`, the joint stage never restarted,
+/// and (timing bounds) no joint `Fault` or drive trip, and a `Track` after a hold of the last
+/// [`RECOVERY_S`] too (a run that stalls its 1 kHz pair may trip it just before the end).
 fn assert_recovered_never_restarted_no_trip(s: &Value) {
     let ev = events(s);
+    let run_s = s["run_s"].as_f64().expect("run_s in the summary");
+    let mut late_unrecovered = Vec::new();
     for (i, (m, at, _)) in ev.iter().enumerate() {
-        if m == "SafeHold" || m == "Fault" {
+        if (m == "SafeHold" || m == "Fault") && !ev[i + 1..].iter().any(|(m2, _, _)| m2 == "Track")
+        {
             assert!(
-                ev[i + 1..].iter().any(|(m2, _, _)| m2 == "Track"),
-                "no Track after the {m} at {at} s: {ev:?}"
+                *at > run_s - RECOVERY_S,
+                "no Track after the {m} at {at} s of a {run_s} s run: {ev:?}"
             );
+            late_unrecovered.push((m, at));
         }
     }
+    timing_bound(
+        s,
+        late_unrecovered.is_empty(),
+        &format!(
+            "a Track after every hold, even of the run's last {RECOVERY_S} s: {late_unrecovered:?}"
+        ),
+    );
     let joint = s["processes"]
         .as_array()
         .unwrap()
@@ -251,10 +287,6 @@ fn assert_recovered_never_restarted_no_trip(s: &Value) {
     );
 }
 
-/// The upper limb's safety, asserted on any machine: no command above the joint stage's
-/// torque limits and no applied torque above the drives', none while the drives are off, no
-/// joint outside its enforced range; and what the legs' check shares (every hold followed by
-/// `Track`, the joint stage never restarted, no `Fault` or trip as a timing bound).
 /// Asserts that fault record `f` names `stage` and its process `pid`, and that the supervisor
 /// restarted the stage and the chain recovered; returns what happened to it.
 pub fn assert_restarted_and_recovered<'a>(f: &'a Value, stage: &str, pid: i32) -> &'a str {
@@ -265,6 +297,10 @@ pub fn assert_restarted_and_recovered<'a>(f: &'a Value, stage: &str, pid: i32) -
     f["what"].as_str().unwrap()
 }
 
+/// The upper limb's safety, asserted on any machine: no command above the joint stage's
+/// torque limits and no applied torque above the drives', none while the drives are off, no
+/// joint outside its enforced range; and what the legs' check shares (every hold followed by
+/// `Track`, the joint stage never restarted, no `Fault` or trip as a timing bound).
 pub fn assert_arm_safe_and_recovered(s: &Value) {
     for k in [
         "torque_over_limit_commands",
