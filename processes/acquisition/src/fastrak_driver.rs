@@ -93,8 +93,10 @@ pub struct FastrakConfig {
     /// of a binary float is still a plausible number, and only continuity can catch it.
     pub max_speed_mps: f64,
     /// Continuity gate, acceleration: with two earlier records, a record further than
-    /// `max_accel·dt² + 10 mm` from the constant-velocity prediction is rejected, m/s². After
-    /// three rejections in a row the new position is taken as real (a moved sensor).
+    /// `max_accel·dt² + 10 mm` from the constant-velocity prediction is rejected, m/s². A
+    /// rejected record that the station's next record confirms (within the speed gate of it)
+    /// was real (a moved sensor, or a stalled reader's records too close in time): the driver
+    /// takes the confirming record. Damage, random, does not confirm itself.
     pub max_accel_mps2: f64,
 }
 
@@ -273,14 +275,33 @@ pub fn to_si(r: &Record, unit: Unit) -> Option<Pose> {
     })
 }
 
+/// The FASTRAK's update rate in continuous output, shared by the active stations, Hz.
+pub const CONTINUOUS_RATE_HZ: f64 = 120.0;
+
+/// The distance between two positions, m.
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt()
+}
+
 /// The driver: parser, newest pose per station, frames.
 #[derive(Clone, Debug)]
 pub struct Driver {
     cfg: FastrakConfig,
     parser: Parser,
     slots: [Option<(Pose, MonoTime)>; MAX_STATIONS],
-    before: [Option<([f64; 3], MonoTime)>; MAX_STATIONS],
-    jumps_in_a_row: [u8; MAX_STATIONS],
+    /// Per station, the gate's time of its newest accepted record, s ([`Driver::gate_s`]).
+    gate_at: [f64; MAX_STATIONS],
+    /// Per station, the accepted record before the newest (position, gate time s).
+    before: [Option<([f64; 3], f64)>; MAX_STATIONS],
+    /// Per station, the newest record the gate rejected (position, gate time s), until a record
+    /// is accepted: what a record must agree with to re-lock the gate.
+    rejected: [Option<([f64; 3], f64)>; MAX_STATIONS],
+    /// Bytes fed so far: the line's own clock in continuous mode.
+    bytes_in: u64,
     seq: u64,
     link: LinkState,
     /// Link-down events.
@@ -298,8 +319,10 @@ impl Driver {
             parser: Parser::new(cfg.layout(), cfg.active(), max),
             cfg: cfg.clone(),
             slots: [None; MAX_STATIONS],
+            gate_at: [0.0; MAX_STATIONS],
             before: [None; MAX_STATIONS],
-            jumps_in_a_row: [0; MAX_STATIONS],
+            rejected: [None; MAX_STATIONS],
+            bytes_in: 0,
             seq: 0,
             link: LinkState::Down,
             link_losses: 0,
@@ -334,27 +357,44 @@ impl Driver {
             for (r, end) in done.iter_mut().take(k.min(8)).filter_map(Option::take) {
                 let behind = ((n - end) as f64 * ns_per_byte) as u64;
                 let at = MonoTime(read_at.0.saturating_sub(behind));
-                if let Some(f) = self.accept(&r, at) {
+                let gate_s = self.gate_s(self.bytes_in + end as u64, at);
+                if let Some(f) = self.accept(&r, at, gate_s) {
                     out(f);
                 }
             }
         }
+        self.bytes_in += n as u64;
     }
 
-    fn accept(&mut self, r: &Record, at: MonoTime) -> Option<TrackerFrame> {
+    /// The time the continuity gate judges a record by, s. In continuous mode the device's:
+    /// its records leave at the FASTRAK's fixed 120 Hz, so the record slots on the line
+    /// before this one's end count the time (a reader that takes records late, a loaded
+    /// machine's, would otherwise see a long gap, and a wide gate, where there was none). Polled,
+    /// the host's: a record answers the poll it arrived after.
+    fn gate_s(&self, byte_end: u64, at: MonoTime) -> f64 {
+        match self.cfg.mode {
+            Mode::Continuous => {
+                byte_end as f64 / self.cfg.layout().record_len().max(1) as f64 / CONTINUOUS_RATE_HZ
+            }
+            Mode::Polled => at.0 as f64 * 1e-9,
+        }
+    }
+
+    fn accept(&mut self, r: &Record, at: MonoTime, gate_s: f64) -> Option<TrackerFrame> {
         // A record with a system error code (counted by the parser) is not used.
         if r.error != b' ' {
             return None;
         }
         let pose = to_si(r, self.cfg.unit)?;
         let slot = self.cfg.stations.iter().position(|s| *s == r.station)?;
-        if let Some((prev, t)) = self.slots[slot]
+        if let Some((prev, _)) = self.slots[slot]
             && self.link == LinkState::Up
         {
-            let dt = at.0.saturating_sub(t.0) as f64 * 1e-9;
+            let t = self.gate_at[slot];
+            let dt = (gate_s - t).max(0.0);
             let (predicted, allowed) = match self.before[slot] {
-                Some((p0, t0)) if t.0 > t0.0 => {
-                    let r = dt / (t.0 - t0.0) as f64 * 1e9;
+                Some((p0, t0)) if t > t0 => {
+                    let r = dt / (t - t0);
                     let v: [f64; 3] = std::array::from_fn(|k| {
                         prev.position_m[k] + (prev.position_m[k] - p0[k]) * r
                     });
@@ -362,27 +402,27 @@ impl Driver {
                 }
                 _ => (prev.position_m, self.cfg.max_speed_mps * dt + 0.010),
             };
-            let d = predicted
-                .iter()
-                .zip(pose.position_m)
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>()
-                .sqrt();
-            if d > allowed && self.jumps_in_a_row[slot] < 3 {
-                self.jumps_in_a_row[slot] += 1;
+            let d = distance(&predicted, &pose.position_m);
+            if d <= allowed {
+                self.before[slot] = Some((prev.position_m, t));
+            } else if self.rejected[slot].is_some_and(|(p, t)| {
+                let dt = (gate_s - t).max(0.0);
+                distance(&p, &pose.position_m) <= self.cfg.max_speed_mps * dt + 0.010
+            }) {
+                // Confirmed: the station is where the rejected record said; its velocity is
+                // not known yet.
+                self.before[slot] = None;
+            } else {
+                self.rejected[slot] = Some((pose.position_m, gate_s));
                 self.jumps += 1;
                 return None;
             }
-            self.before[slot] = if self.jumps_in_a_row[slot] < 3 {
-                Some((prev.position_m, t))
-            } else {
-                None
-            };
         } else {
             self.before[slot] = None;
         }
-        self.jumps_in_a_row[slot] = 0;
+        self.rejected[slot] = None;
         self.slots[slot] = Some((pose, at));
+        self.gate_at[slot] = gate_s;
         self.link = LinkState::Up;
         Some(self.frame(slot, at))
     }
@@ -573,25 +613,71 @@ mod tests {
             euler_deg: None,
             quaternion: Some([1.0, 0.0, 0.0, 0.0]),
         };
-        let mut n = 0;
-        let mut feed = |d: &mut Driver, x: f64, ms: u64| {
+        // Feeds one record at `ms`; returns how many frames it gave (0 or 1).
+        let feed = |d: &mut Driver, x: f64, ms: u64| {
             let mut b = Vec::new();
             encode(&cfg.layout(), &rec(x), &mut b);
-            d.push(&b, MonoTime(ms * 1_000_000), &mut |_| n += 1);
+            let mut k = 0;
+            d.push(&b, MonoTime(ms * 1_000_000), &mut |_| k += 1);
+            k
         };
-        feed(&mut d, 30.0, 1000);
-        feed(&mut d, 30.5, 1017); // 5 mm in 17 ms: fine (speed gate)
-        feed(&mut d, -30.5, 1034); // a flipped sign: 0.61 m in 17 ms
+        // Continuous output: each record one slot of the device's 120 Hz after the one before
+        // (8.3 ms), whenever it is read.
+        let mut n = 0;
+        n += feed(&mut d, 30.0, 1000);
+        n += feed(&mut d, 30.5, 1017); // 5 mm in 8.3 ms: fine (speed gate)
+        n += feed(&mut d, -30.5, 1034); // a flipped sign: 0.61 m in 8.3 ms
         assert_eq!(d.jumps, 1);
-        feed(&mut d, 31.0, 1034); // on the constant-velocity line: fine
-        feed(&mut d, 37.0, 1051); // 5.5 cm off the prediction (the acceleration gate: 3.9 cm)
+        n += feed(&mut d, 31.0, 1034); // on the constant-velocity line: fine
+        n += feed(&mut d, 37.0, 1051); // 5.5 cm off the prediction (the acceleration gate: 1.7 cm)
         assert_eq!(d.jumps, 2);
-        // Three in a row at a new place, then taken as real (a moved sensor, not a glitch).
+        // At a new place, confirmed by the next record there: taken as real (a moved
+        // sensor, not a glitch), from the confirming record on.
         for k in 0..4 {
-            feed(&mut d, 90.0, 1068 + 17 * k);
+            n += feed(&mut d, 90.0, 1068 + 17 * k);
         }
-        assert_eq!(d.jumps, 4); // the 37 cm reading counts toward the three
-        assert_eq!(n, 5);
+        assert_eq!(d.jumps, 3);
+        assert_eq!(n, 6);
+        // A burst of damage, no two records alike (however many in a row), never re-locks
+        // the gate: the next true record is the next one taken.
+        let before = n;
+        for (k, x) in [-90.0, 140.0, 12.0, -60.0, 200.0].into_iter().enumerate() {
+            n += feed(&mut d, x, 1136 + 17 * k as u64);
+        }
+        assert_eq!((d.jumps, n), (8, before));
+        assert_eq!(feed(&mut d, 90.0, 1221), 1);
+    }
+
+    #[test]
+    fn the_gate_counts_the_devices_time_not_the_readers() {
+        let rec = |x: f64| Record {
+            station: 1,
+            error: b' ',
+            position: Some([x, 0.0, 0.0]),
+            euler_deg: None,
+            quaternion: Some([1.0, 0.0, 0.0, 0.0]),
+        };
+        // Still at 30 cm, then a record 4 cm away read 50 ms after the one before (a stalled
+        // reader): 4 cm off the prediction is within the acceleration gate of 50 ms (26 cm) but
+        // not of the one slot (8.3 ms: 1.7 cm) that the device took.
+        let run = |mode: Mode| {
+            let cfg = FastrakConfig {
+                port: "x".into(),
+                mode,
+                ..FastrakConfig::default()
+            };
+            let mut d = Driver::new(&cfg).unwrap();
+            let mut n = 0;
+            for (x, ms) in [(30.0, 1000), (30.0, 1008), (30.0, 1017), (34.0, 1067)] {
+                let mut b = Vec::new();
+                encode(&cfg.layout(), &rec(x), &mut b);
+                d.push(&b, MonoTime(ms * 1_000_000), &mut |_| n += 1);
+            }
+            (n, d.jumps)
+        };
+        assert_eq!(run(Mode::Continuous), (3, 1));
+        // Polled, a record answers the poll it arrived after: the host's time is the gate's.
+        assert_eq!(run(Mode::Polled), (4, 0));
     }
 
     #[test]
