@@ -4,8 +4,8 @@
 Runs `exo simulate` for every scenario of digest 003 under every combination of the settings the
 thesis does not pin down (gravity feed-forward, where λ goes in the knee row, the admittance
 inhibitor, λ itself, whether the automatic loop may move the patient's joints) and counts, per
-combination, how many of the behaviours the thesis reports hold at once. The README's scenario
-section quotes its result.
+combination, how many of the behaviours the thesis reports hold at once. The book's Exercises
+chapter (docs/src/exercises.md) quotes its result.
 
     cargo build --release -p exo
     python3 scripts/scenario_grid.py [--exo target/release/exo] [--out DIR] [--top N]

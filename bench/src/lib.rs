@@ -111,7 +111,7 @@ pub enum Transport {
 pub struct Context {
     /// The `exo` executable.
     pub exe: PathBuf,
-    /// The domain [default: `bench<pid>`].
+    /// The domain (default: `bench<pid>`).
     pub domain: Option<String>,
     /// The configuration file.
     pub config: Option<PathBuf>,

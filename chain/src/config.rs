@@ -110,6 +110,25 @@ impl ExoConfig {
         Ok(toml::to_string(self)?)
     }
 
+    /// This configuration as the book's reference page: per section, each key with its value
+    /// here (the defaults, for [`ExoConfig::default`]) and the unit its name ends in.
+    pub fn reference_markdown(&self) -> Result<String, LoadError> {
+        let value = toml::Value::try_from(self)?;
+        let mut out = String::from(
+            "# Configuration reference\n\n\
+             <!-- Generated from the code's defaults by `cargo test -p exo-chain --lib \
+             regenerate_book_reference -- --ignored`; a test keeps the two equal. -->\n\n\
+             Every key of the run's TOML file with its default. Every section and key is \
+             optional; an unknown one is an error naming it (`exo config check FILE`). Units \
+             are in the key names (`_ms`, `_hz`, `_rad`, ...): the third column spells them \
+             out. `config/default.toml` holds the same defaults as a file.\n",
+        );
+        if let toml::Value::Table(t) = value {
+            reference_section(&mut out, "", &t);
+        }
+        Ok(out)
+    }
+
     /// This configuration with `KEY=VALUE` overrides applied in order (`exo simulate --set`):
     /// KEY is a dotted path to an existing setting (`cartesian.lambda`,
     /// `joint.gravity_feedforward`, `cartesian.exercise.cog_z.end_s`), VALUE a TOML value
@@ -242,9 +261,115 @@ impl ExoConfig {
     }
 }
 
+/// The unit a key's name ends in (the project's naming rule), if it names one.
+fn unit_of(key: &str) -> &'static str {
+    const UNITS: [(&str, &str); 24] = [
+        ("_volts_per_count", "V per count"),
+        ("_newtons_per_count", "N per count"),
+        ("_tesla_per_count", "T per count"),
+        ("_counts", "counts"),
+        ("_per_radps", "per rad/s"),
+        ("_per_dps", "per °/s"),
+        ("_per_g", "per g"),
+        ("_mps2", "m/s²"),
+        ("_mps", "m/s"),
+        ("_radps", "rad/s"),
+        ("_nms", "N·m·s/rad"),
+        ("_nm", "N·m"),
+        ("_ms", "ms"),
+        ("_hz", "Hz"),
+        ("_rad", "rad"),
+        ("_deg", "°"),
+        ("_kg", "kg"),
+        ("_mm", "mm"),
+        ("_m", "m"),
+        ("_s", "s"),
+        ("_n", "N"),
+        ("_v", "V"),
+        ("_percent", "%"),
+        ("_probability", "probability"),
+    ];
+    UNITS
+        .iter()
+        .find(|(suffix, _)| key.ends_with(suffix))
+        .map_or("", |(_, unit)| unit)
+}
+
+/// One section of [`ExoConfig::reference_markdown`]: its plain keys as a table, then each
+/// sub-table (and each table of an array of tables) as a section of its own.
+fn reference_section(out: &mut String, path: &str, t: &toml::map::Map<String, toml::Value>) {
+    let is_table = |v: &toml::Value| {
+        v.is_table()
+            || v.as_array()
+                .is_some_and(|a| !a.is_empty() && a.iter().all(|x| x.is_table()))
+    };
+    let plain: Vec<_> = t.iter().filter(|(_, v)| !is_table(v)).collect();
+    if !plain.is_empty() || path.is_empty() {
+        if !path.is_empty() {
+            out.push_str(&format!(
+                "\n## `[{path}]`\n\n| key | default | unit |\n|---|---|---|\n"
+            ));
+        }
+        for (k, v) in &plain {
+            let shown = v.to_string().replace('|', "\\|");
+            out.push_str(&format!("| `{k}` | `{shown}` | {} |\n", unit_of(k)));
+        }
+    }
+    for (k, v) in t.iter().filter(|(_, v)| is_table(v)) {
+        let sub = if path.is_empty() {
+            k.clone()
+        } else {
+            format!("{path}.{k}")
+        };
+        match v {
+            toml::Value::Table(st) => reference_section(out, &sub, st),
+            toml::Value::Array(items) => {
+                for (i, it) in items.iter().enumerate() {
+                    if let toml::Value::Table(st) = it {
+                        reference_section(out, &format!("{sub}[{i}]"), st);
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The book's configuration reference, relative to this crate.
+    const BOOK_REFERENCE: &str = "/../docs/src/reference/configuration.md";
+
+    #[test]
+    #[ignore = "writes docs/src/reference/configuration.md; run by hand after changing a default"]
+    fn regenerate_book_reference() {
+        let path = format!("{}{BOOK_REFERENCE}", env!("CARGO_MANIFEST_DIR"));
+        std::fs::write(path, ExoConfig::default().reference_markdown().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn the_books_configuration_reference_is_the_code_defaults() {
+        let path = format!("{}{BOOK_REFERENCE}", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(
+            text == ExoConfig::default().reference_markdown().unwrap(),
+            "{path} differs from the code's defaults: regenerate it \
+             (cargo test -p exo-chain --lib regenerate_book_reference -- --ignored)"
+        );
+    }
+
+    #[test]
+    fn units_come_from_the_key_names() {
+        assert_eq!(unit_of("state_timeout_ms"), "ms");
+        assert_eq!(unit_of("friction_nms"), "N·m·s/rad");
+        assert_eq!(unit_of("accel_counts_per_g"), "per g");
+        assert_eq!(unit_of("max_accel_mps2"), "m/s²");
+        assert_eq!(unit_of("beta"), "");
+        // Keys that end in a unit's letters without naming it are not misread.
+        assert_eq!(unit_of("wake"), "");
+    }
 
     #[test]
     #[ignore = "writes config/default.toml; run by hand after changing a default"]

@@ -1,6 +1,6 @@
 //! # exo-supervisor: the chain's processes, and the tools that talk to a running chain
 //!
-//! - [`run`]: `exo run`. The stages of the run's profile are launched from the topology table
+//! - [`run()`]: `exo run`. The stages of the run's profile are launched from the topology table
 //!   ([`exo_types::topology`]), watched (heartbeats, crashes, freezes, stalls), restarted where
 //!   the table allows (never the joint stage), stopped in the table's order and summarised;
 //!   [`launch`] is the part every profile shares, and a monitor per profile records what that
@@ -57,7 +57,7 @@ pub enum SupervisorError {
     },
 }
 
-/// What a caller of [`run`] sees of a run besides its summary (the benchmark measures hops
+/// What a caller of [`run()`] sees of a run besides its summary (the benchmark measures hops
 /// from these): the messages the lower limb's monitor drains, and the stage processes' pids
 /// when the chain is up and when it stops.
 pub trait RunObserver {

@@ -20,11 +20,11 @@ use std::path::PathBuf;
 pub struct RunOptions {
     /// The `exo` executable the stages run in (`EXE stage NAME …`).
     pub exe: PathBuf,
-    /// The domain [default: `run<pid>` or `arm<pid>`].
+    /// The domain (default: `run<pid>` or `arm<pid>`).
     pub domain: Option<String>,
     /// The effective configuration (the profile included).
     pub config: ExoConfig,
-    /// Stop after this long [default: the exercise's duration (lower limb), 10 s (upper)].
+    /// Stop after this long (default: the exercise's duration (lower limb), 10 s (upper)).
     pub duration: Option<f64>,
     /// Write the report files here.
     pub report: Option<PathBuf>,

@@ -357,7 +357,7 @@ pub enum SolverArg {
 /// `exo synergy extract`: the recording and what to extract.
 #[derive(Clone, Debug)]
 pub struct ExtractOptions {
-    /// The recording: CSV or CSV.gz with a t_s column (s) and emg_<muscle>_mV (or _V) columns,
+    /// The recording: CSV or CSV.gz with a t_s column (s) and `emg_<muscle>_mV` (or _V) columns,
     /// as in shared/data/emg-lower-limb; other columns are ignored.
     pub input: PathBuf,
     /// Number of synergies [default: the smallest k with VAF ≥ --vaf-threshold].

@@ -18,7 +18,7 @@
 //! **Classification** by what a transition does, not by a posture threshold (a waist IMU tilts
 //! differently for every subject): the vertical displacement over the movement, by double
 //! integration with zero velocity at both static edges and the velocity drift removed linearly
-//! (the [X] procedure of §9.3), is negative for a stand-to-sit and positive for a sit-to-stand.
+//! (the \[X\] procedure of §9.3), is negative for a stand-to-sit and positive for a sit-to-stand.
 //! A movement whose tilt changes by more than [`StsParams::max_posture_change_rad`] between its
 //! edges (lying down, getting up from lying) is `Other`.
 //!

@@ -5,7 +5,7 @@
 //! - [`sagittal`]: the planar sagittal model of the lower-limb exoskeleton with its patient
 //!   (digest 003 §2.4–2.5): COG kinematics and Jacobian, nonlinear rigid-body dynamics, the ZMP
 //!   of the moving chain and the kinematics of a trunk-mounted IMU.
-//! - [`reference`]: the thesis's arctan transition primitive with analytic derivatives.
+//! - [`mod@reference`]: the thesis's arctan transition primitive with analytic derivatives.
 //! - [`lsq`]: damped least squares with a singular-value floor, reporting what it did.
 //! - [`support`]: centre of pressure from load cells and the support polygon.
 //! - [`observer`]: the COG–ZMP state observer (kinematic COG fused with the centre of

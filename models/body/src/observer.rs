@@ -1,8 +1,8 @@
 //! COG–ZMP state observer (digest 003 §5.3): the kinematic COG fused with the load-cell centre
 //! of pressure, with a bias state, one plane at a time.
 //!
-//! The thesis cites the extended system of Menga & Ghirardi (its ref. [13]) but prints neither
-//! its equations nor its gains, so this is our design ([X] in the digest), written down here.
+//! The thesis cites the extended system of Menga & Ghirardi (its ref. \[13\]) but prints neither
+//! its equations nor its gains, so this is our design (\[X\] in the digest), written down here.
 //!
 //! **State** `x = [c, ċ, c̈, δ]` in one horizontal direction of the world frame (m, m/s, m/s², m):
 //! the COG's ground projection, its velocity and acceleration, and the bias δ between the ZMP

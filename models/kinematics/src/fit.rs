@@ -245,7 +245,7 @@ pub enum SphereResidual {
     Geometric,
 }
 
-/// The linear algebraic sphere fit `|x|² = 2c·x + (r² − |c|²)` (digest 000 §4.4, [DERIVED]): a
+/// The linear algebraic sphere fit `|x|² = 2c·x + (r² − |c|²)` (digest 000 §4.4, \[DERIVED\]): a
 /// start value needing no hand measurement.
 pub fn sphere_linear(points: &[Vector3<f64>]) -> Result<Sphere, FitError> {
     check_points(points, 4)?;
@@ -492,7 +492,7 @@ impl Residuals for CircleProblem {
 
 /// Fits a circle in space: TLS plane, the points projected on it, the maximum-distance start
 /// (digest 000 §5.3.1, the intended O(n²) pair, not the printed loop), then LM on the in-plane
-/// geometric distance. This is the [DERIVED] well-conditioned equivalent of the thesis's
+/// geometric distance. This is the \[DERIVED\] well-conditioned equivalent of the thesis's
 /// sphere fit corrected by the plane distance (eqs 5.16–5.17), which it replaces.
 pub fn circle_fit(points: &[Vector3<f64>], opts: &LmOptions) -> Result<CircleFit, FitError> {
     check_points(points, 3)?;

@@ -1,4 +1,4 @@
-//! Muscle-synergy extraction by non-negative matrix factorisation (digest 003 §9 [X]):
+//! Muscle-synergy extraction by non-negative matrix factorisation (digest 003 §9 \[X\]):
 //! `A (n × m) ≈ H (n × k) · W (k × m)`, with `A ≥ 0` the normalised EMG envelopes (n samples,
 //! m channels), the rows of `W` the synergies (unit norm after the fit) and the columns of `H`
 //! their activations.

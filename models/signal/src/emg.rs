@@ -4,7 +4,7 @@
 //!
 //! - **Band**: default 20–450 Hz (De Luca et al. 2010), 4th order (two sections, as
 //!   `scipy.signal.butter(2, [20, 450], 'bandpass')`). At the thesis's 1 kHz ADC the thesis's
-//!   10–500 Hz band is impossible: 500 Hz *is* Nyquist (digest 003 §7.4 [U]); 450 Hz leaves the
+//!   10–500 Hz band is impossible: 500 Hz *is* Nyquist (digest 003 §7.4 \[U\]); 450 Hz leaves the
 //!   edge 50 Hz below it, and content above ~450 Hz is already attenuated by the ADC's
 //!   anti-alias filter. With 2 kHz sampling 10–500 Hz is accepted.
 //! - **Notch**: the second-order IIR notch of `scipy.signal.iirnotch` (quality factor Q).

@@ -17,6 +17,7 @@
 //!
 //! Source: digest 003 §7.4 (EMG chain order), §10.3 (sensor loss); device scales are in
 //! [`exo_types::device`].
+#![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod fastrak_driver;

@@ -20,6 +20,7 @@
 //!   `intent_timeout_ms`, or missing, counts as `θ̇_p = 0` (tutoring).
 //!
 //! Source: digest 003 §5, §6.1 (stand-to-sit gains and references), §8.
+#![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 #[cfg(feature = "process")]
@@ -54,7 +55,7 @@ use exo_types::{
 use nalgebra::{Matrix3, Matrix4x3, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
-/// The shape of a transition: the models' [`Shape`] (arctan by default, step, ramp, smooth,
+/// The shape of a transition: the models' [`exo_body::reference::Shape`] (arctan by default, step, ramp, smooth,
 /// bell).
 pub use exo_body::reference::Shape as TransitionShape;
 
@@ -119,7 +120,7 @@ impl Exercise {
 /// is the rate of the transition instead of the synergy stage's estimate.
 pub use exo_body::reference::PatientMotion;
 
-/// Where λ goes in `J_ext`'s knee row (digest 003 §5.5, "[U] Where λ goes").
+/// Where λ goes in `J_ext`'s knee row (digest 003 §5.5, "\[U\] Where λ goes").
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
 pub enum KneeRow {
@@ -140,7 +141,7 @@ pub struct Config {
     pub gains: Gains,
     /// Knee-task weight λ (thesis: 0.2, range 0.2–0.5); 0 removes the knee task (square J).
     pub lambda: f64,
-    /// Where λ goes in the knee row (digest 003 §5.5 [U]): `equation` (eq. 2.34, both sides:
+    /// Where λ goes in the knee row (digest 003 §5.5 \[U\]): `equation` (eq. 2.34, both sides:
     /// the row is `λ(θ̇_k − u_k)`) or `listing` (eqs 2.36/2.38 and the thesis's code: `λ θ̇_k =
     /// u_k`, i.e. the knee targets `u_k/λ` with the same weight).
     pub knee_row: KneeRow,

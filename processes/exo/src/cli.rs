@@ -445,7 +445,7 @@ pub enum SynergyCommand {
 /// `exo synergy extract`.
 #[derive(Debug, clap::Args)]
 pub struct SynergyExtractArgs {
-    /// The recording: CSV or CSV.gz with a t_s column (s) and emg_<muscle>_mV (or _V) columns,
+    /// The recording: CSV or CSV.gz with a t_s column (s) and emg_MUSCLE_mV (or _V) columns,
     /// as in shared/data/emg-lower-limb; other columns are ignored.
     #[arg(long)]
     pub input: PathBuf,

@@ -6,6 +6,7 @@
 //! `bench`; the stage crates' processes for `stage`), runs it and prints the result. The exit
 //! status comes from the kind of the error ([`command::exit_status`]).
 
+#![deny(missing_docs)]
 pub mod cli;
 pub mod command;
 

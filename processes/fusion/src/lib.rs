@@ -22,6 +22,7 @@
 //!   missing, stale or unloaded foot reading holds the last CoP and flags the state `DEGRADED`.
 //!
 //! Source: digest 003 §2.5, §3.5, §5.3; digest 004 (IMU).
+#![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod arm;

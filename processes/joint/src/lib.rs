@@ -32,6 +32,7 @@
 //! thesis reports about 1 cm).
 //!
 //! Source: digest 003 §4 (inner PD, k_P = 1000, k_D = 500), §1.3 (start-up), §10.2–10.3.
+#![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod arm;

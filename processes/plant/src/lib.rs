@@ -27,6 +27,7 @@
 //!
 //! Source: digest 003 §2 (model), §3 (ZMP), §7.2 (muscle pairs); sensor models are project
 //! choices stated in [`Config`].
+#![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 #[cfg(feature = "process")]

@@ -26,6 +26,7 @@
 //!   and the outer loop treats intent as stale (`θ̇_p = 0`).
 //!
 //! Source: digest 003 §5.1, §7, §9.
+#![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod decoder;

@@ -1,4 +1,4 @@
-//! Offline training of a synergy model (digest 003 §9 [X]): the envelopes of the training
+//! Offline training of a synergy model (digest 003 §9 \[X\]): the envelopes of the training
 //! protocol are factorised (NMF, k by VAF unless set), each frame's activations recomputed by
 //! NNLS with the synergy matrix fixed (exactly as online), a short activation history stacked,
 //! and the network fitted to the measured joint velocities, validated on held-out blocks.

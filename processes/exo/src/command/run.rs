@@ -1,6 +1,6 @@
 //! `exo run`: the configuration (a scenario or `--config`, the profile, a model), for the upper
 //! limb the calibration fusion loads and the arm's start pose, then the supervisor
-//! ([`exo_supervisor::run`]) and the summary in the format asked for.
+//! ([`exo_supervisor::run()`]) and the summary in the format asked for.
 
 use super::{Outcome, usage};
 use crate::cli::{Cli, Format, RunArgs, RunProfile};

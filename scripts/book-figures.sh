@@ -1,0 +1,78 @@
+#!/usr/bin/env bash
+# The book's figures, from the project's own commands (never edited by hand):
+#
+#   scripts/book-figures.sh            regenerate every figure into docs/src/figures/, the
+#                                      README's `exo run` excerpt, and (where chromium is
+#                                      installed) a screenshot of the built exercises chapter
+#   scripts/book-figures.sh --check    regenerate the deterministic figures (the lock-step
+#                                      simulator's) into a temporary folder and fail if any
+#                                      differs from the checked-in one (what CI runs)
+#
+# Figures: stand-to-sit-exercise.png, stand-to-sit-joints.png (`exo simulate --report`),
+# <scenario>-exercise.png for each thesis scenario (`exo simulate SCENARIO --report`),
+# exo-run.txt (`exo run --duration 5`'s table, also pasted into README.md between its markers).
+# Screenshot: target/book-figures/exercises-chapter.png (`chromium --headless --screenshot`).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+check=0
+[[ "${1:-}" == "--check" ]] && check=1
+
+cargo build --release -p exo --quiet
+exo=target/release/exo
+figures=docs/src/figures
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+out=$figures
+(( check )) && out=$work/figures
+mkdir -p "$out"
+
+echo "book-figures: the default stand-to-sit (exo simulate --report)"
+$exo simulate --report "$work/sts" >/dev/null
+cp "$work/sts/exercise.png" "$out/stand-to-sit-exercise.png"
+cp "$work/sts/joints.png" "$out/stand-to-sit-joints.png"
+for s in a1 a2 b1 b2 b3; do
+    echo "book-figures: scenario $s (exo simulate $s --report)"
+    $exo simulate "$s" --report "$work/$s" >/dev/null
+    cp "$work/$s/exercise.png" "$out/$s-exercise.png"
+done
+
+if (( check )); then
+    status=0
+    for f in "$out"/*.png; do
+        name=$(basename "$f")
+        if ! cmp -s "$f" "$figures/$name"; then
+            echo "book-figures: $figures/$name differs from what the code draws now (run scripts/book-figures.sh)" >&2
+            status=1
+        fi
+    done
+    (( status == 0 )) && echo "book-figures: every simulator figure is what the code draws"
+    exit $status
+fi
+
+echo "book-figures: exo run --duration 5 (real processes, 5 s)"
+$exo run --duration 5 --domain "bookfig$$" 2>/dev/null | sed -e 's/[[:space:]]*$//' >"$work/run.txt"
+cp "$work/run.txt" "$figures/exo-run.txt"
+python3 - "$figures/exo-run.txt" <<'PY'
+import sys, re
+excerpt = open(sys.argv[1]).read().rstrip("\n")
+readme = open("README.md").read()
+begin, end = "<!-- exo-run:begin -->", "<!-- exo-run:end -->"
+if begin not in readme or end not in readme:
+    sys.exit("README.md has no exo-run markers")
+head, rest = readme.split(begin, 1)
+_, tail = rest.split(end, 1)
+open("README.md", "w").write(f"{head}{begin}\n```text\n{excerpt}\n```\n{end}{tail}")
+PY
+
+if command -v mdbook >/dev/null && command -v chromium >/dev/null; then
+    echo "book-figures: screenshot of the exercises chapter (mdbook build, chromium --headless)"
+    mdbook build docs >/dev/null
+    mkdir -p target/book-figures
+    chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --window-size=1280,2400 \
+        --screenshot="$PWD/target/book-figures/exercises-chapter.png" \
+        "file://$PWD/target/book/exercises.html" 2>/dev/null
+    echo "book-figures: wrote target/book-figures/exercises-chapter.png"
+else
+    echo "book-figures: no screenshot (needs mdbook and chromium on PATH)"
+fi
+echo "book-figures: wrote $figures/"
