@@ -68,7 +68,7 @@ if command -v mdbook >/dev/null && command -v chromium >/dev/null; then
     echo "book-figures: screenshot of the exercises chapter (mdbook build, chromium --headless)"
     mdbook build docs >/dev/null
     mkdir -p target/book-figures
-    chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --window-size=1280,2400 \
+    chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --window-size=1280,7000 \
         --screenshot="$PWD/target/book-figures/exercises-chapter.png" \
         "file://$PWD/target/book/exercises.html" 2>/dev/null
     echo "book-figures: wrote target/book-figures/exercises-chapter.png"
