@@ -26,6 +26,7 @@ pub const G: f64 = 9.81;
 pub mod alloc_count;
 pub mod codes;
 pub mod device;
+pub mod reference;
 pub mod runtime;
 pub mod topics;
 pub mod topology;
@@ -56,22 +57,52 @@ pub const REJECT_REASONS: usize = 9;
 /// Number of synergy activations a [`PatientIntent`] can carry.
 pub const MAX_SYNERGIES: usize = 8;
 
+/// One field of a wire message, as its source declares it (`wire!` collects them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FieldDoc {
+    /// The field's name.
+    pub name: &'static str,
+    /// Its Rust type, as written.
+    pub ty: &'static str,
+    /// Its documentation, one line per source line.
+    pub doc: &'static str,
+}
+
 /// Declares a wire type: `#[repr(C)]`, `Clone, Copy, Debug, ZeroCopySend`, and a compile-time
 /// assertion that the size equals the sum of the field sizes (no implicit padding anywhere).
 /// Padding, where alignment needs it, must be an explicit `_reserved` field.
 #[macro_export]
 macro_rules! wire {
     (
-        $(#[$meta:meta])*
+        $(#[doc = $doc:literal])*
+        $(#[type_name($tn:literal)])?
         pub struct $name:ident {
-            $( $(#[$fmeta:meta])* pub $field:ident : $fty:ty ),* $(,)?
+            $( $(#[doc = $fdoc:literal])* pub $field:ident : $fty:ty ),* $(,)?
         }
     ) => {
         #[repr(C)]
         #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-        $(#[$meta])*
+        $(#[doc = $doc])*
+        $(#[type_name($tn)])?
         pub struct $name {
-            $( $(#[$fmeta])* pub $field: $fty ),*
+            $( $(#[doc = $fdoc])* pub $field: $fty ),*
+        }
+        impl $name {
+            /// The type's documentation, as written above it.
+            pub const DOC: &'static str = concat!($($doc, "\n"),*);
+            $(
+                /// Its versioned type name (iceoryx2 matches it between the two ends).
+                pub const TYPE_NAME: &'static str = $tn;
+            )?
+            /// Its fields in layout order, each with its type and documentation (unit and
+            /// frame): what the book's message reference prints.
+            pub const FIELDS: &'static [FieldDoc] = &[$(
+                FieldDoc {
+                    name: stringify!($field),
+                    ty: stringify!($fty),
+                    doc: concat!($($fdoc, "\n"),*),
+                }
+            ),*];
         }
         const _: () = assert!(
             core::mem::size_of::<$name>() == 0 $(+ core::mem::size_of::<$fty>())*,

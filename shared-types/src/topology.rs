@@ -125,6 +125,27 @@ macro_rules! messages {
                     $( MsgKind::$kind => stringify!($kind), )*
                 }
             }
+
+            /// The type's documentation.
+            pub fn doc(self) -> &'static str {
+                match self {
+                    $( MsgKind::$kind => $kind::DOC, )*
+                }
+            }
+
+            /// Its versioned type name.
+            pub fn type_name(self) -> &'static str {
+                match self {
+                    $( MsgKind::$kind => $kind::TYPE_NAME, )*
+                }
+            }
+
+            /// Its fields in layout order.
+            pub fn fields(self) -> &'static [crate::FieldDoc] {
+                match self {
+                    $( MsgKind::$kind => $kind::FIELDS, )*
+                }
+            }
         }
 
         $(
@@ -183,16 +204,23 @@ messages! {
 }
 
 macro_rules! topics_table {
-    ($( $(#[$m:meta])* $topic:ident = $name:expr, $kind:ident, $critical:expr; )*) => {
+    ($( $(#[doc = $doc:literal])* $topic:ident = $name:expr, $kind:ident, $critical:expr; )*) => {
         /// Every topic of the chain.
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
         pub enum Topic {
-            $( $(#[$m])* $topic, )*
+            $( $(#[doc = $doc])* $topic, )*
         }
 
         impl Topic {
             /// Every topic.
             pub const ALL: &'static [Topic] = &[ $( Topic::$topic, )* ];
+
+            /// Its documentation: what it carries, from whom to whom.
+            pub const fn doc(self) -> &'static str {
+                match self {
+                    $( Topic::$topic => concat!($($doc, "\n"),*), )*
+                }
+            }
 
             /// Its service name (the runtime prefixes the domain).
             pub const fn name(self) -> &'static str {
