@@ -4,12 +4,14 @@
 #   scripts/book-figures.sh            regenerate every figure into docs/src/figures/, the
 #                                      README's `exo run` excerpt, and (where chromium is
 #                                      installed) a screenshot of the built exercises chapter
-#   scripts/book-figures.sh --check    regenerate the deterministic figures (the lock-step
-#                                      simulator's) into a temporary folder and fail if any
+#   scripts/book-figures.sh --check    regenerate the deterministic figures (all but the
+#                                      multi-process run's) into a temporary folder and fail if any
 #                                      differs from the checked-in one (what CI runs)
 #
 # Figures: stand-to-sit-exercise.png, stand-to-sit-joints.png (`exo simulate --report`),
 # <scenario>-exercise.png for each thesis scenario (`exo simulate SCENARIO --report`),
+# arm-sweep.png (`exo arm sweep`), imu-broad-02.png (`exo imu fuse` on the carried BROAD trial),
+# synergy-{vaf,synergies,activations}.png (`exo synergy extract` on a carried UCI recording),
 # exo-run.txt (`exo run --duration 5`'s table, also pasted into README.md between its markers).
 # Screenshot: target/book-figures/exercises-chapter.png (`chromium --headless --screenshot`).
 set -euo pipefail
@@ -36,6 +38,19 @@ for s in a1 a2 b1 b2 b3; do
     cp "$work/$s/exercise.png" "$out/$s-exercise.png"
 done
 
+echo "book-figures: the 7-DoF arm's wrist grid (exo arm sweep)"
+$exo arm sweep --euler 90,12.5,0 --output "$work/sweep" >/dev/null
+cp "$work/sweep/sweep.png" "$out/arm-sweep.png"
+echo "book-figures: IMU orientation on BROAD trial 02 (exo imu fuse)"
+$exo imu fuse --input data/imu-broad/02_undisturbed_slow_rotation_B.csv.gz \
+    --plot "$out/imu-broad-02.png" >/dev/null 2>&1
+echo "book-figures: synergies of a UCI recording (exo synergy extract)"
+$exo synergy extract --input data/emg-lower-limb/3Nsen_sitting_knee_extension.csv.gz \
+    --output "$work/syn" >/dev/null 2>&1
+for f in vaf synergies activations; do
+    cp "$work/syn/$f.png" "$out/synergy-$f.png"
+done
+
 if (( check )); then
     status=0
     for f in "$out"/*.png; do
@@ -45,7 +60,7 @@ if (( check )); then
             status=1
         fi
     done
-    (( status == 0 )) && echo "book-figures: every simulator figure is what the code draws"
+    (( status == 0 )) && echo "book-figures: every figure is what the code draws"
     exit $status
 fi
 
