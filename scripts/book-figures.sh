@@ -14,13 +14,19 @@
 # synergy-{vaf,synergies,activations}.png (`exo synergy extract` on a carried UCI recording),
 # exo-run.txt (`exo run --duration 5`'s table, also pasted into README.md between its markers).
 # Screenshot: target/book-figures/exercises-chapter.png (`chromium --headless --screenshot`).
+# EXO_BIN=PATH uses that exo binary instead of building one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 check=0
 [[ "${1:-}" == "--check" ]] && check=1
 
-cargo build --release -p exo --quiet
-exo=target/release/exo
+# EXO_BIN: an exo binary already built (CI passes the one its test build made: building
+# `-p exo` alone would unify other features and rebuild half the workspace).
+exo=${EXO_BIN:-}
+if [[ -z "$exo" ]]; then
+    cargo build --release -p exo --quiet
+    exo=target/release/exo
+fi
 figures=docs/src/figures
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

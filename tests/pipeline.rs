@@ -75,6 +75,14 @@ fn pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary() {
     assert!(s["peak_torque_nm"].as_f64().unwrap() <= s["torque_limit_nm"].as_f64().unwrap());
     assert_eq!(s["torque_while_drives_off_states"].as_u64(), Some(0));
     assert_eq!(s["shm_files_left"].as_u64(), Some(0));
+    // A clean run leaves nothing of its own to remove by hand (iceoryx2's domain-wide
+    // management segment, kept by design, is not a leftover).
+    assert_eq!(
+        s["shm_files_removed"].as_array().map(Vec::len),
+        Some(0),
+        "{}",
+        s["shm_files_removed"]
+    );
     assert!(shm_files(&d).is_empty());
     let csv = std::fs::read_to_string(dir.join("signals.csv")).unwrap();
     assert!(csv.starts_with("t_s,cog_x_ref_m"));

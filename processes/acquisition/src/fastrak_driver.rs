@@ -599,6 +599,17 @@ mod tests {
         assert_eq!(d.link_losses, 1);
     }
 
+    /// Station 1 at `x` along the x axis (in the record's unit), level.
+    fn rec(x: f64) -> Record {
+        Record {
+            station: 1,
+            error: b' ',
+            position: Some([x, 0.0, 0.0]),
+            euler_deg: None,
+            quaternion: Some([1.0, 0.0, 0.0, 0.0]),
+        }
+    }
+
     #[test]
     fn the_continuity_gate_drops_jumps_and_yields_to_a_real_move() {
         let cfg = FastrakConfig {
@@ -606,13 +617,6 @@ mod tests {
             ..FastrakConfig::default()
         };
         let mut d = Driver::new(&cfg).unwrap();
-        let rec = |x: f64| Record {
-            station: 1,
-            error: b' ',
-            position: Some([x, 0.0, 0.0]),
-            euler_deg: None,
-            quaternion: Some([1.0, 0.0, 0.0, 0.0]),
-        };
         // Feeds one record at `ms`; returns how many frames it gave (0 or 1).
         let feed = |d: &mut Driver, x: f64, ms: u64| {
             let mut b = Vec::new();
@@ -650,13 +654,6 @@ mod tests {
 
     #[test]
     fn the_gate_counts_the_devices_time_not_the_readers() {
-        let rec = |x: f64| Record {
-            station: 1,
-            error: b' ',
-            position: Some([x, 0.0, 0.0]),
-            euler_deg: None,
-            quaternion: Some([1.0, 0.0, 0.0, 0.0]),
-        };
         // Still at 30 cm, then a record 4 cm away read 50 ms after the one before (a stalled
         // reader): 4 cm off the prediction is within the acceleration gate of 50 ms (26 cm) but
         // not of the one slot (8.3 ms: 1.7 cm) that the device took.

@@ -161,7 +161,9 @@ impl Domain {
     /// Removes what a run left behind: dead nodes, then the domain's shared-memory files, its
     /// doorbells ([`crate::bell`]) and its root directory. Only for a domain no live process
     /// uses. Returns the names of iceoryx2's shared-memory files that had to be removed by
-    /// hand (the doorbells are always removed here: nothing else owns them).
+    /// hand: not the doorbells, nor iceoryx2's global management segment (its node counter,
+    /// `….global_mgmt`, which iceoryx2 keeps for the domain's lifetime by design and every
+    /// run ends with), both always removed here since nothing else owns them.
     pub fn remove_leftovers(&self) -> Vec<String> {
         self.cleanup_dead_nodes();
         let _ = std::fs::remove_file(crate::bell::segment_path(&self.name));
@@ -174,9 +176,13 @@ impl Domain {
         files
             .iter()
             .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .filter(|n| !n.ends_with(GLOBAL_MANAGEMENT_SUFFIX))
             .collect()
     }
 }
+
+/// How iceoryx2 (0.10) names a domain's global management segment's file.
+const GLOBAL_MANAGEMENT_SUFFIX: &str = ".global_mgmt";
 
 /// The domain a node of this runtime belongs to (from its service prefix `exo_<name>_`).
 pub fn name_of(node: &Node<ipc::Service>) -> Option<String> {
