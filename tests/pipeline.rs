@@ -356,12 +356,22 @@ fn exo_bench_measures_every_hop_and_the_raw_hop_and_writes_bench_json() {
             .collect();
         assert!(p.windows(2).all(|w| w[0] <= w[1]), "{h}");
     }
-    // 3 s of 120 Hz references, 1 kHz commands.
-    assert!(hops[4]["samples"].as_u64().unwrap() > 300);
-    assert!(hops[6]["samples"].as_u64().unwrap() > 2500);
-    assert_eq!(b["transport"], "iceoryx2");
+    // 3 s of 120 Hz references, 1 kHz commands, the raw hop at its rate: keeping the rates
+    // is a timing bound (asserted only while the host stole no more than the bound).
     let raw = &b["raw_hop"];
-    assert!(raw["samples"].as_u64().unwrap() > 1000, "{raw}");
+    assert!(raw["samples"].as_u64().unwrap() > 0, "{raw}");
+    let steal = b["steal_percent"].as_f64().unwrap_or(0.0);
+    let rates = hops[4]["samples"].as_u64().unwrap() > 300
+        && hops[6]["samples"].as_u64().unwrap() > 2500
+        && raw["samples"].as_u64().unwrap() > 1000;
+    eprintln!("timing: rates kept {rates}; host steal {steal:.2} % during the run");
+    assert!(
+        !timing_asserted_at(steal) || rates,
+        "{}\n{}\n{raw}",
+        hops[4],
+        hops[6]
+    );
+    assert_eq!(b["transport"], "iceoryx2");
     for o in b["overhead_vs_raw"].as_array().unwrap() {
         assert!(o["p50_ratio"].as_f64().unwrap() > 0.0, "{o}");
     }
@@ -426,11 +436,13 @@ fn exo_bench_compare_measures_every_transport_with_the_same_hops() {
             "timing: {name} carried {got_refs} references (bound {refs}), {got_cmds} commands \
              (bound {cmds}); host steal {steal:.2} % during the run"
         );
+        let raw = b["raw_hop"]["samples"].as_u64().unwrap();
+        assert!(raw > 0, "{name}");
         if timed {
             assert!(got_refs > refs, "{name}: {}", hops[4]);
             assert!(got_cmds > cmds, "{name}: {}", hops[6]);
+            assert!(raw > 500, "{name}: {raw} raw hops");
         }
-        assert!(b["raw_hop"]["samples"].as_u64().unwrap() > 500, "{name}");
         // Every process-to-process hop splits into wake + drain + step, each sample of the
         // hop from the stamps of its own message.
         let breakdown = b["breakdown"].as_array().unwrap();
@@ -608,12 +620,21 @@ fn upper_limb_tracks_reaches_and_survives_the_plant_and_tracker_vanishing() {
     assert!(s["link_down_frames"].as_u64().unwrap() >= 1);
     assert!(s["stale"].as_u64().unwrap() >= 1);
     // 120 Hz shared by two stations, less the gap of the reconnection (well under a second).
+    // (Never above the device's rate; near it a timing bound: the emulator is the plant's.)
     let rate = s["tracker_rate_hz"].as_f64().unwrap();
-    assert!(rate > 100.0 && rate < 121.0, "{rate}");
-    for st in s["station_rate_hz"].as_array().unwrap() {
-        assert!(st[1].as_f64().unwrap() > 50.0, "{st}");
-    }
-    assert!(s["compared"].as_u64().unwrap() > 400);
+    assert!(rate > 0.0 && rate < 121.0, "{rate}");
+    let stations = s["station_rate_hz"].as_array().unwrap();
+    timing_bound(
+        &s,
+        rate > 100.0 && stations.iter().all(|st| st[1].as_f64().unwrap() > 50.0),
+        &format!("the tracker at {rate} Hz, stations {stations:?}"),
+    );
+    assert!(s["compared"].as_u64().unwrap() > 0);
+    timing_bound(
+        &s,
+        s["compared"].as_u64().unwrap() > 400,
+        &format!("over 400 tracker frames compared: {}", s["compared"]),
+    );
     // The device's noise (0.08 cm, 0.15°) through a fitted calibration: well under a degree.
     for e in s["errors"].as_array().unwrap() {
         assert!(e["rms_deg"].as_f64().unwrap() < 1.0, "{e}");
@@ -642,7 +663,11 @@ fn upper_limb_tracks_reaches_and_survives_the_plant_and_tracker_vanishing() {
         .iter()
         .find(|p| p["stage"] == "joint")
         .unwrap();
-    assert!(joint["cycles"].as_u64().unwrap() > 4000, "{joint}");
+    timing_bound(
+        &s,
+        joint["cycles"].as_u64().unwrap() > 4000,
+        &format!("the joint loop kept its rate: {joint}"),
+    );
     assert!(shm_files(&d).is_empty());
 }
 

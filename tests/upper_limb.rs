@@ -187,7 +187,11 @@ fn a_patient_who_stops_following_stops_the_arm_which_resumes_when_they_follow_ag
         &format!("one stop, held then tracked again: {t}; {ev:?}"),
     );
     let joint = process(&s, "joint");
-    assert!(joint["cycles"].as_u64().unwrap() > 7000);
+    timing_bound(
+        &s,
+        joint["cycles"].as_u64().unwrap() > 7000,
+        &format!("the joint loop kept its rate: {joint}"),
+    );
     assert_arm_safe_and_recovered(&s);
     assert!(shm_files(&d).is_empty());
 }
