@@ -169,7 +169,6 @@ fn parts_of(h: &exo_types::Header, from: Option<Stage>, to: Stage) -> Option<[u6
     ])
 }
 
-/// An empty latency histogram: 1 ns to 60 s at 3 significant digits (the bounds are
 /// Matches messages across topics and records every hop, in ns.
 pub struct HopRecorder {
     hist: Vec<Histogram<u64>>,

@@ -263,7 +263,8 @@ impl ExoConfig {
 
 /// The unit a key's name ends in (the project's naming rule), if it names one.
 fn unit_of(key: &str) -> &'static str {
-    const UNITS: [(&str, &str); 24] = [
+    // Longest suffixes first: `_mps2` before `_mps`, `_nms` before `_nm`, `_ms` before `_s`.
+    const UNITS: &[(&str, &str)] = &[
         ("_volts_per_count", "V per count"),
         ("_newtons_per_count", "N per count"),
         ("_tesla_per_count", "T per count"),

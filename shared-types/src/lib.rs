@@ -874,6 +874,7 @@ mod tests {
                 JointCommand::type_name(),
                 TaskState::type_name(),
                 ControlCommand::type_name(),
+                TherapistSetting::type_name(),
                 ProcessStatus::type_name(),
             ]
         };

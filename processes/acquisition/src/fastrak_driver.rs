@@ -302,6 +302,8 @@ pub struct Driver {
     rejected: [Option<([f64; 3], f64)>; MAX_STATIONS],
     /// Bytes fed so far: the line's own clock in continuous mode.
     bytes_in: u64,
+    /// Bytes of one record in the configured layout.
+    record_len: usize,
     seq: u64,
     link: LinkState,
     /// Link-down events.
@@ -323,6 +325,7 @@ impl Driver {
             before: [None; MAX_STATIONS],
             rejected: [None; MAX_STATIONS],
             bytes_in: 0,
+            record_len: cfg.layout().record_len().max(1),
             seq: 0,
             link: LinkState::Down,
             link_losses: 0,
@@ -373,9 +376,7 @@ impl Driver {
     /// the host's: a record answers the poll it arrived after.
     fn gate_s(&self, byte_end: u64, at: MonoTime) -> f64 {
         match self.cfg.mode {
-            Mode::Continuous => {
-                byte_end as f64 / self.cfg.layout().record_len().max(1) as f64 / CONTINUOUS_RATE_HZ
-            }
+            Mode::Continuous => byte_end as f64 / self.record_len as f64 / CONTINUOUS_RATE_HZ,
             Mode::Polled => at.0 as f64 * 1e-9,
         }
     }

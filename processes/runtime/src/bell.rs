@@ -260,14 +260,19 @@ impl Bells {
         slot.owner_pid.store(pid, Ordering::SeqCst);
         // The earlier owner is gone (one process per stage): nobody sleeps here now.
         slot.waiters.store(0, Ordering::SeqCst);
-        let bit = 1u64 << index;
-        for m in &s.masks {
-            m.fetch_and(!bit, Ordering::SeqCst);
-        }
+        self.unregister(index);
         Ok(Doorbell {
             bells: Arc::clone(self),
             index,
         })
+    }
+
+    /// Doorbell `index` rung by no topic any more.
+    fn unregister(&self, index: usize) {
+        let bit = 1u64 << index;
+        for m in &self.segment().masks {
+            m.fetch_and(!bit, Ordering::SeqCst);
+        }
     }
 
     /// A ringer for `topic`: what its publishers call after each send.
@@ -392,12 +397,8 @@ impl Doorbell {
 
 impl Drop for Doorbell {
     fn drop(&mut self) {
-        let s = self.bells.segment();
-        let bit = 1u64 << self.index;
-        for m in &s.masks {
-            m.fetch_and(!bit, Ordering::SeqCst);
-        }
-        let _ = s.slots[self.index].owner_pid.compare_exchange(
+        self.bells.unregister(self.index);
+        let _ = self.slot().owner_pid.compare_exchange(
             std::process::id(),
             0,
             Ordering::SeqCst,
