@@ -34,6 +34,10 @@ pub mod mid {
     pub const ERROR: u8 = 0x42;
     /// Set (or, empty, request) the output configuration: N × (data id, frequency).
     pub const SET_OUTPUT_CONFIGURATION: u8 = 0xC0;
+    /// Request the firmware revision (reply: [`ack`] of it, major, minor, revision).
+    pub const REQ_FW_REV: u8 = 0x12;
+    /// Request the product code (reply: [`ack`] of it, ASCII).
+    pub const REQ_PRODUCT_CODE: u8 = 0x1C;
 
     /// The acknowledgement of request `m`.
     pub const fn ack(m: u8) -> u8 {
@@ -78,6 +82,17 @@ pub mod status {
     pub const GYR_CLIP: u32 = 0b111 << 11;
     /// Magnetometer X, Y, Z clipping (bits 14–16).
     pub const MAG_CLIP: u32 = 0b111 << 14;
+    /// Some sensor clipped in this sample (bit 19; an older firmware's bit 19 is
+    /// "retransmitted": devices.md §4.3, check the firmware in use).
+    pub const CLIPPING_DETECTED: u32 = 1 << 19;
+}
+
+/// Error message codes (the one payload byte of [`mid::ERROR`], devices.md §4.2).
+pub mod error_code {
+    /// The message is invalid or not implemented (or not allowed in the device's state).
+    pub const INVALID_MESSAGE: u8 = 4;
+    /// A parameter is out of range (an output frequency the device cannot make).
+    pub const INVALID_PARAMETER: u8 = 33;
 }
 
 /// How a real value is written (a data id's bits 0–1).
@@ -140,7 +155,8 @@ impl Precision {
         })
     }
 
-    fn write(self, v: f64, out: &mut Vec<u8>) {
+    /// Appends `v` in this precision, big-endian (a fixed-point value saturates).
+    pub fn write(self, v: f64, out: &mut Vec<u8>) {
         match self {
             Precision::Float32 => out.extend_from_slice(&(v as f32).to_be_bytes()),
             Precision::Fixed1220 => {

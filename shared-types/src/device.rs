@@ -9,6 +9,9 @@ pub const ACCEL_COUNTS_PER_G: f64 = 2048.0;
 pub const GYRO_COUNTS_PER_DPS: f64 = 16.4;
 /// Magnetometer tesla per count (0.15 µT).
 pub const MAG_TESLA_PER_COUNT: f64 = 0.15e-6;
+/// What one arbitrary unit of an Xsens MTi's magnetic field is taken to be, T: the local
+/// field's strength where the magnetometer was mapped (50 µT here; a lab sets its own).
+pub const MTI_TESLA_PER_AU: f64 = 50e-6;
 /// Load-cell newtons per ADC count.
 pub const LOAD_NEWTONS_PER_COUNT: f64 = 0.01;
 /// EMG volts per ADC count (±10 mV over 16 bits).

@@ -21,6 +21,7 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod fastrak_driver;
+pub mod mti_driver;
 pub mod node;
 #[cfg(feature = "process")]
 pub mod process;
@@ -62,6 +63,9 @@ pub struct Config {
     pub clock_tolerance_ms: f64,
     /// The FASTRAK on a serial port (upper-limb profile); off unless `port` is set.
     pub fastrak: fastrak_driver::FastrakConfig,
+    /// The lumbar IMU, an Xsens MTi on a serial port (where the chain's table has
+    /// acquisition publish the IMU samples itself: emulated or real devices).
+    pub mti: mti_driver::MtiConfig,
 }
 
 impl Default for Config {
@@ -79,6 +83,7 @@ impl Default for Config {
             load_range_n: [-3000.0, 5000.0],
             clock_tolerance_ms: 1.0,
             fastrak: fastrak_driver::FastrakConfig::default(),
+            mti: mti_driver::MtiConfig::default(),
         }
     }
 }
@@ -127,7 +132,8 @@ impl Config {
                 "must be [lower, upper] with lower < upper",
             ));
         }
-        self.fastrak.validate()
+        self.fastrak.validate()?;
+        self.mti.validate()
     }
 }
 
