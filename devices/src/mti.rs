@@ -530,7 +530,11 @@ mod tests {
                 x ^= x << 13;
                 x ^= x >> 7;
                 x ^= x << 17;
-                bytes.push(if x % 9 == 0 { xsens::PREAMBLE } else { x as u8 });
+                bytes.push(if x.is_multiple_of(9) {
+                    xsens::PREAMBLE
+                } else {
+                    x as u8
+                });
             }
             d.input(&bytes, &mut out);
             d.sample(&STILL, &mut out);
