@@ -1,9 +1,11 @@
-//! The chain with its drive side on a CAN bus (`exo run --devices emulated`): the drives
-//! process speaks CANopen CiA 402 over SLCAN on a pseudo-terminal to the drives the plant
-//! emulates. A whole exercise against the lock-step simulator's outcome, and the faults the
-//! drive side must survive: a drive that faults, a drive that falls silent, the drives
-//! process killed. (The joint stage killed over the bus is in `pipeline.rs`.) Every wait has
-//! a timeout; timing bounds are asserted only at low host steal.
+//! The chain on its devices (`exo run --devices emulated`): the drives process speaks
+//! CANopen CiA 402 over SLCAN on a pseudo-terminal to the drives the plant emulates, and
+//! acquisition reads the lumbar IMU, an Xsens MTi the plant emulates on another. A whole
+//! exercise against the lock-step simulator's outcome, and the faults the devices must
+//! survive: a drive that faults, a drive that falls silent, the drives process killed, the
+//! IMU unplugged, garbled and clipping. (The joint stage killed over the bus is in
+//! `pipeline.rs`.) Every wait has a timeout; timing bounds are asserted only at low host
+//! steal.
 #![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
 
 mod common;
@@ -99,6 +101,67 @@ fn stand_to_sit_over_the_bus_ends_as_the_lock_step_simulation_does() {
         drives["rate_within_2_percent"].as_bool() == Some(true),
         &format!("the drives' SYNC rate {} Hz", drives["rate_hz"]),
     );
+    // The IMU through its driver: every sample of the exercise, at the sensor rate.
+    let imu = &s["imu"];
+    assert!(imu["samples"].as_u64().unwrap() > 1000, "{imu}");
+    timing_bound(
+        &s,
+        (imu["rate_hz"].as_f64().unwrap() - 120.0).abs() < 2.4,
+        &format!("the MTi's rate {imu}"),
+    );
+    timing_bound(
+        &s,
+        imu["longest_gap_ms"].as_f64().unwrap() < 25.0,
+        &format!("the MTi's longest gap {imu}"),
+    );
+}
+
+#[test]
+fn an_imu_unplugged_garbled_or_clipping_is_counted_held_and_taken_back() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let staged = "[[plant.imu_faults]]\nat_s = 2.0\nfor_s = 1.0\nkind = \"unplug\"\n\
+                  [[plant.imu_faults]]\nat_s = 4.0\nfor_s = 0.5\nkind = \"garbage\"\n\
+                  [[plant.imu_faults]]\nat_s = 5.5\nfor_s = 0.3\nkind = \"clip\"\n";
+    let (code, s) = run_on_bus("di", staged, &["--duration", "8"]);
+    assert_eq!(code, Some(0), "{s}");
+    // Acquisition survived every fault: nobody died, nothing was restarted.
+    assert!(
+        s["faults"].as_array().unwrap().is_empty(),
+        "{}",
+        s["faults"]
+    );
+    // Unplugged and clipping, fusion has no fresh IMU sample: the joint stage holds, and is
+    // taken back once the samples flow again (the staged times count from the plant's
+    // start, a little before the run's).
+    let holds: Vec<_> = events(&s)
+        .into_iter()
+        .filter(|e| e.0 == "SafeHold")
+        .collect();
+    assert!(
+        holds.iter().any(|h| (1.5..3.0).contains(&h.1)),
+        "no hold when unplugged: {:?}",
+        events(&s)
+    );
+    assert!(
+        holds.iter().any(|h| (5.0..6.3).contains(&h.1)),
+        "no hold when clipping: {:?}",
+        events(&s)
+    );
+    assert_safe_and_recovered(&s);
+    // The outage is the stream's longest gap: the second unplugged, then the port reopened
+    // and the device configured again.
+    let gap = s["imu"]["longest_gap_ms"].as_f64().unwrap();
+    assert!((1000.0..2000.0).contains(&gap), "{}", s["imu"]);
+    // The clipped samples and the garbage, each counted by reason.
+    let acq = s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == "acquisition")
+        .unwrap()["rejections"]
+        .clone();
+    assert!(acq["Saturated"].as_u64().unwrap_or(0) >= 30, "{acq}");
+    assert!(acq["BadCode"].as_u64().unwrap_or(0) > 0, "{acq}");
 }
 
 const FAULT_AT_S: f64 = 2.5;

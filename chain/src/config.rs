@@ -115,6 +115,36 @@ impl ExoConfig {
                  fault the emulated drives)",
             ));
         }
+        if self.runtime.devices == exo_types::runtime::Devices::Simulated
+            && !self.plant.imu_faults.is_empty()
+        {
+            return Err(exo_types::ConfigError::new(
+                "plant",
+                "imu_faults",
+                self.plant.imu_faults.len(),
+                "set only with runtime.devices = \"emulated\" or --devices emulated (they \
+                 fault the emulated MTi)",
+            ));
+        }
+        if self.runtime.devices == exo_types::runtime::Devices::Emulated
+            && self.runtime.profile == exo_types::topology::Profile::LowerLimb
+        {
+            // The emulated MTi samples at the plant's sensor rate and makes only the output
+            // frequencies that divide it, as a real one its base rate.
+            let base = self.plant.sensor_rate_hz;
+            let hz = f64::from(self.acquisition.mti.rate_hz);
+            if base.fract() != 0.0 || base > 65_535.0 || (base % hz) != 0.0 {
+                return Err(exo_types::ConfigError::new(
+                    "acquisition",
+                    "mti.rate_hz",
+                    self.acquisition.mti.rate_hz,
+                    format!(
+                        "must divide the emulated MTi's base rate, plant.sensor_rate_hz = {base} \
+                         (a whole number of Hz)"
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 

@@ -54,7 +54,8 @@ pub fn messages_markdown() -> String {
              |---|---|---|---|---|\n",
             c.profile.name(),
             if on_bus {
-                ", drives on a CAN bus (`runtime.devices = \"emulated\"`)"
+                ", on its devices (`runtime.devices = \"emulated\"`): the drives on a CAN bus, the \
+                 IMU an MTi on a serial line"
             } else {
                 ""
             }

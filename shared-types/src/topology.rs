@@ -614,11 +614,13 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
     external: &[],
 };
 
-/// The lower limb with its drives on a CAN bus (`runtime.devices = "emulated"`): the drives
-/// process is the drive side (it takes the joint commands and publishes the joint states, at
-/// the bus's SYNC rate); the plant emulates the drives on the bus (not through iceoryx2) and
-/// publishes the sensors. Every other stage is the simulated chain's, unchanged.
-const LOWER_LIMB_ON_CAN: ChainSpec = ChainSpec {
+/// The lower limb on its devices (`runtime.devices = "emulated"`): the drives process is the
+/// drive side (it takes the joint commands and publishes the joint states, at the bus's SYNC
+/// rate) over CANopen; acquisition reads the lumbar IMU, an Xsens MTi, on a serial line and
+/// publishes its samples from the driver's thread. The plant emulates the drives on the bus
+/// and the MTi on its line (not through iceoryx2) and publishes the sensors not yet on a
+/// device (EMG, foot loads). Every other stage is the simulated chain's, unchanged.
+const LOWER_LIMB_ON_DEVICES: ChainSpec = ChainSpec {
     profile: Profile::LowerLimb,
     stages: &[
         StageSpec {
@@ -626,8 +628,8 @@ const LOWER_LIMB_ON_CAN: ChainSpec = ChainSpec {
             pace: Pace::Periodic,
             rate: "plant.rate_hz",
             inputs: &[],
-            outputs: &[Topic::RawImu, Topic::RawEmg, Topic::RawFoot],
-            cycle: Topic::RawImu,
+            outputs: &[Topic::RawEmg, Topic::RawFoot],
+            cycle: Topic::RawFoot,
             restart: false,
         },
         StageSpec {
@@ -641,7 +643,19 @@ const LOWER_LIMB_ON_CAN: ChainSpec = ChainSpec {
             // may re-enable them (a restarted drives process would start them afresh).
             restart: false,
         },
-        LOWER_LIMB.stages[1],
+        StageSpec {
+            stage: Stage::Acquisition,
+            pace: Pace::Triggered,
+            rate: "plant.sensor_rate_hz",
+            inputs: &[
+                waking(queue(Topic::RawFoot, 16)),
+                waking(queue(Topic::RawEmg, 16)),
+            ],
+            // The IMU's samples from the MTi driver's thread.
+            outputs: &[Topic::Imu, Topic::Foot, Topic::Emg],
+            cycle: Topic::Foot,
+            restart: true,
+        },
         LOWER_LIMB.stages[2],
         LOWER_LIMB.stages[3],
         LOWER_LIMB.stages[4],
@@ -656,8 +670,18 @@ const LOWER_LIMB_ON_CAN: ChainSpec = ChainSpec {
         Stage::Drives,
         Stage::Plant,
     ],
-    // The emulated bus first (the drives process opens its adapter), then the drives.
+    // The emulated devices first (the drives process opens its adapter), then the drives.
     start_last: &[Stage::Plant, Stage::Drives],
+    // The simulated chain's, and the IMU's samples: the device's rate and gaps in the summary.
+    supervisor_inputs: &[
+        record(Topic::TaskState, 64),
+        record(Topic::BodyState, 64),
+        record(Topic::JointReference, 64),
+        record(Topic::JointCommandCopy, 128),
+        record(Topic::JointStateCopy, 128),
+        record(Topic::Intent, 64),
+        record(Topic::Imu, 64),
+    ],
     ..LOWER_LIMB
 };
 
@@ -672,13 +696,13 @@ pub fn chain_of(profile: Profile, devices: crate::runtime::Devices) -> &'static 
     use crate::runtime::Devices;
     match (profile, devices) {
         (Profile::LowerLimb, Devices::Simulated) => &LOWER_LIMB,
-        (Profile::LowerLimb, Devices::Emulated) => &LOWER_LIMB_ON_CAN,
+        (Profile::LowerLimb, Devices::Emulated) => &LOWER_LIMB_ON_DEVICES,
         (Profile::UpperLimb, _) => &UPPER_LIMB,
     }
 }
 
 /// Every chain there is (each profile, each drive side).
-pub const ALL_CHAINS: [&ChainSpec; 3] = [&LOWER_LIMB, &LOWER_LIMB_ON_CAN, &UPPER_LIMB];
+pub const ALL_CHAINS: [&ChainSpec; 3] = [&LOWER_LIMB, &LOWER_LIMB_ON_DEVICES, &UPPER_LIMB];
 
 /// A table that contradicts itself.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]

@@ -12,8 +12,8 @@ use exo_chain::report::{SignalRow, write_csv, write_plots};
 use exo_runtime::topic::{Qos, SubscriberPort, TopicError};
 use exo_types::topology::{ChainSpec, Delivery, Topic};
 use exo_types::{
-    BodyState, JointCommand, JointReference, JointState, Message, MonoTime, PatientIntent,
-    TaskState,
+    BodyState, ImuSample, JointCommand, JointReference, JointState, Message, MonoTime,
+    PatientIntent, TaskState,
 };
 use iceoryx2::node::Node;
 use iceoryx2::prelude::ipc;
@@ -50,6 +50,9 @@ pub(crate) struct LowerLimb {
     commands: SubscriberPort<JointCommand>,
     drive_states: SubscriberPort<JointState>,
     intents: SubscriberPort<PatientIntent>,
+    /// The IMU's samples where a device driver publishes them (the chain on its devices).
+    imus: Option<SubscriberPort<ImuSample>>,
+    imu: ImuWatch,
     joint: JointWatch,
     score: ExerciseScore,
     rows: Vec<SignalRow>,
@@ -87,6 +90,12 @@ impl LowerLimb {
             // The drive side's view (safety layer 2): when did the drives stop?
             drive_states: tap(node, spec, Topic::JointStateCopy)?,
             intents: tap(node, spec, Topic::Intent)?,
+            imus: if spec.supervisor_inputs.iter().any(|i| i.topic == Topic::Imu) {
+                Some(tap(node, spec, Topic::Imu)?)
+            } else {
+                None
+            },
+            imu: ImuWatch::default(),
             joint: JointWatch::new(
                 node,
                 &[cfg.joint.torque_limit_nm; 3],
@@ -113,7 +122,51 @@ impl LowerLimb {
     }
 }
 
+/// A device's stream as the supervisor saw it: samples, their arrival span and the longest
+/// gap between two.
+#[derive(Clone, Copy, Debug, Default)]
+struct ImuWatch {
+    samples: u64,
+    first_ns: u64,
+    last_ns: u64,
+    longest_gap_ns: u64,
+}
+
+impl ImuWatch {
+    fn sample(&mut self, at_ns: u64) {
+        if self.samples == 0 {
+            self.first_ns = at_ns;
+        } else {
+            self.longest_gap_ns = self.longest_gap_ns.max(at_ns.saturating_sub(self.last_ns));
+        }
+        self.last_ns = at_ns;
+        self.samples += 1;
+    }
+
+    fn summary(&self, device: &str, nominal_hz: f64) -> crate::summary::DeviceStream {
+        let span_s = self.last_ns.saturating_sub(self.first_ns) as f64 * 1e-9;
+        crate::summary::DeviceStream {
+            device: device.to_string(),
+            samples: self.samples,
+            rate_hz: if span_s > 0.0 {
+                (self.samples - 1) as f64 / span_s
+            } else {
+                0.0
+            },
+            nominal_hz,
+            longest_gap_ms: self.longest_gap_ns as f64 * 1e-6,
+        }
+    }
+}
+
 impl Monitor for LowerLimb {
+    /// On its devices, the chain is up once the IMU's driver has configured its device and
+    /// the first sample is out (the exercise's clock starts with the first body state), or
+    /// after 2 s without one (the run then reports the missing stream).
+    fn ready(&self, waited_s: f64) -> bool {
+        self.imus.is_none() || self.imu.samples > 0 || waited_s > 2.0
+    }
+
     fn chain_up(&mut self, t0: MonoTime) {
         self.t0 = t0;
     }
@@ -155,6 +208,9 @@ impl Monitor for LowerLimb {
             self.joint.state(s, t0);
         });
         self.intents.drain(|i| obs.intent(i));
+        if let Some(imus) = &self.imus {
+            imus.drain(|m| self.imu.sample(m.header.origin_ns));
+        }
         self.tasks.drain(|t| {
             obs.task(t);
             self.score.add(t);
@@ -216,6 +272,10 @@ impl Monitor for LowerLimb {
             torque_limit_nm: self.torque_limit_nm,
             exercise: self.score.summary(),
             exercise_duration_s: self.exercise_duration_s,
+            imu: self.imus.as_ref().map(|_| {
+                self.imu
+                    .summary("IMU (MTi on a serial line)", cfg.plant.sensor_rate_hz)
+            }),
         };
         if let Some(dir) = report {
             let f = std::fs::File::create(dir.join("signals.csv"))?;

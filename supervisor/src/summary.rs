@@ -176,6 +176,21 @@ pub enum LimbSummary {
     Upper(UpperLimbSummary),
 }
 
+/// A device's sample stream in the run (where a driver publishes it).
+#[derive(Clone, Debug, Serialize)]
+pub struct DeviceStream {
+    /// What it is.
+    pub device: String,
+    /// Samples published.
+    pub samples: u64,
+    /// Their rate, from the first to the last arrival, Hz.
+    pub rate_hz: f64,
+    /// The rate it should have, Hz.
+    pub nominal_hz: f64,
+    /// The longest gap between two samples, ms (an unplugged device's outage).
+    pub longest_gap_ms: f64,
+}
+
 /// The lower limb: the exercise, the safety transitions and the hop latencies.
 #[derive(Clone, Debug, Serialize)]
 pub struct LowerLimbSummary {
@@ -203,6 +218,8 @@ pub struct LowerLimbSummary {
     pub exercise: ScoreSummary,
     /// The exercise's configured duration, s.
     pub exercise_duration_s: f64,
+    /// The IMU's stream, where a device driver publishes it (the chain on its devices).
+    pub imu: Option<DeviceStream>,
 }
 
 /// Per-joint error against the simulated truth.
@@ -471,6 +488,13 @@ impl LowerLimbSummary {
             "drive watchdog: longest gap between commands taken {:.2} ms (timeout {:.1} ms)",
             self.longest_command_gap_ms, self.drive_timeout_ms
         );
+        if let Some(d) = &self.imu {
+            let _ = writeln!(
+                o,
+                "{}: {} samples at {:.2} Hz (nominal {:.1}), longest gap {:.1} ms",
+                d.device, d.samples, d.rate_hz, d.nominal_hz, d.longest_gap_ms
+            );
+        }
         o.push_str(&exo_chain::report::score_text(
             &self.exercise,
             self.exercise_duration_s,

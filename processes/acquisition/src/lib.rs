@@ -21,6 +21,8 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 pub mod fastrak_driver;
+#[cfg(feature = "process")]
+pub mod mti;
 pub mod mti_driver;
 pub mod node;
 #[cfg(feature = "process")]

@@ -81,7 +81,7 @@ impl Default for MtiConfig {
             reply_timeout_ms: 100.0,
             retries: 3,
             silence_timeout_ms: 100.0,
-            reopen_ms: 500.0,
+            reopen_ms: 100.0,
             sensor_id: 0,
         }
     }

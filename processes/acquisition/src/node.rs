@@ -18,6 +18,14 @@ impl Node for Acquisition {
                 io.send(Topic::Imu, s);
             }
         }
+        self.tick_without_imu(io, now);
+    }
+}
+
+impl Acquisition {
+    /// One tick of the raw streams but the IMU's (whose samples a device driver publishes
+    /// where the IMU is on a serial line: the node then never takes the raw IMU topic).
+    pub fn tick_without_imu(&mut self, io: &mut dyn Io, now: MonoTime) {
         while let Some(m) = io.take_as::<RawEmg>(Topic::RawEmg) {
             let inputs = crate::Inputs {
                 emg: Some(&m),

@@ -38,6 +38,7 @@ pub mod slcan;
 pub mod arm;
 pub mod canopen_drive;
 pub mod emulated_bus;
+pub mod mti;
 /// The drive side's acceptance, watchdog and trip latch, shared with the drives process.
 pub use exo_devices::drive_guard as drives;
 pub mod node;
@@ -218,6 +219,13 @@ pub struct Config {
     /// Faults the emulated drives stage (`runtime.devices = "emulated"` only; the simulated
     /// drives have none): e.g. `[[plant.drive_faults]] node_id = 2, at_s = 4.0, kind = "fault"`.
     pub drive_faults: Vec<emulated_bus::DriveFault>,
+    /// Where the emulated MTi's line is linked (`runtime.devices = "emulated"`: the lumbar
+    /// IMU on a serial line; `@domain/NAME` is a file in the run's domain folder), the port
+    /// `[acquisition.mti]` opens.
+    pub mti_link: String,
+    /// Faults the emulated MTi stages (`runtime.devices = "emulated"` only): e.g.
+    /// `[[plant.imu_faults]] at_s = 2.0, for_s = 1.0, kind = "unplug"`.
+    pub imu_faults: Vec<mti::ImuFault>,
     /// The drives on the bus, as the drives process is configured for them: `[drives]`, one
     /// section both processes read, put here by the loader (not a key of this section).
     #[serde(skip)]
@@ -285,6 +293,8 @@ impl Default for Config {
             },
             arm: arm::ArmConfig::default(),
             drive_faults: Vec::new(),
+            mti_link: "@domain/mti".into(),
+            imu_faults: Vec::new(),
             drives: exo_drives::Config::default(),
         }
     }
@@ -378,6 +388,15 @@ impl Config {
             self.drive_torque_limit_nm,
             "must be > 0",
         )?;
+        check(
+            !self.mti_link.trim().is_empty(),
+            "mti_link",
+            &self.mti_link,
+            "must name where the emulated MTi's line is linked",
+        )?;
+        for f in &self.imu_faults {
+            f.validate()?;
+        }
         check(
             self.imu_offset_m.is_finite(),
             "imu_offset_m",
@@ -571,6 +590,7 @@ pub struct Plant {
     noise: Noise,
     seq: [u64; 4],
     counters: StageCounters,
+    last_imu: Option<mti::ImuSi>,
 }
 
 impl Plant {
@@ -647,6 +667,7 @@ impl Plant {
             noise: Noise::new(cfg.noise.seed),
             seq: [0; 4],
             counters: StageCounters::default(),
+            last_imu: None,
             cfg: cfg.clone(),
         })
     }
@@ -799,6 +820,11 @@ impl Plant {
         // Earth field: 20 µT north (+x), 45 µT down.
         let (bx, bz) = (20e-6, -45e-6);
         let b_s = [c * bx - s * bz, 0.0, s * bx + c * bz];
+        self.last_imu = Some(mti::ImuSi {
+            accel_mps2: f_s,
+            gyro_radps: g_s,
+            mag_t: b_s,
+        });
         let mut m = RawImu::zeroed();
         let seq = self.next_seq(1);
         m.header = Header::new(Stage::Plant, seq, now.0);
@@ -913,6 +939,12 @@ impl Plant {
         let s = self.sensors(now);
         (out.imu, out.foot, out.emg) = (s.imu, s.foot, s.emg);
         out
+    }
+
+    /// The IMU's last sample in SI units, before the simulated sensor's quantisation (what an
+    /// emulated MTi sends).
+    pub fn last_imu(&self) -> Option<mti::ImuSi> {
+        self.last_imu
     }
 
     /// Whether sensor streams are due and not yet taken ([`Plant::sensors`]).

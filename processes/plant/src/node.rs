@@ -128,6 +128,8 @@ pub struct BusPlant {
     world: std::sync::Arc<std::sync::Mutex<BusWorld>>,
     counters: StageCounters,
     enabled: bool,
+    mti: Option<std::sync::mpsc::SyncSender<crate::mti::ImuSi>>,
+    mti_unsent: u64,
 }
 
 impl BusPlant {
@@ -137,7 +139,22 @@ impl BusPlant {
             world,
             counters: StageCounters::default(),
             enabled: false,
+            mti: None,
+            mti_unsent: 0,
         }
+    }
+
+    /// The node handing every IMU sample to the emulated MTi's thread through `line` (never
+    /// waiting: a sample the thread has no room for is counted, [`BusPlant::mti_unsent`]),
+    /// rather than publishing it.
+    pub fn with_mti(mut self, line: std::sync::mpsc::SyncSender<crate::mti::ImuSi>) -> Self {
+        self.mti = Some(line);
+        self
+    }
+
+    /// IMU samples the emulated MTi's thread had no room for.
+    pub fn mti_unsent(&self) -> u64 {
+        self.mti_unsent
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, BusWorld> {
@@ -182,9 +199,24 @@ impl Node for BusPlant {
     }
 
     fn tick_deferred(&mut self, io: &mut dyn Io, now: MonoTime) {
-        let s = self.lock().plant.sensors(now);
-        if let Some(m) = s.imu {
-            io.send(Topic::RawImu, m);
+        let (s, si) = {
+            let mut w = self.lock();
+            let s = w.plant.sensors(now);
+            (s, w.plant.last_imu())
+        };
+        match &self.mti {
+            Some(line) => {
+                if let (Some(_), Some(si)) = (s.imu, si)
+                    && line.try_send(si).is_err()
+                {
+                    self.mti_unsent += 1;
+                }
+            }
+            None => {
+                if let Some(m) = s.imu {
+                    io.send(Topic::RawImu, m);
+                }
+            }
         }
         if let Some(m) = s.emg {
             io.send(Topic::RawEmg, m);

@@ -135,7 +135,27 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
             }
         })
         .map_err(|e| StageError::runtime("cannot start the emulated SLCAN adapter", e))?;
-    let mut plant = BusPlant::new(world.clone());
+    let mti_link = ctx.domain.resolve(&cfg.mti_link);
+    let (line, samples) = std::sync::mpsc::sync_channel(8);
+    let (base_hz, faults) = (cfg.sensor_rate_hz.round() as u16, cfg.imu_faults.clone());
+    let mti_at = mti_link.clone();
+    let mti_thread = std::thread::Builder::new()
+        .name("mti-emulator".into())
+        .spawn(move || match serve_mti(&mti_at, base_hz, &faults, &samples, &signals::requested) {
+            Ok(k) => tracing::info!(
+                "emulated MTi: {} packets, {} host messages ({} refused), {} clipped samples, {} unplugs, {} garbage bytes, {} packets unread",
+                k.0.device.packets,
+                k.0.device.messages,
+                k.0.device.refused,
+                k.0.device.clipped,
+                k.0.unplugs,
+                k.0.garbage_bytes,
+                k.1
+            ),
+            Err(e) => tracing::error!("emulated MTi stopped: {e}"),
+        })
+        .map_err(|e| StageError::runtime("cannot start the emulated MTi", e))?;
+    let mut plant = BusPlant::new(world.clone()).with_mti(line);
     let how = Periodically {
         deferred_offset_ns: (cfg.sensor_offset_ms * 1e6).round() as u64,
         first_after_a_period: true,
@@ -143,8 +163,17 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
         helper_outputs: &[],
     };
     let result = run_periodic(ctx, &mut plant, how);
+    if plant.mti_unsent() > 0 {
+        tracing::warn!(
+            "{} IMU samples found the emulated MTi's thread behind",
+            plant.mti_unsent()
+        );
+    }
+    drop(plant); // the line to the MTi's thread: it ends
     let _ = adapter_thread.join();
+    let _ = mti_thread.join();
     let _ = std::fs::remove_file(&link);
+    let _ = std::fs::remove_file(&mti_link);
     let w = world
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -156,6 +185,76 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
         w.steps.1
     );
     result
+}
+
+/// The emulated MTi on a pseudo-terminal linked at `link` until `stop()` (or the plant's
+/// line closes): each IMU sample from the plant (the plant's sensor ticks, `base_hz`) is one
+/// device tick, and what the host sent is answered then. Unplugged, the pseudo-terminal is
+/// closed and its link removed; plugged back, a new one is linked. Returns the line's counts
+/// and the packets the line had no room for (nobody reading).
+fn serve_mti(
+    link: &std::path::Path,
+    base_hz: u16,
+    faults: &[crate::mti::ImuFault],
+    samples: &std::sync::mpsc::Receiver<crate::mti::ImuSi>,
+    stop: &dyn Fn() -> bool,
+) -> std::io::Result<(crate::mti::LineCounters, u64)> {
+    use std::sync::mpsc::RecvTimeoutError;
+    let mut emu = crate::mti::EmulatedMti::new(base_hz, faults);
+    let mut pty: Option<exo_runtime::pty::PtyMaster> = None;
+    let start = clock::now();
+    let mut input = [0u8; 256];
+    let mut out = Vec::with_capacity(512);
+    let mut unread = 0u64;
+    while !stop() {
+        let sample = match samples.recv_timeout(std::time::Duration::from_millis(50)) {
+            Ok(s) => Some(s),
+            Err(RecvTimeoutError::Timeout) => None,
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        let t_s = clock::now().secs_since(start);
+        if !emu.plugged(t_s) {
+            if pty.take().is_some() {
+                let _ = std::fs::remove_file(link);
+                tracing::warn!("emulated MTi unplugged at {t_s:.3} s");
+            }
+            continue;
+        }
+        let p = match &pty {
+            Some(p) => p,
+            None => {
+                let p = exo_runtime::pty::PtyMaster::open()?;
+                p.link(link)?;
+                tracing::info!(
+                    "emulated MTi on {} (linked at {}) at {t_s:.3} s",
+                    p.slave_path().display(),
+                    link.display()
+                );
+                pty.insert(p)
+            }
+        };
+        out.clear();
+        if let Ok(n) = p.read(&mut input, std::time::Duration::ZERO)
+            && n > 0
+        {
+            emu.input(&input[..n], &mut out);
+        }
+        if let Some(s) = sample {
+            emu.sample(&s, t_s, &mut out);
+        }
+        let mut off = 0;
+        while off < out.len() {
+            match p.write(&out[off..])? {
+                0 => {
+                    unread += 1; // nobody reads the line: lost, as on a wire
+                    break;
+                }
+                n => off += n,
+            }
+        }
+    }
+    let _ = std::fs::remove_file(link);
+    Ok((emu.counters(), unread))
 }
 
 /// The upper-limb profile: the 7-DoF arm under the joint stage's torques at 1 kHz here; the

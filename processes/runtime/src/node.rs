@@ -453,6 +453,18 @@ pub fn run_triggered<N: Node>(
     ctx: &StageContext,
     node: &mut N,
     how: Triggered,
+    after: impl FnMut(&mut N),
+) -> Result<(), StageError> {
+    run_triggered_with(ctx, node, how, &[], after)
+}
+
+/// [`run_triggered`] for a stage some of whose outputs a helper thread of the process
+/// publishes (`helper_outputs`: a device's reader); the node's own are opened here.
+pub fn run_triggered_with<N: Node>(
+    ctx: &StageContext,
+    node: &mut N,
+    how: Triggered,
+    helper_outputs: &[Topic],
     mut after: impl FnMut(&mut N),
 ) -> Result<(), StageError> {
     let spec = ctx.spec()?;
@@ -461,7 +473,7 @@ pub fn run_triggered<N: Node>(
         inputs,
         mut out,
         _in_relay,
-    } = Ports::open(ctx, spec, &[])?;
+    } = Ports::open(ctx, spec, helper_outputs)?;
     out.budget_ns = how.budget_ns;
     let listeners = inputs.wakers(spec);
     let party = crate::bell::Party::Stage(spec.stage);

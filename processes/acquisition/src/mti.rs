@@ -1,0 +1,177 @@
+//! The Xsens MTi on its serial port: a reader thread that opens the port, runs the
+//! [`MtiDriver`]'s handshake, feeds it what it reads and publishes an [`ImuSample`] per
+//! accepted packet.
+//!
+//! Reads block in poll(2) with a timeout (no spinning). A port that ends (EOF, EIO: unplugged,
+//! emulator gone) or fails is closed, reported and reopened every `reopen_ms` until it returns
+//! or the process stops; while it is away nothing is published, and fusion, which wakes on
+//! the IMU's samples, degrades on its freshness deadline exactly as for a silent simulated IMU.
+
+use crate::mti_driver::{MtiConfig, MtiCounters, MtiDriver};
+use exo_runtime::clock;
+use exo_runtime::process::Helper;
+use exo_runtime::signals;
+use exo_types::topology::Topic;
+use exo_types::{ImuSample, MonoTime};
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// What the reader thread shares with the process's heartbeat.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MtiStats {
+    /// The driver's counters.
+    pub counters: MtiCounters,
+    /// Times the port was lost (ended, failed, or the device fell silent).
+    pub link_losses: u64,
+    /// Times the port was (re)opened.
+    pub opens: u64,
+    /// Whether samples are flowing.
+    pub up: bool,
+    /// The device id it reported.
+    pub device_id: Option<u32>,
+}
+
+/// Starts the reader thread, publishing on the IMU topic (the stage's table output) through
+/// `helper`. It runs until a stop signal.
+pub fn spawn(
+    cfg: MtiConfig,
+    limits: (f64, f64),
+    port: PathBuf,
+    helper: Helper,
+    stats: Arc<Mutex<MtiStats>>,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("mti".into())
+        .spawn(move || {
+            let run = || -> anyhow::Result<()> {
+                let node = helper.node("exo-acquisition-mti")?;
+                let mut publisher = helper.output::<ImuSample>(&node, Topic::Imu)?;
+                read_loop(&cfg, limits, &port, &signals::requested, &stats, &mut |s| {
+                    publisher.publish(s, clock::now());
+                })
+            };
+            if let Err(e) = run() {
+                tracing::error!("mti reader stopped: {e}");
+            }
+        })
+}
+
+/// The reader: open, configure, read, reopen, until `stop()`. Every sample goes to `out`, and
+/// `stats` follows the driver's counters.
+pub fn read_loop(
+    cfg: &MtiConfig,
+    (max_accel_mps2, max_gyro_radps): (f64, f64),
+    port: &Path,
+    stop: &dyn Fn() -> bool,
+    stats: &Mutex<MtiStats>,
+    out: &mut dyn FnMut(ImuSample),
+) -> anyhow::Result<()> {
+    let mut driver = MtiDriver::new(cfg, max_accel_mps2, max_gyro_radps)?;
+    let reopen = Duration::from_secs_f64(cfg.reopen_ms * 1e-3);
+    let wait = Duration::from_secs_f64(
+        (cfg.reply_timeout_ms.min(cfg.silence_timeout_ms) * 0.25e-3).max(1e-3),
+    )
+    .min(Duration::from_millis(50));
+    let mut warned = false;
+    let update = |driver: &MtiDriver, lost: bool, opened: bool| {
+        if let Ok(mut s) = stats.lock() {
+            s.counters = driver.counters();
+            s.link_losses += u64::from(lost);
+            s.opens += u64::from(opened);
+            s.up = driver.measuring();
+            s.device_id = driver.device_id();
+        }
+    };
+    let mut tx = Vec::with_capacity(64);
+    while !stop() {
+        let opened = serialport::new(port.to_string_lossy(), cfg.baud)
+            .timeout(wait)
+            .open_native();
+        let mut tty = match opened {
+            Ok(t) => t,
+            Err(e) => {
+                if !warned {
+                    tracing::warn!(
+                        "mti: cannot open {}: {e}; retrying every {:?}",
+                        port.display(),
+                        reopen
+                    );
+                    warned = true;
+                }
+                update(&driver, false, false);
+                clock::sleep_until(MonoTime(clock::now().0 + reopen.as_nanos() as u64));
+                continue;
+            }
+        };
+        warned = false;
+        tracing::info!("mti: {} open at {} baud", port.display(), cfg.baud);
+        let _ = serialport::SerialPort::clear(&tty, serialport::ClearBuffer::Input);
+        tx.clear();
+        driver.start(clock::now(), &mut tx);
+        update(&driver, false, true);
+        let mut buf = [0u8; 512];
+        let mut was_up = false;
+        let mut lost = false;
+        while !stop() {
+            if !tx.is_empty() {
+                if let Err(e) = tty.write_all(&tx) {
+                    tracing::warn!("mti: cannot write to {}: {e}", port.display());
+                    lost = true;
+                    break;
+                }
+                tx.clear();
+            }
+            let now = match tty.read(&mut buf) {
+                Ok(0) => {
+                    tracing::warn!("mti: {} ended (EOF)", port.display());
+                    lost = true;
+                    break;
+                }
+                Ok(n) => {
+                    let now = clock::now();
+                    driver.push(&buf[..n], now, &mut tx, out);
+                    now
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted
+                    ) =>
+                {
+                    clock::now()
+                }
+                Err(e) => {
+                    tracing::warn!("mti: {} failed: {e}", port.display());
+                    lost = true;
+                    break;
+                }
+            };
+            if driver.poll(now, &mut tx) {
+                tracing::warn!(
+                    "mti: silent for {} ms in measurement: configuring it again",
+                    cfg.silence_timeout_ms
+                );
+                update(&driver, true, false);
+            }
+            let up = driver.measuring();
+            if up != was_up {
+                if up {
+                    tracing::info!(
+                        "mti: device {:08X} measuring at {} Hz",
+                        driver.device_id().unwrap_or(0),
+                        cfg.rate_hz
+                    );
+                }
+                was_up = up;
+            }
+            update(&driver, false, false);
+        }
+        update(&driver, lost, false);
+        if lost {
+            clock::sleep_until(MonoTime(clock::now().0 + reopen.as_nanos() as u64));
+        }
+    }
+    Ok(())
+}
