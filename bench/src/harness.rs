@@ -1177,8 +1177,11 @@ fn report(
 ) -> Result<(u8, serde_json::Value), BenchError> {
     let raw = r.raw.clone();
     let hops = rec.latencies();
+    // A hop this chain does not have (the plant's IMU hops where the IMU is on a serial line)
+    // has no samples: no ratio, no breakdown.
     let overhead: Vec<serde_json::Value> = hop::PROCESS_HOPS
         .iter()
+        .filter(|&&k| hops[k].samples > 0)
         .map(|&k| {
             let l = &hops[k];
             let ratio = |a: f64, b: Option<f64>| b.filter(|b| *b > 0.0).map(|b| a / b);
@@ -1305,6 +1308,9 @@ fn report(
                 "each hop X -> Y as wake + drain + step (µs, p50 / p99; send is part of wake):"
             );
             for (name, parts) in rec.breakdown() {
+                if parts.first().is_some_and(|p| p.samples == 0) {
+                    continue;
+                }
                 let cell = |l: &Latency| format!("{:.1} / {:.1}", l.p50_us, l.p99_us);
                 println!(
                     "  {name:<40} wake {:>15}  (send {:>13})  drain {:>13}  step {:>15}",

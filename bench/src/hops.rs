@@ -285,9 +285,14 @@ impl HopRecorder {
             h.trace_at(Stage::Cartesian),
         );
         match (p, a, f, c) {
-            (Some(p), Some(a), Some(f), Some(c)) => {
-                self.rec(hop::IMU_TO_PLANT, h.origin_ns, p);
-                self.rec(hop::PLANT_TO_ACQ, p, a);
+            // The IMU on a serial line (the chain on its devices): the trace starts at
+            // acquisition, whose driver stamped the packet's arrival as the origin; the
+            // plant's two hops do not exist.
+            (p, Some(a), Some(f), Some(c)) => {
+                if let Some(p) = p {
+                    self.rec(hop::IMU_TO_PLANT, h.origin_ns, p);
+                    self.rec(hop::PLANT_TO_ACQ, p, a);
+                }
                 self.rec(hop::ACQ_TO_FUSION, a, f);
                 self.rec(hop::FUSION_TO_CART, f, c);
                 self.rec(hop::SENSOR_TO_REFERENCE, h.origin_ns, c);
