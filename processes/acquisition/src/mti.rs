@@ -175,3 +175,155 @@ pub fn read_loop(
     }
     Ok(())
 }
+
+/// What [`probe_port`] read from an MTi.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MtiProbe {
+    /// Its device id.
+    pub device_id: Option<u32>,
+    /// Its product code (ASCII).
+    pub product_code: Option<String>,
+    /// Its firmware revision (major, minor, revision).
+    pub firmware: Option<[u8; 3]>,
+    /// Its output configuration: (data id, frequency Hz) per item.
+    pub outputs: Vec<(u16, u16)>,
+    /// MTData2 packets heard in measurement during the listening time.
+    pub packets: u64,
+    /// Their rate, from the first to the last arrival, Hz.
+    pub rate_hz: f64,
+    /// The last packet's values.
+    pub last: Option<exo_devices::xsens::MtData>,
+    /// Error messages the device sent (their codes).
+    pub errors: Vec<u8>,
+}
+
+/// Reads what an MTi on `port` says about itself: into configuration, device id, product code,
+/// firmware revision and output configuration (an empty set-output-configuration, which
+/// changes nothing), back to measurement; then counts its packets for `listen`. The device is
+/// left measuring with the configuration it had.
+pub fn probe_port(cfg: &MtiConfig, port: &Path, listen: Duration) -> anyhow::Result<MtiProbe> {
+    use exo_devices::xsens::{self, mid};
+    let mut tty = serialport::new(port.to_string_lossy(), cfg.baud)
+        .timeout(Duration::from_millis(10))
+        .open_native()?;
+    let mut split = xsens::Splitter::default();
+    let mut p = MtiProbe::default();
+    let reply_timeout = Duration::from_secs_f64(cfg.reply_timeout_ms * 1e-3);
+    let mut buf = [0u8; 512];
+    // Sends `m` and waits for `want`'s payload (data in the meantime is skipped).
+    let mut ask = |tty: &mut serialport::TTYPort,
+                   m: u8,
+                   payload: &[u8],
+                   want: u8,
+                   p: &mut MtiProbe|
+     -> anyhow::Result<Vec<u8>> {
+        for _ in 0..=cfg.retries {
+            let mut frame = Vec::new();
+            xsens::encode(m, payload, &mut frame)?;
+            tty.write_all(&frame)?;
+            let until = clock::now().0 + reply_timeout.as_nanos() as u64;
+            let mut got: Option<Result<Vec<u8>, u8>> = None;
+            while got.is_none() && clock::now().0 < until {
+                let n = match tty.read(&mut buf) {
+                    Ok(n) => n,
+                    Err(e) if e.kind() == std::io::ErrorKind::TimedOut => 0,
+                    Err(e) => return Err(e.into()),
+                };
+                split.push(&buf[..n], &mut |msg| {
+                    if got.is_some() {
+                        return;
+                    }
+                    if msg.mid == want {
+                        got = Some(Ok(msg.payload.to_vec()));
+                    } else if msg.mid == mid::ERROR {
+                        got = Some(Err(msg.payload.first().copied().unwrap_or(0)));
+                    }
+                });
+            }
+            match got {
+                Some(Ok(v)) => return Ok(v),
+                Some(Err(code)) => {
+                    p.errors.push(code);
+                    anyhow::bail!("the device refused message {m:#04x} with error {code}");
+                }
+                None => {}
+            }
+        }
+        anyhow::bail!(
+            "no answer to message {m:#04x} within {} ms ({} tries)",
+            cfg.reply_timeout_ms,
+            cfg.retries + 1
+        )
+    };
+    ask(
+        &mut tty,
+        mid::GOTO_CONFIG,
+        &[],
+        mid::ack(mid::GOTO_CONFIG),
+        &mut p,
+    )?;
+    if let [a, b, c, d] = *ask(&mut tty, mid::REQ_DID, &[], mid::DEVICE_ID, &mut p)? {
+        p.device_id = Some(u32::from_be_bytes([a, b, c, d]));
+    }
+    // Optional answers: a device that refuses them is still probed.
+    if let Ok(v) = ask(
+        &mut tty,
+        mid::REQ_PRODUCT_CODE,
+        &[],
+        mid::ack(mid::REQ_PRODUCT_CODE),
+        &mut p,
+    ) {
+        p.product_code = Some(String::from_utf8_lossy(&v).trim().to_string());
+    }
+    if let Ok(v) = ask(
+        &mut tty,
+        mid::REQ_FW_REV,
+        &[],
+        mid::ack(mid::REQ_FW_REV),
+        &mut p,
+    ) && let [a, b, c, ..] = *v
+    {
+        p.firmware = Some([a, b, c]);
+    }
+    let outputs = ask(
+        &mut tty,
+        mid::SET_OUTPUT_CONFIGURATION,
+        &[],
+        mid::ack(mid::SET_OUTPUT_CONFIGURATION),
+        &mut p,
+    )?;
+    p.outputs = xsens::parse_output_configuration(&outputs).unwrap_or_default();
+    ask(
+        &mut tty,
+        mid::GOTO_MEASUREMENT,
+        &[],
+        mid::ack(mid::GOTO_MEASUREMENT),
+        &mut p,
+    )?;
+    let (start, until) = (clock::now(), clock::now().0 + listen.as_nanos() as u64);
+    let (mut first, mut last) = (None, start);
+    while clock::now().0 < until {
+        let n = match tty.read(&mut buf) {
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => 0,
+            Err(e) => return Err(e.into()),
+        };
+        let now = clock::now();
+        split.push(&buf[..n], &mut |msg| {
+            if msg.mid == mid::MTDATA2
+                && let Ok(d) = xsens::parse_mtdata2(msg.payload)
+            {
+                p.packets += 1;
+                first.get_or_insert(now);
+                last = now;
+                p.last = Some(d);
+            }
+        });
+    }
+    if let Some(f) = first
+        && p.packets > 1
+    {
+        p.rate_hz = (p.packets - 1) as f64 / last.secs_since(f).max(1e-9);
+    }
+    Ok(p)
+}

@@ -770,6 +770,24 @@ pub enum ImuCommand {
     /// print their metrics (digest 004 §9.3), the 30-second chair stand count and, with --age
     /// and --sex, the CDC below-average verdict.
     Sts(ImuStsArgs),
+    /// Ask the Xsens MTi on a serial port what it is (device id, product code, firmware,
+    /// output configuration), then count its packets: the device is left measuring with the
+    /// configuration it had. Exit status 0 when it answered and streamed, 1 otherwise.
+    Probe(ImuProbeArgs),
+}
+
+/// `exo imu probe`.
+#[derive(Debug, clap::Args)]
+pub struct ImuProbeArgs {
+    /// The serial device (`/dev/ttyUSB0`, a pseudo-terminal) [default: acquisition.mti.port].
+    #[arg(long)]
+    pub port: Option<PathBuf>,
+    /// How long to count its packets, s.
+    #[arg(long, default_value_t = 1.0)]
+    pub seconds: f64,
+    /// Print JSON instead of text.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
 }
 
 /// `exo imu sts`.

@@ -429,6 +429,14 @@ const RUN_ELSEWHERE: &[(&str, &str)] = &[
         "processes/exo/tests/canopen.rs::exo_drives_probe_reads_every_drive_and_names_the_one_that_does_not_answer",
     ),
     (
+        "exo imu probe",
+        "processes/exo/tests/mti.rs::exo_imu_probe_reads_the_device_and_its_stream_and_leaves_it_measuring",
+    ),
+    (
+        "exo imu probe --port /dev/ttyUSB0",
+        "processes/exo/tests/mti.rs::exo_imu_probe_reads_the_device_and_its_stream_and_leaves_it_measuring",
+    ),
+    (
         "exo fastrak record --port /dev/ttyUSB0 --movement shoulder_sphere --duration 20 --output rec.csv",
         "processes/exo/tests/fastrak.rs::exo_fastrak_record_writes_a_recording_the_calibration_reads",
     ),
@@ -438,7 +446,7 @@ const RUN_ELSEWHERE: &[(&str, &str)] = &[
 /// running domain, needs a device, reads a recording of a run (`exo export`), or never ends by
 /// itself (`exo bench-hog`, the benchmark's CPU hog).
 fn runs_here(args: &[String]) -> bool {
-    let sub = args
+    let mut positional = args
         .iter()
         .skip(1)
         .scan(false, |value_next, a| {
@@ -446,8 +454,13 @@ fn runs_here(args: &[String]) -> bool {
             *value_next = a == "--domain" || a == "--config";
             Some((skip, a))
         })
-        .find(|(skip, a)| !skip && !a.starts_with('-'))
+        .filter(|(skip, a)| !skip && !a.starts_with('-'))
         .map(|(_, a)| a.as_str());
+    let (sub, subsub) = (positional.next(), positional.next());
+    // A device's one-shot check needs the device (its emulator runs in the named test).
+    if (sub, subsub) == (Some("imu"), Some("probe")) {
+        return false;
+    }
     !matches!(
         sub,
         Some(

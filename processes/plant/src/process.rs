@@ -192,7 +192,7 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
 /// device tick, and what the host sent is answered then. Unplugged, the pseudo-terminal is
 /// closed and its link removed; plugged back, a new one is linked. Returns the line's counts
 /// and the packets the line had no room for (nobody reading).
-fn serve_mti(
+pub fn serve_mti(
     link: &std::path::Path,
     base_hz: u16,
     faults: &[crate::mti::ImuFault],

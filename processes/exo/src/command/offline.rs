@@ -26,9 +26,10 @@ fn config(cli: &Cli) -> anyhow::Result<ExoConfig> {
     Ok(ExoConfig::load(cli.config.as_deref())?)
 }
 
-/// `exo imu fuse|sts`.
-pub fn imu(_: &Cli, c: &ImuCommand) -> anyhow::Result<Outcome> {
+/// `exo imu fuse|sts|probe`.
+pub fn imu(cli: &Cli, c: &ImuCommand) -> anyhow::Result<Outcome> {
     match c {
+        ImuCommand::Probe(a) => imu_probe(cli, a),
         ImuCommand::Fuse(a) => {
             let r = exo_tools::imu::fuse_command(&exo_tools::imu::FuseOptions {
                 input: a.input.clone(),
@@ -276,6 +277,92 @@ pub fn fastrak_record(cli: &Cli, a: &FastrakRecordArgs) -> anyhow::Result<Outcom
 /// A CiA 402 state as `exo drives probe` prints it.
 fn state_name(s: Option<exo_devices::canopen::State402>) -> String {
     s.map_or_else(|| "unknown statusword".into(), |s| format!("{s:?}"))
+}
+
+/// A device port setting: `@domain/NAME` needs the run's domain (`--domain`).
+fn device_port(cli: &Cli, key: &str, port: &str) -> anyhow::Result<std::path::PathBuf> {
+    if port.starts_with("@domain/") {
+        let Some(d) = &cli.domain else {
+            return Err(crate::command::usage(format!(
+                "{key} is {port:?}, a file of a run's domain: give --domain or --port"
+            )));
+        };
+        return Ok(exo_runtime::domain::resolve_in(
+            port,
+            exo_runtime::domain::Domain::new(d)?.root(),
+        ));
+    }
+    Ok(std::path::PathBuf::from(port))
+}
+
+/// `exo imu probe`.
+fn imu_probe(cli: &Cli, a: &crate::cli::ImuProbeArgs) -> anyhow::Result<Outcome> {
+    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 60.0) {
+        return Err(crate::command::usage(format!(
+            "--seconds {} must be in (0, 60]",
+            a.seconds
+        )));
+    }
+    let cfg = config(cli)?;
+    let port = match &a.port {
+        Some(p) => p.clone(),
+        None => device_port(cli, "acquisition.mti.port", &cfg.acquisition.mti.port)?,
+    };
+    let p = exo_acquisition::mti::probe_port(
+        &cfg.acquisition.mti,
+        &port,
+        std::time::Duration::from_secs_f64(a.seconds),
+    )
+    .with_context(|| format!("the MTi on {}", port.display()))?;
+    let ok = p.packets > 0;
+    let last = p.last.unwrap_or_default();
+    match a.format {
+        Format::Json => {
+            let v = serde_json::json!({
+                "ok": ok,
+                "device_id": p.device_id.map(|d| format!("{d:08X}")),
+                "product_code": p.product_code,
+                "firmware": p.firmware.map(|f| format!("{}.{}.{}", f[0], f[1], f[2])),
+                "outputs": p.outputs.iter().map(|(id, hz)| serde_json::json!({
+                    "data_id": format!("{id:#06x}"), "hz": hz})).collect::<Vec<_>>(),
+                "packets": p.packets,
+                "rate_hz": p.rate_hz,
+                "acceleration_mps2": last.acceleration_mps2,
+                "rate_of_turn_radps": last.rate_of_turn_radps,
+                "magnetic_field_au": last.magnetic_field,
+                "status": last.status.map(|s| format!("{s:#010x}")),
+            });
+            println!("{}", serde_json::to_string_pretty(&v)?);
+        }
+        Format::Table => {
+            let or = |o: Option<String>| o.unwrap_or_else(|| "(no answer)".into());
+            println!(
+                "MTi on {}: device {}, product {}, firmware {}",
+                port.display(),
+                or(p.device_id.map(|d| format!("{d:08X}"))),
+                or(p.product_code.clone()),
+                or(p.firmware.map(|f| format!("{}.{}.{}", f[0], f[1], f[2]))),
+            );
+            for (id, hz) in &p.outputs {
+                println!("  output {id:#06x} at {hz} Hz");
+            }
+            println!(
+                "{} packets in {} s ({:.1} Hz); last: acceleration {:?} m/s², rate of turn {:?} rad/s, field {:?} a.u., status {}",
+                p.packets,
+                a.seconds,
+                p.rate_hz,
+                last.acceleration_mps2,
+                last.rate_of_turn_radps,
+                last.magnetic_field,
+                last.status.map_or("-".into(), |s| format!("{s:#010x}"))
+            );
+        }
+    }
+    Ok(if ok {
+        super::SUCCESS
+    } else {
+        exo_runtime::process::exit::STAGE_FAILED
+    })
 }
 
 /// `exo drives probe`.
