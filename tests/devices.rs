@@ -1,9 +1,10 @@
 //! The chain on its devices (`exo run --devices emulated`): the drives process speaks
 //! CANopen CiA 402 over SLCAN on a pseudo-terminal to the drives the plant emulates, and
-//! acquisition reads the lumbar IMU, an Xsens MTi the plant emulates on another. A whole
-//! exercise against the lock-step simulator's outcome, and the faults the devices must
-//! survive: a drive that faults, a drive that falls silent, the drives process killed, the
-//! IMU unplugged, garbled and clipping. (The joint stage killed over the bus is in
+//! acquisition reads the lumbar IMU, an Xsens MTi the plant emulates on another, and the EMG,
+//! a Delsys Trigno whose SDK server the plant emulates on localhost TCP. A whole exercise
+//! against the lock-step simulator's outcome, and the faults the devices must survive: a drive
+//! that faults, a drive that falls silent, the drives process killed, the IMU unplugged,
+//! garbled and clipping, the EMG server gone, a sensor off, the stream misaligned. (The joint stage killed over the bus is in
 //! `pipeline.rs`.) Every wait has a timeout; timing bounds are asserted only at low host
 //! steal.
 #![allow(clippy::disallowed_methods)] // tests pace themselves with the OS clock and sleeps
@@ -114,6 +115,64 @@ fn stand_to_sit_over_the_bus_ends_as_the_lock_step_simulation_does() {
         imu["longest_gap_ms"].as_f64().unwrap() < 25.0,
         &format!("the MTi's longest gap {imu}"),
     );
+    // The EMG through its driver: 1 kHz samples in frames at the sensor rate.
+    let emg = &s["emg"];
+    let run_s = s["run_s"].as_f64().unwrap();
+    let per_s = emg["values"].as_f64().unwrap() / run_s;
+    assert!((900.0..1100.0).contains(&per_s), "{emg}: {per_s} samples/s");
+    timing_bound(
+        &s,
+        (emg["rate_hz"].as_f64().unwrap() - 120.0).abs() < 2.4,
+        &format!("the Trigno's frame rate {emg}"),
+    );
+}
+
+fn acquisition_rejections(s: &Value) -> Value {
+    s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == "acquisition")
+        .unwrap()["rejections"]
+        .clone()
+}
+
+#[test]
+fn an_emg_server_gone_garbled_or_missing_a_sensor_is_counted_and_the_intent_degrades() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let staged = "[[plant.trigno_faults]]\nat_s = 2.0\nfor_s = 1.0\nkind = \"gone\"\n\
+                  [[plant.trigno_faults]]\nat_s = 4.0\nfor_s = 1.5\nkind = \"sensor_off\"\n\
+                  sensor = 3\n\
+                  [[plant.trigno_faults]]\nat_s = 6.0\nfor_s = 0.5\nkind = \"garbage\"\n";
+    let (code, s) = run_on_bus("de", staged, &["--duration", "8"]);
+    assert_eq!(code, Some(0), "{s}");
+    assert!(
+        s["faults"].as_array().unwrap().is_empty(),
+        "{}",
+        s["faults"]
+    );
+    // The server gone for a second: no frame, the intent went stale in the outer loop (its
+    // patient velocities zero) and nothing else held; the driver reconnected.
+    let gap = s["emg"]["longest_gap_ms"].as_f64().unwrap();
+    assert!((1000.0..2500.0).contains(&gap), "{}", s["emg"]);
+    let cartesian = s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == "cartesian")
+        .unwrap();
+    assert!(
+        cartesian["stale_inputs"].as_u64().unwrap() >= 1,
+        "{cartesian}"
+    );
+    assert_safe_and_recovered(&s);
+    // The sensor turned off found by the driver's check, the misaligned stream by its values.
+    let acq = acquisition_rejections(&s);
+    assert!(acq["BadCount"].as_u64().unwrap_or(0) >= 1, "{acq}");
+    assert!(acq["BadCode"].as_u64().unwrap_or(0) >= 1, "{acq}");
+    // Frames flowed on after each fault: about 1000 samples a second over the run but the gap.
+    let per_s = s["emg"]["values"].as_f64().unwrap() / (s["run_s"].as_f64().unwrap() - gap * 1e-3);
+    assert!((850.0..1100.0).contains(&per_s), "{}", s["emg"]);
 }
 
 #[test]
@@ -153,13 +212,7 @@ fn an_imu_unplugged_garbled_or_clipping_is_counted_held_and_taken_back() {
     let gap = s["imu"]["longest_gap_ms"].as_f64().unwrap();
     assert!((1000.0..2000.0).contains(&gap), "{}", s["imu"]);
     // The clipped samples and the garbage, each counted by reason.
-    let acq = s["processes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["stage"] == "acquisition")
-        .unwrap()["rejections"]
-        .clone();
+    let acq = acquisition_rejections(&s);
     assert!(acq["Saturated"].as_u64().unwrap_or(0) >= 30, "{acq}");
     assert!(acq["BadCode"].as_u64().unwrap_or(0) > 0, "{acq}");
 }

@@ -126,9 +126,31 @@ impl ExoConfig {
                  fault the emulated MTi)",
             ));
         }
+        if self.runtime.devices == exo_types::runtime::Devices::Simulated
+            && !self.plant.trigno_faults.is_empty()
+        {
+            return Err(exo_types::ConfigError::new(
+                "plant",
+                "trigno_faults",
+                self.plant.trigno_faults.len(),
+                "set only with runtime.devices = \"emulated\" or --devices emulated (they \
+                 fault the emulated Trigno)",
+            ));
+        }
         if self.runtime.devices == exo_types::runtime::Devices::Emulated
             && self.runtime.profile == exo_types::topology::Profile::LowerLimb
         {
+            if self.acquisition.trigno.output_rate_hz != self.plant.rate_hz {
+                return Err(exo_types::ConfigError::new(
+                    "acquisition",
+                    "trigno.output_rate_hz",
+                    self.acquisition.trigno.output_rate_hz,
+                    format!(
+                        "must be the chain's EMG rate, plant.rate_hz = {}",
+                        self.plant.rate_hz
+                    ),
+                ));
+            }
             // The emulated MTi samples at the plant's sensor rate and makes only the output
             // frequencies that divide it, as a real one its base rate.
             let base = self.plant.sensor_rate_hz;

@@ -617,9 +617,10 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
 /// The lower limb on its devices (`runtime.devices = "emulated"`): the drives process is the
 /// drive side (it takes the joint commands and publishes the joint states, at the bus's SYNC
 /// rate) over CANopen; acquisition reads the lumbar IMU, an Xsens MTi, on a serial line and
-/// publishes its samples from the driver's thread. The plant emulates the drives on the bus
-/// and the MTi on its line (not through iceoryx2) and publishes the sensors not yet on a
-/// device (EMG, foot loads). Every other stage is the simulated chain's, unchanged.
+/// the EMG, a Delsys Trigno, over TCP, and publishes their samples from the drivers' threads.
+/// The plant emulates the drives on the bus, the MTi on its line and the Trigno's server (not
+/// through iceoryx2) and publishes the sensor not on a device (the foot loads). Every other
+/// stage is the simulated chain's, unchanged.
 const LOWER_LIMB_ON_DEVICES: ChainSpec = ChainSpec {
     profile: Profile::LowerLimb,
     stages: &[
@@ -628,7 +629,7 @@ const LOWER_LIMB_ON_DEVICES: ChainSpec = ChainSpec {
             pace: Pace::Periodic,
             rate: "plant.rate_hz",
             inputs: &[],
-            outputs: &[Topic::RawEmg, Topic::RawFoot],
+            outputs: &[Topic::RawFoot],
             cycle: Topic::RawFoot,
             restart: false,
         },
@@ -647,11 +648,9 @@ const LOWER_LIMB_ON_DEVICES: ChainSpec = ChainSpec {
             stage: Stage::Acquisition,
             pace: Pace::Triggered,
             rate: "plant.sensor_rate_hz",
-            inputs: &[
-                waking(queue(Topic::RawFoot, 16)),
-                waking(queue(Topic::RawEmg, 16)),
-            ],
-            // The IMU's samples from the MTi driver's thread.
+            inputs: &[waking(queue(Topic::RawFoot, 16))],
+            // The IMU's samples from the MTi driver's thread, the EMG frames from the Trigno
+            // driver's.
             outputs: &[Topic::Imu, Topic::Foot, Topic::Emg],
             cycle: Topic::Foot,
             restart: true,
@@ -672,7 +671,8 @@ const LOWER_LIMB_ON_DEVICES: ChainSpec = ChainSpec {
     ],
     // The emulated devices first (the drives process opens its adapter), then the drives.
     start_last: &[Stage::Plant, Stage::Drives],
-    // The simulated chain's, and the IMU's samples: the device's rate and gaps in the summary.
+    // The simulated chain's, and the IMU's samples and the EMG's frames: the devices' rates and
+    // gaps in the summary.
     supervisor_inputs: &[
         record(Topic::TaskState, 64),
         record(Topic::BodyState, 64),
@@ -681,6 +681,7 @@ const LOWER_LIMB_ON_DEVICES: ChainSpec = ChainSpec {
         record(Topic::JointStateCopy, 128),
         record(Topic::Intent, 64),
         record(Topic::Imu, 64),
+        record(Topic::Emg, 64),
     ],
     ..LOWER_LIMB
 };

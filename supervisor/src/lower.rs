@@ -12,7 +12,7 @@ use exo_chain::report::{SignalRow, write_csv, write_plots};
 use exo_runtime::topic::{Qos, SubscriberPort, TopicError};
 use exo_types::topology::{ChainSpec, Delivery, Topic};
 use exo_types::{
-    BodyState, ImuSample, JointCommand, JointReference, JointState, Message, MonoTime,
+    BodyState, EmgFrame, ImuSample, JointCommand, JointReference, JointState, Message, MonoTime,
     PatientIntent, TaskState,
 };
 use iceoryx2::node::Node;
@@ -52,7 +52,10 @@ pub(crate) struct LowerLimb {
     intents: SubscriberPort<PatientIntent>,
     /// The IMU's samples where a device driver publishes them (the chain on its devices).
     imus: Option<SubscriberPort<ImuSample>>,
-    imu: ImuWatch,
+    imu: StreamWatch,
+    /// The EMG frames where a device driver publishes them.
+    emgs: Option<SubscriberPort<EmgFrame>>,
+    emg: StreamWatch,
     joint: JointWatch,
     score: ExerciseScore,
     rows: Vec<SignalRow>,
@@ -95,7 +98,13 @@ impl LowerLimb {
             } else {
                 None
             },
-            imu: ImuWatch::default(),
+            imu: StreamWatch::default(),
+            emgs: if spec.supervisor_inputs.iter().any(|i| i.topic == Topic::Emg) {
+                Some(tap(node, spec, Topic::Emg)?)
+            } else {
+                None
+            },
+            emg: StreamWatch::default(),
             joint: JointWatch::new(
                 node,
                 &[cfg.joint.torque_limit_nm; 3],
@@ -122,18 +131,20 @@ impl LowerLimb {
     }
 }
 
-/// A device's stream as the supervisor saw it: samples, their arrival span and the longest
-/// gap between two.
+/// A device's stream as the supervisor saw it: messages, the samples they carry, their
+/// arrival span and the longest gap between two.
 #[derive(Clone, Copy, Debug, Default)]
-struct ImuWatch {
+struct StreamWatch {
     samples: u64,
+    values: u64,
     first_ns: u64,
     last_ns: u64,
     longest_gap_ns: u64,
 }
 
-impl ImuWatch {
-    fn sample(&mut self, at_ns: u64) {
+impl StreamWatch {
+    fn sample(&mut self, at_ns: u64, values: u64) {
+        self.values += values;
         if self.samples == 0 {
             self.first_ns = at_ns;
         } else {
@@ -155,16 +166,19 @@ impl ImuWatch {
             },
             nominal_hz,
             longest_gap_ms: self.longest_gap_ns as f64 * 1e-6,
+            values: self.values,
         }
     }
 }
 
 impl Monitor for LowerLimb {
-    /// On its devices, the chain is up once the IMU's driver has configured its device and
-    /// the first sample is out (the exercise's clock starts with the first body state), or
+    /// On its devices, the chain is up once the IMU's and the EMG's drivers have configured
+    /// their devices and the first samples are out (the exercise's clock starts with the first body state), or
     /// after 2 s without one (the run then reports the missing stream).
     fn ready(&self, waited_s: f64) -> bool {
-        self.imus.is_none() || self.imu.samples > 0 || waited_s > 2.0
+        (self.imus.is_none() || self.imu.samples > 0)
+            && (self.emgs.is_none() || self.emg.samples > 0)
+            || waited_s > 2.0
     }
 
     fn chain_up(&mut self, t0: MonoTime) {
@@ -209,7 +223,10 @@ impl Monitor for LowerLimb {
         });
         self.intents.drain(|i| obs.intent(i));
         if let Some(imus) = &self.imus {
-            imus.drain(|m| self.imu.sample(m.header.origin_ns));
+            imus.drain(|m| self.imu.sample(m.header.origin_ns, 1));
+        }
+        if let Some(emgs) = &self.emgs {
+            emgs.drain(|m| self.emg.sample(m.header.origin_ns, u64::from(m.samples)));
         }
         self.tasks.drain(|t| {
             obs.task(t);
@@ -275,6 +292,12 @@ impl Monitor for LowerLimb {
             imu: self.imus.as_ref().map(|_| {
                 self.imu
                     .summary("IMU (MTi on a serial line)", cfg.plant.sensor_rate_hz)
+            }),
+            emg: self.emgs.as_ref().map(|_| {
+                self.emg.summary(
+                    "EMG (Trigno over TCP)",
+                    cfg.acquisition.trigno.batch_rate_hz,
+                )
             }),
         };
         if let Some(dir) = report {

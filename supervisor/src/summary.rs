@@ -181,8 +181,10 @@ pub enum LimbSummary {
 pub struct DeviceStream {
     /// What it is.
     pub device: String,
-    /// Samples published.
+    /// Messages published (an IMU sample, an EMG frame).
     pub samples: u64,
+    /// The values they carried (an EMG frame's samples; an IMU message is one).
+    pub values: u64,
     /// Their rate, from the first to the last arrival, Hz.
     pub rate_hz: f64,
     /// The rate it should have, Hz.
@@ -220,6 +222,8 @@ pub struct LowerLimbSummary {
     pub exercise_duration_s: f64,
     /// The IMU's stream, where a device driver publishes it (the chain on its devices).
     pub imu: Option<DeviceStream>,
+    /// The EMG's frames, where a device driver publishes them.
+    pub emg: Option<DeviceStream>,
 }
 
 /// Per-joint error against the simulated truth.
@@ -493,6 +497,13 @@ impl LowerLimbSummary {
                 o,
                 "{}: {} samples at {:.2} Hz (nominal {:.1}), longest gap {:.1} ms",
                 d.device, d.samples, d.rate_hz, d.nominal_hz, d.longest_gap_ms
+            );
+        }
+        if let Some(d) = &self.emg {
+            let _ = writeln!(
+                o,
+                "{}: {} frames at {:.2} Hz (nominal {:.1}) carrying {} samples, longest gap {:.1} ms",
+                d.device, d.samples, d.rate_hz, d.nominal_hz, d.values, d.longest_gap_ms
             );
         }
         o.push_str(&exo_chain::report::score_text(

@@ -29,6 +29,9 @@ pub mod node;
 pub mod process;
 #[cfg(feature = "process")]
 pub mod serial;
+#[cfg(feature = "process")]
+pub mod trigno;
+pub mod trigno_driver;
 
 use exo_types::validate::{SeqCheck, SeqTracker, all_finite, check_times};
 use exo_types::{
@@ -68,6 +71,9 @@ pub struct Config {
     /// The lumbar IMU, an Xsens MTi on a serial port (where the chain's table has
     /// acquisition publish the IMU samples itself: emulated or real devices).
     pub mti: mti_driver::MtiConfig,
+    /// The EMG system, a Delsys Trigno behind its SDK server (where the chain's table has
+    /// acquisition publish the EMG frames itself: emulated or real devices).
+    pub trigno: trigno_driver::TrignoConfig,
 }
 
 impl Default for Config {
@@ -86,6 +92,7 @@ impl Default for Config {
             clock_tolerance_ms: 1.0,
             fastrak: fastrak_driver::FastrakConfig::default(),
             mti: mti_driver::MtiConfig::default(),
+            trigno: trigno_driver::TrignoConfig::default(),
         }
     }
 }
@@ -135,7 +142,20 @@ impl Config {
             ));
         }
         self.fastrak.validate()?;
-        self.mti.validate()
+        self.mti.validate()?;
+        self.trigno.validate()?;
+        if self.trigno.sensors.len() != usize::from(self.emg_channels) {
+            return Err(ConfigError::new(
+                SECTION,
+                "trigno.sensors",
+                format!("{:?}", self.trigno.sensors),
+                format!(
+                    "must name a sensor slot for each of the {} EMG channels",
+                    self.emg_channels
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -1,15 +1,46 @@
 //! Acquisition on the chain (`exo_types::topology`): every raw sample that arrived, one step
 //! each, in the order their consumers wake (the IMU first: fusion's trigger; EMG next:
 //! synergy's; the loads last, fusion reads them as a latest value). On the upper limb the
-//! FASTRAK driver's thread publishes the tracker frames itself (a device, not a node).
+//! FASTRAK driver's thread publishes the tracker frames itself (a device, not a node); on the
+//! lower limb's devices the MTi's and the Trigno's readers publish the IMU samples and the EMG
+//! frames, and the node takes only the raw streams still on a topic ([`Raw`]).
 
 use crate::Acquisition;
 use exo_types::topology::{Io, Node, Topic};
 use exo_types::{MonoTime, RawEmg, RawFootLoad, RawImu};
 
+/// Which raw streams the node takes from topics (the others come from device drivers).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Raw {
+    /// The raw IMU topic.
+    pub imu: bool,
+    /// The raw EMG topic.
+    pub emg: bool,
+    /// The raw foot-load topic.
+    pub foot: bool,
+}
+
+impl Raw {
+    /// Every raw stream on a topic (the simulated plant's chain).
+    pub const ALL: Raw = Raw {
+        imu: true,
+        emg: true,
+        foot: true,
+    };
+}
+
 impl Node for Acquisition {
     fn tick(&mut self, io: &mut dyn Io, now: MonoTime) {
-        while let Some(m) = io.take_as::<RawImu>(Topic::RawImu) {
+        self.tick_raw(io, now, Raw::ALL);
+    }
+}
+
+impl Acquisition {
+    /// One tick of the raw streams `raw` names (a stream a driver publishes is never taken).
+    pub fn tick_raw(&mut self, io: &mut dyn Io, now: MonoTime, raw: Raw) {
+        while raw.imu
+            && let Some(m) = io.take_as::<RawImu>(Topic::RawImu)
+        {
             let inputs = crate::Inputs {
                 imu: Some(&m),
                 ..crate::Inputs::default()
@@ -18,15 +49,9 @@ impl Node for Acquisition {
                 io.send(Topic::Imu, s);
             }
         }
-        self.tick_without_imu(io, now);
-    }
-}
-
-impl Acquisition {
-    /// One tick of the raw streams but the IMU's (whose samples a device driver publishes
-    /// where the IMU is on a serial line: the node then never takes the raw IMU topic).
-    pub fn tick_without_imu(&mut self, io: &mut dyn Io, now: MonoTime) {
-        while let Some(m) = io.take_as::<RawEmg>(Topic::RawEmg) {
+        while raw.emg
+            && let Some(m) = io.take_as::<RawEmg>(Topic::RawEmg)
+        {
             let inputs = crate::Inputs {
                 emg: Some(&m),
                 ..crate::Inputs::default()
@@ -35,7 +60,9 @@ impl Acquisition {
                 io.send(Topic::Emg, s);
             }
         }
-        while let Some(m) = io.take_as::<RawFootLoad>(Topic::RawFoot) {
+        while raw.foot
+            && let Some(m) = io.take_as::<RawFootLoad>(Topic::RawFoot)
+        {
             let inputs = crate::Inputs {
                 foot: Some(&m),
                 ..crate::Inputs::default()

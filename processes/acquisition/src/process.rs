@@ -2,7 +2,9 @@
 //! the FASTRAK on its serial port, read by the driver's own thread (upper limb).
 
 use crate::mti::MtiStats;
+use crate::node::Raw;
 use crate::serial::{self, TrackerStats};
+use crate::trigno::TrignoStats;
 use crate::{Acquisition, Config};
 use exo_runtime::args::StageArgs;
 use exo_runtime::node::{Triggered, run_triggered, run_triggered_with};
@@ -38,8 +40,13 @@ pub fn run(args: StageArgs) -> u8 {
                     budget_ns: None,
                 };
                 let spec = ctx.spec()?;
-                if spec.publishes(Topic::Imu) && spec.input(Topic::RawImu).is_none() {
-                    return run_with_mti(ctx, &cfg, stage, how);
+                let raw = Raw {
+                    imu: spec.input(Topic::RawImu).is_some(),
+                    emg: spec.input(Topic::RawEmg).is_some(),
+                    foot: spec.input(Topic::RawFoot).is_some(),
+                };
+                if raw != Raw::ALL {
+                    return run_with_devices(ctx, &cfg, stage, how, raw);
                 }
                 run_triggered(ctx, &mut stage, how, |_| {})
             }
@@ -48,57 +55,93 @@ pub fn run(args: StageArgs) -> u8 {
     })
 }
 
-/// The stage with its IMU on a serial port: the MTi's reader thread publishes the IMU
-/// samples; the node takes the other raw streams, and its heartbeat carries the reader's
-/// counts beside its own.
-struct WithMti {
+/// The stage with some of its streams on devices: the MTi's reader publishes the IMU samples
+/// (where the table has no raw IMU topic), the Trigno's the EMG frames (no raw EMG topic); the
+/// node takes the raw streams still on a topic, and its heartbeat carries the readers' counts
+/// beside its own.
+struct WithDevices {
     stage: Acquisition,
-    stats: Arc<Mutex<MtiStats>>,
+    raw: Raw,
+    mti: Option<Arc<Mutex<MtiStats>>>,
+    trigno: Option<Arc<Mutex<TrignoStats>>>,
     counters: StageCounters,
 }
 
-impl exo_types::topology::Node for WithMti {
+impl exo_types::topology::Node for WithDevices {
     fn tick(&mut self, io: &mut dyn exo_types::topology::Io, now: MonoTime) {
-        self.stage.tick_without_imu(io, now);
+        self.stage.tick_raw(io, now, self.raw);
         self.counters = *self.stage.counters();
-        if let Ok(s) = self.stats.lock() {
+        if let Some(Ok(s)) = self.mti.as_ref().map(|m| m.lock()) {
             self.counters.outputs += s.counters.samples;
             crate::mti_driver::rejections(&s.counters, &mut self.counters);
+        }
+        if let Some(Ok(s)) = self.trigno.as_ref().map(|m| m.lock()) {
+            self.counters.outputs += s.counters.frames;
+            crate::trigno_driver::rejections(&s.counters, &mut self.counters);
         }
     }
 }
 
-impl Telemetry for WithMti {
+impl Telemetry for WithDevices {
     fn counters(&self) -> &StageCounters {
         &self.counters
     }
 }
 
-fn run_with_mti(
+fn run_with_devices(
     ctx: &StageContext,
     cfg: &Config,
     stage: Acquisition,
     how: Triggered,
+    raw: Raw,
 ) -> Result<(), StageError> {
-    let port = serial::resolve_port(&cfg.mti.port, ctx.domain.root());
-    tracing::info!("mti on {}", port.display());
-    let stats = Arc::new(Mutex::new(MtiStats::default()));
-    let reader = crate::mti::spawn(
-        cfg.mti.clone(),
-        (cfg.max_accel_mps2, cfg.max_gyro_radps),
-        port,
-        ctx.helper(),
-        Arc::clone(&stats),
-    )
-    .map_err(|e| StageError::runtime("cannot start the MTi reader", e))?;
-    let mut node = WithMti {
+    let spec = ctx.spec()?;
+    let mut helpers = Vec::new();
+    let mut readers = Vec::new();
+    let mut node = WithDevices {
         stage,
-        stats: Arc::clone(&stats),
+        raw,
+        mti: None,
+        trigno: None,
         counters: StageCounters::default(),
     };
-    let result = run_triggered_with(ctx, &mut node, how, &[Topic::Imu], |_| {});
-    let _ = reader.join();
-    if let Ok(s) = stats.lock() {
+    if !raw.imu && spec.publishes(Topic::Imu) {
+        let port = serial::resolve_port(&cfg.mti.port, ctx.domain.root());
+        tracing::info!("mti on {}", port.display());
+        let stats = Arc::new(Mutex::new(MtiStats::default()));
+        readers.push(
+            crate::mti::spawn(
+                cfg.mti.clone(),
+                (cfg.max_accel_mps2, cfg.max_gyro_radps),
+                port,
+                ctx.helper(),
+                Arc::clone(&stats),
+            )
+            .map_err(|e| StageError::runtime("cannot start the MTi reader", e))?,
+        );
+        node.mti = Some(stats);
+        helpers.push(Topic::Imu);
+    }
+    if !raw.emg && spec.publishes(Topic::Emg) {
+        tracing::info!("trigno at {}", cfg.trigno.server);
+        let stats = Arc::new(Mutex::new(TrignoStats::default()));
+        readers.push(
+            crate::trigno::spawn(
+                cfg.trigno.clone(),
+                ctx.domain.root().to_path_buf(),
+                ctx.helper(),
+                Arc::clone(&stats),
+            )
+            .map_err(|e| StageError::runtime("cannot start the Trigno reader", e))?,
+        );
+        node.trigno = Some(stats);
+        helpers.push(Topic::Emg);
+    }
+    let result = run_triggered_with(ctx, &mut node, how, &helpers, |_| {});
+    for r in readers {
+        let _ = r.join();
+    }
+    if let Some(Ok(s)) = node.mti.as_ref().map(|m| m.lock()) {
         let c = s.counters;
         tracing::info!(
             "mti: device {:08X}, {} packets, {} samples, {} lost, {} clipped, {} implausible, {} malformed, {} missing items, {} device errors, {} bad checksums, {} skipped bytes, {} handshakes, {} reply timeouts, {} silences, {} link losses, {} opens",
@@ -118,6 +161,23 @@ fn run_with_mti(
             c.silences,
             s.link_losses,
             s.opens
+        );
+    }
+    if let Some(Ok(s)) = node.trigno.as_ref().map(|m| m.lock()) {
+        let c = s.counters;
+        tracing::info!(
+            "trigno: {:.3} Hz, {} samples in, {} out, {} frames, {} saturated, {} non-finite, {} misaligned, {} sensors missing, {} bad replies, {} connections, {} losses",
+            s.rate_hz,
+            c.samples_in,
+            c.samples_out,
+            c.frames,
+            c.saturated,
+            c.non_finite,
+            c.misaligned,
+            c.sensors_missing,
+            c.bad_replies,
+            c.connections,
+            c.losses
         );
     }
     result

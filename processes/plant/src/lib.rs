@@ -39,6 +39,7 @@ pub mod arm;
 pub mod canopen_drive;
 pub mod emulated_bus;
 pub mod mti;
+pub mod trigno;
 /// The drive side's acceptance, watchdog and trip latch, shared with the drives process.
 pub use exo_devices::drive_guard as drives;
 pub mod node;
@@ -226,6 +227,13 @@ pub struct Config {
     /// Faults the emulated MTi stages (`runtime.devices = "emulated"` only): e.g.
     /// `[[plant.imu_faults]] at_s = 2.0, for_s = 1.0, kind = "unplug"`.
     pub imu_faults: Vec<mti::ImuFault>,
+    /// Where the emulated Trigno server says where it listens (`runtime.devices =
+    /// "emulated"`: the EMG system behind its SDK server on localhost TCP; a file of `HOST
+    /// COMMAND_PORT EMG_PORT`), what `[acquisition.trigno] server` reads.
+    pub trigno_server: String,
+    /// Faults the emulated Trigno stages (`runtime.devices = "emulated"` only): e.g.
+    /// `[[plant.trigno_faults]] at_s = 2.0, for_s = 1.0, kind = "gone"`.
+    pub trigno_faults: Vec<trigno::EmgDeviceFault>,
     /// The drives on the bus, as the drives process is configured for them: `[drives]`, one
     /// section both processes read, put here by the loader (not a key of this section).
     #[serde(skip)]
@@ -295,6 +303,8 @@ impl Default for Config {
             drive_faults: Vec::new(),
             mti_link: "@domain/mti".into(),
             imu_faults: Vec::new(),
+            trigno_server: "@domain/trigno".into(),
+            trigno_faults: Vec::new(),
             drives: exo_drives::Config::default(),
         }
     }
@@ -395,6 +405,15 @@ impl Config {
             "must name where the emulated MTi's line is linked",
         )?;
         for f in &self.imu_faults {
+            f.validate()?;
+        }
+        check(
+            self.trigno_server.starts_with("@domain/") && self.trigno_server.len() > 8,
+            "trigno_server",
+            &self.trigno_server,
+            "must be @domain/NAME, the file the emulated server writes its ports to",
+        )?;
+        for f in &self.trigno_faults {
             f.validate()?;
         }
         check(

@@ -130,6 +130,8 @@ pub struct BusPlant {
     enabled: bool,
     mti: Option<std::sync::mpsc::SyncSender<crate::mti::ImuSi>>,
     mti_unsent: u64,
+    trigno: Option<std::sync::mpsc::SyncSender<exo_types::RawEmg>>,
+    trigno_unsent: u64,
 }
 
 impl BusPlant {
@@ -141,7 +143,21 @@ impl BusPlant {
             enabled: false,
             mti: None,
             mti_unsent: 0,
+            trigno: None,
+            trigno_unsent: 0,
         }
+    }
+
+    /// The node handing every EMG batch to the emulated Trigno's thread through `line`
+    /// (never waiting: a batch it has no room for is counted), rather than publishing it.
+    pub fn with_trigno(mut self, line: std::sync::mpsc::SyncSender<exo_types::RawEmg>) -> Self {
+        self.trigno = Some(line);
+        self
+    }
+
+    /// EMG batches the emulated Trigno's thread had no room for.
+    pub fn trigno_unsent(&self) -> u64 {
+        self.trigno_unsent
     }
 
     /// The node handing every IMU sample to the emulated MTi's thread through `line` (never
@@ -219,7 +235,14 @@ impl Node for BusPlant {
             }
         }
         if let Some(m) = s.emg {
-            io.send(Topic::RawEmg, m);
+            match &self.trigno {
+                Some(line) => {
+                    if line.try_send(m).is_err() {
+                        self.trigno_unsent += 1;
+                    }
+                }
+                None => io.send(Topic::RawEmg, m),
+            }
         }
         if let Some(m) = s.foot {
             io.send(Topic::RawFoot, m);

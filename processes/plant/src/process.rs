@@ -155,7 +155,41 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
             Err(e) => tracing::error!("emulated MTi stopped: {e}"),
         })
         .map_err(|e| StageError::runtime("cannot start the emulated MTi", e))?;
-    let mut plant = BusPlant::new(world.clone()).with_mti(line);
+    let trigno_at = ctx.domain.resolve(&cfg.trigno_server);
+    let (emg_line, emg_batches) = std::sync::mpsc::sync_channel(8);
+    let (sensors, emg_faults, emg_rate) = (
+        usize::from(cfg.patient.baseline_activation.len() as u8),
+        cfg.trigno_faults.clone(),
+        cfg.rate_hz,
+    );
+    let trigno_file = trigno_at.clone();
+    let trigno_thread = std::thread::Builder::new()
+        .name("trigno-emulator".into())
+        .spawn(move || {
+            match serve_trigno(
+                &trigno_file,
+                sensors,
+                emg_rate,
+                &emg_faults,
+                &emg_batches,
+                &signals::requested,
+            ) {
+                Ok(k) => tracing::info!(
+                    "emulated Trigno: {} commands ({} invalid), {} samples streamed, {} connections, {} refused while gone, {} bytes dropped (a client not reading)",
+                    k.base.commands,
+                    k.base.invalid,
+                    k.base.samples,
+                    k.connections,
+                    k.refused,
+                    k.dropped_bytes
+                ),
+                Err(e) => tracing::error!("emulated Trigno stopped: {e}"),
+            }
+        })
+        .map_err(|e| StageError::runtime("cannot start the emulated Trigno", e))?;
+    let mut plant = BusPlant::new(world.clone())
+        .with_mti(line)
+        .with_trigno(emg_line);
     let how = Periodically {
         deferred_offset_ns: (cfg.sensor_offset_ms * 1e6).round() as u64,
         first_after_a_period: true,
@@ -169,9 +203,17 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
             plant.mti_unsent()
         );
     }
-    drop(plant); // the line to the MTi's thread: it ends
+    if plant.trigno_unsent() > 0 {
+        tracing::warn!(
+            "{} EMG batches found the emulated Trigno's thread behind",
+            plant.trigno_unsent()
+        );
+    }
+    drop(plant); // the lines to the MTi's and the Trigno's threads: they end
     let _ = adapter_thread.join();
     let _ = mti_thread.join();
+    let _ = trigno_thread.join();
+    let _ = std::fs::remove_file(&trigno_at);
     let _ = std::fs::remove_file(&link);
     let _ = std::fs::remove_file(&mti_link);
     let w = world
@@ -255,6 +297,163 @@ pub fn serve_mti(
     }
     let _ = std::fs::remove_file(link);
     Ok((emu.counters(), unread))
+}
+
+/// What the emulated Trigno server counted.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TrignoServed {
+    /// The base's counts.
+    pub base: exo_devices::trigno::BaseCounters,
+    /// Connections accepted (command and data).
+    pub connections: u64,
+    /// Connections refused while the server was gone.
+    pub refused: u64,
+    /// Data bytes dropped for a client that did not read.
+    pub dropped_bytes: u64,
+}
+
+/// The emulated Trigno SDK server on localhost until `stop()` (or the plant's line closes):
+/// a command and an EMG data listener on ports the system picks, written as `127.0.0.1 CMD
+/// EMG` to `at` (where the driver reads them); each EMG batch from the plant (volts at
+/// `emg_rate_hz`, `sensors` channels) is resampled and streamed while the client has started
+/// the base, and the command port is answered then. One client at a time: a new connection
+/// replaces the old.
+pub fn serve_trigno(
+    at: &std::path::Path,
+    sensors: usize,
+    emg_rate_hz: f64,
+    faults: &[crate::trigno::EmgDeviceFault],
+    batches: &std::sync::mpsc::Receiver<exo_types::RawEmg>,
+    stop: &dyn Fn() -> bool,
+) -> std::io::Result<TrignoServed> {
+    use std::io::{ErrorKind, Read, Write};
+    use std::net::{TcpListener, TcpStream};
+    use std::sync::mpsc::RecvTimeoutError;
+    let listen = || -> std::io::Result<TcpListener> {
+        let l = TcpListener::bind("127.0.0.1:0")?;
+        l.set_nonblocking(true)?;
+        Ok(l)
+    };
+    let (cmd_l, emg_l) = (listen()?, listen()?);
+    if let Some(dir) = at.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let tmp = at.with_extension("new");
+    std::fs::write(
+        &tmp,
+        format!(
+            "127.0.0.1 {} {}
+",
+            cmd_l.local_addr()?.port(),
+            emg_l.local_addr()?.port()
+        ),
+    )?;
+    std::fs::rename(&tmp, at)?;
+    tracing::info!(
+        "emulated Trigno server on 127.0.0.1: commands {}, EMG {} (written to {})",
+        cmd_l.local_addr()?.port(),
+        emg_l.local_addr()?.port(),
+        at.display()
+    );
+    let mut emu = crate::trigno::EmulatedTrigno::new(sensors, emg_rate_hz, faults);
+    let mut served = TrignoServed::default();
+    let (mut cmd, mut data): (Option<TcpStream>, Option<TcpStream>) = (None, None);
+    let (mut replies, mut stream) = (Vec::new(), Vec::new());
+    let mut input = [0u8; 512];
+    let start = clock::now();
+    let volts = exo_types::device::EMG_VOLTS_PER_COUNT;
+    while !stop() {
+        let batch = match batches.recv_timeout(std::time::Duration::from_millis(50)) {
+            Ok(b) => Some(b),
+            Err(RecvTimeoutError::Timeout) => None,
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        let t_s = clock::now().secs_since(start);
+        let gone = emu.gone(t_s);
+        if gone && (cmd.is_some() || data.is_some()) {
+            tracing::warn!("emulated Trigno gone at {t_s:.3} s");
+            (cmd, data) = (None, None);
+            emu.base.running = false;
+        }
+        while let Ok((s, _)) = cmd_l.accept() {
+            if gone {
+                served.refused += 1;
+                continue;
+            }
+            served.connections += 1;
+            s.set_nonblocking(true)?;
+            let _ = s.set_nodelay(true);
+            let mut banner = Vec::new();
+            exo_devices::trigno::packet(exo_devices::trigno::BANNER, &mut banner);
+            let _ = (&s).write_all(&banner);
+            cmd = Some(s);
+        }
+        while let Ok((s, _)) = emg_l.accept() {
+            if gone {
+                served.refused += 1;
+                continue;
+            }
+            served.connections += 1;
+            s.set_nonblocking(true)?;
+            let _ = s.set_nodelay(true);
+            emu.restart_stream();
+            stream.clear();
+            data = Some(s);
+        }
+        if let Some(c) = &cmd {
+            match (&*c).read(&mut input) {
+                Ok(0) => cmd = None,
+                Ok(n) => {
+                    replies.clear();
+                    emu.base.input(&input[..n], &mut replies);
+                    let _ = (&*c).write_all(&replies);
+                    if emu.base.quit {
+                        emu.base.quit = false;
+                        cmd = None;
+                    }
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => {}
+                Err(_) => cmd = None,
+            }
+        }
+        if let Some(b) = batch {
+            let n = usize::from(b.samples).min(exo_types::MAX_EMG_BATCH);
+            let ch = usize::from(b.channels).min(exo_devices::trigno::CHANNELS);
+            let mut v = vec![[0f64; exo_devices::trigno::CHANNELS]; n];
+            for (row, counts) in v.iter_mut().zip(&b.counts) {
+                for (x, c) in row.iter_mut().zip(counts).take(ch) {
+                    *x = f64::from(*c) * volts;
+                }
+            }
+            if data.is_some() {
+                emu.emg(&v, t_s, &mut stream);
+            } else {
+                emu.emg(&[], t_s, &mut stream);
+                stream.clear();
+            }
+        }
+        if let Some(d) = &data {
+            match (&*d).write(&stream) {
+                Ok(n) => {
+                    stream.drain(..n);
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => {}
+                Err(_) => {
+                    data = None;
+                    stream.clear();
+                }
+            }
+            // A client that does not read: what a second of streaming would be is dropped.
+            if stream.len() > 256 * 1024 {
+                served.dropped_bytes += stream.len() as u64;
+                stream.clear();
+                data = None;
+            }
+        }
+    }
+    let _ = std::fs::remove_file(at);
+    served.base = emu.base.counters();
+    Ok(served)
 }
 
 /// The upper-limb profile: the 7-DoF arm under the joint stage's torques at 1 kHz here; the

@@ -1,0 +1,417 @@
+//! The Delsys Trigno SDK server's protocol (Trigno Control Utility over TCP, devices.md §5): the
+//! command port's ASCII packets (a command or a reply ends with a blank line, `\r\n\r\n`; the
+//! server greets with a banner), the commands a client sends, and the EMG data port's stream
+//! of float32 samples (16 channels, channel 1 first, little-endian unless told otherwise).
+//! [`Base`] is the server's side of the conversation, for the emulator. Pure: bytes in, values
+//! out; nothing panics on input.
+
+/// Channels of the EMG data port (one per sensor slot).
+pub const CHANNELS: usize = 16;
+/// Bytes of one sample of every channel.
+pub const SAMPLE_BYTES: usize = CHANNELS * 4;
+/// The end of a command or a reply.
+pub const TERMINATOR: &[u8] = b"\r\n\r\n";
+/// The longest packet taken (anything longer is cut and counted).
+pub const MAX_PACKET: usize = 512;
+/// The default command port.
+pub const COMMAND_PORT: u16 = 50040;
+/// The default EMG data port.
+pub const EMG_PORT: u16 = 50043;
+/// The EMG range, V: a sensor clips at ±11 mV.
+pub const EMG_RANGE_V: f64 = 0.011;
+/// The banner a server sends on connection (the version differs per release).
+pub const BANNER: &str = "Delsys Trigno System Digital Protocol Version 3.6.0";
+
+/// Appends command (or reply) `text` as a packet.
+pub fn packet(text: &str, out: &mut Vec<u8>) {
+    out.extend_from_slice(text.as_bytes());
+    out.extend_from_slice(TERMINATOR);
+}
+
+/// Cuts the command port's byte stream into packets (text without the terminator).
+#[derive(Clone, Debug, Default)]
+pub struct PacketSplitter {
+    buf: Vec<u8>,
+    /// Packets longer than [`MAX_PACKET`] (cut there).
+    pub oversize: u64,
+    /// Packets that were not ASCII (taken with their bytes replaced).
+    pub not_ascii: u64,
+}
+
+impl PacketSplitter {
+    /// Takes `bytes`; every complete packet goes to `on`, trimmed of surrounding blanks.
+    pub fn push(&mut self, bytes: &[u8], on: &mut dyn FnMut(&str)) {
+        for b in bytes {
+            self.buf.push(*b);
+            if self.buf.ends_with(TERMINATOR) {
+                let body = &self.buf[..self.buf.len() - TERMINATOR.len()];
+                if !body.is_ascii() {
+                    self.not_ascii += 1;
+                }
+                let text = String::from_utf8_lossy(body);
+                on(text.trim());
+                self.buf.clear();
+            } else if self.buf.len() > MAX_PACKET {
+                self.oversize += 1;
+                self.buf.clear();
+            }
+        }
+    }
+}
+
+/// Byte order of the data ports.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Endian {
+    /// Little-endian (the default).
+    #[default]
+    Little,
+    /// Big-endian (`ENDIAN BIG`).
+    Big,
+}
+
+/// Cuts the EMG data port's stream into samples of [`CHANNELS`] values, V.
+#[derive(Clone, Debug, Default)]
+pub struct SampleSplitter {
+    buf: Vec<u8>,
+    /// Byte order.
+    pub endian: Endian,
+}
+
+impl SampleSplitter {
+    /// A splitter of a stream in `endian`.
+    pub fn new(endian: Endian) -> Self {
+        Self {
+            buf: Vec::new(),
+            endian,
+        }
+    }
+
+    /// Bytes held back (a sample not yet whole).
+    pub fn pending(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// Takes `bytes`; every whole sample goes to `on`.
+    pub fn push(&mut self, bytes: &[u8], on: &mut dyn FnMut(&[f32; CHANNELS])) {
+        self.buf.extend_from_slice(bytes);
+        let whole = self.buf.len() / SAMPLE_BYTES * SAMPLE_BYTES;
+        for chunk in self.buf[..whole].chunks_exact(SAMPLE_BYTES) {
+            let mut s = [0f32; CHANNELS];
+            for (v, b) in s.iter_mut().zip(chunk.chunks_exact(4)) {
+                let b = [b[0], b[1], b[2], b[3]];
+                *v = match self.endian {
+                    Endian::Little => f32::from_le_bytes(b),
+                    Endian::Big => f32::from_be_bytes(b),
+                };
+            }
+            on(&s);
+        }
+        self.buf.drain(..whole);
+    }
+}
+
+/// Appends one sample of every channel to `out`.
+pub fn encode_sample(s: &[f32; CHANNELS], endian: Endian, out: &mut Vec<u8>) {
+    for v in s {
+        out.extend_from_slice(&match endian {
+            Endian::Little => v.to_le_bytes(),
+            Endian::Big => v.to_be_bytes(),
+        });
+    }
+}
+
+/// A yes/no reply.
+pub fn yes(b: bool) -> &'static str {
+    if b { "YES" } else { "NO" }
+}
+
+/// Reads a yes/no reply.
+pub fn is_yes(reply: &str) -> Option<bool> {
+    match reply.trim().to_ascii_uppercase().as_str() {
+        "YES" => Some(true),
+        "NO" => Some(false),
+        _ => None,
+    }
+}
+
+/// What the server counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BaseCounters {
+    /// Commands taken.
+    pub commands: u64,
+    /// Commands answered `INVALID COMMAND`.
+    pub invalid: u64,
+    /// Samples streamed.
+    pub samples: u64,
+}
+
+/// The frame interval of the base, s (devices.md §5.1).
+pub const FRAME_INTERVAL_S: f64 = 0.0135;
+/// EMG samples per frame, native.
+pub const SAMPLES_PER_FRAME: u32 = 26;
+/// EMG samples per frame, upsampled or backwards compatible (2000 Hz).
+pub const SAMPLES_PER_FRAME_UPSAMPLED: u32 = 27;
+
+/// A Trigno base's side of the command port, for an emulator.
+#[derive(Clone, Debug)]
+pub struct Base {
+    /// Sensors paired, per slot 1..=16.
+    pub paired: [bool; CHANNELS],
+    /// Sensors active (paired and on), per slot.
+    pub active: [bool; CHANNELS],
+    /// Whether it streams.
+    pub running: bool,
+    /// Whether this client is the master.
+    pub master: bool,
+    /// Upsampling on (2000 Hz).
+    pub upsampling: bool,
+    /// Backwards compatibility on (2000 Hz, the legacy layout).
+    pub backwards_compatible: bool,
+    /// The data ports' byte order.
+    pub endian: Endian,
+    /// Whether the client asked to quit.
+    pub quit: bool,
+    splitter: PacketSplitter,
+    counters: BaseCounters,
+}
+
+impl Base {
+    /// A base with the first `sensors` slots paired and active, stopped, native rate,
+    /// little-endian.
+    pub fn new(sensors: usize) -> Self {
+        let mut paired = [false; CHANNELS];
+        for p in paired.iter_mut().take(sensors) {
+            *p = true;
+        }
+        Self {
+            paired,
+            active: paired,
+            running: false,
+            master: false,
+            upsampling: false,
+            backwards_compatible: false,
+            endian: Endian::Little,
+            quit: false,
+            splitter: PacketSplitter::default(),
+            counters: BaseCounters::default(),
+        }
+    }
+
+    /// What it counted.
+    pub fn counters(&self) -> BaseCounters {
+        self.counters
+    }
+
+    /// Counts samples streamed.
+    pub fn streamed(&mut self, n: u64) {
+        self.counters.samples += n;
+    }
+
+    /// EMG samples per frame now.
+    pub fn samples_per_frame(&self) -> u32 {
+        if self.upsampling || self.backwards_compatible {
+            SAMPLES_PER_FRAME_UPSAMPLED
+        } else {
+            SAMPLES_PER_FRAME
+        }
+    }
+
+    /// The EMG rate now, Hz.
+    pub fn emg_rate_hz(&self) -> f64 {
+        f64::from(self.samples_per_frame()) / FRAME_INTERVAL_S
+    }
+
+    /// Takes bytes from the client; every reply goes to `out`.
+    pub fn input(&mut self, bytes: &[u8], out: &mut Vec<u8>) {
+        let mut cmds = Vec::new();
+        self.splitter.push(bytes, &mut |c| cmds.push(c.to_string()));
+        for c in cmds {
+            self.counters.commands += 1;
+            let reply = self.answer(&c);
+            if reply == "INVALID COMMAND" {
+                self.counters.invalid += 1;
+            }
+            packet(&reply, out);
+        }
+    }
+
+    fn sensor(&self, words: &[&str]) -> Option<(usize, String)> {
+        let n: usize = words.get(1)?.parse().ok()?;
+        if !(1..=CHANNELS).contains(&n) {
+            return None;
+        }
+        let i = n - 1;
+        let (paired, active) = (self.paired[i], self.active[i]);
+        let rest = words[2..].join(" ");
+        let r = match rest.as_str() {
+            "PAIRED?" => yes(paired).to_string(),
+            "ACTIVE?" => yes(active).to_string(),
+            "TYPE?" if paired => "D".to_string(),
+            "MODE?" if paired => "40".to_string(),
+            "EMGCHANNELCOUNT?" => u8::from(paired).to_string(),
+            "AUXCHANNELCOUNT?" => if paired { "3" } else { "0" }.to_string(),
+            "STARTINDEX?" => n.to_string(),
+            "SERIAL?" if paired => format!("EMU{n:05}"),
+            "TYPE?" | "MODE?" | "SERIAL?" => "INVALID SENSOR".to_string(),
+            "CHANNEL 1 RATE?" => format!("{:.3}", self.emg_rate_hz()),
+            "CHANNEL 1 SAMPLES?" => self.samples_per_frame().to_string(),
+            "CHANNEL 1 UNITS?" => "V".to_string(),
+            "CHANNEL 1 GAIN?" => "909".to_string(),
+            _ => return None,
+        };
+        Some((i, r))
+    }
+
+    fn answer(&mut self, command: &str) -> String {
+        let up = command.to_ascii_uppercase();
+        let words: Vec<&str> = up.split_whitespace().collect();
+        let ok = "OK".to_string();
+        match words.as_slice() {
+            ["START"] => {
+                self.running = true;
+                ok
+            }
+            ["STOP"] => {
+                self.running = false;
+                ok
+            }
+            ["QUIT"] => {
+                self.quit = true;
+                self.running = false;
+                "BYE".to_string()
+            }
+            ["MASTER"] => {
+                self.master = true;
+                "NEW MASTER".to_string()
+            }
+            ["MASTER?"] => yes(self.master).to_string(),
+            ["VERSION?"] => BANNER.rsplit(' ').next().unwrap_or("").to_string(),
+            ["FRAME", "INTERVAL?"] => format!("{FRAME_INTERVAL_S}"),
+            ["MAX", "SAMPLES", "EMG?"] => self.samples_per_frame().to_string(),
+            ["MAX", "SAMPLES", "AUX?"] => "2".to_string(),
+            ["UPSAMPLING?"] => yes(self.upsampling).to_string(),
+            ["UPSAMPLE", on] if *on == "ON" || *on == "OFF" => {
+                self.upsampling = *on == "ON";
+                ok
+            }
+            ["BACKWARDS", "COMPATIBILITY?"] => yes(self.backwards_compatible).to_string(),
+            ["BACKWARDS", "COMPATIBILITY", on] if *on == "ON" || *on == "OFF" => {
+                self.backwards_compatible = *on == "ON";
+                ok
+            }
+            ["ENDIANNESS?"] | ["ENDIANESS?"] => match self.endian {
+                Endian::Little => "LITTLE".to_string(),
+                Endian::Big => "BIG".to_string(),
+            },
+            ["ENDIAN", "LITTLE"] => {
+                self.endian = Endian::Little;
+                ok
+            }
+            ["ENDIAN", "BIG"] => {
+                self.endian = Endian::Big;
+                ok
+            }
+            ["SENSOR", ..] => self
+                .sensor(&words)
+                .map_or_else(|| "INVALID COMMAND".to_string(), |(_, r)| r),
+            _ => "INVALID COMMAND".to_string(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ask(b: &mut Base, cmd: &str) -> String {
+        let mut out = Vec::new();
+        let mut p = Vec::new();
+        packet(cmd, &mut p);
+        b.input(&p, &mut out);
+        let mut got = Vec::new();
+        PacketSplitter::default().push(&out, &mut |r| got.push(r.to_string()));
+        assert_eq!(got.len(), 1, "{cmd}: {out:?}");
+        got.remove(0)
+    }
+
+    #[test]
+    fn the_base_answers_the_clients_queries_as_devices_md_tabulates() {
+        let mut b = Base::new(6);
+        assert_eq!(ask(&mut b, "MASTER?"), "NO");
+        assert_eq!(ask(&mut b, "MASTER"), "NEW MASTER");
+        assert_eq!(ask(&mut b, "FRAME INTERVAL?"), "0.0135");
+        assert_eq!(ask(&mut b, "MAX SAMPLES EMG?"), "26");
+        assert!((b.emg_rate_hz() - 1925.926).abs() < 1e-3);
+        assert_eq!(ask(&mut b, "UPSAMPLE ON"), "OK");
+        assert_eq!(ask(&mut b, "max samples emg?"), "27"); // case does not matter
+        assert!((b.emg_rate_hz() - 2000.0).abs() < 1e-9);
+        assert_eq!(ask(&mut b, "SENSOR 6 PAIRED?"), "YES");
+        assert_eq!(ask(&mut b, "SENSOR 7 PAIRED?"), "NO");
+        assert_eq!(ask(&mut b, "SENSOR 7 TYPE?"), "INVALID SENSOR");
+        assert_eq!(ask(&mut b, "SENSOR 17 PAIRED?"), "INVALID COMMAND");
+        assert_eq!(ask(&mut b, "ENDIANESS?"), "LITTLE"); // both spellings
+        assert_eq!(ask(&mut b, "ENDIAN BIG"), "OK");
+        assert_eq!(ask(&mut b, "ENDIANNESS?"), "BIG");
+        assert_eq!(ask(&mut b, "START"), "OK");
+        assert!(b.running);
+        assert_eq!(ask(&mut b, "RATE?"), "INVALID COMMAND");
+        assert_eq!(b.counters().invalid, 2);
+    }
+
+    #[test]
+    fn packets_and_samples_are_cut_from_any_split_of_the_stream() {
+        let mut bytes = Vec::new();
+        packet("START", &mut bytes);
+        packet("SENSOR 1 ACTIVE?", &mut bytes);
+        let mut got = Vec::new();
+        let mut sp = PacketSplitter::default();
+        for b in &bytes {
+            sp.push(std::slice::from_ref(b), &mut |p| got.push(p.to_string()));
+        }
+        assert_eq!(got, ["START", "SENSOR 1 ACTIVE?"]);
+        for endian in [Endian::Little, Endian::Big] {
+            let mut s = [0f32; CHANNELS];
+            for (i, v) in s.iter_mut().enumerate() {
+                *v = i as f32 * 1e-4 - 5e-4;
+            }
+            let mut data = Vec::new();
+            encode_sample(&s, endian, &mut data);
+            encode_sample(&s, endian, &mut data);
+            let mut got = Vec::new();
+            let mut sp = SampleSplitter::new(endian);
+            for chunk in data.chunks(7) {
+                sp.push(chunk, &mut |x| got.push(*x));
+            }
+            assert_eq!(got, [s, s]);
+            assert_eq!(sp.pending(), 0);
+        }
+    }
+
+    #[test]
+    fn arbitrary_bytes_never_panic_and_long_packets_are_cut() {
+        let mut b = Base::new(16);
+        let mut x = 0x1234_5678_9ABC_DEF1u64;
+        let mut out = Vec::new();
+        for round in 0..2000 {
+            let mut bytes = Vec::new();
+            for _ in 0..(round % 53) {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                bytes.push(match x % 13 {
+                    0 => b'\r',
+                    1 => b'\n',
+                    2 => b' ',
+                    _ => x as u8,
+                });
+            }
+            b.input(&bytes, &mut out);
+            out.clear();
+            let mut s = SampleSplitter::default();
+            s.push(&bytes, &mut |_| {});
+        }
+        let mut sp = PacketSplitter::default();
+        sp.push(&vec![b'A'; 2 * MAX_PACKET], &mut |_| panic!("no packet"));
+        assert_eq!(sp.oversize, 1);
+    }
+}
