@@ -1,10 +1,10 @@
 """The layering rule, checked on the resolved dependency graph (`cargo tree`, normal edges, each
 crate with its default features):
 
-- a stage library, the wire types, the models, the device protocols, the plots, the lock-step
-  chain and the offline tools never depend on iceoryx2 (the IPC crate; its derive and marker
+- a stage library, the wire types, the models, the device protocols and emulators, the plots,
+  the lock-step chain and the offline tools never depend on iceoryx2 (the IPC crate; its derive and marker
   crates are allowed in the wire types) or on exo-runtime, not even through another crate: only
-  a stage's optional `process` feature may pull them in;
+  a stage's optional `process` feature (the emulators' `serve`) may pull them in;
 - the model crates (models/*) never depend on a stage library or anything above one;
 - the stage libraries and the chain never depend on the offline tools, the supervisor or the
   bench; the supervisor never depends on the offline tools;
@@ -18,8 +18,8 @@ STAGES = [f"exo-{s}" for s in
           ("acquisition", "fusion", "synergy", "cartesian", "joint", "plant", "drives")]
 MODELS = [f"exo-{m}" for m in
           ("signal", "orientation", "kinematics", "learning", "body", "analysis")]
-IPC_FREE = STAGES + MODELS + ["exo-types", "exo-devices", "exo-plot", "exo-chain", "exo-tools",
-                             "exo-record"]
+IPC_FREE = STAGES + MODELS + ["exo-types", "exo-devices", "exo-emulators", "exo-plot",
+                             "exo-chain", "exo-tools", "exo-record"]
 FORBIDDEN_IPC = {"iceoryx2", "exo-runtime"}
 # crate -> crates it must not reach
 NOT_ABOVE = {
@@ -27,6 +27,8 @@ NOT_ABOVE = {
        for m in MODELS},
     **{s: {"exo-tools", "exo-supervisor", "exo-bench", "exo-chain", "exo"} for s in STAGES},
     "exo-chain": {"exo-tools", "exo-supervisor", "exo-bench", "exo"},
+    # The emulators serve the plant; they know the drives' configuration, nothing above.
+    "exo-emulators": {"exo-plant", "exo-tools", "exo-supervisor", "exo-bench", "exo-chain", "exo"},
     "exo-tools": {"exo-supervisor", "exo-bench", "exo"},
     "exo-supervisor": {"exo-tools", "exo-bench", "exo"},
     "exo-bench": {"exo-tools", "exo"},

@@ -110,8 +110,8 @@ fn python_canopen_masters_the_emulated_drive_over_slcan() {
     use exo_devices::can::Frame;
     use exo_devices::canopen::{Cob, NodeId, SdoRequest, classify};
     use exo_devices::slcan::{Adapter, Personality};
-    use exo_plant::canopen_drive::EmulatedDrive;
-    use exo_plant::slcan::serve_slcan;
+    use exo_emulators::canopen_drive::EmulatedDrive;
+    use exo_emulators::slcan::serve_slcan;
     use exo_runtime::pty::PtyMaster;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
@@ -186,8 +186,8 @@ fn python_canopen_masters_the_emulated_drive_over_slcan() {
 fn exo_drives_probe_reads_every_drive_and_names_the_one_that_does_not_answer() {
     use exo_devices::can::Frame;
     use exo_devices::slcan::{Adapter, Personality};
-    use exo_plant::emulated_bus::EmulatedBus;
-    use exo_plant::slcan::serve_slcan;
+    use exo_emulators::emulated_bus::EmulatedBus;
+    use exo_emulators::slcan::serve_slcan;
     use exo_runtime::pty::PtyMaster;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};

@@ -10,13 +10,13 @@ use std::time::Duration;
 
 #[test]
 fn exo_imu_probe_reads_the_device_and_its_stream_and_leaves_it_measuring() {
-    use exo_plant::mti::ImuSi;
+    use exo_emulators::mti::ImuSi;
     let link = std::env::temp_dir().join(format!("exo-mti-probe-{}", std::process::id()));
     let stop = Arc::new(AtomicBool::new(false));
     let (line, samples) = std::sync::mpsc::sync_channel(8);
     let (stop_emu, at) = (stop.clone(), link.clone());
     let emu = std::thread::spawn(move || {
-        exo_plant::process::serve_mti(&at, 120, &[], &samples, &|| {
+        exo_emulators::serve::serve_mti(&at, 120, &[], &samples, &|| {
             stop_emu.load(Ordering::Relaxed)
         })
         .unwrap()

@@ -10,7 +10,7 @@ mod common;
 use common::python_oracle;
 
 use exo_devices::slcan::{Adapter, CanId, Frame, Personality};
-use exo_plant::slcan::serve_slcan;
+use exo_emulators::slcan::serve_slcan;
 use exo_runtime::pty::PtyMaster;
 use serde_json::{Value, json};
 use std::process::Command;

@@ -45,7 +45,7 @@ fn a_pytrigno_style_client_reads_the_emulated_base_as_devices_md_says() {
     let (line, batches) = std::sync::mpsc::sync_channel(8);
     let (stop_emu, file) = (stop.clone(), at.clone());
     let emu = std::thread::spawn(move || {
-        exo_plant::process::serve_trigno(&file, 6, 1000.0, &[], &batches, &|| {
+        exo_emulators::serve::serve_trigno(&file, 6, 1000.0, &[], &batches, &|| {
             stop_emu.load(Ordering::Relaxed)
         })
         .unwrap()

@@ -32,14 +32,8 @@
 
 #[cfg(feature = "process")]
 pub mod process;
-#[cfg(feature = "process")]
-pub mod slcan;
 
 pub mod arm;
-pub mod canopen_drive;
-pub mod emulated_bus;
-pub mod mti;
-pub mod trigno;
 /// The drive side's acceptance, watchdog and trip latch, shared with the drives process.
 pub use exo_devices::drive_guard as drives;
 pub mod node;
@@ -219,21 +213,21 @@ pub struct Config {
     pub arm: arm::ArmConfig,
     /// Faults the emulated drives stage (`runtime.devices = "emulated"` only; the simulated
     /// drives have none): e.g. `[[plant.drive_faults]] node_id = 2, at_s = 4.0, kind = "fault"`.
-    pub drive_faults: Vec<emulated_bus::DriveFault>,
+    pub drive_faults: Vec<exo_emulators::emulated_bus::DriveFault>,
     /// Where the emulated MTi's line is linked (`runtime.devices = "emulated"`: the lumbar
     /// IMU on a serial line; `@domain/NAME` is a file in the run's domain folder), the port
     /// `[acquisition.mti]` opens.
     pub mti_link: String,
     /// Faults the emulated MTi stages (`runtime.devices = "emulated"` only): e.g.
     /// `[[plant.imu_faults]] at_s = 2.0, for_s = 1.0, kind = "unplug"`.
-    pub imu_faults: Vec<mti::ImuFault>,
+    pub imu_faults: Vec<exo_emulators::mti::ImuFault>,
     /// Where the emulated Trigno server says where it listens (`runtime.devices =
     /// "emulated"`: the EMG system behind its SDK server on localhost TCP; a file of `HOST
     /// COMMAND_PORT EMG_PORT`), what `[acquisition.trigno] server` reads.
     pub trigno_server: String,
     /// Faults the emulated Trigno stages (`runtime.devices = "emulated"` only): e.g.
     /// `[[plant.trigno_faults]] at_s = 2.0, for_s = 1.0, kind = "gone"`.
-    pub trigno_faults: Vec<trigno::EmgDeviceFault>,
+    pub trigno_faults: Vec<exo_emulators::trigno::EmgDeviceFault>,
     /// The drives on the bus, as the drives process is configured for them: `[drives]`, one
     /// section both processes read, put here by the loader (not a key of this section).
     #[serde(skip)]
@@ -609,7 +603,7 @@ pub struct Plant {
     noise: Noise,
     seq: [u64; 4],
     counters: StageCounters,
-    last_imu: Option<mti::ImuSi>,
+    last_imu: Option<exo_emulators::mti::ImuSi>,
 }
 
 impl Plant {
@@ -839,7 +833,7 @@ impl Plant {
         // Earth field: 20 µT north (+x), 45 µT down.
         let (bx, bz) = (20e-6, -45e-6);
         let b_s = [c * bx - s * bz, 0.0, s * bx + c * bz];
-        self.last_imu = Some(mti::ImuSi {
+        self.last_imu = Some(exo_emulators::mti::ImuSi {
             accel_mps2: f_s,
             gyro_radps: g_s,
             mag_t: b_s,
@@ -962,7 +956,7 @@ impl Plant {
 
     /// The IMU's last sample in SI units, before the simulated sensor's quantisation (what an
     /// emulated MTi sends).
-    pub fn last_imu(&self) -> Option<mti::ImuSi> {
+    pub fn last_imu(&self) -> Option<exo_emulators::mti::ImuSi> {
         self.last_imu
     }
 

@@ -64,7 +64,7 @@ impl Node for Plant {
 #[derive(Debug)]
 pub struct BusWorld {
     plant: Plant,
-    bus: crate::emulated_bus::EmulatedBus,
+    bus: exo_emulators::emulated_bus::EmulatedBus,
     period_ns: u64,
     last_step_ns: Option<u64>,
     enabled: bool,
@@ -74,7 +74,7 @@ pub struct BusWorld {
 
 impl BusWorld {
     /// `plant` with its drives on `bus`.
-    pub fn new(plant: Plant, bus: crate::emulated_bus::EmulatedBus) -> Self {
+    pub fn new(plant: Plant, bus: exo_emulators::emulated_bus::EmulatedBus) -> Self {
         let period_ns = plant.period_ns();
         Self {
             plant,
@@ -117,7 +117,7 @@ impl BusWorld {
     }
 
     /// The emulated drives.
-    pub fn bus(&self) -> &crate::emulated_bus::EmulatedBus {
+    pub fn bus(&self) -> &exo_emulators::emulated_bus::EmulatedBus {
         &self.bus
     }
 }
@@ -128,7 +128,7 @@ pub struct BusPlant {
     world: std::sync::Arc<std::sync::Mutex<BusWorld>>,
     counters: StageCounters,
     enabled: bool,
-    mti: Option<std::sync::mpsc::SyncSender<crate::mti::ImuSi>>,
+    mti: Option<std::sync::mpsc::SyncSender<exo_emulators::mti::ImuSi>>,
     mti_unsent: u64,
     trigno: Option<std::sync::mpsc::SyncSender<exo_types::RawEmg>>,
     trigno_unsent: u64,
@@ -163,7 +163,10 @@ impl BusPlant {
     /// The node handing every IMU sample to the emulated MTi's thread through `line` (never
     /// waiting: a sample the thread has no room for is counted, [`BusPlant::mti_unsent`]),
     /// rather than publishing it.
-    pub fn with_mti(mut self, line: std::sync::mpsc::SyncSender<crate::mti::ImuSi>) -> Self {
+    pub fn with_mti(
+        mut self,
+        line: std::sync::mpsc::SyncSender<exo_emulators::mti::ImuSi>,
+    ) -> Self {
         self.mti = Some(line);
         self
     }

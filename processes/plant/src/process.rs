@@ -73,11 +73,11 @@ fn linked_pty(
 
 /// The lower limb with its drives emulated on a CAN bus: the SLCAN adapter on a
 /// pseudo-terminal (linked at `[drives] port`) in its own thread, the drives behind it
-/// ([`crate::emulated_bus`]), and the physics at 1 kHz under the torques they apply.
+/// ([`exo_emulators::emulated_bus`]), and the physics at 1 kHz under the torques they apply.
 fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
-    use crate::emulated_bus::EmulatedBus;
     use crate::node::{BusPlant, BusWorld};
     use exo_devices::slcan::Adapter;
+    use exo_emulators::emulated_bus::EmulatedBus;
     use std::sync::{Arc, Mutex};
     let (master, link) = linked_pty(ctx, &cfg.drives.port)?;
     tracing::info!(
@@ -115,7 +115,7 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
                     .unwrap_or_else(std::sync::PoisonError::into_inner);
                 b.spontaneous(back);
             };
-            match crate::slcan::serve_slcan(
+            match exo_emulators::slcan::serve_slcan(
                 &master,
                 &mut adapter,
                 &mut on_frame,
@@ -141,7 +141,7 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
     let mti_at = mti_link.clone();
     let mti_thread = std::thread::Builder::new()
         .name("mti-emulator".into())
-        .spawn(move || match serve_mti(&mti_at, base_hz, &faults, &samples, &signals::requested) {
+        .spawn(move || match exo_emulators::serve::serve_mti(&mti_at, base_hz, &faults, &samples, &signals::requested) {
             Ok(k) => tracing::info!(
                 "emulated MTi: {} packets, {} host messages ({} refused), {} clipped samples, {} unplugs, {} garbage bytes, {} packets unread",
                 k.0.device.packets,
@@ -166,7 +166,7 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
     let trigno_thread = std::thread::Builder::new()
         .name("trigno-emulator".into())
         .spawn(move || {
-            match serve_trigno(
+            match exo_emulators::serve::serve_trigno(
                 &trigno_file,
                 sensors,
                 emg_rate,
@@ -227,233 +227,6 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
         w.steps.1
     );
     result
-}
-
-/// The emulated MTi on a pseudo-terminal linked at `link` until `stop()` (or the plant's
-/// line closes): each IMU sample from the plant (the plant's sensor ticks, `base_hz`) is one
-/// device tick, and what the host sent is answered then. Unplugged, the pseudo-terminal is
-/// closed and its link removed; plugged back, a new one is linked. Returns the line's counts
-/// and the packets the line had no room for (nobody reading).
-pub fn serve_mti(
-    link: &std::path::Path,
-    base_hz: u16,
-    faults: &[crate::mti::ImuFault],
-    samples: &std::sync::mpsc::Receiver<crate::mti::ImuSi>,
-    stop: &dyn Fn() -> bool,
-) -> std::io::Result<(crate::mti::LineCounters, u64)> {
-    use std::sync::mpsc::RecvTimeoutError;
-    let mut emu = crate::mti::EmulatedMti::new(base_hz, faults);
-    let mut pty: Option<exo_runtime::pty::PtyMaster> = None;
-    let start = clock::now();
-    let mut input = [0u8; 256];
-    let mut out = Vec::with_capacity(512);
-    let mut unread = 0u64;
-    while !stop() {
-        let sample = match samples.recv_timeout(std::time::Duration::from_millis(50)) {
-            Ok(s) => Some(s),
-            Err(RecvTimeoutError::Timeout) => None,
-            Err(RecvTimeoutError::Disconnected) => break,
-        };
-        let t_s = clock::now().secs_since(start);
-        if !emu.plugged(t_s) {
-            if pty.take().is_some() {
-                let _ = std::fs::remove_file(link);
-                tracing::warn!("emulated MTi unplugged at {t_s:.3} s");
-            }
-            continue;
-        }
-        let p = match &pty {
-            Some(p) => p,
-            None => {
-                let p = exo_runtime::pty::PtyMaster::open()?;
-                p.link(link)?;
-                tracing::info!(
-                    "emulated MTi on {} (linked at {}) at {t_s:.3} s",
-                    p.slave_path().display(),
-                    link.display()
-                );
-                pty.insert(p)
-            }
-        };
-        out.clear();
-        if let Ok(n) = p.read(&mut input, std::time::Duration::ZERO)
-            && n > 0
-        {
-            emu.input(&input[..n], &mut out);
-        }
-        if let Some(s) = sample {
-            emu.sample(&s, t_s, &mut out);
-        }
-        let mut off = 0;
-        while off < out.len() {
-            match p.write(&out[off..])? {
-                0 => {
-                    unread += 1; // nobody reads the line: lost, as on a wire
-                    break;
-                }
-                n => off += n,
-            }
-        }
-    }
-    let _ = std::fs::remove_file(link);
-    Ok((emu.counters(), unread))
-}
-
-/// What the emulated Trigno server counted.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct TrignoServed {
-    /// The base's counts.
-    pub base: exo_devices::trigno::BaseCounters,
-    /// Connections accepted (command and data).
-    pub connections: u64,
-    /// Connections refused while the server was gone.
-    pub refused: u64,
-    /// Data bytes dropped for a client that did not read.
-    pub dropped_bytes: u64,
-}
-
-/// The emulated Trigno SDK server on localhost until `stop()` (or the plant's line closes):
-/// a command and an EMG data listener on ports the system picks, written as `127.0.0.1 CMD
-/// EMG` to `at` (where the driver reads them); each EMG batch from the plant (volts at
-/// `emg_rate_hz`, `sensors` channels) is resampled and streamed while the client has started
-/// the base, and the command port is answered then. One client at a time: a new connection
-/// replaces the old.
-pub fn serve_trigno(
-    at: &std::path::Path,
-    sensors: usize,
-    emg_rate_hz: f64,
-    faults: &[crate::trigno::EmgDeviceFault],
-    batches: &std::sync::mpsc::Receiver<exo_types::RawEmg>,
-    stop: &dyn Fn() -> bool,
-) -> std::io::Result<TrignoServed> {
-    use std::io::{ErrorKind, Read, Write};
-    use std::net::{TcpListener, TcpStream};
-    use std::sync::mpsc::RecvTimeoutError;
-    let listen = || -> std::io::Result<TcpListener> {
-        let l = TcpListener::bind("127.0.0.1:0")?;
-        l.set_nonblocking(true)?;
-        Ok(l)
-    };
-    let (cmd_l, emg_l) = (listen()?, listen()?);
-    if let Some(dir) = at.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let tmp = at.with_extension("new");
-    std::fs::write(
-        &tmp,
-        format!(
-            "127.0.0.1 {} {}
-",
-            cmd_l.local_addr()?.port(),
-            emg_l.local_addr()?.port()
-        ),
-    )?;
-    std::fs::rename(&tmp, at)?;
-    tracing::info!(
-        "emulated Trigno server on 127.0.0.1: commands {}, EMG {} (written to {})",
-        cmd_l.local_addr()?.port(),
-        emg_l.local_addr()?.port(),
-        at.display()
-    );
-    let mut emu = crate::trigno::EmulatedTrigno::new(sensors, emg_rate_hz, faults);
-    let mut served = TrignoServed::default();
-    let (mut cmd, mut data): (Option<TcpStream>, Option<TcpStream>) = (None, None);
-    let (mut replies, mut stream) = (Vec::new(), Vec::new());
-    let mut input = [0u8; 512];
-    let start = clock::now();
-    let volts = exo_types::device::EMG_VOLTS_PER_COUNT;
-    while !stop() {
-        let batch = match batches.recv_timeout(std::time::Duration::from_millis(50)) {
-            Ok(b) => Some(b),
-            Err(RecvTimeoutError::Timeout) => None,
-            Err(RecvTimeoutError::Disconnected) => break,
-        };
-        let t_s = clock::now().secs_since(start);
-        let gone = emu.gone(t_s);
-        if gone && (cmd.is_some() || data.is_some()) {
-            tracing::warn!("emulated Trigno gone at {t_s:.3} s");
-            (cmd, data) = (None, None);
-            emu.base.running = false;
-        }
-        while let Ok((s, _)) = cmd_l.accept() {
-            if gone {
-                served.refused += 1;
-                continue;
-            }
-            served.connections += 1;
-            s.set_nonblocking(true)?;
-            let _ = s.set_nodelay(true);
-            let mut banner = Vec::new();
-            exo_devices::trigno::packet(exo_devices::trigno::BANNER, &mut banner);
-            let _ = (&s).write_all(&banner);
-            cmd = Some(s);
-        }
-        while let Ok((s, _)) = emg_l.accept() {
-            if gone {
-                served.refused += 1;
-                continue;
-            }
-            served.connections += 1;
-            s.set_nonblocking(true)?;
-            let _ = s.set_nodelay(true);
-            emu.restart_stream();
-            stream.clear();
-            data = Some(s);
-        }
-        if let Some(c) = &cmd {
-            match (&*c).read(&mut input) {
-                Ok(0) => cmd = None,
-                Ok(n) => {
-                    replies.clear();
-                    emu.base.input(&input[..n], &mut replies);
-                    let _ = (&*c).write_all(&replies);
-                    if emu.base.quit {
-                        emu.base.quit = false;
-                        cmd = None;
-                    }
-                }
-                Err(e) if e.kind() == ErrorKind::WouldBlock => {}
-                Err(_) => cmd = None,
-            }
-        }
-        if let Some(b) = batch {
-            let n = usize::from(b.samples).min(exo_types::MAX_EMG_BATCH);
-            let ch = usize::from(b.channels).min(exo_devices::trigno::CHANNELS);
-            let mut v = vec![[0f64; exo_devices::trigno::CHANNELS]; n];
-            for (row, counts) in v.iter_mut().zip(&b.counts) {
-                for (x, c) in row.iter_mut().zip(counts).take(ch) {
-                    *x = f64::from(*c) * volts;
-                }
-            }
-            if data.is_some() {
-                emu.emg(&v, t_s, &mut stream);
-            } else {
-                emu.emg(&[], t_s, &mut stream);
-                stream.clear();
-            }
-        }
-        if let Some(d) = &data {
-            match (&*d).write(&stream) {
-                Ok(n) => {
-                    stream.drain(..n);
-                }
-                Err(e) if e.kind() == ErrorKind::WouldBlock => {}
-                Err(_) => {
-                    data = None;
-                    stream.clear();
-                }
-            }
-            // A client that does not read: what a second of streaming would be is dropped.
-            if stream.len() > 256 * 1024 {
-                served.dropped_bytes += stream.len() as u64;
-                stream.clear();
-                data = None;
-            }
-        }
-    }
-    let _ = std::fs::remove_file(at);
-    served.base = emu.base.counters();
-    Ok(served)
 }
 
 /// The upper-limb profile: the 7-DoF arm under the joint stage's torques at 1 kHz here; the

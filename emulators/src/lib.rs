@@ -1,0 +1,27 @@
+//! # exo-emulators: the devices, emulated
+//!
+//! What a real device does on its link, for the drivers to be tested against over the same
+//! kind of link: each module is a device's behaviour (its state machine, what it answers,
+//! what it streams, the faults a run stages on it) over the protocol of [`exo_devices`]; the
+//! plant feeds them its simulated world and owns their threads.
+//!
+//! - [`canopen_drive`]: one CiA 402 drive on CANopen (NMT, SDO, PDO mapping, SYNC-driven
+//!   TPDOs, the RPDO deadline, heartbeat, EMCY, faults on demand).
+//! - [`emulated_bus`]: the lower limb's three drives on one bus, in joint units.
+//! - [`mti`]: the lumbar IMU as an Xsens MTi on a serial line, with staged unplugs, garbage
+//!   and clipping.
+//! - [`trigno`]: the EMG as a Delsys Trigno base behind its SDK server, with the server gone,
+//!   a sensor off and a misaligned stream.
+//! - [`slcan`] and [`serve`] (the `serve` feature): the serving loops: an SLCAN adapter, the
+//!   MTi on a pseudo-terminal, the Trigno server on localhost TCP.
+#![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+pub mod canopen_drive;
+pub mod emulated_bus;
+pub mod mti;
+#[cfg(feature = "serve")]
+pub mod serve;
+#[cfg(feature = "serve")]
+pub mod slcan;
+pub mod trigno;
