@@ -3,7 +3,7 @@
 //! acquisition reads the lumbar IMU, an Xsens MTi the plant emulates on another, and the EMG,
 //! a Delsys Trigno whose SDK server the plant emulates on localhost TCP. A whole exercise
 //! against the lock-step simulator's outcome, and the faults the devices must survive: a drive
-//! that faults, a drive that falls silent, the drives process killed, the IMU unplugged,
+//! that faults, a drive that falls silent, the bus off, the drives process killed, the IMU unplugged,
 //! garbled and clipping, the EMG server gone, a sensor off, the stream misaligned. (The joint stage killed over the bus is in
 //! `pipeline.rs`.) Every wait has a timeout; timing bounds are asserted only at low host
 //! steal.
@@ -258,6 +258,36 @@ fn a_drive_that_faults_turns_every_drive_off_and_the_holding_joint_stage_brings_
     );
     // The first joint state of the trip carries the torques the other drives applied at
     // the SYNC it answers (sampled before the trip was seen): one or two states at most.
+    assert!(s["torque_while_drives_off_states"].as_u64().unwrap() <= 2);
+}
+
+#[test]
+fn a_bus_off_turns_every_drive_off_and_the_bus_back_a_hold_brings_them_back() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let staged =
+        format!("[[plant.drive_faults]]\nat_s = {FAULT_AT_S}\nfor_s = 0.5\nkind = \"bus_off\"\n");
+    let (code, s) = run_on_bus("db", &staged, &["--duration", "5"]);
+    assert_eq!(code, Some(0), "{s}");
+    let off = first(&s, "DrivesDisabled (drive fault on the bus)")
+        .unwrap_or_else(|| panic!("no drive-side trip: {:?}", events(&s)));
+    assert!((1.5..4.0).contains(&off.1), "{off:?}");
+    // Nothing crosses the bus for half a second: the drives fault on their own RPDO deadline,
+    // the master loses their process data; the joint stage holds, and once the bus is back
+    // the hold resets and re-enables them.
+    let back = events(&s)
+        .into_iter()
+        .find(|e| e.0 == "Track" && e.1 > off.1)
+        .unwrap_or_else(|| panic!("never back: {:?}", events(&s)));
+    assert!(
+        back.1 - off.1 >= 0.45,
+        "back {back:?} before the bus {off:?}"
+    );
+    timing_bound(
+        &s,
+        back.1 - off.1 < 1.5,
+        &format!("back {back:?} within 1 s of the bus {off:?}"),
+    );
+    // As for a drive fault: at most the states of the trip's first cycle.
     assert!(s["torque_while_drives_off_states"].as_u64().unwrap() <= 2);
 }
 

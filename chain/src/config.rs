@@ -344,7 +344,16 @@ impl ExoConfig {
         self.joint.validate()?;
         self.drives.validate()?;
         for f in &self.plant.drive_faults {
-            if !self.drives.joints.iter().any(|j| j.node_id == f.node_id) {
+            let bus_off = f.kind == exo_emulators::emulated_bus::DriveFaultKind::BusOff;
+            if bus_off && !(f.for_s.is_finite() && f.for_s > 0.0) {
+                return Err(exo_types::ConfigError::new(
+                    "plant",
+                    "drive_faults.for_s",
+                    f.for_s,
+                    "a bus_off lasts for_s > 0 s",
+                ));
+            }
+            if !bus_off && !self.drives.joints.iter().any(|j| j.node_id == f.node_id) {
                 return Err(exo_types::ConfigError::new(
                     "plant",
                     "drive_faults.node_id",

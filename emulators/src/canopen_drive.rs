@@ -247,6 +247,22 @@ impl EmulatedDrive {
         );
     }
 
+    /// An EMCY with `code` and the communication-error bit, the state unchanged (a bus-off
+    /// the drive recovered from).
+    pub fn report(&mut self, code: u16) {
+        if self.silent {
+            return;
+        }
+        self.emcy = Some(
+            exo_devices::canopen::Emcy {
+                code,
+                register: 0x11,
+                vendor: [0; 5],
+            }
+            .frame(self.node),
+        );
+    }
+
     fn torque_actual_permille(&self) -> i16 {
         if self.rated_torque_mnm == 0 {
             return 0;

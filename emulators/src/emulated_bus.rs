@@ -24,18 +24,32 @@ pub enum DriveFaultKind {
     Fault,
     /// The drive falls silent (power lost, cable pulled): no TPDO, heartbeat or torque.
     Silent,
+    /// The bus goes off (a short, a controller in bus-off) for `for_s`: no frame crosses it
+    /// either way; the drives fault on their RPDO deadline and, the bus back, each sends an
+    /// EMCY 0x8140 (recovered from bus-off). `node_id` is not used.
+    BusOff,
 }
 
 /// A fault the emulated bus stages.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct DriveFault {
-    /// The drive's node id.
+    /// The drive's node id (a bus-off is the whole bus's).
+    #[serde(default)]
     pub node_id: u8,
     /// When, s after the plant's first period.
     pub at_s: f64,
     /// What happens.
     pub kind: DriveFaultKind,
+    /// How long a bus-off lasts, s (the other kinds last to the end).
+    #[serde(default)]
+    pub for_s: f64,
+}
+
+impl DriveFault {
+    fn during(&self, t_s: f64) -> bool {
+        t_s >= self.at_s && t_s < self.at_s + self.for_s
+    }
 }
 
 /// The over-current EMCY code a staged fault reports (CiA 301: 0x23xx, current on the
@@ -52,6 +66,10 @@ pub struct EmulatedBus {
     start_ns: Option<u64>,
     frames_in: u64,
     frames_out: u64,
+    /// The bus is off now (a staged bus-off).
+    off: bool,
+    /// Frames lost while it was off.
+    frames_lost: u64,
 }
 
 impl EmulatedBus {
@@ -73,11 +91,22 @@ impl EmulatedBus {
             start_ns: None,
             frames_in: 0,
             frames_out: 0,
+            off: false,
+            frames_lost: 0,
         }
+    }
+
+    /// Whether the bus is off now (a staged bus-off) and the frames lost while it was.
+    pub fn bus_off(&self) -> (bool, u64) {
+        (self.off, self.frames_lost)
     }
 
     /// A frame from the bus at `now_ns`; every drive's answer to `out`.
     pub fn handle(&mut self, f: &Frame, now_ns: u64, out: &mut dyn FnMut(Frame)) {
+        if self.off {
+            self.frames_lost += 1;
+            return;
+        }
         self.frames_in += 1;
         let mut n = 0;
         for d in &mut self.drives {
@@ -91,6 +120,11 @@ impl EmulatedBus {
 
     /// What the drives sent on their own since the last call (heartbeats, EMCYs).
     pub fn spontaneous(&mut self, out: &mut dyn FnMut(Frame)) {
+        if self.off {
+            self.frames_lost += self.outbox.len() as u64;
+            self.outbox.clear();
+            return;
+        }
         self.frames_out += self.outbox.len() as u64;
         for f in self.outbox.drain(..) {
             out(f);
@@ -129,8 +163,18 @@ impl EmulatedBus {
     pub fn torques(&mut self, now_ns: u64) -> ([f64; LOWER_LIMB_JOINTS], bool) {
         let start = *self.start_ns.get_or_insert(now_ns);
         let t_s = now_ns.saturating_sub(start) as f64 * 1e-9;
+        let off = self
+            .faults
+            .iter()
+            .any(|(f, _)| f.kind == DriveFaultKind::BusOff && f.during(t_s));
+        if self.off && !off {
+            for d in &mut self.drives {
+                d.report(exo_devices::canopen::emcy_code::BUS_OFF_RECOVERED);
+            }
+        }
+        self.off = off;
         for (f, fired) in &mut self.faults {
-            if *fired || t_s < f.at_s {
+            if *fired || t_s < f.at_s || f.kind == DriveFaultKind::BusOff {
                 continue;
             }
             *fired = true;
@@ -138,6 +182,7 @@ impl EmulatedBus {
                 match f.kind {
                     DriveFaultKind::Fault => d.fault(OVERCURRENT),
                     DriveFaultKind::Silent => d.silence(),
+                    DriveFaultKind::BusOff => {}
                 }
             }
         }
@@ -332,6 +377,7 @@ mod tests {
             node_id: 2,
             at_s: 0.010,
             kind: DriveFaultKind::Fault,
+            for_s: 0.0,
         };
         let mut r = Rig::new(&[fault]);
         let mut off_at = None;
@@ -378,6 +424,7 @@ mod tests {
             node_id: 3,
             at_s: 0.020,
             kind: DriveFaultKind::Silent,
+            for_s: 0.0,
         };
         let mut r = Rig::new(&[silent]);
         let mut lost_at = None;
@@ -399,6 +446,47 @@ mod tests {
             r.period(Some((JointMode::Hold, TORQUE)));
         }
         assert!(r.master.latched().is_some());
+    }
+
+    #[test]
+    fn a_bus_off_trips_every_drive_and_a_hold_brings_them_back_once_the_bus_is() {
+        let off = DriveFault {
+            node_id: 0,
+            at_s: 0.020,
+            kind: DriveFaultKind::BusOff,
+            for_s: 0.030,
+        };
+        let mut r = Rig::new(&[off]);
+        let mut lost_at = None;
+        for _ in 0..45 {
+            r.period(Some((JointMode::Track, TORQUE)));
+            if lost_at.is_none()
+                && let Some(t) = r.master.latched()
+            {
+                // Nothing heard from any drive: the first one counted lost trips it.
+                assert_eq!(t.why, DeviceFault::PdoLost, "{t:?}");
+                lost_at = Some(r.now);
+            }
+        }
+        let lost = lost_at.expect("lost") - 20 * MS;
+        assert!(lost <= 6 * MS, "{} ms", lost / MS);
+        assert!(r.bus.bus_off().1 > 0, "frames lost while off");
+        // Off the bus, the drives faulted on their RPDO deadline (4 ms) on their own: no
+        // torque from any of them, whatever the master sent.
+        assert!(r.applied.iter().all(|t| *t == 0.0), "{:?}", r.applied);
+        assert!(
+            r.bus.states().iter().all(|(_, s)| *s == State402::Fault),
+            "{:?}",
+            r.bus.states()
+        );
+        // The bus is back (from 50 ms): a hold at the measured pose resets and re-enables.
+        for _ in 0..15 {
+            r.period(Some((JointMode::Hold, TORQUE)));
+        }
+        assert!(!r.bus.bus_off().0);
+        assert!(r.master.latched().is_none(), "{:?}", r.master.latched());
+        assert!(r.master.enabled(), "{:?}", r.master.states());
+        assert!((r.applied[2] - TORQUE[2]).abs() <= 0.15 + 1e-9);
     }
 
     #[test]
