@@ -262,14 +262,28 @@ fn a_drive_that_faults_turns_every_drive_off_and_the_holding_joint_stage_brings_
 }
 
 #[test]
-fn a_bus_off_turns_every_drive_off_and_the_bus_back_a_hold_brings_them_back() {
+fn garbage_on_the_can_line_is_counted_and_a_bus_off_turns_every_drive_off_until_a_hold_after_it() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let staged =
-        format!("[[plant.drive_faults]]\nat_s = {FAULT_AT_S}\nfor_s = 0.5\nkind = \"bus_off\"\n");
+    // Garbage on the adapter's line first: lines lost, counted, nothing tripped.
+    let staged = format!(
+        "[[plant.drive_faults]]\nat_s = 1.0\nfor_s = 0.5\nkind = \"garbage\"\n\
+         [[plant.drive_faults]]\nat_s = {FAULT_AT_S}\nfor_s = 0.5\nkind = \"bus_off\"\n"
+    );
     let (code, s) = run_on_bus("db", &staged, &["--duration", "5"]);
     assert_eq!(code, Some(0), "{s}");
+    let drives = s["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["stage"] == "drives")
+        .unwrap();
+    assert!(
+        drives["rejections"]["BadCode"].as_u64().unwrap_or(0) > 0,
+        "garbage lines not counted: {drives}"
+    );
     let off = first(&s, "DrivesDisabled (drive fault on the bus)")
         .unwrap_or_else(|| panic!("no drive-side trip: {:?}", events(&s)));
+    // The first trip is the bus-off's, not the garbage's.
     assert!((1.5..4.0).contains(&off.1), "{off:?}");
     // Nothing crosses the bus for half a second: the drives fault on their own RPDO deadline,
     // the master loses their process data; the joint stage holds, and once the bus is back

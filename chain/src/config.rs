@@ -344,13 +344,14 @@ impl ExoConfig {
         self.joint.validate()?;
         self.drives.validate()?;
         for f in &self.plant.drive_faults {
-            let bus_off = f.kind == exo_emulators::emulated_bus::DriveFaultKind::BusOff;
+            use exo_emulators::emulated_bus::DriveFaultKind;
+            let bus_off = matches!(f.kind, DriveFaultKind::BusOff | DriveFaultKind::Garbage);
             if bus_off && !(f.for_s.is_finite() && f.for_s > 0.0) {
                 return Err(exo_types::ConfigError::new(
                     "plant",
                     "drive_faults.for_s",
                     f.for_s,
-                    "a bus_off lasts for_s > 0 s",
+                    "a bus_off or a garbage fault lasts for_s > 0 s",
                 ));
             }
             if !bus_off && !self.drives.joints.iter().any(|j| j.node_id == f.node_id) {

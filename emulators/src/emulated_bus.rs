@@ -28,6 +28,9 @@ pub enum DriveFaultKind {
     /// either way; the drives fault on their RPDO deadline and, the bus back, each sends an
     /// EMCY 0x8140 (recovered from bus-off). `node_id` is not used.
     BusOff,
+    /// Garbage on the adapter's serial line for `for_s`: stray bytes before some of the lines
+    /// the host reads (each such line, a frame, is lost to it). `node_id` is not used.
+    Garbage,
 }
 
 /// A fault the emulated bus stages.
@@ -70,6 +73,10 @@ pub struct EmulatedBus {
     off: bool,
     /// Frames lost while it was off.
     frames_lost: u64,
+    /// Garbage on the line now (a staged fault).
+    garbage: bool,
+    garbage_bytes: u64,
+    rng: u64,
 }
 
 impl EmulatedBus {
@@ -93,7 +100,38 @@ impl EmulatedBus {
             frames_out: 0,
             off: false,
             frames_lost: 0,
+            garbage: false,
+            garbage_bytes: 0,
+            rng: 0x9E37_79B9_7F4A_7C15,
         }
+    }
+
+    /// While a staged garbage fault lasts, stray bytes after what the adapter is about to
+    /// write (so the next line the host reads starts with them), about one call in 64 (a
+    /// line in some thousand lost: a noisy line, not a dead one, which loses the heartbeats
+    /// and trips the drives as it should); returns the bytes added so far.
+    pub fn noise(&mut self, out: &mut Vec<u8>) -> u64 {
+        if self.garbage {
+            let mut next = || {
+                self.rng ^= self.rng << 13;
+                self.rng ^= self.rng >> 7;
+                self.rng ^= self.rng << 17;
+                self.rng
+            };
+            if next().is_multiple_of(64) {
+                let n = 1 + (next() % 6) as usize;
+                for _ in 0..n {
+                    // Printable junk and the odd BEL, never a CR: it joins the next line.
+                    let b = match next() % 16 {
+                        0 => 0x07,
+                        x => b"#!x?Zt0T9r$%&*~"[x as usize - 1],
+                    };
+                    out.push(b);
+                }
+                self.garbage_bytes += n as u64;
+            }
+        }
+        self.garbage_bytes
     }
 
     /// Whether the bus is off now (a staged bus-off) and the frames lost while it was.
@@ -173,8 +211,15 @@ impl EmulatedBus {
             }
         }
         self.off = off;
+        self.garbage = self
+            .faults
+            .iter()
+            .any(|(f, _)| f.kind == DriveFaultKind::Garbage && f.during(t_s));
         for (f, fired) in &mut self.faults {
-            if *fired || t_s < f.at_s || f.kind == DriveFaultKind::BusOff {
+            if *fired
+                || t_s < f.at_s
+                || matches!(f.kind, DriveFaultKind::BusOff | DriveFaultKind::Garbage)
+            {
                 continue;
             }
             *fired = true;
@@ -182,7 +227,7 @@ impl EmulatedBus {
                 match f.kind {
                     DriveFaultKind::Fault => d.fault(OVERCURRENT),
                     DriveFaultKind::Silent => d.silence(),
-                    DriveFaultKind::BusOff => {}
+                    DriveFaultKind::BusOff | DriveFaultKind::Garbage => {}
                 }
             }
         }

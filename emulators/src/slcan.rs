@@ -39,12 +39,14 @@ const READ_WAIT: Duration = Duration::from_millis(5);
 /// spinning), answers every line, puts transmitted frames on `bus` (which hands each frame
 /// the bus answers with to its second argument) and returns them to the host, stamped with
 /// the adapter's millisecond clock when timestamps are on. After each read (or 5 ms without
-/// one) `spontaneous` hands over what the bus sends on its own (heartbeats, EMCYs).
+/// one) `spontaneous` hands over what the bus sends on its own (heartbeats, EMCYs); `noise`
+/// may then add to the bytes about to be written (a staged fault's garbage on the line).
 pub fn serve_slcan(
     master: &PtyMaster,
     adapter: &mut Adapter,
     bus: &mut Bus<'_>,
     spontaneous: &mut Spontaneous<'_>,
+    noise: &mut dyn FnMut(&mut Vec<u8>),
     stop: &dyn Fn() -> bool,
 ) -> std::io::Result<SlcanCounters> {
     let start = clock::now();
@@ -89,6 +91,7 @@ pub fn serve_slcan(
                 });
             }
         });
+        noise(&mut out);
         let mut at = 0;
         while at < out.len() {
             let w = master.write(&out[at..])?;

@@ -30,6 +30,12 @@ pub trait Link {
         wait: Duration,
         on: &mut dyn FnMut(&Frame) -> bool,
     ) -> Result<(), LinkError>;
+
+    /// Lines from the adapter that were no frame or reply it should send (garbage on the
+    /// line, a cut line), so far.
+    fn bad_lines(&self) -> u64 {
+        0
+    }
 }
 
 /// Why the link failed.

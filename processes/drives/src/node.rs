@@ -16,6 +16,7 @@ pub struct DrivesNode<L: Link> {
     last_error: Option<String>,
     trips_noted: u64,
     re_enables_noted: u64,
+    counters: StageCounters,
 }
 
 impl<L: Link> DrivesNode<L> {
@@ -29,6 +30,7 @@ impl<L: Link> DrivesNode<L> {
             last_error: None,
             trips_noted: 0,
             re_enables_noted: 0,
+            counters: StageCounters::default(),
         }
     }
 
@@ -55,7 +57,7 @@ impl<L: Link> DrivesNode<L> {
 
 impl<L: Link> Telemetry for DrivesNode<L> {
     fn counters(&self) -> &StageCounters {
-        self.master.stage_counters()
+        &self.counters
     }
     fn mode_code(&self) -> u8 {
         u8::from(self.master.enabled())
@@ -111,5 +113,15 @@ impl<L: Link> Node for DrivesNode<L> {
         }
         let s = self.master.joint_state(now);
         io.send(Topic::JointState, s);
+        // The master's counts, and the adapter's lines that were no frame (garbage on the
+        // line) as bad codes.
+        self.counters = *self.master.stage_counters();
+        if let Some(x) = self
+            .counters
+            .rejections
+            .get_mut(exo_types::Reject::BadCode as usize)
+        {
+            *x += self.link.bad_lines();
+        }
     }
 }

@@ -171,6 +171,10 @@ impl SlcanLink {
 }
 
 impl Link for SlcanLink {
+    fn bad_lines(&self) -> u64 {
+        self.counters.bad_lines
+    }
+
     fn exchange(
         &mut self,
         out: &[Frame],

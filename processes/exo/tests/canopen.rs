@@ -141,9 +141,14 @@ fn python_canopen_masters_the_emulated_drive_over_slcan() {
                 drive.fault(0x2310);
             }
         };
-        let k = serve_slcan(&master, &mut adapter, &mut bus, &mut |_| {}, &|| {
-            stop_emu.load(Ordering::Relaxed)
-        })
+        let k = serve_slcan(
+            &master,
+            &mut adapter,
+            &mut bus,
+            &mut |_| {},
+            &mut |_| {},
+            &|| stop_emu.load(Ordering::Relaxed),
+        )
         .unwrap();
         (k, drive.state())
     });
@@ -206,6 +211,7 @@ fn exo_drives_probe_reads_every_drive_and_names_the_one_that_does_not_answer() {
             &master,
             &mut Adapter::new(Personality::Canable),
             &mut on_frame,
+            &mut |_| {},
             &mut |_| {},
             &|| stop_emu.load(Ordering::Relaxed),
         )

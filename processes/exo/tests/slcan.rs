@@ -79,9 +79,14 @@ fn python_can_talks_to_the_emulated_adapter_in_both_personalities() {
                     back(a);
                 }
             };
-            let k = serve_slcan(&master, &mut adapter, &mut bus, &mut |_| {}, &|| {
-                stop_emu.load(Ordering::Relaxed)
-            })
+            let k = serve_slcan(
+                &master,
+                &mut adapter,
+                &mut bus,
+                &mut |_| {},
+                &mut |_| {},
+                &|| stop_emu.load(Ordering::Relaxed),
+            )
             .unwrap();
             (k, adapter)
         });

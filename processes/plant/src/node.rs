@@ -120,6 +120,11 @@ impl BusWorld {
     pub fn bus(&self) -> &exo_emulators::emulated_bus::EmulatedBus {
         &self.bus
     }
+
+    /// The emulated drives, to stage what the line carries besides their frames.
+    pub fn bus_mut(&mut self) -> &mut exo_emulators::emulated_bus::EmulatedBus {
+        &mut self.bus
+    }
 }
 
 /// The plant process's node over a [`BusWorld`] shared with the emulated adapter's thread:

@@ -115,11 +115,20 @@ fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
                     .unwrap_or_else(std::sync::PoisonError::into_inner);
                 b.spontaneous(back);
             };
+            let noisy_bus = served.clone();
+            let mut noise = |out: &mut Vec<u8>| {
+                noisy_bus
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .bus_mut()
+                    .noise(out);
+            };
             match exo_emulators::slcan::serve_slcan(
                 &master,
                 &mut adapter,
                 &mut on_frame,
                 &mut spontaneous,
+                &mut noise,
                 &signals::requested,
             ) {
                 Ok(k) => tracing::info!(
