@@ -36,6 +36,8 @@ pub struct RecordOptions {
     pub domain: String,
     /// The profile whose topics are recorded.
     pub profile: Profile,
+    /// The chain's devices (which table's topics and stages are recorded).
+    pub devices: exo_types::runtime::Devices,
     /// The file.
     pub output: PathBuf,
     /// Stop after this long, s (default: until SIGINT/SIGTERM).
@@ -107,7 +109,7 @@ pub fn record(opts: &RecordOptions) -> Result<RecordOutcome, RecordError> {
     let ipc = |e: &dyn std::fmt::Display| RecordError::Ipc(e.to_string());
     let domain = Domain::new(&opts.domain).map_err(|e| ipc(&e))?;
     let node = domain.node("exo-record").map_err(|e| ipc(&e))?;
-    let chans = channels(opts.profile);
+    let chans = channels_of(opts.profile, opts.devices);
     let taps: Vec<Box<dyn AnyTap>> = chans
         .iter()
         .map(|(name, kind)| open_tap(&node, name, *kind, Qos::Queue(MAX_BUFFER)))

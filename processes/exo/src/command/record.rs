@@ -78,13 +78,15 @@ pub fn record(cli: &Cli, a: &RecordArgs) -> anyhow::Result<Outcome> {
         // running; SIGTERM finishes the file as Ctrl-C does.
         exo_runtime::children::die_with_parent();
     }
+    let cfg = exo_chain::config::ExoConfig::load(cli.config.as_deref())?;
     let outcome = run_recorder(&RecordOptions {
         domain,
         profile,
+        devices: cfg.runtime.devices,
         output: a.output.clone(),
         duration_s: a.duration,
         ready_file: a.ready.clone(),
-        config_toml: Some(exo_chain::config::ExoConfig::load(cli.config.as_deref())?.to_toml()?),
+        config_toml: Some(cfg.to_toml()?),
     })?;
     emit(
         serde_json::to_value(&outcome)?,
