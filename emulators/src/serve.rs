@@ -152,27 +152,28 @@ pub fn serve_trigno(
             (cmd, data) = (None, None);
             emu.base.running = false;
         }
-        while let Ok((s, _)) = cmd_l.accept() {
-            if gone {
-                served.refused += 1;
-                continue;
+        // The newest connection of each port (none while gone: refused).
+        let mut accept = |l: &TcpListener| -> std::io::Result<Option<TcpStream>> {
+            let mut newest = None;
+            while let Ok((s, _)) = l.accept() {
+                if gone {
+                    served.refused += 1;
+                    continue;
+                }
+                served.connections += 1;
+                s.set_nonblocking(true)?;
+                let _ = s.set_nodelay(true);
+                newest = Some(s);
             }
-            served.connections += 1;
-            s.set_nonblocking(true)?;
-            let _ = s.set_nodelay(true);
+            Ok(newest)
+        };
+        if let Some(s) = accept(&cmd_l)? {
             let mut banner = Vec::new();
             exo_devices::trigno::packet(exo_devices::trigno::BANNER, &mut banner);
             let _ = (&s).write_all(&banner);
             cmd = Some(s);
         }
-        while let Ok((s, _)) = emg_l.accept() {
-            if gone {
-                served.refused += 1;
-                continue;
-            }
-            served.connections += 1;
-            s.set_nonblocking(true)?;
-            let _ = s.set_nodelay(true);
+        if let Some(s) = accept(&emg_l)? {
             emu.restart_stream();
             stream.clear();
             data = Some(s);

@@ -528,16 +528,32 @@ const LOWER_LIMB: ChainSpec = ChainSpec {
         Stage::Plant,
     ],
     start_last: &[Stage::Plant],
-    supervisor_inputs: &[
-        record(Topic::TaskState, 64),
-        record(Topic::BodyState, 64),
-        record(Topic::JointReference, 64),
-        record(Topic::JointCommandCopy, 128),
-        record(Topic::JointStateCopy, 128),
-        record(Topic::Intent, 64),
-    ],
+    supervisor_inputs: &LOWER_RECORDS,
     supervisor_outputs: &[Topic::Control],
     external: &[Topic::Settings],
+};
+
+/// What the supervisor records of the lower limb.
+const LOWER_RECORDS: [Input; 6] = [
+    record(Topic::TaskState, 64),
+    record(Topic::BodyState, 64),
+    record(Topic::JointReference, 64),
+    record(Topic::JointCommandCopy, 128),
+    record(Topic::JointStateCopy, 128),
+    record(Topic::Intent, 64),
+];
+
+/// [`LOWER_RECORDS`], and the IMU's samples and the EMG's frames where device drivers publish
+/// them: the devices' rates and gaps in the summary.
+const LOWER_RECORDS_ON_DEVICES: [Input; 8] = {
+    let mut a = [record(Topic::Imu, 64); 8];
+    let mut i = 0;
+    while i < LOWER_RECORDS.len() {
+        a[i] = LOWER_RECORDS[i];
+        i += 1;
+    }
+    a[7] = record(Topic::Emg, 64);
+    a
 };
 
 const UPPER_LIMB: ChainSpec = ChainSpec {
@@ -671,18 +687,7 @@ const LOWER_LIMB_ON_DEVICES: ChainSpec = ChainSpec {
     ],
     // The emulated devices first (the drives process opens its adapter), then the drives.
     start_last: &[Stage::Plant, Stage::Drives],
-    // The simulated chain's, and the IMU's samples and the EMG's frames: the devices' rates and
-    // gaps in the summary.
-    supervisor_inputs: &[
-        record(Topic::TaskState, 64),
-        record(Topic::BodyState, 64),
-        record(Topic::JointReference, 64),
-        record(Topic::JointCommandCopy, 128),
-        record(Topic::JointStateCopy, 128),
-        record(Topic::Intent, 64),
-        record(Topic::Imu, 64),
-        record(Topic::Emg, 64),
-    ],
+    supervisor_inputs: &LOWER_RECORDS_ON_DEVICES,
     ..LOWER_LIMB
 };
 
