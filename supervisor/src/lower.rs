@@ -117,7 +117,8 @@ impl LowerLimb {
             last_command: None,
             sensor_to_reference: new_histogram(),
             state_to_command: new_histogram(),
-            t0: MonoTime(0),
+            // Until the chain is up, events count from the launch (not from the clock's zero).
+            t0: exo_runtime::clock::now(),
             support_x_m: cfg.cartesian.support_x_m,
             sensor_budget_us: 1e6 / cfg.plant.sensor_rate_hz,
             joint_budget_us: 1e6 / cfg.joint.rate_hz,

@@ -125,7 +125,8 @@ impl UpperLimb {
             record_to_angles: new_histogram(),
             sample_to_angles: new_histogram(),
             rows: Vec::new(),
-            t0: MonoTime(0),
+            // Until the chain is up, events count from the launch (not from the clock's zero).
+            t0: exo_runtime::clock::now(),
             period_us: 1e6 / cfg.plant.arm.fastrak.rate_hz,
         })
     }
