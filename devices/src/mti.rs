@@ -10,7 +10,7 @@
 //! reads (packet counter, sample time, acceleration, rate of turn, magnetic field,
 //! temperature, status word) and refuses others (the on-board orientation filter's outputs)
 //! with an invalid-parameter error; a configuration message in the measurement state is
-//! refused with an invalid-message error **[UNVERIFIED: what a real MTi answers there]**.
+//! refused with an invalid-message error **\[UNVERIFIED: what a real MTi answers there\]**.
 
 use crate::xsens::{self, Precision, Splitter, error_code, mid, status, xdi};
 
@@ -26,7 +26,7 @@ pub struct Ranges {
 }
 
 impl Default for Ranges {
-    /// ±16 g, ±2000 °/s, ±8 a.u. (MTi-1-series datasheet figures **[UNVERIFIED]**).
+    /// ±16 g, ±2000 °/s, ±8 a.u. (MTi-1-series datasheet figures **\[UNVERIFIED\]**).
     fn default() -> Self {
         Self {
             accel_mps2: 16.0 * 9.80665,

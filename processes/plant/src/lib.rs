@@ -995,7 +995,7 @@ impl Plant {
     }
 
     /// One period under motor torques (per leg, N·m) the plant's own drives did not decide:
-    /// the emulated drives on a bus ([`emulated_bus`]); the brakes hold while `enabled` is
+    /// the emulated drives on a bus ([`exo_emulators::emulated_bus`]); the brakes hold while `enabled` is
     /// false. No joint state: the drives report it over the bus. The sensors as
     /// [`Plant::step_deferred`].
     pub fn step_driven(&mut self, motor: [f64; LOWER_LIMB_JOINTS], enabled: bool, now: MonoTime) {
