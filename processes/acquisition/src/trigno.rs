@@ -218,8 +218,11 @@ fn session(
     let mut stream = TrignoStream::new(cfg, rate, endian).resuming(*carry);
     let mut buf = [0u8; 4096];
     let started = clock::now();
-    let check_ns = (cfg.sensor_check_ms * 1e6) as u64;
+    // One sensor asked at a time, in turn, each once per `sensor_check_ms`: a question holds
+    // up the data port's reading until its answer, so never all of them at once.
+    let check_ns = (cfg.sensor_check_ms * 1e6 / cfg.sensors.len().max(1) as f64) as u64;
     let mut next_check = started.0 + check_ns;
+    let mut turn = 0usize;
     let mut last_data: Option<MonoTime> = None;
     let result = loop {
         if stop() {
@@ -265,22 +268,24 @@ fn session(
             _ => {}
         }
         // A sensor turned off (or back on) while streaming: its channel reads zeros.
-        if now.0 >= next_check {
+        if now.0 >= next_check
+            && let Some(s) = cfg.sensors.get(turn)
+        {
             next_check = now.0 + check_ns;
-            for (k, s) in cfg.sensors.iter().enumerate() {
-                let active = is_yes(&cmds.ask(&format!("SENSOR {s} ACTIVE?"))?) == Some(true);
-                if active == off[k] {
-                    off[k] = !active;
-                    if active {
-                        tracing::info!("trigno: sensor {s} active again");
-                    } else {
-                        let mut c = stream.carry();
-                        c.counters.sensors_missing += 1;
-                        stream = stream.with_counters(c.counters);
-                        tracing::warn!(
-                            "trigno: sensor {s} is no longer active (its channel streams zeros)"
-                        );
-                    }
+            let k = turn;
+            turn = (turn + 1) % cfg.sensors.len();
+            let active = is_yes(&cmds.ask(&format!("SENSOR {s} ACTIVE?"))?) == Some(true);
+            if active == off[k] {
+                off[k] = !active;
+                if active {
+                    tracing::info!("trigno: sensor {s} active again");
+                } else {
+                    let mut c = stream.carry();
+                    c.counters.sensors_missing += 1;
+                    stream = stream.with_counters(c.counters);
+                    tracing::warn!(
+                        "trigno: sensor {s} is no longer active (its channel streams zeros)"
+                    );
                 }
             }
         }

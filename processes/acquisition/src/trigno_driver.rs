@@ -47,7 +47,8 @@ pub struct TrignoConfig {
     pub reconnect_ms: f64,
     /// A value beyond this many times the sensors' range is the stream misaligned.
     pub misaligned_over_range: f64,
-    /// How often the configured sensors are asked whether they are active while streaming, ms.
+    /// How often each configured sensor is asked whether it is active while streaming, ms (one
+    /// sensor at a time, in turn).
     pub sensor_check_ms: f64,
 }
 
