@@ -2,7 +2,7 @@
 //! recorder's, which never wait on an event, drained on absolute deadlines.
 
 use crate::layout::Layout;
-use crate::recorder::{DRAIN_PERIOD_NS, RecordError, channels};
+use crate::recorder::{DRAIN_PERIOD_NS, RecordError, channels_of};
 use exo_runtime::domain::Domain;
 use exo_runtime::node::{AnyTap, open_tap};
 use exo_runtime::topic::{MAX_BUFFER, Qos};
@@ -44,10 +44,15 @@ fn open(
 
 /// Every topic of the profile (the 1 kHz pair's own through their mirrors) and each stage's
 /// status service, with the rate measured over `seconds`.
-pub fn topics(domain: &str, profile: Profile, seconds: f64) -> Result<Vec<TopicInfo>, RecordError> {
+pub fn topics(
+    domain: &str,
+    profile: Profile,
+    devices: exo_types::runtime::Devices,
+    seconds: f64,
+) -> Result<Vec<TopicInfo>, RecordError> {
     signals::install();
     let (d, node) = open(domain)?;
-    let chans = channels(profile);
+    let chans = channels_of(profile, devices);
     let taps: Vec<Box<dyn AnyTap>> = chans
         .iter()
         .map(|(n, k)| open_tap(&node, n, *k, Qos::Queue(MAX_BUFFER)))
@@ -89,11 +94,12 @@ pub fn topics(domain: &str, profile: Profile, seconds: f64) -> Result<Vec<TopicI
 pub fn echo(
     domain: &str,
     profile: Profile,
+    devices: exo_types::runtime::Devices,
     topic: &str,
     count: Option<u64>,
     mut f: impl FnMut(serde_json::Value) -> bool,
 ) -> Result<u64, RecordError> {
-    let chans = channels(profile);
+    let chans = channels_of(profile, devices);
     let Some((_, kind)) = chans.iter().find(|(n, _)| n == topic) else {
         return Err(RecordError::Usage(format!(
             "no topic {topic} in the {} profile (exo topics lists them: {})",
@@ -149,7 +155,7 @@ impl Watch {
         devices: exo_types::runtime::Devices,
     ) -> Result<Watch, RecordError> {
         let (d, node) = open(domain)?;
-        let taps = crate::recorder::channels_of(profile, devices)
+        let taps = channels_of(profile, devices)
             .into_iter()
             .map(|(n, k)| open_tap(&node, &n, k, Qos::Queue(MAX_BUFFER)).map(|t| (n, t)))
             .collect::<Result<_, _>>()

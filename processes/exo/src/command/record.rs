@@ -23,6 +23,19 @@ pub(crate) fn profile_of(cli: &Cli, p: Option<RunProfile>) -> anyhow::Result<Pro
     })
 }
 
+/// The running chain's devices: the run's effective configuration in its domain folder (`exo
+/// run` writes it there), else --config.
+pub(crate) fn devices_of(cli: &Cli, domain: &str) -> anyhow::Result<exo_types::runtime::Devices> {
+    let run_toml = exo_runtime::domain::Domain::new(domain)?
+        .root()
+        .join("run.toml");
+    Ok(if run_toml.exists() {
+        exo_runtime::load_runtime(Some(&run_toml))?.devices
+    } else {
+        exo_runtime::load_runtime(cli.config.as_deref())?.devices
+    })
+}
+
 /// `exo topics`.
 pub fn topics(cli: &Cli, a: &TopicsArgs) -> anyhow::Result<Outcome> {
     let domain = domain_of(cli, "topics")?;
@@ -32,7 +45,8 @@ pub fn topics(cli: &Cli, a: &TopicsArgs) -> anyhow::Result<Outcome> {
             a.seconds
         )));
     }
-    let list = exo_record::live::topics(&domain, profile_of(cli, a.profile)?, a.seconds)?;
+    let devices = devices_of(cli, &domain)?;
+    let list = exo_record::live::topics(&domain, profile_of(cli, a.profile)?, devices, a.seconds)?;
     match a.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&list)?),
         Format::Table => {
@@ -56,8 +70,9 @@ pub fn echo(cli: &Cli, a: &EchoArgs) -> anyhow::Result<Outcome> {
     use std::io::Write as _;
     let domain = domain_of(cli, "echo")?;
     let profile = profile_of(cli, a.profile)?;
+    let devices = devices_of(cli, &domain)?;
     let mut out = std::io::stdout().lock();
-    exo_record::live::echo(&domain, profile, &a.topic, a.count, |v| {
+    exo_record::live::echo(&domain, profile, devices, &a.topic, a.count, |v| {
         // A closed pipe (`exo echo … | head`) ends the echo.
         writeln!(out, "{v}").and_then(|_| out.flush()).is_ok()
     })?;

@@ -26,16 +26,8 @@ pub fn execute(cli: &Cli, a: &TopArgs) -> anyhow::Result<Outcome> {
         return Err(usage(format!("--seconds {} (must be > 0)", a.seconds)));
     }
     let profile = super::record::profile_of(cli, a.profile)?;
-    // The drive side as the running chain has it: the run's effective configuration in its
-    // domain folder (`exo run` writes it there), else --config.
-    let run_toml = exo_runtime::domain::Domain::new(&domain)?
-        .root()
-        .join("run.toml");
-    let devices = if run_toml.exists() {
-        exo_runtime::load_runtime(Some(&run_toml))?.devices
-    } else {
-        exo_runtime::load_runtime(cli.config.as_deref())?.devices
-    };
+    // The devices as the running chain has them.
+    let devices = super::record::devices_of(cli, &domain)?;
     let stages: Vec<exo_types::Stage> = exo_types::topology::chain_of(profile, devices)
         .stages
         .iter()
