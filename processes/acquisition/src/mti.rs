@@ -42,20 +42,9 @@ pub fn spawn(
     helper: Helper,
     stats: Arc<Mutex<MtiStats>>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
-    std::thread::Builder::new()
-        .name("mti".into())
-        .spawn(move || {
-            let run = || -> anyhow::Result<()> {
-                let node = helper.node("exo-acquisition-mti")?;
-                let mut publisher = helper.output::<ImuSample>(&node, Topic::Imu)?;
-                read_loop(&cfg, limits, &port, &signals::requested, &stats, &mut |s| {
-                    publisher.publish(s, clock::now());
-                })
-            };
-            if let Err(e) = run() {
-                tracing::error!("mti reader stopped: {e}");
-            }
-        })
+    helper.spawn_publishing::<ImuSample, _>("mti", Topic::Imu, move |out| {
+        read_loop(&cfg, limits, &port, &signals::requested, &stats, out)
+    })
 }
 
 /// The reader: open, configure, read, reopen, until `stop()`. Every sample goes to `out`, and

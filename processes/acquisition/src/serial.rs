@@ -48,25 +48,8 @@ pub fn spawn(
     helper: Helper,
     stats: Arc<Mutex<TrackerStats>>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
-    std::thread::Builder::new()
-        .name("fastrak".into())
-        .spawn(move || {
-            if let Err(e) = run(&cfg, &port, &helper, &stats) {
-                tracing::error!("fastrak reader stopped: {e}");
-            }
-        })
-}
-
-fn run(
-    cfg: &FastrakConfig,
-    port: &Path,
-    helper: &Helper,
-    stats: &Mutex<TrackerStats>,
-) -> anyhow::Result<()> {
-    let node = helper.node("exo-acquisition-fastrak")?;
-    let mut publisher = helper.output::<TrackerFrame>(&node, Topic::Tracker)?;
-    read_loop(cfg, port, &signals::requested, stats, &mut |f| {
-        publisher.publish(f, clock::now());
+    helper.spawn_publishing::<TrackerFrame, _>("fastrak", Topic::Tracker, move |out| {
+        read_loop(&cfg, &port, &signals::requested, &stats, out)
     })
 }
 

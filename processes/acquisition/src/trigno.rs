@@ -66,21 +66,14 @@ pub fn spawn(
     helper: Helper,
     stats: Arc<Mutex<TrignoStats>>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
-    std::thread::Builder::new()
-        .name("trigno".into())
-        .spawn(move || {
-            let run = || -> anyhow::Result<()> {
-                let node = helper.node("exo-acquisition-trigno")?;
-                let mut publisher = helper.output::<EmgFrame>(&node, Topic::Emg)?;
-                read_loop(&cfg, &domain_root, &signals::requested, &stats, &mut |f| {
-                    publisher.publish(f, clock::now());
-                });
-                Ok(())
-            };
-            if let Err(e) = run() {
-                tracing::error!("trigno reader stopped: {e}");
-            }
-        })
+    helper.spawn_publishing::<EmgFrame, std::convert::Infallible>(
+        "trigno",
+        Topic::Emg,
+        move |out| {
+            read_loop(&cfg, &domain_root, &signals::requested, &stats, out);
+            Ok(())
+        },
+    )
 }
 
 /// The command port: a command, its reply.

@@ -231,6 +231,38 @@ impl Helper {
         check_output::<T>(spec, topic)?;
         Ok(PublisherPort::new(node, topic.name())?)
     }
+
+    /// A device reader's thread, named `name`: its own node (`exo-<stage>-<name>`) and a
+    /// publisher on `topic`, then `read` with a sink that publishes each message it is handed,
+    /// stamped now, until `read` returns (a stop signal); a failure is logged.
+    pub fn spawn_publishing<T, E>(
+        self,
+        name: &'static str,
+        topic: Topic,
+        read: impl FnOnce(&mut dyn FnMut(T)) -> Result<(), E> + Send + 'static,
+    ) -> std::io::Result<std::thread::JoinHandle<()>>
+    where
+        T: Message + 'static,
+        E: std::fmt::Display,
+    {
+        std::thread::Builder::new()
+            .name(name.into())
+            .spawn(move || {
+                let node = format!("exo-{}-{name}", self.stage.lower());
+                let publisher = self
+                    .node(&node)
+                    .and_then(|n| self.output::<T>(&n, topic).map(|p| (n, p)));
+                let (_node, mut publisher) = match publisher {
+                    Ok(p) => p,
+                    Err(e) => return tracing::error!("{name} reader: {e}"),
+                };
+                if let Err(e) = read(&mut |m| {
+                    publisher.publish(m, crate::clock::now());
+                }) {
+                    tracing::error!("{name} reader stopped: {e}");
+                }
+            })
+    }
 }
 
 /// Runs a stage process: sets everything up, runs `body`, maps errors to exit codes.
