@@ -14,10 +14,8 @@
 //!   the emulated drive alike.
 //! - [`xsens`]: the Xsens MTi's Xbus frames, configuration messages and MTData2 items (all
 //!   four precisions), for an IMU driver and its emulator.
-//! - [`mti`]: an MTi's side of that protocol (configuration and measurement states, output
-//!   configuration, reset, MTData2 at each item's frequency, clipping), for the emulator.
-//! - [`trigno`]: the Delsys Trigno SDK server's command packets and EMG float stream, and a
-//!   base's side of the command port, for an EMG driver and its emulator.
+//! - [`trigno`]: the Delsys Trigno SDK server's command packets and EMG float stream, for an
+//!   EMG driver and its emulator.
 //! - [`drive_guard`]: what every drive side does with the joint stage's torque commands
 //!   (acceptance, watchdog, trip latch), the simulated drives' and the drives process's alike.
 //! - [`slcan`]: the Lawicel ASCII protocol of serial-line CAN adapters: lines, commands,
@@ -30,7 +28,6 @@ pub mod can;
 pub mod canopen;
 pub mod drive_guard;
 pub mod fastrak;
-pub mod mti;
 pub mod slcan;
 pub mod trigno;
 pub mod xsens;

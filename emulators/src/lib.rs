@@ -8,10 +8,12 @@
 //! - [`canopen_drive`]: one CiA 402 drive on CANopen (NMT, SDO, PDO mapping, SYNC-driven
 //!   TPDOs, the RPDO deadline, heartbeat, EMCY, faults on demand).
 //! - [`emulated_bus`]: the lower limb's three drives on one bus, in joint units.
-//! - [`mti`]: the lumbar IMU as an Xsens MTi on a serial line, with staged unplugs, garbage
-//!   and clipping.
-//! - [`trigno`]: the EMG as a Delsys Trigno base behind its SDK server, with the server gone,
-//!   a sensor off and a misaligned stream.
+//! - [`mti_device`]: an MTi's side of Xbus (configuration and measurement states, output
+//!   configuration, reset, MTData2 at each item's frequency, clipping); [`mti`]: the lumbar
+//!   IMU as such a device on a serial line, with staged unplugs, garbage and clipping.
+//! - [`trigno_base`]: a Trigno base's side of the SDK server's command port; [`trigno`]: the
+//!   EMG as such a base behind its server, with the server gone, a sensor off and a
+//!   misaligned stream.
 //! - [`slcan`] and [`serve`] (the `serve` feature): the serving loops: an SLCAN adapter, the
 //!   MTi on a pseudo-terminal, the Trigno server on localhost TCP.
 #![deny(missing_docs)]
@@ -20,8 +22,10 @@
 pub mod canopen_drive;
 pub mod emulated_bus;
 pub mod mti;
+pub mod mti_device;
 #[cfg(feature = "serve")]
 pub mod serve;
 #[cfg(feature = "serve")]
 pub mod slcan;
 pub mod trigno;
+pub mod trigno_base;

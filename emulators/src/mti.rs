@@ -1,11 +1,11 @@
 //! The lumbar IMU as an Xsens MTi on a serial line (`runtime.devices = "emulated"`): the
 //! simulated IMU's specific force, rate and field, sampled at the plant's sensor rate, through
-//! an emulated device ([`exo_devices::mti::MtiDevice`]: configuration, output configuration,
+//! an emulated device ([`crate::mti_device::MtiDevice`]: configuration, output configuration,
 //! MTData2, clipping), with the faults a run stages on it: unplugged (the line closed, then
 //! plugged back: a device powering up again), garbage on the line, a rate beyond the
 //! gyroscope's range (every sample clipped). Pure: the process owns the pseudo-terminal.
 
-use exo_devices::mti::{DeviceCounters, Measurement, MtiDevice, Ranges};
+use crate::mti_device::{DeviceCounters, Measurement, MtiDevice, Ranges};
 use exo_types::ConfigError;
 use serde::{Deserialize, Serialize};
 

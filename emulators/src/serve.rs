@@ -80,7 +80,7 @@ pub fn serve_mti(
 #[derive(Clone, Copy, Debug, Default)]
 pub struct TrignoServed {
     /// The base's counts.
-    pub base: exo_devices::trigno::BaseCounters,
+    pub base: crate::trigno_base::BaseCounters,
     /// Connections accepted (command and data).
     pub connections: u64,
     /// Connections refused while the server was gone.

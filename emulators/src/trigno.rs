@@ -2,11 +2,12 @@
 //! the simulated electrodes' 1 kHz signal resampled (linear interpolation) to the base's rate,
 //! 1925.93 Hz native or 2000 Hz upsampled, and streamed in the base's 13.5 ms frames of 26 or
 //! 27 samples of all 16 channels while started; the command port answered by
-//! [`exo_devices::trigno::Base`]. Staged faults: the server gone (every connection closed and
+//! [`crate::trigno_base::Base`]. Staged faults: the server gone (every connection closed and
 //! refused for the fault's duration), a sensor off (its channel zeros, `ACTIVE?` = `NO`), stray
 //! bytes on the data port (the float stream misaligned). Pure: the process owns the sockets.
 
-use exo_devices::trigno::{Base, CHANNELS, encode_sample};
+use crate::trigno_base::Base;
+use exo_devices::trigno::{CHANNELS, encode_sample};
 use exo_types::ConfigError;
 use serde::{Deserialize, Serialize};
 

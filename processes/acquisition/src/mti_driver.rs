@@ -517,7 +517,7 @@ pub fn rejections(c: &MtiCounters, into: &mut StageCounters) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exo_devices::mti::{Measurement, MtiDevice, Ranges, State};
+    use exo_emulators::mti_device::{Measurement, MtiDevice, Ranges, State};
 
     const MS: u64 = 1_000_000;
 

@@ -12,7 +12,7 @@
 //! with an invalid-parameter error; a configuration message in the measurement state is
 //! refused with an invalid-message error **\[UNVERIFIED: what a real MTi answers there\]**.
 
-use crate::xsens::{self, Precision, Splitter, error_code, mid, status, xdi};
+use exo_devices::xsens::{self, Precision, Splitter, error_code, mid, status, xdi};
 
 /// A sensor's full-scale ranges (beyond them it clips).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -346,7 +346,7 @@ impl MtiDevice {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::xsens::{Message, parse_mtdata2};
+    use exo_devices::xsens::{Message, parse_mtdata2};
 
     fn messages(bytes: &[u8]) -> Vec<(u8, Vec<u8>)> {
         let mut v = Vec::new();
