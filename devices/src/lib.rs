@@ -16,8 +16,6 @@
 //!   four precisions), for an IMU driver and its emulator.
 //! - [`trigno`]: the Delsys Trigno SDK server's command packets and EMG float stream, for an
 //!   EMG driver and its emulator.
-//! - [`drive_guard`]: what every drive side does with the joint stage's torque commands
-//!   (acceptance, watchdog, trip latch), the simulated drives' and the drives process's alike.
 //! - [`slcan`]: the Lawicel ASCII protocol of serial-line CAN adapters: lines, commands,
 //!   replies, and an adapter's side for the emulator (the drives' CAN link without a kernel
 //!   CAN driver).
@@ -26,7 +24,6 @@
 
 pub mod can;
 pub mod canopen;
-pub mod drive_guard;
 pub mod fastrak;
 pub mod slcan;
 pub mod trigno;

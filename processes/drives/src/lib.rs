@@ -7,10 +7,12 @@
 //! - [`config`]: `[drives]`, the link, the bus timing and each joint's drive with its units
 //!   (encoder increments, per mille of rated torque, gear), converted to SI here and nowhere
 //!   else;
+//! - [`guard`]: what every drive side does with the joint stage's torque commands
+//!   (acceptance, watchdog, trip latch), this process's and the plant's simulated drives' alike.
 //! - [`master`]: start-up (NMT, SDO configuration of mode, limits, heartbeat, PDO mappings),
 //!   each cycle's frames (RPDO1 controlword and target torque, SYNC), what the drives send
 //!   (TPDOs, heartbeats, EMCYs), and the safety decision: the joint stage's command through
-//!   the same guard as the simulated drives (`exo_devices::drive_guard`), and every drive off,
+//!   the same guard as the simulated drives ([`guard`]), and every drive off,
 //!   latched, on a drive's fault, emergency, lost heartbeat or lost process data;
 //! - [`node`]: the stage on the chain (one cycle per SYNC period over a [`master::Link`]).
 //!
@@ -19,6 +21,7 @@
 #![deny(missing_docs)]
 
 pub mod config;
+pub mod guard;
 pub mod master;
 pub mod node;
 #[cfg(feature = "process")]

@@ -9,12 +9,12 @@
 //! [`Link`], which the process implements over SLCAN and tests over an emulated bus.
 
 use crate::config::{Config, JointDrive};
+use crate::guard::Drives;
 use exo_devices::can::Frame;
 use exo_devices::canopen::{
     Address, Cob, Emcy, Mode, Nmt, NmtState, NodeId, SdoRequest, SdoResponse, State402, classify,
     cw, mapping_entry, parse_heartbeat, rpdo_id, sync, towards_operation_enabled, tpdo_id,
 };
-use exo_devices::drive_guard::Drives;
 use exo_types::{
     Header, JointCommand, JointState, LOWER_LIMB_JOINTS, MonoTime, Stage, StageCounters, drive,
 };

@@ -35,7 +35,7 @@ pub mod process;
 
 pub mod arm;
 /// The drive side's acceptance, watchdog and trip latch, shared with the drives process.
-pub use exo_devices::drive_guard as drives;
+pub use exo_drives::guard as drives;
 pub mod node;
 mod noise;
 
