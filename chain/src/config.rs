@@ -101,41 +101,27 @@ impl ExoConfig {
     }
 
     /// [`ExoConfig::validate`], and what only a run's final settings can say (after the
-    /// command line's `--devices`): staged drive faults need the emulated drives.
+    /// command line's `--devices`): faults staged on a device need the emulated devices.
     pub fn validate_run(&self) -> Result<(), exo_types::ConfigError> {
         self.validate()?;
-        if self.runtime.devices == exo_types::runtime::Devices::Simulated
-            && !self.plant.drive_faults.is_empty()
-        {
-            return Err(exo_types::ConfigError::new(
-                "plant",
-                "drive_faults",
-                self.plant.drive_faults.len(),
-                "set only with runtime.devices = \"emulated\" or --devices emulated (they \
-                 fault the emulated drives)",
-            ));
-        }
-        if self.runtime.devices == exo_types::runtime::Devices::Simulated
-            && !self.plant.imu_faults.is_empty()
-        {
-            return Err(exo_types::ConfigError::new(
-                "plant",
-                "imu_faults",
-                self.plant.imu_faults.len(),
-                "set only with runtime.devices = \"emulated\" or --devices emulated (they \
-                 fault the emulated MTi)",
-            ));
-        }
-        if self.runtime.devices == exo_types::runtime::Devices::Simulated
-            && !self.plant.trigno_faults.is_empty()
-        {
-            return Err(exo_types::ConfigError::new(
-                "plant",
-                "trigno_faults",
-                self.plant.trigno_faults.len(),
-                "set only with runtime.devices = \"emulated\" or --devices emulated (they \
-                 fault the emulated Trigno)",
-            ));
+        // Faults staged on an emulated device need the emulated devices.
+        if self.runtime.devices == exo_types::runtime::Devices::Simulated {
+            let staged = [
+                ("drive_faults", self.plant.drive_faults.len(), "drives"),
+                ("imu_faults", self.plant.imu_faults.len(), "MTi"),
+                ("trigno_faults", self.plant.trigno_faults.len(), "Trigno"),
+            ];
+            if let Some((field, n, device)) = staged.into_iter().find(|(_, n, _)| *n > 0) {
+                return Err(exo_types::ConfigError::new(
+                    "plant",
+                    field,
+                    n,
+                    format!(
+                        "set only with runtime.devices = \"emulated\" or --devices emulated \
+                         (they fault the emulated {device})"
+                    ),
+                ));
+            }
         }
         if self.runtime.devices == exo_types::runtime::Devices::Emulated
             && self.runtime.profile == exo_types::topology::Profile::LowerLimb
@@ -604,6 +590,30 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("lower-limb") && e.contains("upper-limb"), "{e}");
+    }
+
+    #[test]
+    fn faults_staged_on_a_device_are_refused_by_name_without_the_emulated_devices() {
+        for (staged, field) in [
+            (
+                "[[plant.drive_faults]]\nnode_id = 2\nat_s = 1.0\nkind = \"fault\"\n",
+                "drive_faults",
+            ),
+            (
+                "[[plant.imu_faults]]\nat_s = 1.0\nfor_s = 1.0\nkind = \"unplug\"\n",
+                "imu_faults",
+            ),
+            (
+                "[[plant.trigno_faults]]\nat_s = 1.0\nfor_s = 1.0\nkind = \"gone\"\n",
+                "trigno_faults",
+            ),
+        ] {
+            let mut cfg = ExoConfig::parse(staged, "x.toml").unwrap();
+            let e = cfg.validate_run().unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains("emulated"), "{e}");
+            cfg.runtime.devices = exo_types::runtime::Devices::Emulated;
+            cfg.validate_run().unwrap();
+        }
     }
 
     #[test]
