@@ -44,7 +44,7 @@ fn the_synergy_network_path_allocates_nothing() {
     let mut model = SynergyModel::untrained(synergies, 4, &[16, 16], vec![0, 1, 2], 5).unwrap();
     // Stay on the network path (never out of range) and keep its velocities small.
     model.feature_max = vec![100.0; model.features()];
-    model.target_scale_radps = vec![0.01; 3];
+    model.target_scale = vec![0.01; 3];
     let mut chain = Chain::new(&cfg).unwrap();
     chain.synergy = exo_synergy::Synergy::with_model(&cfg.synergy, Some(model)).unwrap();
     for _ in 0..2000 {

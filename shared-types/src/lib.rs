@@ -535,7 +535,7 @@ wire! {
 
 wire! {
     /// Patient intent, estimated from EMG by the synergy stage at the outer-loop rate.
-    #[type_name("exo.PatientIntent.v4")]
+    #[type_name("exo.PatientIntent.v5")]
     pub struct PatientIntent {
         /// Common header; `origin_ns` is the instant of the newest EMG sample used.
         pub header: Header,
@@ -549,11 +549,17 @@ wire! {
         pub velocity_radps: [f64; MAX_JOINTS],
         /// Patient joint angle offset: the integral of the published velocity, rad, per joint.
         pub offset_rad: [f64; MAX_JOINTS],
+        /// The network's predicted patient joint angle θ_p, rad (the chain's joint convention),
+        /// for the joints whose bit is set in `angle_valid_mask` (a model with angle outputs,
+        /// while the network drives); 0 elsewhere.
+        pub angle_rad: [f64; MAX_JOINTS],
         /// Bit j set: joint j has a healthy EMG pair and carries patient intent.
         pub joint_valid_mask: u16,
         /// Bit c set: channel c is flat, saturated or off the skin ([`IntentSource`] says
         /// what the stage did about it).
         pub unhealthy_mask: u16,
+        /// Bit j set: `angle_rad[j]` holds the network's angle of joint j.
+        pub angle_valid_mask: u16,
         /// Number of valid channels.
         pub channels: u8,
         /// Number of valid joints.
@@ -562,6 +568,8 @@ wire! {
         pub synergies: u8,
         /// Where the velocities came from, an [`IntentSource`] code.
         pub source: u8,
+        /// Explicit padding, always zero.
+        pub _reserved: [u8; 6],
     }
 }
 
@@ -853,7 +861,7 @@ mod tests {
         assert_eq!(size_of::<FootLoad>(), 296);
         assert_eq!(size_of::<JointState>(), 424);
         assert_eq!(size_of::<BodyState>(), 552);
-        assert_eq!(size_of::<PatientIntent>(), 600);
+        assert_eq!(size_of::<PatientIntent>(), 664);
         assert_eq!(size_of::<JointReference>(), 416);
         assert_eq!(size_of::<JointCommand>(), 320);
         assert_eq!(size_of::<TaskState>(), 440);

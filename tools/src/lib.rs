@@ -6,6 +6,9 @@
 //! - [`sts`]: sit-to-stand transitions and their metrics on recordings (`exo imu sts`).
 //! - [`synergy`]: muscle synergies of an EMG recording, the training protocol of the intent
 //!   network in simulation, its evaluation (`exo synergy extract|train|evaluate`).
+//! - [`intent`]: the intent network on real recordings (EMG with a knee goniometer): trained,
+//!   evaluated frame by frame, cross-validated leaving one subject out
+//!   (`exo synergy train --recordings`, `exo synergy evaluate --recording`, `exo synergy crossval`).
 //! - [`arm`]: FASTRAK recordings, the phantom, calibration and offline tracking (`exo phantom`,
 //!   `exo calibrate`, `exo track`, `exo fastrak record`).
 //! - [`arm7`]: the 7-DoF arm's IK, swivel sweeps and the reaching exercise (`exo arm`).
@@ -22,6 +25,7 @@ pub mod arm7;
 pub mod data;
 pub mod error;
 pub mod imu;
+pub mod intent;
 pub mod report;
 pub mod sts;
 pub mod synergy;

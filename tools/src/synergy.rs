@@ -248,10 +248,13 @@ pub struct EmgCsv {
     pub names: Vec<String>,
     /// Samples per channel, V.
     pub channels: Vec<Vec<f64>>,
+    /// The knee goniometer (`knee_angle_deg` column), degrees, where the file has one.
+    pub knee_angle_deg: Option<Vec<f64>>,
 }
 
-/// Reads a CSV with a `t_s` column and `emg_*_mV` (or `emg_*_V`) columns; other columns are
-/// ignored. `.gz` files are decompressed. Every row must parse; time must increase evenly.
+/// Reads a CSV with a `t_s` column, `emg_*_mV` (or `emg_*_V`) columns and optionally a
+/// `knee_angle_deg` column; other columns are ignored. `.gz` files are decompressed. Every row
+/// must parse; time must increase evenly.
 pub fn read_emg_csv(path: &Path) -> Result<EmgCsv> {
     let file =
         std::fs::File::open(path).with_context(|| format!("{}: cannot open", path.display()))?;
@@ -293,6 +296,8 @@ pub fn read_emg_csv(path: &Path) -> Result<EmgCsv> {
     if cols.is_empty() {
         bail!("{}: no emg_*_mV columns", path.display());
     }
+    let knee_col = headers.iter().position(|h| h == "knee_angle_deg");
+    let mut knee = Vec::new();
     let mut t = Vec::new();
     let mut channels = vec![Vec::new(); cols.len()];
     for (row, rec) in csv.records().enumerate() {
@@ -318,6 +323,9 @@ pub fn read_emg_csv(path: &Path) -> Result<EmgCsv> {
         for (k, (i, name, scale)) in cols.iter().enumerate() {
             channels[k].push(parse(*i, name)? * scale);
         }
+        if let Some(i) = knee_col {
+            knee.push(parse(i, "knee_angle_deg")?);
+        }
     }
     if t.len() < 100 {
         bail!("{}: {} rows; need at least 100", path.display(), t.len());
@@ -341,6 +349,7 @@ pub fn read_emg_csv(path: &Path) -> Result<EmgCsv> {
         sample_rate_hz: 1.0 / dt,
         names: cols.into_iter().map(|c| c.1).collect(),
         channels,
+        knee_angle_deg: knee_col.map(|_| knee),
     })
 }
 
@@ -823,7 +832,7 @@ pub fn train(base: &ExoConfig, a: &TrainOptions) -> Result<Report> {
         model
             .joints
             .iter()
-            .zip(&t.validation_rmse_radps)
+            .zip(&t.validation_rmse)
             .map(|(j, r)| format!("{} {r:.3}", ["ankle", "knee", "hip"][usize::from(*j)]))
             .collect::<Vec<_>>()
             .join(", ")
@@ -868,7 +877,7 @@ pub fn train(base: &ExoConfig, a: &TrainOptions) -> Result<Report> {
         "k": model.k(),
         "vaf_curve": t.vaf_curve,
         "epochs": t.epochs,
-        "validation_rmse_radps": t.validation_rmse_radps,
+        "validation_rmse_radps": t.validation_rmse,
     });
     Ok(Report::new(text, &json))
 }

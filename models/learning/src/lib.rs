@@ -5,6 +5,7 @@
 //! - [`nmf`]: muscle-synergy extraction by non-negative matrix factorisation, VAF.
 //! - [`nnls`]: allocation-free non-negative least squares (online synergy activations).
 //! - [`mlp`]: a multilayer perceptron with Adam training and early stopping.
+//! - [`ridge`]: ridge regression, the linear baseline.
 //! - [`rng`]: the seeded generator of the offline fits.
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -12,4 +13,5 @@
 pub mod mlp;
 pub mod nmf;
 pub mod nnls;
+pub mod ridge;
 pub mod rng;

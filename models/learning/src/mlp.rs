@@ -201,6 +201,23 @@ impl Mlp {
         &s.a[..width]
     }
 
+    /// What the linear output layer reads for `x`: the last hidden layer's output (the input
+    /// itself for a network without hidden layers). Refitting the output layer on these is a
+    /// linear least-squares problem.
+    pub fn last_hidden(&self, x: &[f64]) -> Vec<f64> {
+        let mut a: Vec<f64> = x.iter().take(self.inputs()).copied().collect();
+        for layer in self.layers.iter().take(self.layers.len().saturating_sub(1)) {
+            a = (0..layer.outputs)
+                .map(|o| {
+                    let row = &layer.weights[o * layer.inputs..(o + 1) * layer.inputs];
+                    self.hidden
+                        .apply(layer.bias[o] + row.iter().zip(&a).map(|(w, v)| w * v).sum::<f64>())
+                })
+                .collect();
+        }
+        a
+    }
+
     /// Allocating convenience around [`Self::forward`].
     pub fn predict(&self, x: &[f64]) -> Vec<f64> {
         let mut s = self.scratch();
@@ -479,6 +496,22 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_output_layer_applied_to_the_last_hidden_output_is_the_network() {
+        let net = Mlp::new(&[3, 5, 4, 2], Activation::Tanh, 7).unwrap();
+        let x = [0.3, -1.2, 0.8];
+        let h = net.last_hidden(&x);
+        assert_eq!(h.len(), 4);
+        let out = net.layers.last().unwrap();
+        let y = net.predict(&x);
+        for (o, yo) in y.iter().enumerate() {
+            let z: f64 = out.bias[o] + (0..4).map(|i| out.weights[o * 4 + i] * h[i]).sum::<f64>();
+            assert!((z - yo).abs() < 1e-12);
+        }
+        let linear = Mlp::new(&[3, 2], Activation::Tanh, 1).unwrap();
+        assert_eq!(linear.last_hidden(&x), x.to_vec());
+    }
 
     #[test]
     #[allow(clippy::needless_range_loop)]

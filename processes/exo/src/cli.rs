@@ -621,12 +621,67 @@ pub enum SynergyCommand {
     /// Extract muscle synergies from an EMG recording (NMF of the normalised envelopes, VAF
     /// against k): writes envelopes.csv, vaf.csv, synergies.csv, activations.csv and PNGs.
     Extract(SynergyExtractArgs),
-    /// Run the training protocol in simulation (one joint at a time driven by the patient, the
-    /// rest automatic), extract the synergies and train the network; writes a model file.
+    /// Train the intent network, on the training protocol run in simulation (one joint at a
+    /// time driven by the patient, the rest automatic) or with --recordings on real recordings
+    /// (EMG with a knee goniometer: the knee's angle and velocity); writes a model file.
     Train(SynergyTrainArgs),
-    /// Evaluate a model in simulation: predicted against measured joint velocity on a fresh
-    /// protocol round, and the knees-then-hips exercise driven through the network.
+    /// Evaluate a model: in simulation (predicted against measured joint velocity on a fresh
+    /// protocol round, and knees-then-hips driven through the network), or with --recording
+    /// on a real recording frame by frame as the stage runs it (R², RMSE against the
+    /// goniometer, beside a linear baseline and a constant).
     Evaluate(SynergyEvaluateArgs),
+    /// Leave-one-subject-out cross-validation of the intent network on real recordings: per
+    /// task and pooled, the network against the linear baseline and a constant.
+    Crossval(SynergyCrossvalArgs),
+    /// Calibrate a model trained on recordings to a new subject: its output layer and linear
+    /// baseline refitted on the first seconds of the subject's recording; writes the
+    /// calibrated model and scores the rest of the recording before and after.
+    Calibrate(SynergyCalibrateArgs),
+}
+
+/// `exo synergy calibrate`.
+#[derive(Debug, clap::Args)]
+pub struct SynergyCalibrateArgs {
+    /// The trained model.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The new subject's recording (CSV with EMG and knee_angle_deg).
+    #[arg(long)]
+    pub recording: PathBuf,
+    /// Seconds to calibrate on, after the first second's settling.
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// The calibrated model to write.
+    #[arg(long)]
+    pub output: PathBuf,
+    /// Print JSON instead of tables.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+}
+
+/// How recordings' envelopes are normalised.
+pub use exo_tools::intent::NormaliseArg;
+
+/// The network trained on recordings (`train --recordings`, `crossval`).
+#[derive(Debug, clap::Args)]
+pub struct RecordedNetworkArgs {
+    /// How far the targets lead the EMG, ms (EMG precedes the motion it causes).
+    #[arg(long, default_value_t = 50.0)]
+    pub lead_ms: f64,
+    /// Envelope normalisation: each recording by its own peak (a calibration pass on the
+    /// patient), or by the training set's, kept in the model.
+    #[arg(long, value_enum, default_value_t = NormaliseArg::Recording)]
+    pub normalise: NormaliseArg,
+    /// Hidden-layer widths, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "32,32")]
+    pub hidden: Vec<usize>,
+    /// Cut-off of the goniometer's zero-phase low-pass before differentiating, Hz.
+    #[arg(long, default_value_t = 6.0)]
+    pub lowpass_hz: f64,
+    /// Cut-off of the EMG chain's linear envelope, Hz (kept in the model; the stage's
+    /// [synergy.chain] envelope_hz must match it).
+    #[arg(long, default_value_t = 6.0)]
+    pub envelope_hz: f64,
 }
 
 /// `exo synergy extract`.
@@ -672,6 +727,14 @@ pub struct SynergyTrainArgs {
     /// The model file to write.
     #[arg(long)]
     pub output: PathBuf,
+    /// Train on the real recordings in this folder (every *.csv and *.csv.gz with t_s,
+    /// emg_MUSCLE_mV and knee_angle_deg columns, as data/emg-lower-limb) instead of the
+    /// simulated protocol.
+    #[arg(long, conflicts_with_all = ["repetitions", "data"])]
+    pub recordings: Option<PathBuf>,
+    /// The network on recordings.
+    #[command(flatten)]
+    pub recorded: RecordedNetworkArgs,
     /// Protocol rounds (each: ankle, knee and hip, out and back; the rounds differ in
     /// amplitude, speed and primitive).
     #[arg(long, default_value_t = 4)]
@@ -703,12 +766,55 @@ pub struct SynergyEvaluateArgs {
     /// The model file.
     #[arg(long)]
     pub model: PathBuf,
+    /// Evaluate on this real recording (CSV with EMG and knee_angle_deg) instead of in
+    /// simulation.
+    #[arg(long)]
+    pub recording: Option<PathBuf>,
+    /// With --recording: its envelopes normalised by its own peak (a calibration pass), or
+    /// by the model's.
+    #[arg(long, value_enum, default_value_t = NormaliseArg::Recording, requires = "recording")]
+    pub normalise: NormaliseArg,
     /// Seed of the fresh protocol round (use one the model was not trained with).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, conflicts_with = "recording")]
     pub seed: u64,
-    /// Write PNGs (predicted against measured velocity; trunk in knees-then-hips) here.
+    /// Write PNGs (predicted against measured velocity; trunk in knees-then-hips) here; with
+    /// --recording, the PNG file of prediction against measurement.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Print JSON instead of tables.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+}
+
+/// `exo synergy crossval`.
+#[derive(Debug, clap::Args)]
+pub struct SynergyCrossvalArgs {
+    /// Folder of recordings (a recording's subject is the leading digits and capitals of its
+    /// file name, its task the name after the first _).
+    #[arg(long)]
+    pub recordings: PathBuf,
+    /// The network.
+    #[command(flatten)]
+    pub recorded: RecordedNetworkArgs,
+    /// Number of synergies [default: by VAF ≥ 90 %].
+    #[arg(long)]
+    pub k: Option<usize>,
+    /// Frames of activation history fed to the network.
+    #[arg(long, default_value_t = 8)]
+    pub history: usize,
+    /// Epoch cap.
+    #[arg(long, default_value_t = 150)]
+    pub epochs: usize,
+    /// Seed of the network's start.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Calibrate each model on the first seconds of the left-out recording (after its
+    /// settling) and score the rest, beside the uncalibrated model on the same frames.
+    #[arg(long)]
+    pub calibrate_s: Option<f64>,
+    /// Also write every fold's figures as CSV.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
     /// Print JSON instead of tables.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,

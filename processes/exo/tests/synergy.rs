@@ -296,3 +296,148 @@ fn the_network_trained_by_the_protocol_predicts_velocity_and_falls_back_when_it_
         "through the network: {e:?}"
     );
 }
+
+/// The intent network on people through the command line, bounded: trained on two subjects'
+/// standing knee flexion (carried recordings), evaluated and calibrated on a third's, and
+/// cross-validated over the three (a few epochs: the figures in the book come from the
+/// defaults; here the commands, their JSON and their refusals are checked).
+#[test]
+fn the_intent_network_on_recordings_trains_evaluates_calibrates_and_crossvalidates() {
+    let dir = tmp("recorded");
+    let recs = dir.join("recordings");
+    std::fs::create_dir_all(&recs).unwrap();
+    for name in ["5Npie", "3Apie", "1Apie"] {
+        let file = format!("{name}_standing_knee_flexion.csv.gz");
+        std::fs::copy(
+            exo_tools::data::carried(&format!("emg-lower-limb/{file}")),
+            recs.join(&file),
+        )
+        .unwrap();
+    }
+    let held = recs.join("1Apie_standing_knee_flexion.csv.gz");
+    let train_dir = dir.join("train");
+    std::fs::create_dir_all(&train_dir).unwrap();
+    for name in ["5Npie", "3Apie"] {
+        let file = format!("{name}_standing_knee_flexion.csv.gz");
+        std::fs::copy(recs.join(&file), train_dir.join(&file)).unwrap();
+    }
+    let model = dir.join("knee.model");
+    let run = |args: &[&str]| {
+        let o = exo().args(args).output().unwrap();
+        assert!(
+            o.status.success(),
+            "exo {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let p = |p: &Path| p.display().to_string();
+    let out = run(&[
+        "synergy",
+        "train",
+        "--recordings",
+        &p(&train_dir),
+        "--output",
+        &p(&model),
+        "--epochs",
+        "8",
+        "--hidden",
+        "8",
+        "--k",
+        "4",
+    ]);
+    assert!(out.contains("knee angle, knee velocity"), "{out}");
+    let m = SynergyModel::load(&model).unwrap();
+    assert_eq!(m.channel_names, ["rf", "bf", "vm", "st"]);
+    assert_eq!(m.training.recordings.len(), 2);
+    let json: serde_json::Value = serde_json::from_str(&run(&[
+        "synergy",
+        "evaluate",
+        "--model",
+        &p(&model),
+        "--recording",
+        &p(&held),
+        "--format",
+        "json",
+    ]))
+    .unwrap();
+    for key in [
+        "angle_r2",
+        "angle_rmse_rad",
+        "velocity_r2",
+        "velocity_rmse_radps",
+        "baseline_angle_r2",
+        "baseline_velocity_r2",
+        "samples",
+    ] {
+        assert!(json.get(key).is_some(), "{key} missing from {json}");
+    }
+    assert!(json["samples"].as_u64().unwrap() > 1000);
+    let png = dir.join("eval.png");
+    run(&[
+        "synergy",
+        "evaluate",
+        "--model",
+        &p(&model),
+        "--recording",
+        &p(&held),
+        "--plot",
+        &p(&png),
+    ]);
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    let calibrated = dir.join("knee-1A.model");
+    let json: serde_json::Value = serde_json::from_str(&run(&[
+        "synergy",
+        "calibrate",
+        "--model",
+        &p(&model),
+        "--recording",
+        &p(&held),
+        "--seconds",
+        "4",
+        "--output",
+        &p(&calibrated),
+        "--format",
+        "json",
+    ]))
+    .unwrap();
+    assert_eq!(json["calibration_frames"], 480);
+    let c = SynergyModel::load(&calibrated).unwrap();
+    assert_eq!(c.training.calibration_frames, 480);
+    assert_eq!(
+        c.synergies, m.synergies,
+        "a calibration keeps the synergies"
+    );
+    let json: serde_json::Value = serde_json::from_str(&run(&[
+        "synergy",
+        "crossval",
+        "--recordings",
+        &p(&recs),
+        "--epochs",
+        "4",
+        "--hidden",
+        "4",
+        "--calibrate-s",
+        "3",
+        "--format",
+        "json",
+    ]))
+    .unwrap();
+    let folds = json["folds"].as_array().unwrap();
+    // Three subjects, one task: each left out once, trained on the task and pooled.
+    assert_eq!(folds.len(), 6, "{json}");
+    assert!(folds.iter().all(|f| f["uncalibrated"].is_object()));
+    assert!(!json["summary"].as_array().unwrap().is_empty());
+    // Refused: a folder of one subject (nobody to leave out).
+    let one = dir.join("one");
+    std::fs::create_dir_all(&one).unwrap();
+    std::fs::copy(&held, one.join("1Apie_standing_knee_flexion.csv.gz")).unwrap();
+    let o = exo()
+        .args(["synergy", "crossval", "--recordings", &p(&one)])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("at least 2"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,8 +1,8 @@
 //! Online use of a trained model: each frame's normalised envelopes → synergy activations by
 //! NNLS with the synergy matrix fixed → the activation history → the network → patient joint
-//! velocities. Nothing allocates after [`Decoder::new`].
+//! velocities and angles. Nothing allocates after [`Decoder::new`].
 
-use crate::model::{MAX_HISTORY, ModelError, SynergyModel};
+use crate::model::{MAX_HISTORY, ModelError, Quantity, SynergyModel};
 use exo_learning::mlp::Scratch;
 use exo_learning::nnls::{MAX_K, MAX_M, Nnls};
 use exo_types::LOWER_LIMB_JOINTS;
@@ -37,6 +37,9 @@ pub struct Decoded {
     pub k: usize,
     /// Velocity per joint the network drives (rad/s); `None` for joints it does not.
     pub velocity_radps: [Option<f64>; LOWER_LIMB_JOINTS],
+    /// Angle per joint the network predicts (rad, the chain's joint convention); `None` for
+    /// joints it does not.
+    pub angle_rad: [Option<f64>; LOWER_LIMB_JOINTS],
     /// The first feature outside the training range (with the margin), if any: the velocities
     /// are then not to be trusted.
     pub out_of_range: Option<usize>,
@@ -131,8 +134,13 @@ impl Decoder {
         }
         let out = m.network.forward(&self.standardised, &mut self.scratch);
         let mut velocity_radps = [None; LOWER_LIMB_JOINTS];
-        for ((j, y), s) in m.joints.iter().zip(out).zip(&m.target_scale_radps) {
-            if let Some(v) = velocity_radps.get_mut(usize::from(*j)) {
+        let mut angle_rad = [None; LOWER_LIMB_JOINTS];
+        for (i, ((j, y), s)) in m.joints.iter().zip(out).zip(&m.target_scale).enumerate() {
+            let dest = match m.quantity(i) {
+                Quantity::Velocity => &mut velocity_radps,
+                Quantity::Angle => &mut angle_rad,
+            };
+            if let Some(v) = dest.get_mut(usize::from(*j)) {
                 *v = Some(y * s);
             }
         }
@@ -140,8 +148,15 @@ impl Decoder {
             activation: act,
             k,
             velocity_radps,
+            angle_rad,
             out_of_range,
         }
+    }
+
+    /// The network's standardised inputs of the last [`step`](Self::step) (what a linear
+    /// baseline on the same inputs reads).
+    pub fn standardised_features(&self) -> &[f64] {
+        &self.standardised
     }
 }
 

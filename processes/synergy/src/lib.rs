@@ -34,6 +34,7 @@ pub mod model;
 pub mod node;
 #[cfg(feature = "process")]
 pub mod process;
+pub mod recorded;
 pub mod train;
 
 use decoder::Decoder;
@@ -504,6 +505,12 @@ impl Synergy {
             None => {}
         }
         if self.source == IntentSource::Network {
+            for (j, a) in r.angle_rad.iter().enumerate() {
+                if let (Some(a), Some(dst)) = (a, out.angle_rad.get_mut(j)) {
+                    *dst = *a;
+                    out.angle_valid_mask |= 1 << j;
+                }
+            }
             let db = self.cfg.network_deadband_radps;
             let mut v = r.velocity_radps;
             for (j, x) in v.iter_mut().enumerate() {

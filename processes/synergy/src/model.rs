@@ -6,13 +6,15 @@
 //! network's weights.
 //!
 //! **File**: one header line `exo-synergy-model <version> crc32=<8 hex digits>`, then the model
-//! as JSON. The CRC-32 (IEEE 802.3, as zlib's `crc32`) covers every byte after the header's
+//! as JSON. Version 2 adds what each output predicts (a joint's velocity or its angle) and how
+//! the model was made from recordings; version 1 files (velocity outputs only) are still read. The CRC-32 (IEEE 802.3, as zlib's `crc32`) covers every byte after the header's
 //! newline, so a truncated, edited or corrupted file is refused before it is parsed. A file of
 //! another version, a model whose shapes disagree, or one trained for another EMG set-up than
 //! the stage's is refused with the reason.
 
 use exo_learning::mlp::Mlp;
 use exo_learning::nnls::{MAX_K, MAX_M};
+use exo_learning::ridge::Linear;
 use exo_signal::emg::ChainConfig;
 use exo_types::{LOWER_LIMB_JOINTS, MAX_EMG_CHANNELS};
 use serde::{Deserialize, Serialize};
@@ -20,8 +22,10 @@ use std::path::Path;
 
 /// The first word of a model file.
 pub const FORMAT: &str = "exo-synergy-model";
-/// The version this build reads and writes.
-pub const VERSION: u32 = 1;
+/// The version this build writes.
+pub const VERSION: u32 = 2;
+/// The versions this build reads.
+pub const READS: [u32; 2] = [1, 2];
 /// Longest activation history, frames.
 pub const MAX_HISTORY: usize = 16;
 
@@ -37,8 +41,57 @@ pub struct TrainingInfo {
     pub vaf_curve: Vec<(usize, f64)>,
     /// Epochs the network trained.
     pub epochs: usize,
-    /// RMS error on the validation split per output, rad/s.
-    pub validation_rmse_radps: Vec<f64>,
+    /// RMS error on the validation split per output, in the output's unit (rad/s for a
+    /// velocity, rad for an angle).
+    #[serde(alias = "validation_rmse_radps")]
+    pub validation_rmse: Vec<f64>,
+    /// The recordings it was trained on (file names; empty: the simulated protocol).
+    #[serde(default)]
+    pub recordings: Vec<String>,
+    /// How far the targets lead the EMG, s: frame t's targets are the measurement at t plus
+    /// this (EMG precedes the motion it causes by the electromechanical delay).
+    #[serde(default)]
+    pub target_lead_s: f64,
+    /// Frames of a new subject the output layer and the baseline were refitted on
+    /// (`exo synergy calibrate`); 0: not calibrated.
+    #[serde(default)]
+    pub calibration_frames: usize,
+    /// Mean of each output's target over the training frames (the constant predictor).
+    #[serde(default)]
+    pub target_mean: Vec<f64>,
+    /// The linear baseline: ridge regression on the network's standardised inputs to its
+    /// outputs (in their units), fitted on the same training frames.
+    #[serde(default)]
+    pub baseline: Option<Linear>,
+}
+
+/// What a network output predicts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Quantity {
+    /// The patient's intended joint velocity θ̇_p, rad/s.
+    #[default]
+    Velocity,
+    /// The patient's intended joint angle θ_p, rad (the chain's joint convention).
+    Angle,
+}
+
+impl Quantity {
+    /// The output's unit.
+    pub fn unit(self) -> &'static str {
+        match self {
+            Self::Velocity => "rad/s",
+            Self::Angle => "rad",
+        }
+    }
+
+    /// A name for tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Velocity => "velocity",
+            Self::Angle => "angle",
+        }
+    }
 }
 
 /// A trained model.
@@ -63,6 +116,10 @@ pub struct SynergyModel {
     pub history: usize,
     /// Joint of each network output (0 ankle, 1 knee, 2 hip).
     pub joints: Vec<u8>,
+    /// What each network output predicts, one per `joints` entry; empty (version 1 files):
+    /// every output a velocity.
+    #[serde(default)]
+    pub quantities: Vec<Quantity>,
     /// Feature means (standardisation).
     pub feature_mean: Vec<f64>,
     /// Feature standard deviations (standardisation).
@@ -71,8 +128,9 @@ pub struct SynergyModel {
     pub feature_min: Vec<f64>,
     /// Largest value of each feature in training.
     pub feature_max: Vec<f64>,
-    /// Output scale: the network predicts velocity / scale, rad/s per unit.
-    pub target_scale_radps: Vec<f64>,
+    /// Output scale: the network predicts target / scale, in the output's unit per unit.
+    #[serde(alias = "target_scale_radps")]
+    pub target_scale: Vec<f64>,
     /// The network.
     pub network: Mlp,
     /// How it was made.
@@ -94,7 +152,7 @@ pub enum ModelError {
     #[error("not an {FORMAT} file (header {0:?})")]
     Header(String),
     /// Another version.
-    #[error("model file version {found}; this build reads version {VERSION}")]
+    #[error("model file version {found}; this build reads versions 1 and 2")]
     Version {
         /// The file's version.
         found: String,
@@ -153,6 +211,16 @@ impl SynergyModel {
         self.k() * self.history
     }
 
+    /// What output `i` predicts.
+    pub fn quantity(&self, i: usize) -> Quantity {
+        self.quantities.get(i).copied().unwrap_or_default()
+    }
+
+    /// The output that predicts `quantity` of `joint`, if any.
+    pub fn output_of(&self, joint: u8, quantity: Quantity) -> Option<usize> {
+        (0..self.joints.len()).find(|i| self.joints[*i] == joint && self.quantity(*i) == quantity)
+    }
+
     /// An untrained model of a given shape, for benchmarks and tests of the online path (whose
     /// cost does not depend on the values): 1 kHz EMG, 120 Hz frames, the default chain, model
     /// channel c read from frame channel c with an MVC envelope of 1 mV, identity
@@ -181,8 +249,9 @@ impl SynergyModel {
             mvc_envelope_v: vec![1e-3; m],
             synergies,
             history,
-            target_scale_radps: vec![1.0; joints.len()],
+            target_scale: vec![1.0; joints.len()],
             joints,
+            quantities: Vec::new(),
             feature_mean: vec![0.0; f],
             feature_std: vec![1.0; f],
             feature_min: vec![0.0; f],
@@ -252,13 +321,27 @@ impl SynergyModel {
         }
         let o = self.joints.len();
         if o == 0
-            || o > LOWER_LIMB_JOINTS
+            || o > 2 * LOWER_LIMB_JOINTS
             || self
                 .joints
                 .iter()
                 .any(|j| usize::from(*j) >= LOWER_LIMB_JOINTS)
         {
-            return Err(invalid("joints must name 1..=3 of ankle 0, knee 1, hip 2"));
+            return Err(invalid(
+                "joints: 1..=6 outputs, each of ankle 0, knee 1, hip 2",
+            ));
+        }
+        if !self.quantities.is_empty() && self.quantities.len() != o {
+            return Err(invalid(format!(
+                "quantities needs one entry per output ({o}) or none"
+            )));
+        }
+        if (0..o).any(|i| {
+            (0..i).any(|p| self.joints[p] == self.joints[i] && self.quantity(p) == self.quantity(i))
+        }) {
+            return Err(invalid(
+                "two outputs predict the same quantity of one joint",
+            ));
         }
         let f = self.features();
         for (v, name) in [
@@ -282,15 +365,25 @@ impl SynergyModel {
                 "feature_std must be > 0 and feature_min ≤ feature_max",
             ));
         }
-        if self.target_scale_radps.len() != o
-            || !self
-                .target_scale_radps
-                .iter()
-                .all(|s| s.is_finite() && *s > 0.0)
+        if self.target_scale.len() != o
+            || !self.target_scale.iter().all(|s| s.is_finite() && *s > 0.0)
         {
-            return Err(invalid(
-                "target_scale_radps needs one positive value per joint",
-            ));
+            return Err(invalid("target_scale needs one positive value per output"));
+        }
+        if let Some(b) = &self.training.baseline
+            && (b.outputs() != o
+                || b.inputs() != f
+                || b.weights.iter().any(|r| r.len() != f)
+                || !b
+                    .weights
+                    .iter()
+                    .flatten()
+                    .chain(&b.bias)
+                    .all(|v| v.is_finite()))
+        {
+            return Err(invalid(format!(
+                "the baseline needs {o} finite rows of {f} weights and {o} intercepts"
+            )));
         }
         self.network
             .validate()
@@ -352,7 +445,7 @@ impl SynergyModel {
             return Err(ModelError::Header(header));
         }
         let version = words.next().unwrap_or("").to_string();
-        if version != VERSION.to_string() {
+        if !READS.iter().any(|v| version == v.to_string()) {
             return Err(ModelError::Version { found: version });
         }
         let expected = words
@@ -413,8 +506,58 @@ pub(crate) mod tests {
     fn a_model_round_trips_through_its_file_bytes() {
         let m = small_model();
         let bytes = m.to_bytes().unwrap();
-        assert!(bytes.starts_with(b"exo-synergy-model 1 crc32="));
+        assert!(bytes.starts_with(b"exo-synergy-model 2 crc32="));
         assert_eq!(SynergyModel::from_bytes(&bytes).unwrap(), m);
+    }
+
+    #[test]
+    fn a_version_1_file_reads_as_velocity_outputs() {
+        let m = small_model();
+        // Version 1 had no quantities, recordings, lead or baseline, and named two fields
+        // for rad/s.
+        let mut v = serde_json::to_value(&m).unwrap();
+        let o = v.as_object_mut().unwrap();
+        o.remove("quantities");
+        let scale = o.remove("target_scale").unwrap();
+        o.insert("target_scale_radps".into(), scale);
+        let t = o.get_mut("training").unwrap().as_object_mut().unwrap();
+        for f in [
+            "recordings",
+            "target_lead_s",
+            "baseline",
+            "target_mean",
+            "calibration_frames",
+        ] {
+            t.remove(f);
+        }
+        let r = t.remove("validation_rmse").unwrap();
+        t.insert("validation_rmse_radps".into(), r);
+        let body = serde_json::to_vec(&v).unwrap();
+        let mut file = format!("{FORMAT} 1 crc32={:08x}\n", crc32(&body)).into_bytes();
+        file.extend(body);
+        let read = SynergyModel::from_bytes(&file).unwrap();
+        assert_eq!(read, m);
+        assert_eq!(read.quantity(1), Quantity::Velocity);
+        assert_eq!(read.output_of(2, Quantity::Velocity), Some(1));
+        assert_eq!(read.output_of(2, Quantity::Angle), None);
+    }
+
+    #[test]
+    fn outputs_name_each_quantity_of_a_joint_once() {
+        let mut m = small_model();
+        m.quantities = vec![Quantity::Angle];
+        assert!(m.validate().unwrap_err().to_string().contains("quantities"));
+        m.quantities = vec![Quantity::Angle, Quantity::Velocity];
+        m.validate().unwrap();
+        m.joints = vec![1, 1];
+        m.validate().unwrap();
+        m.quantities = vec![Quantity::Angle, Quantity::Angle];
+        assert!(
+            m.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("same quantity")
+        );
     }
 
     #[test]
@@ -438,9 +581,9 @@ pub(crate) mod tests {
         ));
         let v2 = String::from_utf8(bytes.clone())
             .unwrap()
-            .replacen(" 1 crc32", " 2 crc32", 1);
+            .replacen(" 2 crc32", " 3 crc32", 1);
         let e = SynergyModel::from_bytes(v2.as_bytes()).unwrap_err();
-        assert!(e.to_string().contains("version 2"), "{e}");
+        assert!(e.to_string().contains("version 3"), "{e}");
         // A consistent checksum over content that is not a valid model.
         let mut bad = m.clone();
         bad.history = 3;

@@ -1,20 +1,23 @@
 //! Offline training of a synergy model (digest 003 §9 \[X\]): the envelopes of the training
 //! protocol are factorised (NMF, k by VAF unless set), each frame's activations recomputed by
 //! NNLS with the synergy matrix fixed (exactly as online), a short activation history stacked,
-//! and the network fitted to the measured joint velocities, validated on held-out blocks.
+//! and the network fitted to the measured joint velocities (and, where the data have them, joint
+//! angles), validated on held-out blocks; a ridge regression on the same inputs is fitted beside
+//! it as the linear baseline.
 
 use crate::decoder::features_at;
-use crate::model::{MAX_HISTORY, SynergyModel, TrainingInfo};
+use crate::model::{MAX_HISTORY, Quantity, SynergyModel, TrainingInfo};
 use exo_learning::mlp::{self, Activation, Mlp, TrainOptions};
 use exo_learning::nmf;
 use exo_learning::nnls::{MAX_K, Nnls};
+use exo_learning::ridge;
 use exo_signal::emg::ChainConfig;
 use exo_types::LOWER_LIMB_JOINTS;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 /// A recorded training session: per frame the normalised envelopes and the measured joint
-/// velocities.
+/// velocities (and angles).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TrainingData {
     /// Frame rate, Hz.
@@ -23,8 +26,15 @@ pub struct TrainingData {
     pub envelopes: Vec<Vec<f64>>,
     /// Measured joint velocities (ankle, knee, hip), rad/s, one row per frame.
     pub velocities: Vec<[f64; LOWER_LIMB_JOINTS]>,
+    /// Measured joint angles (ankle, knee, hip), rad, one row per frame; empty when the data
+    /// have none (then no output may be an angle).
+    pub angles: Vec<[f64; LOWER_LIMB_JOINTS]>,
     /// Frames where a new recording starts (the history does not reach across); 0 implied.
     pub starts: Vec<usize>,
+    /// Names of the recordings (reported in the model).
+    pub recordings: Vec<String>,
+    /// How far the targets lead the envelopes, s (reported in the model).
+    pub target_lead_s: f64,
 }
 
 /// What a model is trained for: the EMG set-up it will see.
@@ -58,8 +68,13 @@ pub struct Settings {
     pub hidden: Vec<usize>,
     /// Hidden activation.
     pub activation: Activation,
-    /// Joints the network drives.
+    /// Joint of each network output.
     pub joints: Vec<u8>,
+    /// What each output predicts, one per `joints` entry; empty: all velocities.
+    pub quantities: Vec<Quantity>,
+    /// Ridge penalties tried for the linear baseline (the one best on the validation blocks
+    /// is kept).
+    pub ridge_lambdas: Vec<f64>,
     /// Held-out validation: every n-th block of `block_s` seconds.
     pub validation_every: usize,
     /// Validation block length, s.
@@ -82,6 +97,8 @@ impl Default for Settings {
             hidden: vec![32, 32],
             activation: Activation::Tanh,
             joints: vec![0, 1, 2],
+            quantities: Vec::new(),
+            ridge_lambdas: vec![0.1, 1.0, 10.0, 100.0, 1000.0],
             validation_every: 5,
             block_s: 1.0,
             restarts: 5,
@@ -218,11 +235,28 @@ pub fn train(
     {
         return Err(TrainError::Data("joints must name 1..=3 of 0, 1, 2".into()));
     }
-    let labels: Vec<f64> = data
-        .velocities
-        .iter()
-        .flat_map(|v| s.joints.iter().map(move |j| v[usize::from(*j)]))
-        .collect();
+    if !s.quantities.is_empty() && s.quantities.len() != o {
+        return Err(TrainError::Data(
+            "quantities needs one entry per joint output, or none".into(),
+        ));
+    }
+    let quantity = |i: usize| s.quantities.get(i).copied().unwrap_or_default();
+    if (0..o).any(|i| quantity(i) == Quantity::Angle) && data.angles.len() != n {
+        return Err(TrainError::Data(format!(
+            "an angle output needs one angle row per frame ({} rows for {n} frames)",
+            data.angles.len()
+        )));
+    }
+    let mut labels = Vec::with_capacity(n * o);
+    for t in 0..n {
+        for (i, j) in s.joints.iter().enumerate() {
+            let j = usize::from(*j);
+            labels.push(match quantity(i) {
+                Quantity::Velocity => data.velocities[t][j],
+                Quantity::Angle => data.angles[t][j],
+            });
+        }
+    }
     if !x.iter().chain(&labels).all(|v| v.is_finite()) {
         return Err(TrainError::Data("a non-finite envelope or velocity".into()));
     }
@@ -264,15 +298,18 @@ pub fn train(
     let block = ((s.block_s * data.frame_rate_hz).round() as usize).max(1);
     let every = s.validation_every.max(2);
     let (mut xt, mut yt, mut xv, mut yv) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut lt, mut lv) = (Vec::new(), Vec::new());
     for t in 0..n {
-        let (dx, dy) = if (t / block) % every == every - 1 {
-            (&mut xv, &mut yv)
+        let (dx, dy, dl) = if (t / block) % every == every - 1 {
+            (&mut xv, &mut yv, &mut lv)
         } else {
-            (&mut xt, &mut yt)
+            (&mut xt, &mut yt, &mut lt)
         };
         dx.extend_from_slice(&xs[t * f..(t + 1) * f]);
         dy.extend_from_slice(&ys[t * o..(t + 1) * o]);
+        dl.extend_from_slice(&labels[t * o..(t + 1) * o]);
     }
+    let baseline = fit_baseline(&xt, &lt, &xv, &lv, f, o, &s.ridge_lambdas)?;
     let mut sizes = vec![f];
     sizes.extend(&s.hidden);
     sizes.push(o);
@@ -305,22 +342,129 @@ pub fn train(
         synergies,
         history: s.history,
         joints: s.joints.clone(),
+        quantities: s.quantities.clone(),
         feature_mean,
         feature_std,
         feature_min: fstats.iter().map(|s| s.2).collect(),
         feature_max: fstats.iter().map(|s| s.3).collect(),
-        target_scale_radps: target_scale,
+        target_scale,
         network: net,
         training: TrainingInfo {
             frames: n,
             vaf: fit.vaf,
             vaf_curve: curve,
             epochs: report.epochs,
-            validation_rmse_radps: sq.iter().map(|v| (v / nv.max(1) as f64).sqrt()).collect(),
+            validation_rmse: sq.iter().map(|v| (v / nv.max(1) as f64).sqrt()).collect(),
+            recordings: data.recordings.clone(),
+            target_lead_s: data.target_lead_s,
+            baseline: Some(baseline),
+            target_mean: (0..o).map(|i| stat(o, &labels, i).0).collect(),
+            calibration_frames: 0,
         },
     };
     model.validate()?;
     Ok(model)
+}
+
+/// Refits a trained model's output layer, and its linear baseline, on a few frames of a new
+/// subject (a calibration): `features` are the network's standardised inputs per frame as the
+/// decoder computed them online, `targets` each output's target per frame in its unit. The
+/// synergies, the standardisation and the hidden layers stay; the output layer becomes the
+/// ridge regression from the last hidden layer's output to the scaled targets, the baseline
+/// the ridge regression from the features to the targets, each penalty chosen from `lambdas`
+/// on the last fifth of the frames and refitted on all of them.
+pub fn recalibrate(
+    model: &SynergyModel,
+    features: &[Vec<f64>],
+    targets: &[Vec<f64>],
+    lambdas: &[f64],
+) -> Result<SynergyModel, TrainError> {
+    let (f, o) = (model.features(), model.joints.len());
+    let n = features.len();
+    if n < 20 || targets.len() != n {
+        return Err(TrainError::Data(format!(
+            "{n} calibration frames and {} target rows (need ≥ 20, equal)",
+            targets.len()
+        )));
+    }
+    if features.iter().any(|r| r.len() != f) || targets.iter().any(|r| r.len() != o) {
+        return Err(TrainError::Data(format!(
+            "calibration rows need {f} features and {o} targets"
+        )));
+    }
+    let hidden: Vec<Vec<f64>> = features
+        .iter()
+        .map(|x| model.network.last_hidden(x))
+        .collect();
+    let h = hidden.first().map_or(0, |r| r.len());
+    let scaled: Vec<f64> = targets
+        .iter()
+        .flat_map(|t| t.iter().zip(&model.target_scale).map(|(y, s)| y / s))
+        .collect();
+    let raw: Vec<f64> = targets.iter().flatten().copied().collect();
+    let cut = n - n / 5;
+    let fit_all = |x: &[Vec<f64>], y: &[f64], w: usize| -> Result<ridge::Linear, TrainError> {
+        let flat: Vec<f64> = x.iter().flatten().copied().collect();
+        let chosen = fit_baseline(
+            &flat[..cut * w],
+            &y[..cut * o],
+            &flat[cut * w..],
+            &y[cut * o..],
+            w,
+            o,
+            lambdas,
+        )?;
+        ridge::fit(&flat, y, w, o, chosen.lambda)
+            .map_err(|e| TrainError::Data(format!("calibration: {e}")))
+    };
+    let out = fit_all(&hidden, &scaled, h)?;
+    let mut m = model.clone();
+    if let Some(last) = m.network.layers.last_mut() {
+        last.weights = out.weights.iter().flatten().copied().collect();
+        last.bias = out.bias.clone();
+    }
+    m.training.baseline = Some(fit_all(features, &raw, f)?);
+    m.training.calibration_frames = n;
+    m.validate()?;
+    Ok(m)
+}
+
+/// The ridge baseline on the network's standardised inputs: each penalty fitted on the
+/// training rows, the one with the least validation error kept (the first when there is no
+/// validation split).
+fn fit_baseline(
+    xt: &[f64],
+    lt: &[f64],
+    xv: &[f64],
+    lv: &[f64],
+    f: usize,
+    o: usize,
+    lambdas: &[f64],
+) -> Result<ridge::Linear, TrainError> {
+    let mut best: Option<(f64, ridge::Linear)> = None;
+    let lambdas = if lambdas.is_empty() {
+        &[1.0][..]
+    } else {
+        lambdas
+    };
+    for lambda in lambdas {
+        let lin = ridge::fit(xt, lt, f, o, *lambda)
+            .map_err(|e| TrainError::Data(format!("linear baseline: {e}")))?;
+        let err: f64 = xv
+            .chunks_exact(f)
+            .zip(lv.chunks_exact(o))
+            .map(|(x, l)| {
+                (0..o)
+                    .map(|i| (lin.predict_one(x, i) - l[i]).powi(2))
+                    .sum::<f64>()
+            })
+            .sum();
+        if best.as_ref().is_none_or(|(e, _)| err < *e) {
+            best = Some((err, lin));
+        }
+    }
+    best.map(|b| b.1)
+        .ok_or_else(|| TrainError::Data("no ridge penalty".into()))
 }
 
 #[cfg(test)]
@@ -370,7 +514,7 @@ mod tests {
         assert_eq!(model.k(), 2, "VAF curve {:?}", model.training.vaf_curve);
         assert!(model.training.vaf > 0.99);
         assert!(
-            model.training.validation_rmse_radps[0] < 0.05,
+            model.training.validation_rmse[0] < 0.05,
             "{:?}",
             model.training
         );
@@ -388,6 +532,39 @@ mod tests {
         assert!(rmse < 0.06, "online RMSE {rmse} rad/s");
     }
 
+    /// Targets that are exactly a linear map of the last hidden layer's output: the refitted
+    /// output layer reproduces them, and the hidden layers are untouched.
+    #[test]
+    fn recalibration_refits_the_output_layer_by_least_squares() {
+        let model = crate::model::tests::small_model();
+        let mut rng = SplitMix64::new(4);
+        let features: Vec<Vec<f64>> = (0..200)
+            .map(|_| (0..model.features()).map(|_| rng.normal()).collect())
+            .collect();
+        let targets: Vec<Vec<f64>> = features
+            .iter()
+            .map(|x| {
+                let h = model.network.last_hidden(x);
+                vec![
+                    model.target_scale[0] * (0.7 * h[0] - 0.2 * h[3] + 0.1),
+                    model.target_scale[1] * (-0.4 * h[1] + 0.3 * h[4] - 0.05),
+                ]
+            })
+            .collect();
+        let m = recalibrate(&model, &features, &targets, &[0.0]).unwrap();
+        assert_eq!(m.training.calibration_frames, 200);
+        assert_eq!(m.network.layers[0], model.network.layers[0]);
+        for (x, t) in features.iter().zip(&targets) {
+            let y = m.network.predict(x);
+            for o in 0..2 {
+                assert!((y[o] * m.target_scale[o] - t[o]).abs() < 1e-9);
+            }
+        }
+        assert!(m.training.baseline.is_some());
+        let e = recalibrate(&model, &features[..10], &targets[..10], &[0.0]).unwrap_err();
+        assert!(e.to_string().contains("need ≥ 20"), "{e}");
+    }
+
     #[test]
     fn too_little_or_inconsistent_data_is_refused() {
         let setup = Setup {
@@ -401,7 +578,7 @@ mod tests {
             frame_rate_hz: 120.0,
             envelopes: vec![vec![0.1]; 50],
             velocities: vec![[0.0; 3]; 50],
-            starts: vec![],
+            ..TrainingData::default()
         };
         let e = train(&data, &setup, &Settings::default(), &mut |_| {}).unwrap_err();
         assert!(e.to_string().contains("need ≥ 100"), "{e}");

@@ -4,7 +4,7 @@
 use super::Outcome;
 use crate::cli::{
     ArmCommand, CalibrateArgs, Cli, FastrakRecordArgs, Format, ImuCommand, PhantomArgs,
-    SynergyCommand, TrackArgs,
+    RecordedNetworkArgs, SynergyCommand, TrackArgs,
 };
 use anyhow::Context;
 use exo_chain::config::ExoConfig;
@@ -80,6 +80,15 @@ pub fn synergy(cli: &Cli, c: &SynergyCommand) -> anyhow::Result<Outcome> {
             emit(&r, a.format)
         }
         SynergyCommand::Train(a) => {
+            if let Some(dir) = &a.recordings {
+                let r = exo_tools::intent::train(&exo_tools::intent::TrainOptions {
+                    recordings: dir.clone(),
+                    output: a.output.clone(),
+                    network: recorded_network(&a.recorded, a.k, a.history, a.epochs, a.seed),
+                    plot: a.plot.clone(),
+                })?;
+                return emit(&r, Format::Table);
+            }
             let r = sy::train(
                 &config(cli)?,
                 &sy::TrainOptions {
@@ -96,6 +105,15 @@ pub fn synergy(cli: &Cli, c: &SynergyCommand) -> anyhow::Result<Outcome> {
             emit(&r, Format::Table)
         }
         SynergyCommand::Evaluate(a) => {
+            if let Some(rec) = &a.recording {
+                let r = exo_tools::intent::evaluate(&exo_tools::intent::EvaluateOptions {
+                    model: a.model.clone(),
+                    recording: rec.clone(),
+                    normalise: a.normalise,
+                    plot: a.plot.clone(),
+                })?;
+                return emit(&r, a.format);
+            }
             let r = sy::evaluate(
                 &config(cli)?,
                 &sy::EvaluateOptions {
@@ -106,6 +124,44 @@ pub fn synergy(cli: &Cli, c: &SynergyCommand) -> anyhow::Result<Outcome> {
             )?;
             emit(&r, a.format)
         }
+        SynergyCommand::Crossval(a) => {
+            let r = exo_tools::intent::crossval(&exo_tools::intent::CrossvalOptions {
+                recordings: a.recordings.clone(),
+                network: recorded_network(&a.recorded, a.k, a.history, a.epochs, a.seed),
+                calibrate_s: a.calibrate_s,
+                csv: a.csv.clone(),
+            })?;
+            emit(&r, a.format)
+        }
+        SynergyCommand::Calibrate(a) => {
+            let r = exo_tools::intent::calibrate(&exo_tools::intent::CalibrateOptions {
+                model: a.model.clone(),
+                recording: a.recording.clone(),
+                seconds: a.seconds,
+                output: a.output.clone(),
+            })?;
+            emit(&r, a.format)
+        }
+    }
+}
+
+fn recorded_network(
+    a: &RecordedNetworkArgs,
+    k: Option<usize>,
+    history: usize,
+    epochs: usize,
+    seed: u64,
+) -> exo_tools::intent::NetworkOptions {
+    exo_tools::intent::NetworkOptions {
+        k,
+        history,
+        hidden: a.hidden.clone(),
+        epochs,
+        seed,
+        lead_ms: a.lead_ms,
+        normalise: a.normalise,
+        lowpass_hz: a.lowpass_hz,
+        envelope_hz: a.envelope_hz,
     }
 }
 
