@@ -13,6 +13,7 @@
 # <scenario>-exercise.png for each thesis scenario (`exo simulate SCENARIO --report`),
 # arm-sweep.png (`exo arm sweep`), imu-broad-02.png (`exo imu fuse` on the carried BROAD trial),
 # synergy-{vaf,synergies,activations}.png (`exo synergy extract` on a carried UCI recording),
+# intent-knee-1A.png (`exo synergy train --recordings`, `calibrate`, `evaluate --recording`),
 # scenarios.md (the results table of every shipped scenario but the network's, from the
 # summary.json `exo simulate SCENARIO --report` writes; scripts/scenario_table.py),
 # exo-run.txt (`exo run --duration 5`'s table, also pasted into README.md between its markers).
@@ -69,6 +70,18 @@ $exo synergy extract --input data/emg-lower-limb/3Nsen_sitting_knee_extension.cs
 for f in vaf synergies activations; do
     cp "$work/syn/$f.png" "$out/synergy-$f.png"
 done
+echo "book-figures: the intent network on a subject it never saw (exo synergy train --recordings, calibrate, evaluate)"
+mkdir -p "$work/people"
+for r in 3Apie 3Npie 5Npie; do
+    cp "data/emg-lower-limb/${r}_standing_knee_flexion.csv.gz" "$work/people/"
+done
+held=data/emg-lower-limb/1Apie_standing_knee_flexion.csv.gz
+$exo synergy train --recordings "$work/people" --k 4 --history 16 --envelope-hz 2 \
+    --output "$work/knee.model" >/dev/null 2>&1
+$exo synergy calibrate --model "$work/knee.model" --recording "$held" --seconds 5 \
+    --output "$work/knee-1A.model" >/dev/null 2>&1
+$exo synergy evaluate --model "$work/knee-1A.model" --recording "$held" --normalise model \
+    --plot "$out/intent-knee-1A.png" >/dev/null 2>&1
 
 if (( check )); then
     status=0

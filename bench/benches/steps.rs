@@ -249,6 +249,23 @@ fn stages(c: &mut Criterion) {
             BatchSize::LargeInput,
         )
     });
+    g.bench_function(
+        "synergy (EMG frame, chain, NNLS, knee network from recordings: angle and velocity)",
+        |b| {
+            b.iter_batched(
+                || {
+                    exo_synergy::Synergy::with_model(&Default::default(), Some(knee_model()))
+                        .unwrap()
+                },
+                |mut st| {
+                    for (e, now) in &r.synergy {
+                        black_box(st.step(&exo_synergy::Inputs { emg: Some(e) }, *now));
+                    }
+                },
+                BatchSize::LargeInput,
+            )
+        },
+    );
     g.throughput(Throughput::Elements(r.cartesian.len() as u64));
     g.bench_function("cartesian (Jacobian DLS solve, PD, mixed control)", |b| {
         b.iter_batched(
@@ -353,6 +370,27 @@ fn bench_model() -> exo_synergy::model::SynergyModel {
         exo_synergy::model::SynergyModel::untrained(synergies, 8, &[32, 32], vec![0, 1, 2], 5)
             .unwrap();
     // Never leave the training range: the network path is what is measured.
+    m.feature_max = vec![100.0; m.features()];
+    m
+}
+
+/// A model of the shape `exo synergy train --recordings` makes with `--k 4` (four thigh
+/// muscles, k = 4, 8 frames of history, 32-32 tanh, the knee's angle and velocity), with
+/// seeded weights.
+fn knee_model() -> exo_synergy::model::SynergyModel {
+    use exo_synergy::model::Quantity;
+    let synergies = vec![
+        vec![1.0, 0.1, 0.3, 0.0],
+        vec![0.0, 1.0, 0.0, 0.4],
+        vec![0.2, 0.0, 1.0, 0.1],
+        vec![0.0, 0.3, 0.1, 1.0],
+    ];
+    // Built with two joints' velocities (the shape), then made the knee's angle and velocity.
+    let mut m = exo_synergy::model::SynergyModel::untrained(synergies, 8, &[32, 32], vec![1, 2], 6)
+        .unwrap();
+    m.joints = vec![1, 1];
+    m.quantities = vec![Quantity::Angle, Quantity::Velocity];
+    m.validate().unwrap();
     m.feature_max = vec![100.0; m.features()];
     m
 }

@@ -272,7 +272,7 @@ pub fn train_model(
         .map(|r| Ok((r.name.clone(), r.frames(&norm, &opts)?)))
         .collect::<Result<Vec<_>, recorded::RecordedError>>()
         .map_err(|e| crate::input!("{e}"))?;
-    let data = recorded::training_data(&frames, opts.lead_s);
+    let data = recorded::training_data(&frames, &opts);
     let setup = Setup {
         sample_rate_hz: first.sample_rate_hz,
         chain: opts.chain.clone(),
@@ -311,7 +311,6 @@ pub fn evaluate_model(
     model: &SynergyModel,
     rec: &Recording,
     normalise: NormaliseArg,
-    lowpass_hz: f64,
 ) -> Result<Evaluation> {
     // Under Fixed, the envelopes are per recording channel, the model's per model channel:
     // put them in the recording's order.
@@ -327,8 +326,7 @@ pub fn evaluate_model(
         }
         n => n,
     };
-    recorded::evaluate(model, rec, &norm, SETTLE_S, lowpass_hz, RANGE_MARGIN)
-        .map_err(|e| crate::input!("{e}"))
+    recorded::evaluate(model, rec, &norm, SETTLE_S, RANGE_MARGIN).map_err(|e| crate::input!("{e}"))
 }
 
 fn fmt_r2(v: f64) -> String {
@@ -447,7 +445,7 @@ pub fn evaluate(a: &EvaluateOptions) -> Result<Report> {
         );
     }
     let rec = read_recording(&a.recording)?;
-    let e = evaluate_model(&model, &rec, a.normalise, 6.0)?;
+    let e = evaluate_model(&model, &rec, a.normalise)?;
     let s = e.scores();
     let mut text = String::new();
     outln!(
@@ -478,6 +476,11 @@ pub fn evaluate(a: &EvaluateOptions) -> Result<Report> {
         s.velocity_rmse_radps,
         fmt_r2(s.baseline_velocity_r2),
         fmt_r2(s.zero_velocity_r2)
+    );
+    outln!(
+        text,
+        "  the rate of the network's angle as velocity (2 Hz low-pass, causal): R² {}",
+        fmt_r2(s.angle_rate_r2)
     );
     if let Some(path) = &a.plot {
         plot_evaluation(&e, &rec.name, path)?;
@@ -562,6 +565,8 @@ pub struct Summary {
     pub velocity_r2: f64,
     /// Mean R² of the baseline's velocity.
     pub baseline_velocity_r2: f64,
+    /// Mean R² of the rate of the network's angle as velocity.
+    pub angle_rate_r2: f64,
     /// Folds where the network's angle R² beat the baseline's.
     pub network_beats_baseline: usize,
     /// With a calibration: mean R² of the uncalibrated network's angle on the same frames.
@@ -578,22 +583,56 @@ fn score(
     n: &NetworkOptions,
     calibrate_s: Option<f64>,
 ) -> Result<(Scores, Option<Scores>)> {
-    let plain = evaluate_model(model, rec, n.normalise, n.lowpass_hz)?;
-    let Some(seconds) = calibrate_s else {
-        return Ok((plain.scores(), None));
-    };
-    let c = recorded::calibrate(model, rec, SETTLE_S, n.lowpass_hz, seconds, RANGE_MARGIN)
+    match calibrate_s {
+        None => Ok((evaluate_model(model, rec, n.normalise)?.scores(), None)),
+        Some(seconds) => {
+            let (_, after, before) = calibrated(model, rec, n.normalise, seconds)?;
+            Ok((after, Some(before)))
+        }
+    }
+}
+
+/// `model` calibrated on the first `seconds` of `rec`, and the rest of `rec` scored after and
+/// before (the uncalibrated model normalised as `normalise` says).
+fn calibrated(
+    model: &SynergyModel,
+    rec: &Recording,
+    normalise: NormaliseArg,
+    seconds: f64,
+) -> Result<(recorded::Calibrated, Scores, Scores)> {
+    let c = recorded::calibrate(model, rec, SETTLE_S, seconds, RANGE_MARGIN)
         .map_err(|e| crate::input!("{e}"))?;
-    let e = recorded::evaluate(
-        &c.model,
-        rec,
-        &Normalisation::Fixed(c.norm_v.clone()),
-        SETTLE_S,
-        n.lowpass_hz,
-        RANGE_MARGIN,
-    )
-    .map_err(|e| crate::input!("{e}"))?;
-    Ok((e.scores_from(c.frames), Some(plain.scores_from(c.frames))))
+    let norm = Normalisation::Fixed(c.norm_v.clone());
+    let after = recorded::evaluate(&c.model, rec, &norm, SETTLE_S, RANGE_MARGIN)
+        .map_err(|e| crate::input!("{e}"))?
+        .scores_from(c.frames);
+    let before = evaluate_model(model, rec, normalise)?.scores_from(c.frames);
+    Ok((c, after, before))
+}
+
+/// [`score`], or `None` with the reason in `skipped` when a recording is too short for the
+/// calibration window (the fold is left out and said so, never lost silently).
+fn score_or_skip(
+    model: &SynergyModel,
+    rec: &Recording,
+    n: &NetworkOptions,
+    calibrate_s: Option<f64>,
+    skipped: &mut Vec<String>,
+) -> Result<Option<(Scores, Option<Scores>)>> {
+    if let Some(c) = calibrate_s
+        && rec.duration_s() <= SETTLE_S + c + 1.0
+    {
+        let why = format!(
+            "{}: {:.1} s is too short for a {c} s calibration after {SETTLE_S} s of settling and 1 s to score",
+            rec.name,
+            rec.duration_s()
+        );
+        if !skipped.contains(&why) {
+            skipped.push(why);
+        }
+        return Ok(None);
+    }
+    score(model, rec, n, calibrate_s).map(Some)
 }
 
 /// `exo synergy calibrate`: the output layer and the baseline refitted on the first seconds of
@@ -601,20 +640,8 @@ fn score(
 pub fn calibrate(a: &CalibrateOptions) -> Result<Report> {
     let model = SynergyModel::load(&a.model)?;
     let rec = read_recording(&a.recording)?;
-    let c = recorded::calibrate(&model, &rec, SETTLE_S, 6.0, a.seconds, RANGE_MARGIN)
-        .map_err(|e| crate::input!("{e}"))?;
+    let (c, after, before) = calibrated(&model, &rec, NormaliseArg::Recording, a.seconds)?;
     c.model.save(&a.output)?;
-    let after = recorded::evaluate(
-        &c.model,
-        &rec,
-        &Normalisation::Fixed(c.norm_v.clone()),
-        SETTLE_S,
-        6.0,
-        RANGE_MARGIN,
-    )
-    .map_err(|e| crate::input!("{e}"))?
-    .scores_from(c.frames);
-    let before = evaluate_model(&model, &rec, NormaliseArg::Recording, 6.0)?.scores_from(c.frames);
     let mut text = String::new();
     outln!(
         text,
@@ -681,6 +708,7 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
     let mut bar = crate::progress_bar("folds".into(), total);
     let mut done = 0;
     let mut folds = Vec::new();
+    let mut skipped: Vec<String> = Vec::new();
     for subject in &subjects {
         let held: Vec<&(String, String, &Recording)> =
             keyed.iter().filter(|k| &k.0 == subject).collect();
@@ -696,7 +724,11 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
         done += 1;
         bar(done);
         for (_, task, rec) in &held {
-            let (scores, uncalibrated) = score(&pooled, rec, &a.network, a.calibrate_s)?;
+            let Some((scores, uncalibrated)) =
+                score_or_skip(&pooled, rec, &a.network, a.calibrate_s, &mut skipped)?
+            else {
+                continue;
+            };
             folds.push(Fold {
                 subject: subject.clone(),
                 task: task.clone(),
@@ -716,7 +748,11 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
                 continue;
             }
             let m = train_model(&train_on, &a.network, &mut |_| {})?;
-            let (scores, uncalibrated) = score(&m, rec, &a.network, a.calibrate_s)?;
+            let Some((scores, uncalibrated)) =
+                score_or_skip(&m, rec, &a.network, a.calibrate_s, &mut skipped)?
+            else {
+                continue;
+            };
             folds.push(Fold {
                 subject: subject.clone(),
                 task: task.clone(),
@@ -757,6 +793,7 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
                 mean_angle_r2: mean(&|s| s.mean_angle_r2),
                 velocity_r2: mean(&|s| s.velocity_r2),
                 baseline_velocity_r2: mean(&|s| s.baseline_velocity_r2),
+                angle_rate_r2: mean(&|s| s.angle_rate_r2),
                 network_beats_baseline: fs
                     .iter()
                     .filter(|f| f.scores.angle_r2 > f.scores.baseline_angle_r2)
@@ -813,11 +850,14 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
             100.0 * s.in_range_share
         );
     }
+    for why in &skipped {
+        outln!(text, "left out: {why}");
+    }
     outln!(text, "mean over the subjects left out:");
     for s in &summaries {
         outln!(
             text,
-            "  {:<24} {:<7} angle R² network {} linear {} constant {}; velocity R² network {} linear {}; network ahead in {}/{}",
+            "  {:<24} {:<7} angle R² network {} linear {} constant {}; velocity R² network {} linear {} angle's rate {}; network ahead in {}/{}",
             s.task,
             s.training,
             fmt_r2(s.angle_r2),
@@ -825,6 +865,7 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
             fmt_r2(s.mean_angle_r2),
             fmt_r2(s.velocity_r2),
             fmt_r2(s.baseline_velocity_r2),
+            fmt_r2(s.angle_rate_r2),
             s.network_beats_baseline,
             s.folds
         );
@@ -841,13 +882,13 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
     }
     if let Some(path) = &a.csv {
         let mut out = String::from(
-            "subject,task,training,angle_r2,angle_rmse_rad,baseline_angle_r2,mean_angle_r2,velocity_r2,velocity_rmse_radps,baseline_velocity_r2,zero_velocity_r2,samples,in_range_share\n",
+            "subject,task,training,angle_r2,angle_rmse_rad,baseline_angle_r2,mean_angle_r2,velocity_r2,velocity_rmse_radps,baseline_velocity_r2,zero_velocity_r2,angle_rate_r2,samples,in_range_share\n",
         );
         for f in &folds {
             let s = &f.scores;
             outln!(
                 out,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                 f.subject,
                 f.task,
                 f.training,
@@ -859,6 +900,7 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
                 s.velocity_rmse_radps,
                 s.baseline_velocity_r2,
                 s.zero_velocity_r2,
+                s.angle_rate_r2,
                 s.samples,
                 s.in_range_share
             );
@@ -866,7 +908,7 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
         std::fs::write(path, out).map_err(|e| ToolError::io(path, "cannot write", e))?;
         outln!(text, "wrote {}", path.display());
     }
-    let json = serde_json::json!({ "folds": folds, "summary": summaries });
+    let json = serde_json::json!({ "folds": folds, "summary": summaries, "skipped": skipped });
     Ok(Report::new(text, &json))
 }
 

@@ -26,7 +26,7 @@ fn a_real_recording_through_the_stage_gives_the_predictions_of_evaluate() {
     let model = intent::train_model(&train, &net, &mut |_| {}).unwrap();
     assert_eq!(model.training.recordings.len(), 2);
     let rec = recording("1Apie_standing_knee_flexion");
-    let e = intent::evaluate_model(&model, &rec, NormaliseArg::Recording, 6.0).unwrap();
+    let e = intent::evaluate_model(&model, &rec, NormaliseArg::Recording).unwrap();
     let s = e.scores();
     assert_eq!(s.samples, e.frames.end.len());
     assert!(s.samples > 1000, "{s:?}");

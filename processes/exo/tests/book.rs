@@ -229,6 +229,10 @@ fn judge(m: &Mention) -> Result<Verdict, String> {
 /// running domain), and the test that runs each (with shorter durations than the book's).
 const RUN_ELSEWHERE: &[(&str, &str)] = &[
     (
+        "exo synergy crossval --recordings data/emg-lower-limb --k 4 --history 16 --envelope-hz 2 --calibrate-s 5",
+        "processes/exo/tests/synergy.rs::the_intent_network_on_recordings_trains_evaluates_calibrates_and_crossvalidates",
+    ),
+    (
         "exo run",
         "tests/pipeline.rs::pipeline_runs_six_processes_at_their_rates_and_writes_a_valid_summary",
     ),
@@ -457,8 +461,12 @@ fn runs_here(args: &[String]) -> bool {
         .filter(|(skip, a)| !skip && !a.starts_with('-'))
         .map(|(_, a)| a.as_str());
     let (sub, subsub) = (positional.next(), positional.next());
-    // A device's one-shot check needs the device (its emulator runs in the named test).
-    if (sub, subsub) == (Some("imu"), Some("probe")) {
+    // A device's one-shot check needs the device (its emulator runs in the named test); the
+    // cross-validation trains 16 networks (the named test runs a bounded one).
+    if matches!(
+        (sub, subsub),
+        (Some("imu"), Some("probe")) | (Some("synergy"), Some("crossval"))
+    ) {
         return false;
     }
     !matches!(

@@ -351,6 +351,10 @@ fn the_intent_network_on_recordings_trains_evaluates_calibrates_and_crossvalidat
     let m = SynergyModel::load(&model).unwrap();
     assert_eq!(m.channel_names, ["rf", "bf", "vm", "st"]);
     assert_eq!(m.training.recordings.len(), 2);
+    assert_eq!(
+        (m.training.target_lead_s, m.training.target_lowpass_hz),
+        (0.05, 6.0)
+    );
     let json: serde_json::Value = serde_json::from_str(&run(&[
         "synergy",
         "evaluate",

@@ -52,6 +52,10 @@ pub struct TrainingInfo {
     /// this (EMG precedes the motion it causes by the electromechanical delay).
     #[serde(default)]
     pub target_lead_s: f64,
+    /// Cut-off of the zero-phase low-pass the goniometer targets had, Hz (0: not from
+    /// recordings; an evaluation on a recording then uses the default 6 Hz).
+    #[serde(default)]
+    pub target_lowpass_hz: f64,
     /// Frames of a new subject the output layer and the baseline were refitted on
     /// (`exo synergy calibrate`); 0: not calibrated.
     #[serde(default)]
@@ -524,6 +528,7 @@ pub(crate) mod tests {
         for f in [
             "recordings",
             "target_lead_s",
+            "target_lowpass_hz",
             "baseline",
             "target_mean",
             "calibration_frames",

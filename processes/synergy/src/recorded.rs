@@ -302,6 +302,30 @@ pub struct Evaluation {
     pub model: SynergyModel,
 }
 
+/// Cut-off of the low-pass before the network angle's rate, Hz.
+pub const ANGLE_RATE_HZ: f64 = 2.0;
+
+/// The causal rate of a per-frame signal: 2nd-order Butterworth low-pass at `cutoff_hz`
+/// (started at rest on the first value), then backward differences × the frame rate.
+pub fn causal_rate(x: &[f64], frame_rate_hz: f64, cutoff_hz: f64) -> Vec<f64> {
+    let Ok(sos) = butter(2, BandType::Lowpass, &[cutoff_hz], frame_rate_hz) else {
+        return vec![f64::NAN; x.len()];
+    };
+    let mut f = exo_signal::butterworth::SosFilter::new(sos.clone());
+    if let Some(x0) = x.first() {
+        f.set_state(&sos.step_state(), *x0);
+    }
+    let mut prev = None;
+    x.iter()
+        .map(|v| {
+            let y = f.step(*v);
+            let r = prev.map_or(0.0, |p| (y - p) * frame_rate_hz);
+            prev = Some(y);
+            r
+        })
+        .collect()
+}
+
 /// Figures of one evaluation.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Scores {
@@ -321,6 +345,9 @@ pub struct Scores {
     pub mean_angle_r2: f64,
     /// R² of a zero velocity (a joint at rest).
     pub zero_velocity_r2: f64,
+    /// R² of the rate of the network's angle as velocity (causal: the angle through a
+    /// 2nd-order Butterworth low-pass at [`ANGLE_RATE_HZ`], then a backward difference).
+    pub angle_rate_r2: f64,
     /// Frames scored.
     pub samples: usize,
     /// Share of frames whose inputs stayed inside the training range (the stage's network
@@ -357,6 +384,12 @@ impl Evaluation {
             baseline_velocity_r2: r2(&cut(&self.baseline_velocity_radps), &vel),
             mean_angle_r2: r2(&vec![mean(Quantity::Angle); m], &angle),
             zero_velocity_r2: r2(&vec![0.0; m], &vel),
+            angle_rate_r2: r2(
+                causal_rate(&self.angle_rad, f.frame_rate_hz, ANGLE_RATE_HZ)
+                    .get(a..)
+                    .unwrap_or(&[]),
+                &vel,
+            ),
             samples: m,
             in_range_share: self.out_of_range[a.min(self.out_of_range.len())..]
                 .iter()
@@ -384,14 +417,13 @@ pub enum EvaluateError {
 /// The model over `rec` frame by frame from its first sample (a fresh history, as a stage
 /// that just started; the settling frames run but are not scored):
 /// the recording's channels found by the model's channel names, the envelopes the stage's
-/// chain gives at each frame end, the network and the baseline on the same inputs. `margin`
-/// is the stage's `range_margin`.
+/// chain gives at each frame end, the network and the baseline on the same inputs, the targets
+/// made as the model's were (its lead and low-pass). `margin` is the stage's `range_margin`.
 pub fn evaluate(
     model: &SynergyModel,
     rec: &Recording,
     norm: &Normalisation,
     settle_s: f64,
-    lowpass_hz: f64,
     margin: f64,
 ) -> Result<Evaluation, EvaluateError> {
     if (model.sample_rate_hz - rec.sample_rate_hz).abs() > 1e-6 {
@@ -419,7 +451,11 @@ pub fn evaluate(
         chain: model.chain.clone(),
         frame_rate_hz: model.frame_rate_hz,
         settle_s,
-        lowpass_hz,
+        lowpass_hz: if model.training.target_lowpass_hz > 0.0 {
+            model.training.target_lowpass_hz
+        } else {
+            FrameOptions::default().lowpass_hz
+        },
         lead_s: model.training.target_lead_s,
     };
     let frames = rec.frames(norm, &opts)?;
@@ -485,7 +521,6 @@ pub fn calibrate(
     model: &SynergyModel,
     rec: &Recording,
     settle_s: f64,
-    lowpass_hz: f64,
     seconds: f64,
     margin: f64,
 ) -> Result<Calibrated, EvaluateError> {
@@ -496,7 +531,7 @@ pub fn calibrate(
     );
     if !(seconds > 0.0) || to >= rec.knee_angle_deg.len() {
         return Err(EvaluateError::Mismatch(format!(
-            "{}: a {seconds} s calibration window after {settle_s} s of settling does not fit              its {:.1} s",
+            "{}: a {seconds} s calibration window after {settle_s} s of settling does not fit its {:.1} s",
             rec.name,
             rec.duration_s()
         )));
@@ -508,7 +543,7 @@ pub fn calibrate(
         .map(|c| c[from..to].iter().fold(0.0f64, |m, v| m.max(*v)))
         .collect();
     let norm = Normalisation::Fixed(norm_v.clone());
-    let e = evaluate(model, rec, &norm, settle_s, lowpass_hz, margin)?;
+    let e = evaluate(model, rec, &norm, settle_s, margin)?;
     let n = e.frames.end.iter().take_while(|end| **end <= to).count();
     let mut targets = Vec::with_capacity(n);
     for t in 0..n {
@@ -544,10 +579,11 @@ fn peaks(env: &[Vec<f64>], skip: usize) -> Vec<f64> {
 
 /// Frames of several recordings as one training set (each recording's frames start a new
 /// history), knee targets in the chain's joint rows.
-pub fn training_data(frames: &[(String, Frames)], lead_s: f64) -> TrainingData {
+pub fn training_data(frames: &[(String, Frames)], o: &FrameOptions) -> TrainingData {
     let mut d = TrainingData {
         frame_rate_hz: frames.first().map_or(0.0, |f| f.1.frame_rate_hz),
-        target_lead_s: lead_s,
+        target_lead_s: o.lead_s,
+        target_lowpass_hz: o.lowpass_hz,
         ..TrainingData::default()
     };
     for (name, f) in frames {
@@ -773,7 +809,7 @@ mod tests {
                 )
             })
             .collect();
-        let data = training_data(&frames, 0.0);
+        let data = training_data(&frames, &o);
         assert_eq!(data.starts, vec![0, frames[0].1.end.len()]);
         let setup = Setup {
             sample_rate_hz: 1000.0,
@@ -803,7 +839,6 @@ mod tests {
             &test,
             &Normalisation::Fixed(vec![1e-3, 1e-3]),
             1.0,
-            6.0,
             0.1,
         )
         .unwrap();
@@ -813,6 +848,25 @@ mod tests {
         assert!(s.mean_angle_r2 < 0.05, "{s:?}");
         assert!(s.zero_velocity_r2 <= 0.0, "{s:?}");
         assert_eq!(s.samples, e.frames.end.len());
+    }
+
+    #[test]
+    fn the_causal_rate_of_a_slow_ramp_is_its_slope_after_the_filter_settles() {
+        // 0.5 rad/s sampled at 120 Hz: a 2 Hz low-pass passes a ramp's slope unchanged once
+        // settled, and starting at rest on the first value gives no start-up jump.
+        let x: Vec<f64> = (0..600).map(|i| 0.3 + 0.5 * i as f64 / 120.0).collect();
+        let r = causal_rate(&x, 120.0, 2.0);
+        assert_eq!(r[0], 0.0);
+        assert!(
+            r[300..].iter().all(|v| (v - 0.5).abs() < 1e-6),
+            "{}",
+            r[300]
+        );
+        // The rate is the filter's step response times the slope: a 2nd-order Butterworth
+        // overshoots by 4.3 %.
+        let peak = r.iter().fold(0.0f64, |m, v| m.max(*v));
+        assert!((peak - 0.5 * 1.0432).abs() < 2e-3, "{peak}");
+        assert!(r.iter().all(|v| *v >= 0.0));
     }
 
     #[test]

@@ -35,6 +35,8 @@ pub struct TrainingData {
     pub recordings: Vec<String>,
     /// How far the targets lead the envelopes, s (reported in the model).
     pub target_lead_s: f64,
+    /// Cut-off of the targets' zero-phase low-pass, Hz (0: none; reported in the model).
+    pub target_lowpass_hz: f64,
 }
 
 /// What a model is trained for: the EMG set-up it will see.
@@ -357,6 +359,7 @@ pub fn train(
             validation_rmse: sq.iter().map(|v| (v / nv.max(1) as f64).sqrt()).collect(),
             recordings: data.recordings.clone(),
             target_lead_s: data.target_lead_s,
+            target_lowpass_hz: data.target_lowpass_hz,
             baseline: Some(baseline),
             target_mean: (0..o).map(|i| stat(o, &labels, i).0).collect(),
             calibration_frames: 0,
