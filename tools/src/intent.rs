@@ -129,6 +129,8 @@ pub struct CalibrateOptions {
 
 /// Seconds of filter settling left out at a recording's start.
 const SETTLE_S: f64 = 1.0;
+/// The least a calibrated fold leaves to score, s.
+const MIN_SCORED_S: f64 = 0.5;
 /// The stage's default `range_margin` (what decides its fallback).
 const RANGE_MARGIN: f64 = 0.1;
 
@@ -620,10 +622,10 @@ fn score_or_skip(
     skipped: &mut Vec<String>,
 ) -> Result<Option<(Scores, Option<Scores>)>> {
     if let Some(c) = calibrate_s
-        && rec.duration_s() <= SETTLE_S + c + 1.0
+        && rec.duration_s() <= SETTLE_S + c + MIN_SCORED_S
     {
         let why = format!(
-            "{}: {:.1} s is too short for a {c} s calibration after {SETTLE_S} s of settling and 1 s to score",
+            "{}: {:.1} s is too short for a {c} s calibration after {SETTLE_S} s of settling and {MIN_SCORED_S} s to score",
             rec.name,
             rec.duration_s()
         );
