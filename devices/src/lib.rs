@@ -16,9 +16,9 @@
 //!   four precisions), for an IMU driver and its emulator.
 //! - [`trigno`]: the Delsys Trigno SDK server's command packets and EMG float stream, for an
 //!   EMG driver and its emulator.
-//! - [`slcan`]: the Lawicel ASCII protocol of serial-line CAN adapters: lines, commands,
-//!   replies, and an adapter's side for the emulator (the drives' CAN link without a kernel
-//!   CAN driver).
+//! - [`slcan`]: the Lawicel ASCII protocol of serial-line CAN adapters: lines, commands and
+//!   replies in both personalities (the drives' CAN link without a kernel CAN driver; the
+//!   adapter's side is `exo_emulators::slcan_adapter`).
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 

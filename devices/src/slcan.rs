@@ -1,9 +1,9 @@
 //! SLCAN, the Lawicel ASCII protocol of serial-line CAN adapters (CANable, USBtin, CANUSB;
 //! devices.md §3): every command and every received frame is one text line ending in CR, an
 //! error is a lone BEL. [`LineSplitter`] cuts a byte stream into lines; [`Command`] is what a
-//! host sends, [`Reply`] what an adapter sends back, each with its parser and encoder;
-//! [`Adapter`] is an adapter's side of the conversation (open, bitrate, acknowledgements) for
-//! the emulator, in the two personalities devices.md describes.
+//! host sends, [`Reply`] what an adapter sends back, each with its parser and encoder, in the
+//! two personalities devices.md describes (an adapter's side of the conversation is the
+//! emulators' `exo_emulators::slcan_adapter`).
 //!
 //! Frames are classic CAN (0–8 data bytes): a length code above 8 (CAN FD) is refused.
 //! Received frames may carry the adapter's millisecond timestamp (`Z1`: four hex digits,
@@ -372,6 +372,18 @@ fn text(s: &[u8]) -> ([u8; MAX_LINE - 2], u8) {
 }
 
 impl Reply {
+    /// A version reply (`V…`) carrying `s` (cut to the line's length).
+    pub fn version(s: &[u8]) -> Reply {
+        let (text, len) = text(s);
+        Reply::Version { text, len }
+    }
+
+    /// A serial-number reply (`N…`) carrying `s` (cut to the line's length).
+    pub fn serial(s: &[u8]) -> Reply {
+        let (text, len) = text(s);
+        Reply::Serial { text, len }
+    }
+
     /// Parses one line (without its terminator); [`Line::Bell`] is [`Reply::Error`].
     pub fn parse(line: &[u8]) -> Result<Reply, LineError> {
         let Some(&first) = line.first() else {
@@ -530,132 +542,6 @@ impl LineSplitter {
                 }
             }
         }
-    }
-}
-
-/// An adapter's side of the conversation, for an emulator: it answers each command as the
-/// personality does and says which frames go on the bus.
-#[derive(Clone, Debug, Default)]
-pub struct Adapter {
-    /// Its personality.
-    pub personality: Personality,
-    /// The bitrate code set (`Sn`), if any.
-    pub bitrate: Option<u8>,
-    /// Whether the channel is open (and listen-only).
-    pub open: Option<bool>,
-    /// Whether received frames carry a timestamp.
-    pub timestamps: bool,
-}
-
-/// What an [`Adapter`] does with one command.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Answer {
-    /// The reply to send (none: the CANable acknowledges nothing).
-    pub reply: Option<Reply>,
-    /// A frame to put on the bus.
-    pub transmit: Option<Frame>,
-}
-
-impl Adapter {
-    /// An adapter of `personality`, closed, no bitrate set.
-    pub fn new(personality: Personality) -> Self {
-        Self {
-            personality,
-            ..Self::default()
-        }
-    }
-
-    fn ack(&self, ok: bool) -> Option<Reply> {
-        match self.personality {
-            Personality::Canable => None,
-            Personality::Lawicel => Some(if ok { Reply::Ok } else { Reply::Error }),
-        }
-    }
-
-    /// Answers one line the host sent (a line that does not parse is refused with a BEL by
-    /// Lawicel, ignored by the CANable).
-    pub fn handle(&mut self, line: Result<Command, LineError>) -> Answer {
-        let none = Answer {
-            reply: None,
-            transmit: None,
-        };
-        let reply = |r: Option<Reply>| Answer {
-            reply: r,
-            transmit: None,
-        };
-        let lawicel = self.personality == Personality::Lawicel;
-        let Ok(cmd) = line else {
-            return reply(self.ack(false));
-        };
-        match cmd {
-            // A bare CR is python-can's empty FD-bitrate line: accepted.
-            Command::Empty => reply(self.ack(true)),
-            Command::Bitrate(c) => {
-                let ok = self.open.is_none() && bitrate_bps(c, self.personality).is_some();
-                if ok {
-                    self.bitrate = Some(c);
-                }
-                reply(self.ack(ok))
-            }
-            Command::Btr(..) if !lawicel => none,
-            Command::Btr(..) => reply(self.ack(self.open.is_none())),
-            Command::Open | Command::ListenOnly => {
-                let ok = self.open.is_none() && self.bitrate.is_some();
-                if ok {
-                    self.open = Some(cmd == Command::ListenOnly);
-                }
-                reply(self.ack(ok))
-            }
-            Command::Close => {
-                let ok = self.open.is_some();
-                self.open = None;
-                reply(self.ack(ok))
-            }
-            Command::Transmit(f) => match self.open {
-                Some(false) => Answer {
-                    reply: lawicel.then_some(Reply::Transmitted {
-                        extended: matches!(f.id, CanId::Extended(_)),
-                    }),
-                    transmit: Some(f),
-                },
-                _ => reply(self.ack(false)),
-            },
-            Command::Status if lawicel => reply(Some(Reply::Status(0))),
-            Command::Version => {
-                let v: &[u8] = if lawicel { b"1013" } else { b"exo-emulator" };
-                let (text, len) = text(v);
-                reply(Some(Reply::Version { text, len }))
-            }
-            Command::Serial if lawicel => {
-                let (text, len) = text(b"EXO1");
-                reply(Some(Reply::Serial { text, len }))
-            }
-            Command::Timestamps(on) if lawicel => {
-                let ok = self.open.is_none();
-                if ok {
-                    self.timestamps = on;
-                }
-                reply(self.ack(ok))
-            }
-            Command::AcceptanceCode(_) | Command::AcceptanceMask(_) if lawicel => {
-                reply(self.ack(self.open.is_none()))
-            }
-            // What the CANable's firmware does not know: no answer.
-            Command::Status
-            | Command::Serial
-            | Command::Timestamps(_)
-            | Command::AcceptanceCode(_)
-            | Command::AcceptanceMask(_) => none,
-        }
-    }
-
-    /// The line a frame received from the bus is handed to the host as, at `now_ms` on the
-    /// adapter's clock (only if the channel is open).
-    pub fn received(&self, frame: &Frame, now_ms: u64) -> Option<Reply> {
-        self.open.map(|_| Reply::Frame {
-            frame: *frame,
-            timestamp_ms: self.timestamps.then_some((now_ms % 60_000) as u16),
-        })
     }
 }
 

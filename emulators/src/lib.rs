@@ -14,6 +14,7 @@
 //! - [`trigno_base`]: a Trigno base's side of the SDK server's command port; [`trigno`]: the
 //!   EMG as such a base behind its server, with the server gone, a sensor off and a
 //!   misaligned stream.
+//! - [`slcan_adapter`]: an SLCAN adapter's side of the conversation (Lawicel or CANable).
 //! - [`slcan`] and [`serve`] (the `serve` feature): the serving loops: an SLCAN adapter, the
 //!   MTi on a pseudo-terminal, the Trigno server on localhost TCP.
 #![deny(missing_docs)]
@@ -27,5 +28,6 @@ pub mod mti_device;
 pub mod serve;
 #[cfg(feature = "serve")]
 pub mod slcan;
+pub mod slcan_adapter;
 pub mod trigno;
 pub mod trigno_base;

@@ -1,10 +1,11 @@
 //! An SLCAN adapter emulated on a pseudo-terminal: the host's driver opens the slave side as
 //! it would `/dev/ttyACM0`, and every line is answered as the adapter's personality does
-//! ([`exo_devices::slcan::Adapter`]); a frame the host transmits goes to `bus`, and whatever
+//! ([`crate::slcan_adapter::Adapter`]); a frame the host transmits goes to `bus`, and whatever
 //! frame the bus answers comes back to the host as a received line. The drives' CAN link
 //! tested without a kernel CAN driver (this machine has no vcan).
 
-use exo_devices::slcan::{Adapter, Command, Frame, Line, LineSplitter, MAX_LINE, SplitCounters};
+use crate::slcan_adapter::Adapter;
+use exo_devices::slcan::{Command, Frame, Line, LineSplitter, MAX_LINE, SplitCounters};
 use exo_runtime::clock;
 use exo_runtime::pty::PtyMaster;
 use std::time::Duration;

@@ -397,29 +397,7 @@ pub fn train(a: &TrainOptions) -> Result<Report> {
     if let Some(dir) = &a.plot {
         std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, "cannot create", e))?;
         let path = dir.join("loss.png");
-        Figure {
-            panels: vec![Panel {
-                title: "TRAINING LOSS (TRAIN SOLID, VALIDATION DASHED)".into(),
-                series: vec![
-                    Series {
-                        label: "TRAIN".into(),
-                        points: losses.iter().map(|(e, t, _)| (*e as f64, *t)).collect(),
-                        color: PALETTE[0],
-                        dashed: false,
-                    },
-                    Series {
-                        label: "VALIDATION".into(),
-                        points: losses.iter().map(|(e, _, v)| (*e as f64, *v)).collect(),
-                        color: PALETTE[1],
-                        dashed: true,
-                    },
-                ],
-                guides: vec![],
-            }],
-            x_label: "EPOCH".into(),
-        }
-        .save(&path)
-        .map_err(|e| ToolError::io(&path, "cannot write the plot", e))?;
+        crate::synergy::plot_loss(&losses, &path)?;
         outln!(text, "wrote {}", path.display());
     }
     let json = serde_json::json!({
@@ -612,16 +590,17 @@ fn calibrated(
     Ok((c, after, before))
 }
 
-/// [`score`], or `None` with the reason in `skipped` when a recording is too short for the
-/// calibration window (the fold is left out and said so, never lost silently).
-fn score_or_skip(
+/// One fold, `[subject, task, training]`: `model` scored on `rec` ([`score`]), or none with
+/// the reason in `skipped` when the recording is too short for the calibration window (the
+/// fold is left out and said so, never lost silently).
+fn fold(
+    [subject, task, training]: [&str; 3],
     model: &SynergyModel,
     rec: &Recording,
-    n: &NetworkOptions,
-    calibrate_s: Option<f64>,
+    a: &CrossvalOptions,
     skipped: &mut Vec<String>,
-) -> Result<Option<(Scores, Option<Scores>)>> {
-    if let Some(c) = calibrate_s
+) -> Result<Option<Fold>> {
+    if let Some(c) = a.calibrate_s
         && rec.duration_s() <= SETTLE_S + c + MIN_SCORED_S
     {
         let why = format!(
@@ -634,7 +613,14 @@ fn score_or_skip(
         }
         return Ok(None);
     }
-    score(model, rec, n, calibrate_s).map(Some)
+    let (scores, uncalibrated) = score(model, rec, &a.network, a.calibrate_s)?;
+    Ok(Some(Fold {
+        subject: subject.to_string(),
+        task: task.to_string(),
+        training: training.to_string(),
+        scores,
+        uncalibrated,
+    }))
 }
 
 /// `exo synergy calibrate`: the output layer and the baseline refitted on the first seconds of
@@ -726,18 +712,8 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
         done += 1;
         bar(done);
         for (_, task, rec) in &held {
-            let Some((scores, uncalibrated)) =
-                score_or_skip(&pooled, rec, &a.network, a.calibrate_s, &mut skipped)?
-            else {
-                continue;
-            };
-            folds.push(Fold {
-                subject: subject.clone(),
-                task: task.clone(),
-                training: "pooled".into(),
-                scores,
-                uncalibrated,
-            });
+            let key = [subject.as_str(), task, "pooled"];
+            folds.extend(fold(key, &pooled, rec, a, &mut skipped)?);
         }
         for task in &tasks {
             done += 1;
@@ -750,18 +726,7 @@ pub fn crossval(a: &CrossvalOptions) -> Result<Report> {
                 continue;
             }
             let m = train_model(&train_on, &a.network, &mut |_| {})?;
-            let Some((scores, uncalibrated)) =
-                score_or_skip(&m, rec, &a.network, a.calibrate_s, &mut skipped)?
-            else {
-                continue;
-            };
-            folds.push(Fold {
-                subject: subject.clone(),
-                task: task.clone(),
-                training: "task".into(),
-                scores,
-                uncalibrated,
-            });
+            folds.extend(fold([subject, task, "task"], &m, rec, a, &mut skipped)?);
         }
     }
     eprintln!();

@@ -656,6 +656,33 @@ pub fn extract(a: &ExtractOptions) -> Result<Report> {
     Ok(Report::new(text, &json))
 }
 
+/// The training loss per epoch, train solid, validation dashed.
+pub(crate) fn plot_loss(losses: &[(usize, f64, f64)], path: &Path) -> Result<()> {
+    Figure {
+        panels: vec![Panel {
+            title: "TRAINING LOSS (TRAIN SOLID, VALIDATION DASHED)".into(),
+            series: vec![
+                Series {
+                    label: "TRAIN".into(),
+                    points: losses.iter().map(|(e, t, _)| (*e as f64, *t)).collect(),
+                    color: PALETTE[0],
+                    dashed: false,
+                },
+                Series {
+                    label: "VALIDATION".into(),
+                    points: losses.iter().map(|(e, _, v)| (*e as f64, *v)).collect(),
+                    color: PALETTE[1],
+                    dashed: true,
+                },
+            ],
+            guides: vec![],
+        }],
+        x_label: "EPOCH".into(),
+    }
+    .save(path)
+    .map_err(|e| ToolError::io(path, "cannot write the plot", e))
+}
+
 fn plot_vaf(curve: &[nmf::CurvePoint], threshold: f64, path: &Path) -> Result<()> {
     Figure {
         panels: vec![Panel {
@@ -842,29 +869,7 @@ pub fn train(base: &ExoConfig, a: &TrainOptions) -> Result<Report> {
         std::fs::create_dir_all(dir).map_err(|e| ToolError::io(dir, "cannot create", e))?;
         let w = DMatrix::from_fn(model.k(), model.m(), |r, c| model.synergies[r][c]);
         plot_synergies(&w, &model.channel_names, &dir.join("synergies.png"))?;
-        Figure {
-            panels: vec![Panel {
-                title: "TRAINING LOSS (TRAIN SOLID, VALIDATION DASHED)".into(),
-                series: vec![
-                    Series {
-                        label: "TRAIN".into(),
-                        points: losses.iter().map(|(e, t, _)| (*e as f64, *t)).collect(),
-                        color: PALETTE[0],
-                        dashed: false,
-                    },
-                    Series {
-                        label: "VALIDATION".into(),
-                        points: losses.iter().map(|(e, _, v)| (*e as f64, *v)).collect(),
-                        color: PALETTE[1],
-                        dashed: true,
-                    },
-                ],
-                guides: vec![],
-            }],
-            x_label: "EPOCH".into(),
-        }
-        .save(&dir.join("loss.png"))
-        .map_err(|e| ToolError::io(&dir.join("loss.png"), "cannot write the plot", e))?;
+        plot_loss(&losses, &dir.join("loss.png"))?;
         outln!(
             text,
             "wrote synergies.png and loss.png to {}",

@@ -662,6 +662,23 @@ pub struct SynergyCalibrateArgs {
 /// How recordings' envelopes are normalised.
 pub use exo_tools::intent::NormaliseArg;
 
+/// The network's shape and training, in simulation and on recordings (`train`, `crossval`).
+#[derive(Debug, clap::Args)]
+pub struct NetworkArgs {
+    /// Number of synergies [default: by VAF ≥ 90 %].
+    #[arg(long)]
+    pub k: Option<usize>,
+    /// Frames of activation history fed to the network.
+    #[arg(long, default_value_t = 8)]
+    pub history: usize,
+    /// Epoch cap.
+    #[arg(long, default_value_t = 150)]
+    pub epochs: usize,
+    /// Seed of the network's start (in simulation also of the protocol's noise).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
 /// The network trained on recordings (`train --recordings`, `crossval`).
 #[derive(Debug, clap::Args)]
 pub struct RecordedNetworkArgs {
@@ -739,18 +756,9 @@ pub struct SynergyTrainArgs {
     /// amplitude, speed and primitive).
     #[arg(long, default_value_t = 4)]
     pub repetitions: usize,
-    /// Number of synergies [default: by VAF ≥ 90 %].
-    #[arg(long)]
-    pub k: Option<usize>,
-    /// Frames of activation history fed to the network.
-    #[arg(long, default_value_t = 8)]
-    pub history: usize,
-    /// Epoch cap.
-    #[arg(long, default_value_t = 150)]
-    pub epochs: usize,
-    /// Seed of the protocol's noise and the network's start.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// Synergies, history, epochs, seed.
+    #[command(flatten)]
+    pub network: NetworkArgs,
     /// Write PNGs (VAF against k, synergy weights, training loss) into this directory.
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -796,18 +804,9 @@ pub struct SynergyCrossvalArgs {
     /// The network.
     #[command(flatten)]
     pub recorded: RecordedNetworkArgs,
-    /// Number of synergies [default: by VAF ≥ 90 %].
-    #[arg(long)]
-    pub k: Option<usize>,
-    /// Frames of activation history fed to the network.
-    #[arg(long, default_value_t = 8)]
-    pub history: usize,
-    /// Epoch cap.
-    #[arg(long, default_value_t = 150)]
-    pub epochs: usize,
-    /// Seed of the network's start.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// Synergies, history, epochs, seed.
+    #[command(flatten)]
+    pub network: NetworkArgs,
     /// Calibrate each model on the first seconds of the left-out recording (after its
     /// settling) and score the rest, beside the uncalibrated model on the same frames.
     #[arg(long)]

@@ -109,9 +109,10 @@ fn the_drive_profile_agrees_with_python_canopens_tables() {
 fn python_canopen_masters_the_emulated_drive_over_slcan() {
     use exo_devices::can::Frame;
     use exo_devices::canopen::{Cob, NodeId, SdoRequest, classify};
-    use exo_devices::slcan::{Adapter, Personality};
+    use exo_devices::slcan::Personality;
     use exo_emulators::canopen_drive::EmulatedDrive;
     use exo_emulators::slcan::serve_slcan;
+    use exo_emulators::slcan_adapter::Adapter;
     use exo_runtime::pty::PtyMaster;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
@@ -190,9 +191,10 @@ fn python_canopen_masters_the_emulated_drive_over_slcan() {
 #[test]
 fn exo_drives_probe_reads_every_drive_and_names_the_one_that_does_not_answer() {
     use exo_devices::can::Frame;
-    use exo_devices::slcan::{Adapter, Personality};
+    use exo_devices::slcan::Personality;
     use exo_emulators::emulated_bus::EmulatedBus;
     use exo_emulators::slcan::serve_slcan;
+    use exo_emulators::slcan_adapter::Adapter;
     use exo_runtime::pty::PtyMaster;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};

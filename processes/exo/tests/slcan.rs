@@ -9,8 +9,9 @@
 mod common;
 use common::python_oracle;
 
-use exo_devices::slcan::{Adapter, CanId, Frame, Personality};
+use exo_devices::slcan::{CanId, Frame, Personality};
 use exo_emulators::slcan::serve_slcan;
+use exo_emulators::slcan_adapter::Adapter;
 use exo_runtime::pty::PtyMaster;
 use serde_json::{Value, json};
 use std::process::Command;

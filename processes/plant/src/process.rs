@@ -76,8 +76,8 @@ fn linked_pty(
 /// ([`exo_emulators::emulated_bus`]), and the physics at 1 kHz under the torques they apply.
 fn run_on_bus(ctx: &StageContext, cfg: &Config) -> Result<(), StageError> {
     use crate::node::{BusPlant, BusWorld};
-    use exo_devices::slcan::Adapter;
     use exo_emulators::emulated_bus::EmulatedBus;
+    use exo_emulators::slcan_adapter::Adapter;
     use std::sync::{Arc, Mutex};
     let (master, link) = linked_pty(ctx, &cfg.drives.port)?;
     tracing::info!(

@@ -3,8 +3,8 @@
 
 use super::Outcome;
 use crate::cli::{
-    ArmCommand, CalibrateArgs, Cli, FastrakRecordArgs, Format, ImuCommand, PhantomArgs,
-    RecordedNetworkArgs, SynergyCommand, TrackArgs,
+    ArmCommand, CalibrateArgs, Cli, FastrakRecordArgs, Format, ImuCommand, NetworkArgs,
+    PhantomArgs, RecordedNetworkArgs, SynergyCommand, TrackArgs,
 };
 use anyhow::Context;
 use exo_chain::config::ExoConfig;
@@ -84,7 +84,7 @@ pub fn synergy(cli: &Cli, c: &SynergyCommand) -> anyhow::Result<Outcome> {
                 let r = exo_tools::intent::train(&exo_tools::intent::TrainOptions {
                     recordings: dir.clone(),
                     output: a.output.clone(),
-                    network: recorded_network(&a.recorded, a.k, a.history, a.epochs, a.seed),
+                    network: recorded_network(&a.recorded, &a.network),
                     plot: a.plot.clone(),
                 })?;
                 return emit(&r, Format::Table);
@@ -94,10 +94,10 @@ pub fn synergy(cli: &Cli, c: &SynergyCommand) -> anyhow::Result<Outcome> {
                 &sy::TrainOptions {
                     output: a.output.clone(),
                     repetitions: a.repetitions,
-                    k: a.k,
-                    history: a.history,
-                    epochs: a.epochs,
-                    seed: a.seed,
+                    k: a.network.k,
+                    history: a.network.history,
+                    epochs: a.network.epochs,
+                    seed: a.network.seed,
                     plot: a.plot.clone(),
                     data: a.data.clone(),
                 },
@@ -127,7 +127,7 @@ pub fn synergy(cli: &Cli, c: &SynergyCommand) -> anyhow::Result<Outcome> {
         SynergyCommand::Crossval(a) => {
             let r = exo_tools::intent::crossval(&exo_tools::intent::CrossvalOptions {
                 recordings: a.recordings.clone(),
-                network: recorded_network(&a.recorded, a.k, a.history, a.epochs, a.seed),
+                network: recorded_network(&a.recorded, &a.network),
                 calibrate_s: a.calibrate_s,
                 csv: a.csv.clone(),
             })?;
@@ -145,19 +145,13 @@ pub fn synergy(cli: &Cli, c: &SynergyCommand) -> anyhow::Result<Outcome> {
     }
 }
 
-fn recorded_network(
-    a: &RecordedNetworkArgs,
-    k: Option<usize>,
-    history: usize,
-    epochs: usize,
-    seed: u64,
-) -> exo_tools::intent::NetworkOptions {
+fn recorded_network(a: &RecordedNetworkArgs, n: &NetworkArgs) -> exo_tools::intent::NetworkOptions {
     exo_tools::intent::NetworkOptions {
-        k,
-        history,
+        k: n.k,
+        history: n.history,
         hidden: a.hidden.clone(),
-        epochs,
-        seed,
+        epochs: n.epochs,
+        seed: n.seed,
         lead_ms: a.lead_ms,
         normalise: a.normalise,
         lowpass_hz: a.lowpass_hz,
