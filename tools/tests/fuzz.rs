@@ -286,7 +286,7 @@ fn mutated_emg_recordings_and_model_files_are_refused_with_the_reason_or_read() 
         ));
     }
     let mut rng = Rng(0xE3C0_0000_0000_0013);
-    let (mut ok, mut refused) = (0, 0);
+    let (mut ok, mut refused, mut intent_frames) = (0, 0, 0);
     for _ in 0..1500 {
         let rec = dir.join("emg.csv");
         std::fs::write(&rec, mutate(&base, &mut rng)).unwrap();
@@ -294,6 +294,27 @@ fn mutated_emg_recordings_and_model_files_are_refused_with_the_reason_or_read() 
             Ok(r) => {
                 assert!(r.sample_rate_hz.is_finite() && r.sample_rate_hz > 0.0);
                 assert!(r.channels.iter().flatten().all(|v| v.is_finite()));
+                assert!(r.knee_angle_deg.iter().flatten().all(|v| v.is_finite()));
+                // What the intent network makes of it: frames and targets, or a reason.
+                if let Ok(k) = exo_tools::intent::read_recording(&rec) {
+                    use exo_synergy::recorded::{FrameOptions, Normalisation};
+                    let o = FrameOptions {
+                        settle_s: 0.0,
+                        ..FrameOptions::default()
+                    };
+                    match k.frames(&Normalisation::Recording, &o) {
+                        Ok(f) => {
+                            assert!(
+                                f.angle_rad
+                                    .iter()
+                                    .chain(&f.velocity_radps)
+                                    .all(|v| v.is_finite())
+                            );
+                            intent_frames += 1;
+                        }
+                        Err(e) => assert!(e.to_string().contains("emg"), "{e}"),
+                    }
+                }
                 ok += 1;
             }
             Err(e) => {
@@ -303,6 +324,7 @@ fn mutated_emg_recordings_and_model_files_are_refused_with_the_reason_or_read() 
         }
     }
     assert!(ok > 100 && refused > 100, "{ok} read, {refused} refused");
+    assert!(intent_frames > 50, "{intent_frames} made frames");
 
     // A model file: flipped, dropped, inserted bytes and truncations are all refused (the CRC
     // covers every content byte); edits to the header line are refused or read the same model.
