@@ -301,32 +301,15 @@ pub fn train_model(
     )?)
 }
 
-fn normalisation(a: NormaliseArg, model: &SynergyModel) -> Normalisation {
-    match a {
-        NormaliseArg::Recording => Normalisation::Recording,
-        NormaliseArg::Model => Normalisation::Fixed(model.mvc_envelope_v.clone()),
-    }
-}
-
 /// The model over one recording.
 pub fn evaluate_model(
     model: &SynergyModel,
     rec: &Recording,
     normalise: NormaliseArg,
 ) -> Result<Evaluation> {
-    // Under Fixed, the envelopes are per recording channel, the model's per model channel:
-    // put them in the recording's order.
-    let norm = match normalisation(normalise, model) {
-        Normalisation::Fixed(v) => {
-            let mut per = vec![1.0; rec.channel_names.len()];
-            for (name, e) in model.channel_names.iter().zip(&v) {
-                if let Some(c) = rec.channel_names.iter().position(|n| n == name) {
-                    per[c] = *e;
-                }
-            }
-            Normalisation::Fixed(per)
-        }
-        n => n,
+    let norm = match normalise {
+        NormaliseArg::Recording => Normalisation::Recording,
+        NormaliseArg::Model => Normalisation::Model,
     };
     recorded::evaluate(model, rec, &norm, SETTLE_S, RANGE_MARGIN).map_err(|e| crate::input!("{e}"))
 }
@@ -582,8 +565,7 @@ fn calibrated(
 ) -> Result<(recorded::Calibrated, Scores, Scores)> {
     let c = recorded::calibrate(model, rec, SETTLE_S, seconds, RANGE_MARGIN)
         .map_err(|e| crate::input!("{e}"))?;
-    let norm = Normalisation::Fixed(c.norm_v.clone());
-    let after = recorded::evaluate(&c.model, rec, &norm, SETTLE_S, RANGE_MARGIN)
+    let after = recorded::evaluate(&c.model, rec, &Normalisation::Model, SETTLE_S, RANGE_MARGIN)
         .map_err(|e| crate::input!("{e}"))?
         .scores_from(c.frames);
     let before = evaluate_model(model, rec, normalise)?.scores_from(c.frames);

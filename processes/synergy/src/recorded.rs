@@ -8,8 +8,10 @@
 //!
 //! **Normalisation**: the recordings have no maximum-voluntary-contraction trial, so each
 //! recording is divided by its own peak envelope after the filters settled
-//! ([`Normalisation::Recording`], a calibration pass over the recording), or every recording by
-//! one fixed envelope per channel ([`Normalisation::Fixed`], the model's).
+//! ([`Normalisation::Recording`], a calibration pass over the recording) or over its first
+//! seconds only ([`Normalisation::Window`], a calibration), or every recording by one fixed
+//! envelope per channel ([`Normalisation::Fixed`]; [`Normalisation::Model`]: the model's, in an
+//! evaluation).
 //!
 //! **Targets**: the goniometer is made flexion-positive per recording (mounted differently,
 //! some recordings run 0 → −110°, others 0 → +120°: the sign whose excursion from zero is the
@@ -53,8 +55,14 @@ pub struct Recording {
 pub enum Normalisation {
     /// Each recording by its own peak envelope per channel (after `settle_s`).
     Recording,
-    /// Every recording by these envelopes per channel, V.
+    /// Each recording by its own peak envelope per channel over this many seconds after
+    /// `settle_s` (a calibration window).
+    Window(f64),
+    /// Every recording by these envelopes, one per recording channel, V.
     Fixed(Vec<f64>),
+    /// In an [`evaluate`]: the model's envelopes, each for the recording channel of its name
+    /// (refused by [`Recording::frames`], which has no model).
+    Model,
 }
 
 /// How frames and targets are made.
@@ -200,7 +208,11 @@ impl Recording {
     ) -> Result<Vec<f64>, RecordedError> {
         let env = emg::envelopes(chain, self.sample_rate_hz, &self.emg_v)
             .map_err(|e| self.bad(format!("EMG chain: {e}")))?;
-        Ok(peaks(&env, (settle_s * self.sample_rate_hz) as usize))
+        Ok(peaks(
+            &env,
+            (settle_s * self.sample_rate_hz) as usize,
+            usize::MAX,
+        ))
     }
 
     /// The recording as frames.
@@ -223,8 +235,14 @@ impl Recording {
             .map_err(|e| self.bad(format!("EMG chain: {e}")))?;
         let settle = (o.settle_s * fs) as usize;
         let norm_v = match norm {
-            Normalisation::Recording => peaks(&env, settle),
+            Normalisation::Recording => peaks(&env, settle, usize::MAX),
+            Normalisation::Window(s) => peaks(&env, settle, ((o.settle_s + s) * fs) as usize),
             Normalisation::Fixed(v) => v.clone(),
+            Normalisation::Model => {
+                return Err(RecordedError::Options(
+                    "the model's normalisation needs the model: evaluate".into(),
+                ));
+            }
         };
         if norm_v.len() != env.len() || !norm_v.iter().all(|v| v.is_finite() && *v > 0.0) {
             return Err(self.bad(format!(
@@ -458,13 +476,26 @@ pub fn evaluate(
         },
         lead_s: model.training.target_lead_s,
     };
+    let resolved;
+    let norm = match norm {
+        Normalisation::Model => {
+            let mut per = vec![1.0; rec.channel_names.len()];
+            for (c, v) in source.iter().zip(&model.mvc_envelope_v) {
+                per[*c] = *v;
+            }
+            resolved = Normalisation::Fixed(per);
+            &resolved
+        }
+        n => n,
+    };
     let frames = rec.frames(norm, &opts)?;
     // The decoder divides by the model's envelopes: make them the normalisation's.
     let mut run = model.clone();
     run.mvc_envelope_v = source.iter().map(|c| frames.norm_v[*c]).collect();
     let mut d = Decoder::new(run.clone(), margin)?;
-    let out = |q: Quantity| run.output_of(KNEE as u8, q);
     let base = run.training.baseline.clone();
+    let baseline_of = [Quantity::Angle, Quantity::Velocity]
+        .map(|q| base.as_ref().zip(run.output_of(KNEE as u8, q)));
     let mut e = Evaluation {
         model: run.clone(),
         frames: Frames::default(),
@@ -490,12 +521,13 @@ pub fn evaluate(
         e.angle_rad.push(r.angle_rad[KNEE].unwrap_or(f64::NAN));
         e.velocity_radps
             .push(r.velocity_radps[KNEE].unwrap_or(f64::NAN));
-        let b = |q: Quantity| match (&base, out(q)) {
-            (Some(l), Some(i)) => l.predict_one(d.standardised_features(), i),
-            _ => f64::NAN,
-        };
-        e.baseline_angle_rad.push(b(Quantity::Angle));
-        e.baseline_velocity_radps.push(b(Quantity::Velocity));
+        let [angle, velocity] = baseline_of.map(|b| {
+            b.map_or(f64::NAN, |(l, i)| {
+                l.predict_one(d.standardised_features(), i)
+            })
+        });
+        e.baseline_angle_rad.push(angle);
+        e.baseline_velocity_radps.push(velocity);
         e.out_of_range.push(r.out_of_range.is_some());
         e.features.push(d.standardised_features().to_vec());
     }
@@ -504,14 +536,14 @@ pub fn evaluate(
 }
 
 /// A model calibrated on the first `seconds` of a new subject's recording (after the
-/// settling): the recording normalised by its peak envelopes over that window only, the
-/// output layer and the baseline refitted on its frames ([`recalibrate`](crate::train::recalibrate)).
+/// settling): the recording normalised by its peak envelopes over that window only
+/// ([`Normalisation::Window`]), the output layer and the baseline refitted on its frames
+/// ([`recalibrate`](crate::train::recalibrate)).
 #[derive(Clone, Debug)]
 pub struct Calibrated {
-    /// The calibrated model (its normalisation the window's peaks).
+    /// The calibrated model (its envelopes the window's peaks: evaluate it with
+    /// [`Normalisation::Model`]).
     pub model: SynergyModel,
-    /// The normalisation it was calibrated with, per recording channel, V.
-    pub norm_v: Vec<f64>,
     /// Frames in the window: score from this frame on.
     pub frames: usize,
 }
@@ -524,11 +556,7 @@ pub fn calibrate(
     seconds: f64,
     margin: f64,
 ) -> Result<Calibrated, EvaluateError> {
-    let fs = rec.sample_rate_hz;
-    let (from, to) = (
-        (settle_s * fs) as usize,
-        ((settle_s + seconds) * fs) as usize,
-    );
+    let to = ((settle_s + seconds) * rec.sample_rate_hz) as usize;
     if !(seconds > 0.0) || to >= rec.knee_angle_deg.len() {
         return Err(EvaluateError::Mismatch(format!(
             "{}: a {seconds} s calibration window after {settle_s} s of settling does not fit its {:.1} s",
@@ -536,14 +564,13 @@ pub fn calibrate(
             rec.duration_s()
         )));
     }
-    let env = emg::envelopes(&model.chain, fs, &rec.emg_v)
-        .map_err(|e| rec.bad(format!("EMG chain: {e}")))?;
-    let norm_v: Vec<f64> = env
-        .iter()
-        .map(|c| c[from..to].iter().fold(0.0f64, |m, v| m.max(*v)))
-        .collect();
-    let norm = Normalisation::Fixed(norm_v.clone());
-    let e = evaluate(model, rec, &norm, settle_s, margin)?;
+    let e = evaluate(
+        model,
+        rec,
+        &Normalisation::Window(seconds),
+        settle_s,
+        margin,
+    )?;
     let n = e.frames.end.iter().take_while(|end| **end <= to).count();
     let mut targets = Vec::with_capacity(n);
     for t in 0..n {
@@ -566,14 +593,17 @@ pub fn calibrate(
         .map_err(|err| EvaluateError::Mismatch(format!("{}: {err}", rec.name)))?;
     Ok(Calibrated {
         model: m,
-        norm_v,
         frames: n,
     })
 }
 
-fn peaks(env: &[Vec<f64>], skip: usize) -> Vec<f64> {
+/// Each channel's largest envelope over samples `from..to` (cut to its length).
+fn peaks(env: &[Vec<f64>], from: usize, to: usize) -> Vec<f64> {
     env.iter()
-        .map(|c| c.iter().skip(skip).fold(0.0f64, |m, v| m.max(*v)))
+        .map(|c| {
+            let to = to.min(c.len());
+            c[from.min(to)..to].iter().fold(0.0f64, |m, v| m.max(*v))
+        })
         .collect()
 }
 
@@ -748,6 +778,15 @@ mod tests {
             .frames(&Normalisation::Fixed(vec![1e-3, 1e-3]), &o)
             .unwrap();
         assert_eq!(fixed.envelope[t][1], env[1][fixed.end[t] - 1] / 1e-3);
+        // A calibration window: the peak over its samples only.
+        let w = r.frames(&Normalisation::Window(1.5), &o).unwrap();
+        let peak_w: f64 = env[0][1000..2500].iter().fold(0.0, |m, v| m.max(*v));
+        assert_eq!(w.norm_v[0], peak_w);
+        assert_eq!(w.envelope[t][0], env[0][w.end[t] - 1] / peak_w);
+        assert!(matches!(
+            r.frames(&Normalisation::Model, &o),
+            Err(RecordedError::Options(_))
+        ));
     }
 
     #[test]
