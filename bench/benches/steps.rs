@@ -110,6 +110,7 @@ fn record() -> Recording {
                 state: p.joint_state.as_ref(),
                 reference: c.reference.as_ref(),
                 control: None,
+                stop: None,
             },
             now,
         );
@@ -295,6 +296,7 @@ fn stages(c: &mut Criterion) {
                             state: Some(js),
                             reference: reference.as_ref(),
                             control: None,
+                            stop: None,
                         },
                         *now,
                     ));

@@ -42,6 +42,7 @@ fn main() {
             state: Some(&s),
             reference,
             control: None,
+            stop: None,
         };
         let t0 = Instant::now();
         let out = joint.step(&inputs, MonoTime(t));

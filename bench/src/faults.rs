@@ -172,6 +172,7 @@ pub fn bench_faults(
         verbose: cli.verbose,
         calibration_note: String::new(),
         record: None,
+        console: None,
     };
     eprintln!(
         "exo bench --faults {per_stage}: a quiet run, then one with {} kills ({per_stage} of each of acquisition, fusion, synergy, cartesian), {} s each, seed {seed}",

@@ -486,6 +486,7 @@ fn bench_iceoryx2(
         verbose: cli.verbose,
         calibration_note: String::new(),
         record: args.record.clone(),
+        console: None,
     };
     let out = exo_supervisor::run(&opts, &mut obs)?;
     let code = out.exit_code;

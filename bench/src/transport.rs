@@ -303,7 +303,7 @@ fn node(stage: Stage, cfg: &ExoConfig) -> Result<Box<dyn Node + Send>, ConfigErr
         Stage::Synergy => Box::new(exo_synergy::Synergy::new(&cfg.synergy)?),
         Stage::Cartesian => Box::new(exo_cartesian::Cartesian::new(&cfg.cartesian)?),
         Stage::Joint => Box::new(exo_joint::JointStage::new(&cfg.joint)?),
-        Stage::Supervisor | Stage::Drives => {
+        Stage::Supervisor | Stage::Drives | Stage::Therapist => {
             return Err(ConfigError::new(
                 "runtime",
                 "stage",

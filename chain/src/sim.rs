@@ -216,7 +216,7 @@ impl Chain {
                 Stage::Synergy => &mut self.synergy,
                 Stage::Cartesian => &mut self.cartesian,
                 Stage::Joint => &mut self.joint,
-                Stage::Supervisor | Stage::Drives => continue,
+                Stage::Supervisor | Stage::Drives | Stage::Therapist => continue,
             };
             if stalled == Some(s.stage) {
                 continue;

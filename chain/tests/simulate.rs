@@ -158,3 +158,75 @@ fn a_frozen_joint_stage_trips_the_drives_which_come_back_only_holding_at_the_mea
     assert_eq!(chain.joint.mode(), JointMode::Track);
     assert!(chain.plant.truth().drive_enabled);
 }
+
+#[test]
+fn an_emergency_stop_mid_exercise_holds_the_patient_where_they_are_until_released() {
+    use exo_chain::sim::Chain;
+    use exo_types::topology::{Msg, Topic};
+    use exo_types::{Command, ControlCommand, Header, Stage, flags};
+    let mut chain = Chain::new(&ExoConfig::default()).unwrap();
+    let command = |chain: &Chain, topic: Topic, code: Command, seq: u64| {
+        let mut c = ControlCommand::zeroed();
+        c.header = Header::new(Stage::Supervisor, seq, chain.now().0);
+        c.command = code as u16;
+        c.target = Stage::Joint as u16;
+        (topic, Msg::ControlCommand(c))
+    };
+    // Halfway down the stand-to-sit (its COG descends over 13 s, fastest halfway), moving.
+    for _ in 0..7000 {
+        chain.tick();
+    }
+    assert_eq!(chain.joint.mode(), JointMode::Track);
+    let moving = chain.plant.truth().velocity.norm();
+    assert!(moving > 0.03, "not moving at the stop: {moving} rad/s");
+    let (t, m) = command(&chain, Topic::Stop, Command::EmergencyStop, 1);
+    chain.bus_mut().inject(t, m);
+    let c = chain.tick().command.unwrap();
+    assert_eq!(
+        c.mode,
+        JointMode::SafeHold as u8,
+        "not held in the same tick"
+    );
+    assert!(c.header.has(flags::STOPPED));
+    let at_stop = chain.plant.truth().angle;
+    // Four seconds while the exercise's references go on descending, and the supervisor
+    // re-arming every 0.5 s as it does when the chain is whole: the joints come to rest near
+    // where they were, the ZMP inside the feet.
+    let mut drift: f64 = 0.0;
+    for k in 0..4000u64 {
+        if k % 500 == 0 {
+            let (t, m) = command(&chain, Topic::Control, Command::Reenable, 10 + k);
+            chain.bus_mut().inject(t, m);
+        }
+        let c = chain.tick().command.unwrap();
+        assert_eq!(
+            c.mode,
+            JointMode::SafeHold as u8,
+            "tracked again at tick {k}"
+        );
+        assert!(c.header.has(flags::STOPPED));
+        drift = drift.max((chain.plant.truth().angle - at_stop).amax());
+        let zmp = chain.plant.truth().zmp_x;
+        assert!((-0.05..=0.15).contains(&zmp), "ZMP {zmp} m left the feet");
+    }
+    // The hold is eq. 2.2's position PD with the model's gravity torque (without it the knee
+    // sinks ~0.2 rad here and the ZMP leaves the heel: `safe_hold_gravity_compensation`):
+    // it absorbs the motion it met and comes to rest within a few hundredths of a radian.
+    let speed = chain.plant.truth().velocity.norm();
+    assert!(drift < 0.04, "the joints moved {drift} rad while stopped");
+    assert!(speed < 0.01, "still moving {speed} rad/s after 4 s stopped");
+    assert_eq!(chain.joint.safety_counts().stops, 1);
+    // Released, then re-armed: tracking resumes, and the flag is gone.
+    let (t, m) = command(&chain, Topic::Stop, Command::Release, 2);
+    chain.bus_mut().inject(t, m);
+    chain.tick();
+    assert_eq!(chain.joint.mode(), JointMode::SafeHold);
+    let (t, m) = command(&chain, Topic::Control, Command::Reenable, 99);
+    chain.bus_mut().inject(t, m);
+    let mut c = chain.tick().command.unwrap();
+    for _ in 0..20 {
+        c = chain.tick().command.unwrap();
+    }
+    assert_eq!(c.mode, JointMode::Track as u8);
+    assert!(!c.header.has(flags::STOPPED));
+}

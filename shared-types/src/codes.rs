@@ -71,6 +71,8 @@ code_enum! {
         /// The drives process: CiA 402 drives over CANopen, the drive side in the plant's
         /// place (`runtime.devices = "emulated"`; the plant then emulates the drives on a bus).
         Drives = 8,
+        /// The therapist's side: `exo console`, `exo stop`, `exo set` (a source, not a stage).
+        Therapist = 9,
     }
 }
 
@@ -96,6 +98,7 @@ impl Stage {
             Stage::Joint => "joint",
             Stage::Supervisor => "supervisor",
             Stage::Drives => "drives",
+            Stage::Therapist => "therapist",
         }
     }
 
@@ -177,6 +180,12 @@ code_enum! {
         Reenable = 1,
         /// Stop in order (every stage).
         Shutdown = 2,
+        /// Emergency stop (joint, on the stop topic): hold at the measured pose now, latched:
+        /// no `Reenable` resumes tracking until a `Release`.
+        EmergencyStop = 3,
+        /// Ends an emergency stop (joint, on the stop topic): the joint loop still holds until
+        /// a `Reenable` and a fresh reference, as after any safe hold.
+        Release = 4,
     }
 }
 
@@ -210,6 +219,8 @@ pub mod flags {
     /// (a safety monitor of its own tripped: the patient is not following); the joint loop
     /// enters `SafeHold` and tracks again only after a `Reenable`, once the flag is gone.
     pub const HOLD: u16 = 1 << 4;
+    /// On a joint command: the joint stage holds on an emergency stop (latched until released).
+    pub const STOPPED: u16 = 1 << 5;
 }
 
 /// Drive flag bits in [`crate::JointState::drive_flags`].

@@ -42,6 +42,8 @@ pub const JOINT_COMMAND_COPY: &str = "joint/command_copy";
 pub const CONTROL: &str = "supervisor/control";
 /// Therapist settings (`exo set`) to cartesian.
 pub const SETTINGS: &str = "therapist/settings";
+/// The therapist's emergency stop and its release (the console, exo stop) to the joint stage.
+pub const STOP: &str = "therapist/stop";
 
 /// The heartbeat topic of a stage: `status/<stage>`.
 pub fn status(stage: crate::Stage) -> String {

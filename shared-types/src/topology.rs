@@ -291,6 +291,10 @@ topics_table! {
     Control = topics::CONTROL, ControlCommand, false;
     /// Therapist settings (`exo set`) to cartesian.
     Settings = topics::SETTINGS, TherapistSetting, false;
+    /// The therapist's emergency stop and its release (the console, exo stop) to the joint
+    /// stage, which decides the hold: `EmergencyStop` holds at the measured pose, latched until
+    /// a `Release` on this topic (the supervisor's `Reenable` alone never ends it).
+    Stop = topics::STOP, ControlCommand, false;
 }
 
 impl Topic {
@@ -513,6 +517,7 @@ const LOWER_LIMB: ChainSpec = ChainSpec {
                 waking(latest(Topic::JointState)),
                 latest(Topic::JointReference),
                 queue(Topic::Control, 8),
+                queue(Topic::Stop, 8),
             ],
             outputs: &[Topic::JointCommand, Topic::JointCommandCopy],
             cycle: Topic::JointCommand,
@@ -530,7 +535,7 @@ const LOWER_LIMB: ChainSpec = ChainSpec {
     start_last: &[Stage::Plant],
     supervisor_inputs: &LOWER_RECORDS,
     supervisor_outputs: &[Topic::Control],
-    external: &[Topic::Settings],
+    external: &[Topic::Settings, Topic::Stop],
 };
 
 /// What the supervisor records of the lower limb.
@@ -603,6 +608,7 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
                 waking(latest(Topic::JointState)),
                 latest(Topic::JointReference),
                 queue(Topic::Control, 8),
+                queue(Topic::Stop, 8),
             ],
             outputs: &[Topic::JointCommand, Topic::JointCommandCopy],
             cycle: Topic::JointCommand,
@@ -627,7 +633,7 @@ const UPPER_LIMB: ChainSpec = ChainSpec {
         record(Topic::ArmDeviation, 64),
     ],
     supervisor_outputs: &[Topic::Control],
-    external: &[],
+    external: &[Topic::Stop],
 };
 
 /// The lower limb on its devices (`runtime.devices = "emulated"`): the drives process is the

@@ -35,6 +35,9 @@ pub struct RunOptions {
     /// Record every topic into this MCAP file (`exo record`, started before the stages and
     /// stopped after them, so it holds every message they published).
     pub record: Option<PathBuf>,
+    /// Serve the therapist's page on this address (`exo console`, a process of its own started
+    /// before the stages, stopped after them; the chain does not depend on it).
+    pub console: Option<std::net::SocketAddr>,
 }
 
 /// What a run ended with.
@@ -117,6 +120,16 @@ pub fn run(opts: &RunOptions, obs: &mut dyn RunObserver) -> Result<RunOutcome, S
             &domain_name,
             &domain,
             path,
+            &config_path,
+        )?),
+        None => None,
+    };
+    let console = match opts.console {
+        Some(addr) => Some(Console::start(
+            opts,
+            &domain_name,
+            &domain,
+            addr,
             &config_path,
         )?),
         None => None,
@@ -224,6 +237,9 @@ pub fn run(opts: &RunOptions, obs: &mut dyn RunObserver) -> Result<RunOutcome, S
     sup.stop();
     // Every stage has stopped: the recorder has seen all they published.
     let recording = recorder.map(Recorder::stop);
+    if let Some(c) = console {
+        c.stop();
+    }
     let processes = sup.summaries(cfg);
     if let Some(dir) = &opts.report {
         std::fs::create_dir_all(dir).map_err(|e| SupervisorError::Io {
@@ -373,6 +389,91 @@ impl Recorder {
                     status.map_or("not reaped".into(), exo_runtime::children::describe_exit)
                 )
             }),
+        }
+    }
+}
+
+/// The therapist's page of `exo run --console`: `exo console` as a child. Its end is the
+/// page's end, never the chain's.
+struct Console {
+    child: std::process::Child,
+}
+
+impl Console {
+    const READY_WITHIN_S: f64 = 10.0;
+
+    fn start(
+        opts: &RunOptions,
+        domain_name: &str,
+        domain: &Domain,
+        addr: std::net::SocketAddr,
+        config: &std::path::Path,
+    ) -> Result<Console, SupervisorError> {
+        let ready = domain.root().join("console.ready");
+        let _ = std::fs::remove_file(&ready);
+        let args: Vec<String> = [
+            "--domain",
+            domain_name,
+            "--config",
+            &config.display().to_string(),
+            "console",
+            "--profile",
+            opts.config.runtime.profile.name(),
+            "--bind",
+            &addr.to_string(),
+            "--ready",
+            &ready.display().to_string(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let mut child = exo_runtime::children::spawn_quiet(&opts.exe, &args)?;
+        let until = clock::now().plus_secs(Self::READY_WITHIN_S);
+        let url = loop {
+            if let Ok(u) = std::fs::read_to_string(&ready)
+                && !u.is_empty()
+            {
+                break u;
+            }
+            if let Ok(Some(st)) = child.try_wait() {
+                return Err(SupervisorError::Config(format!(
+                    "--console {addr}: the console exited before it was ready ({}; `exo --domain D console --bind {addr}` says why)",
+                    exo_runtime::children::describe_exit(st)
+                )));
+            }
+            if clock::now() > until {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(SupervisorError::Config(format!(
+                    "--console {addr}: the console was not ready within {} s",
+                    Self::READY_WITHIN_S
+                )));
+            }
+            clock::sleep_until(clock::now().plus_secs(0.01));
+        };
+        eprintln!(
+            "exo run: the therapist's console is on {url} (pid {})",
+            child.id()
+        );
+        Ok(Console { child })
+    }
+
+    /// Stops it (SIGINT) and reaps it.
+    fn stop(mut self) {
+        exo_runtime::children::signal(self.child.id(), libc::SIGINT);
+        let until = clock::now().plus_secs(5.0);
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(_)) => return,
+                Ok(None) if clock::now() < until => {
+                    clock::sleep_until(clock::now().plus_secs(0.01));
+                }
+                _ => {
+                    let _ = self.child.kill();
+                    let _ = self.child.wait();
+                    return;
+                }
+            }
         }
     }
 }

@@ -132,8 +132,13 @@ impl JointWatch {
                 .find(|t| **t <= at)
                 .copied()
                 .unwrap_or(0);
+            let mode = if c.header.has(exo_types::flags::STOPPED) {
+                format!("{} (emergency stop)", m.name())
+            } else {
+                m.name().to_string()
+            };
             self.safety.push(SafetyEvent {
-                mode: m.name().to_string(),
+                mode,
                 at_s: MonoTime(at).secs_since(t0),
                 after_last_reference_ms: MonoTime(at).secs_since(MonoTime(last_ref)) * 1e3,
             });

@@ -126,6 +126,7 @@ fn random_messages_into_every_stage_never_panic_and_are_rejected_or_bounded() {
                 state: Some(&jst),
                 reference: Some(&jr),
                 control: Some(&cc),
+                stop: None,
             },
             now,
         );

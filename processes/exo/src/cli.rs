@@ -53,6 +53,14 @@ pub enum Command {
     /// Change a running pipeline's therapist settings (β, patient joints, exercise).
     #[command(display_order = 5)]
     Set(SetArgs),
+    /// The therapist's web page for a running pipeline: live plots, stage health, settings
+    /// and the emergency stop (needs --domain).
+    #[command(display_order = 5)]
+    Console(ConsoleArgs),
+    /// Emergency stop of a running pipeline (or its release): the joint stage holds at the
+    /// measured pose until released (needs --domain).
+    #[command(display_order = 5)]
+    Stop(StopArgs),
     /// Muscle synergies and the network that turns them into patient intent: extract from a
     /// recording, train in simulation, evaluate.
     #[command(display_order = 4, subcommand)]
@@ -190,6 +198,47 @@ pub struct BenchArgs {
     pub devices: Option<RunDevices>,
 }
 
+/// `exo console` (needs `--domain`).
+#[derive(Debug, clap::Args)]
+pub struct ConsoleArgs {
+    /// The address to listen on (port 0: any free port; the address is printed).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub bind: std::net::SocketAddr,
+    /// Allow an address other computers can reach (needs --token-file).
+    #[arg(long)]
+    pub remote: bool,
+    /// A file whose one line is the token every change (a setting, a release) must carry as
+    /// `Authorization: Bearer …` (the page asks for it; the stop needs none).
+    #[arg(long)]
+    pub token_file: Option<PathBuf>,
+    /// Whose topics [default: the configuration's `runtime.profile`].
+    #[arg(long, value_enum)]
+    pub profile: Option<RunProfile>,
+    /// Points per second in the plots.
+    #[arg(long, default_value_t = 50.0)]
+    pub sample_hz: f64,
+    /// Frames per second sent to each page.
+    #[arg(long, default_value_t = 10.0)]
+    pub frame_hz: f64,
+    /// Stop after this many seconds [default: at Ctrl-C or SIGTERM].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write the page's address here once listening (for `exo run --console`).
+    #[arg(long, hide = true)]
+    pub ready: Option<PathBuf>,
+}
+
+/// `exo stop` (needs `--domain`).
+#[derive(Debug, clap::Args)]
+pub struct StopArgs {
+    /// Release a stop instead (the joint stage tracks again once re-enabled).
+    #[arg(long)]
+    pub release: bool,
+    /// Seconds to wait for the joint stage's confirmation.
+    #[arg(long, default_value_t = 2.0)]
+    pub timeout_s: f64,
+}
+
 /// `exo set`: needs `--domain` (printed by `exo run` at start).
 #[derive(Debug, clap::Args)]
 pub struct SetArgs {
@@ -245,6 +294,10 @@ pub struct RunArgs {
     /// before the stages and stopped after them); the summary counts what it holds.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Serve the therapist's page (`exo console` as a process of its own) on this address
+    /// [default address: 127.0.0.1:8080]; the chain does not depend on it.
+    #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
+    pub console: Option<std::net::SocketAddr>,
     /// The drive side [default: the configuration's `runtime.devices`, simulated]: the plant's
     /// simulated drives, or `emulated`: the drives process speaking CANopen CiA 402 over SLCAN
     /// to drives the plant emulates on a pseudo-terminal (`[drives]`; lower limb only).

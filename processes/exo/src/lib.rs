@@ -46,6 +46,8 @@ fn execute(cli: &cli::Cli) -> anyhow::Result<command::Outcome> {
         Command::BenchHog => exo_bench::harness::hog(),
         Command::Inject(a) => command::operator::inject(cli, a),
         Command::Set(a) => command::operator::set(cli, a),
+        Command::Console(a) => command::console::console(cli, a),
+        Command::Stop(a) => command::console::stop(cli, a),
         Command::Simulate(a) => command::simulate::execute(cli, a),
         Command::Config(c) => command::config::execute(cli, c),
         Command::Imu(c) => command::offline::imu(cli, c),

@@ -229,6 +229,26 @@ fn judge(m: &Mention) -> Result<Verdict, String> {
 /// running domain), and the test that runs each (with shorter durations than the book's).
 const RUN_ELSEWHERE: &[(&str, &str)] = &[
     (
+        "exo --domain domain console",
+        "tests/console.rs::the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_stop_outlives_it",
+    ),
+    (
+        "exo run --console",
+        "tests/console.rs::the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_stop_outlives_it",
+    ),
+    (
+        "exo --domain domain console --bind 127.0.0.1:8080",
+        "tests/console.rs::the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_stop_outlives_it",
+    ),
+    (
+        "exo --domain domain stop",
+        "tests/console.rs::the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_stop_outlives_it",
+    ),
+    (
+        "exo --domain domain stop --release",
+        "tests/console.rs::the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_stop_outlives_it",
+    ),
+    (
         "exo arm tool-sweep --output out",
         "tools/src/drill.rs::no_reading_makes_the_fit_hold_on_most_of_the_grid",
     ),
@@ -495,6 +515,8 @@ fn runs_here(args: &[String]) -> bool {
                 | "export"
                 | "replay"
                 | "top"
+                | "console"
+                | "stop"
         )
     )
 }

@@ -296,6 +296,11 @@ impl ArmJoint {
         {
             self.counters.reject(r);
         }
+        if let Some(c) = inputs.stop
+            && let Err(r) = self.modes.stop_command(c)
+        {
+            self.counters.reject(r);
+        }
         let conditions = Conditions {
             state_fresh: self
                 .state
@@ -388,6 +393,9 @@ impl ArmJoint {
         };
         c.count = JOINTS as u8;
         c.mode = mode as u8;
+        if self.modes.stopped() {
+            c.header.flags |= exo_types::flags::STOPPED;
+        }
         c.torque_nm[..JOINTS].copy_from_slice(&tau);
         c.limited_mask = rep.torque_mask | rep.velocity_mask;
         if let Some(r) = &self.reference {

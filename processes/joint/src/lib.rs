@@ -85,6 +85,13 @@ pub struct Config {
     /// thesis: with it, the start-up position phase holds the exact upright singularity, from
     /// which the outer loop cannot lower the COG.
     pub gravity_feedforward: bool,
+    /// Add the model's gravity torque (per leg) in `SafeHold` whatever `gravity_feedforward`
+    /// says (on by default). A safe hold keeps a measured pose that can be a half-squat: eq.
+    /// 2.2's P action alone (kP = 1000 N·m/rad per leg) lets it sink until the deflection
+    /// carries the weight, ~0.2 rad at the knee, and the ZMP then leaves the feet behind the
+    /// heel (−0.17 m against −0.05 m: `chain/tests/simulate.rs`, an emergency stop halfway
+    /// down the stand-to-sit). The start-up `Hold` keeps the thesis's law.
+    pub safe_hold_gravity_compensation: bool,
     /// The upper-limb loop's gains and limits (`runtime.profile = "upper-limb"`: the 7-DoF
     /// arm's PD with gravity compensation, [`arm`]).
     pub arm: arm::ArmPdConfig,
@@ -112,6 +119,7 @@ impl Default for Config {
             reference_timeout_ms: 20.0,
             state_timeout_ms: 5.0,
             gravity_feedforward: false,
+            safe_hold_gravity_compensation: true,
             arm: arm::ArmPdConfig::default(),
         }
     }
@@ -197,6 +205,8 @@ pub struct Inputs<'a> {
     pub reference: Option<&'a JointReference>,
     /// A new control command, if one arrived.
     pub control: Option<&'a ControlCommand>,
+    /// The newest command on the stop topic (an emergency stop or its release), if one arrived.
+    pub stop: Option<&'a ControlCommand>,
 }
 
 /// Outputs of one step.
@@ -509,6 +519,11 @@ impl JointStage {
         {
             self.counters.reject(r);
         }
+        if let Some(c) = inputs.stop
+            && let Err(r) = self.modes.stop_command(c)
+        {
+            self.counters.reject(r);
+        }
 
         let state_fresh = self
             .state
@@ -597,7 +612,10 @@ impl JointStage {
     fn compute(&mut self, now: MonoTime) -> (Vector3<f64>, Vector3<f64>) {
         let q = self.measured_angle();
         let w = self.measured_velocity();
-        let gravity = if self.cfg.gravity_feedforward {
+        let compensate = self.cfg.gravity_feedforward
+            || (self.cfg.safe_hold_gravity_compensation
+                && self.modes.mode() == JointMode::SafeHold);
+        let gravity = if compensate {
             // The lumped joint carries both legs' motors: half the gravity torque per motor.
             self.model.gravity_torque(&q) * 0.5
         } else {
@@ -683,6 +701,9 @@ impl JointStage {
         };
         cmd.count = LOWER_LIMB_JOINTS as u8;
         cmd.mode = self.modes.mode() as u8;
+        if self.modes.stopped() {
+            cmd.header.flags |= exo_types::flags::STOPPED;
+        }
         if let Some(r) = &self.reference {
             cmd.reference_seq = r.header.seq;
             cmd.reference_origin_ns = r.header.origin_ns;

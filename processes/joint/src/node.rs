@@ -2,14 +2,15 @@
 //! for its process, the lock-step simulator and the benchmark's transports alike.
 //!
 //! - Lower limb: [`JointStage`] takes the newest joint state (its trigger), the newest joint
-//!   reference and the supervisor's commands addressed to it; publishes a torque command.
+//!   reference, the supervisor's commands addressed to it and the therapist's stop topic;
+//!   publishes a torque command.
 //! - Upper limb: [`ArmJoint`], the 7-DoF arm's PD under the same mode machine, on the same
 //!   three inputs.
 
 use crate::JointStage;
 use crate::arm::ArmJoint;
 use exo_types::topology::{Io, Node, Topic};
-use exo_types::{ControlCommand, JointReference, JointState, MonoTime, Stage};
+use exo_types::{Command, ControlCommand, JointReference, JointState, MonoTime, Stage};
 
 /// One cycle of either profile's loop: the newest joint state and reference, the newest
 /// control command addressed to the joint stage (or to every stage), the command out.
@@ -26,11 +27,23 @@ fn tick_with(
             control = Some(c);
         }
     }
+    // The stop topic: the newest stop or release (a batch is one therapist's presses within
+    // a millisecond); an unknown code passes on only when nothing valid came with it, to be
+    // refused and counted.
+    let (mut stop, mut bad_stop) = (None, None);
+    while let Some(c) = io.take_as::<ControlCommand>(Topic::Stop) {
+        match Command::try_from(c.command) {
+            Ok(Command::EmergencyStop | Command::Release) => stop = Some(c),
+            _ => bad_stop = Some(c),
+        }
+    }
+    let stop = stop.or(bad_stop);
     let out = step(
         &crate::Inputs {
             state: state.as_ref(),
             reference: reference.as_ref(),
             control: control.as_ref(),
+            stop: stop.as_ref(),
         },
         now,
     );

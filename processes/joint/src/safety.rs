@@ -12,6 +12,10 @@
 //!   measured pose when it is fresh again (never straight back to tracking).
 //! - Drives that report a trip (`drive::TRIPPED`) → `SafeHold` at the measured pose: that hold
 //!   is what re-enables them, and tracking waits for a `Reenable`.
+//! - An `EmergencyStop` (the therapist's, on the stop topic) → `SafeHold` at the measured pose
+//!   from `Hold` or `Track`, latched: no `Reenable` (the supervisor sends one whenever the
+//!   chain is whole) resumes tracking until a `Release`; a `Fault` met while stopped still
+//!   recovers into `SafeHold`, never further.
 
 use exo_types::{Command, ControlCommand, JointMode, MonoTime, Reject};
 
@@ -66,6 +70,8 @@ pub struct SafetyCounts {
     pub state_stale: u64,
     /// Entries into `SafeHold` because the outer loop asked for a hold.
     pub hold_requests: u64,
+    /// Emergency stops taken (each `EmergencyStop` that found the stop released).
+    pub stops: u64,
 }
 
 /// The mode machine.
@@ -75,6 +81,7 @@ pub struct ModeMachine {
     since: MonoTime,
     transitions: u64,
     reenable_pending: bool,
+    stopped: bool,
     counts: SafetyCounts,
 }
 
@@ -85,6 +92,7 @@ impl Default for ModeMachine {
             since: MonoTime(0),
             transitions: 0,
             reenable_pending: false,
+            stopped: false,
             counts: SafetyCounts::default(),
         }
     }
@@ -116,16 +124,43 @@ impl ModeMachine {
         self.reenable_pending = true;
     }
 
-    /// A control command addressed to the joint stage: `Reenable` taken, others ignored, an
-    /// unknown code refused.
+    /// Whether an emergency stop holds the loop (latched until a `Release`).
+    pub fn stopped(&self) -> bool {
+        self.stopped
+    }
+
+    /// A control command addressed to the joint stage: `Reenable` taken (and dropped while an
+    /// emergency stop holds: a release is followed by a fresh one), others ignored, an unknown
+    /// code refused.
     pub fn command(&mut self, c: &ControlCommand) -> Result<(), Reject> {
         match Command::try_from(c.command) {
             Ok(Command::Reenable) => {
-                self.reenable();
+                if !self.stopped {
+                    self.reenable();
+                }
                 Ok(())
             }
             Ok(_) => Ok(()),
             Err(_) => Err(Reject::BadCode),
+        }
+    }
+
+    /// A command on the stop topic: `EmergencyStop` (takes effect at the next
+    /// [`ModeMachine::update`], the same cycle) or `Release`; any other code is refused (the
+    /// stop topic re-enables nothing).
+    pub fn stop_command(&mut self, c: &ControlCommand) -> Result<(), Reject> {
+        match Command::try_from(c.command) {
+            Ok(Command::EmergencyStop) => {
+                self.counts.stops += u64::from(!self.stopped);
+                self.stopped = true;
+                self.reenable_pending = false;
+                Ok(())
+            }
+            Ok(Command::Release) => {
+                self.stopped = false;
+                Ok(())
+            }
+            _ => Err(Reject::BadCode),
         }
     }
 
@@ -162,6 +197,10 @@ impl ModeMachine {
             )
         {
             self.counts.trips += u64::from(self.mode != JointMode::SafeHold);
+            action = self.safe_hold(now);
+        }
+        if self.stopped && c.state_fresh && matches!(self.mode, JointMode::Hold | JointMode::Track)
+        {
             action = self.safe_hold(now);
         }
         let next = match self.mode {
@@ -202,7 +241,7 @@ impl ModeMachine {
             JointMode::SafeHold => {
                 if !c.state_fresh {
                     self.fault(now)
-                } else if self.reenable_pending && c.reference_trackable() {
+                } else if self.reenable_pending && !self.stopped && c.reference_trackable() {
                     self.reenable_pending = false;
                     self.enter(JointMode::Track, now);
                     Action::Track
@@ -320,6 +359,78 @@ mod tests {
         };
         assert_eq!(f.update(&blind, at(1)), Action::None);
         assert_eq!(f.mode(), JointMode::Fault);
+    }
+
+    fn command(code: Command) -> ControlCommand {
+        let mut c = ControlCommand::zeroed();
+        c.command = code as u16;
+        c
+    }
+
+    #[test]
+    fn an_emergency_stop_holds_until_released_whatever_reenables_arrive() {
+        let mut m = ModeMachine::default();
+        m.update(&FRESH, at(0));
+        m.update(&FRESH, at(1));
+        assert_eq!(m.mode(), JointMode::Track);
+        m.stop_command(&command(Command::EmergencyStop)).unwrap();
+        // The same cycle: held at the measured pose.
+        assert_eq!(m.update(&FRESH, at(2)), Action::HoldMeasured);
+        assert_eq!(m.mode(), JointMode::SafeHold);
+        assert!(m.stopped());
+        // The supervisor re-arms whenever the chain is whole: never enough while stopped.
+        for k in 3..40 {
+            m.command(&command(Command::Reenable)).unwrap();
+            assert_eq!(m.update(&FRESH, at(k)), Action::None);
+            assert_eq!(m.mode(), JointMode::SafeHold);
+        }
+        // A second press while stopped is not a second stop.
+        m.stop_command(&command(Command::EmergencyStop)).unwrap();
+        assert_eq!(m.counts().stops, 1);
+        // A lost joint state faults; back, it holds again, still stopped.
+        let lost = Conditions {
+            state_fresh: false,
+            ..FRESH
+        };
+        m.update(&lost, at(40));
+        assert_eq!(m.mode(), JointMode::Fault);
+        m.command(&command(Command::Reenable)).unwrap();
+        assert_eq!(m.update(&FRESH, at(41)), Action::HoldMeasured);
+        assert_eq!(m.update(&FRESH, at(42)), Action::None);
+        assert_eq!(m.mode(), JointMode::SafeHold);
+        // Released: the hold stays until a re-enable, as after any safe hold.
+        m.stop_command(&command(Command::Release)).unwrap();
+        assert!(!m.stopped());
+        assert_eq!(m.update(&FRESH, at(43)), Action::None);
+        m.command(&command(Command::Reenable)).unwrap();
+        assert_eq!(m.update(&FRESH, at(44)), Action::Track);
+        // A stop during the start-up hold holds where the joints are, not at the start posture.
+        let mut s = ModeMachine::default();
+        let starting = Conditions {
+            hold_elapsed: false,
+            ..FRESH
+        };
+        assert_eq!(s.update(&starting, at(0)), Action::HoldStart);
+        s.stop_command(&command(Command::EmergencyStop)).unwrap();
+        assert_eq!(s.update(&FRESH, at(1)), Action::HoldMeasured);
+        assert_eq!(s.mode(), JointMode::SafeHold);
+        // A stop before the first joint state: the first state holds at the start posture,
+        // the next at the measured pose, and nothing tracks.
+        let mut e = ModeMachine::default();
+        e.stop_command(&command(Command::EmergencyStop)).unwrap();
+        assert_eq!(e.update(&FRESH, at(0)), Action::HoldStart);
+        assert_eq!(e.update(&FRESH, at(1)), Action::HoldMeasured);
+        assert_eq!(e.update(&FRESH, at(2)), Action::None);
+        assert_eq!(e.mode(), JointMode::SafeHold);
+        // The stop topic re-enables nothing and refuses what is not a stop or a release.
+        assert_eq!(
+            e.stop_command(&command(Command::Reenable)),
+            Err(Reject::BadCode)
+        );
+        let mut bad = command(Command::None);
+        bad.command = 99;
+        assert_eq!(e.stop_command(&bad), Err(Reject::BadCode));
+        assert!(e.stopped());
     }
 
     #[test]

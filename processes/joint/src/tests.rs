@@ -54,6 +54,7 @@ impl Rig {
                     state: Some(&s),
                     reference: r.as_ref(),
                     control: None,
+                    stop: None,
                 },
                 MonoTime(now),
             );
@@ -75,6 +76,7 @@ impl Rig {
                     state: Some(state),
                     reference,
                     control: None,
+                    stop: None,
                 },
                 MonoTime(now_ms * MS),
             )
@@ -91,6 +93,7 @@ impl Rig {
                 state: Some(&s),
                 reference: None,
                 control: Some(&c),
+                stop: None,
             },
             MonoTime(now_ms * MS),
         );
@@ -233,8 +236,9 @@ fn safe_hold_holds_the_posture_measured_at_entry() {
     let s = rig.state(1600 * MS, [0.11, -0.02, 0.01], [0.0; 3]);
     let cmd = rig.step_with(1600, &s, None);
     let q = Vector3::new(0.11, -0.02, 0.01);
-    // Gravity feed-forward is off by default.
-    let gravity = Vector3::<f64>::zeros();
+    // A safe hold adds the model's gravity torque, half per leg (the feed-forward of the
+    // other modes is off by default).
+    let gravity = SagittalModel::new(Config::default().body).gravity_torque(&q) * 0.5;
     let pd = Vector3::new(-1000.0 * 0.1, 0.0, 0.0);
     // Independent expectation: the implicit-damping PD with c = kD·dt.
     let expected = implicit_pd(&q, 500.0 * 1e-3, pd);
@@ -274,6 +278,7 @@ fn every_bad_input_is_rejected_and_counted_by_reason() {
             state: Some(&s),
             reference: Some(&r),
             control: Some(&c),
+            stop: None,
         },
         now,
     );
@@ -286,6 +291,7 @@ fn every_bad_input_is_rejected_and_counted_by_reason() {
             state: Some(&dup),
             reference: Some(&far),
             control: None,
+            stop: None,
         },
         now,
     );
@@ -335,6 +341,7 @@ fn torque_never_exceeds_the_limit_whatever_the_input() {
                     state: Some(&s),
                     reference: Some(&r),
                     control: None,
+                    stop: None,
                 },
                 MonoTime(k * MS),
             )
@@ -400,14 +407,20 @@ fn tripped_drives_make_tracking_hold_at_the_pose_measured_then_wait_for_reenable
     let r = rig.reference(1500 * MS, [0.05, -0.1, 0.05]);
     let cmd = rig.step_with(1500, &s, Some(&r));
     assert_eq!(cmd.mode, JointMode::SafeHold as u8);
-    // Held where measured: at that pose and at rest the PD asks for nothing (gravity
-    // feed-forward is off by default) ...
-    assert!(cmd.torque_nm[..3].iter().all(|t| t.abs() < 1e-9), "{cmd:?}");
+    // Held where measured: at that pose and at rest the PD asks for nothing, the torque is
+    // the model's gravity at the sagged pose, half per leg ...
+    let g = SagittalModel::new(Config::default().body).gravity_torque(&Vector3::from(sagged)) * 0.5;
+    for j in 0..3 {
+        assert!((cmd.torque_nm[j] - g[j]).abs() < 1e-9, "{cmd:?} vs {g:?}");
+    }
     // ... and away from it, it pulls back toward the sagged pose, not the one tracked before.
     let s = rig.state(1501 * MS, [0.25, -0.1, 0.05], [0.0; 3]);
     let cmd = rig.step_with(1501, &s, None);
     assert_eq!(cmd.mode, JointMode::SafeHold as u8);
-    assert!(cmd.torque_nm[0] < -1.0, "{cmd:?}");
+    let g = SagittalModel::new(Config::default().body)
+        .gravity_torque(&Vector3::new(0.25, -0.1, 0.05))
+        * 0.5;
+    assert!(cmd.torque_nm[0] - g[0] < -1.0, "{cmd:?}");
     // Fresh references alone do not resume tracking; a re-enable does.
     let c = rig.run(1502, 1600, true);
     assert_eq!(c.mode, JointMode::SafeHold as u8);

@@ -5,6 +5,7 @@
 
 pub mod bench;
 pub mod config;
+pub mod console;
 pub mod offline;
 pub mod operator;
 pub mod record;
@@ -63,6 +64,14 @@ pub fn exit_status(e: &anyhow::Error) -> u8 {
                 E::Config(_) => exit::CONFIG,
                 E::Domain(_) | E::Topic(_) => exit::IPC,
                 E::Launch(_) | E::Io { .. } => exit::STAGE_FAILED,
+            };
+        }
+        if let Some(c) = cause.downcast_ref::<exo_console::ConsoleError>() {
+            use exo_console::ConsoleError as E;
+            return match c {
+                E::Access(_) | E::Invalid(_) => exit::CONFIG,
+                E::Ipc(_) | E::Bind { .. } => exit::IPC,
+                E::Io { .. } => exit::STAGE_FAILED,
             };
         }
         if let Some(s) = cause.downcast_ref::<exo_runtime::StageError>() {

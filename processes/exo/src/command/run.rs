@@ -119,6 +119,7 @@ fn options(cli: &Cli, args: &RunArgs) -> anyhow::Result<(RunOptions, Option<std:
             verbose: cli.verbose,
             calibration_note: note,
             record: args.record.clone(),
+            console: args.console,
         },
         temp,
     ))

@@ -90,6 +90,7 @@ impl Rig {
                 state: s.as_ref(),
                 reference: reference.as_ref(),
                 control: control.as_ref(),
+                stop: None,
             },
             self.now(),
         );
@@ -306,6 +307,7 @@ fn bad_inputs_are_refused_by_reason_and_never_reach_the_drives() {
             state: Some(&s),
             reference: None,
             control: None,
+            stop: None,
         },
         rig.now(),
     );

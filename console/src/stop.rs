@@ -1,0 +1,75 @@
+//! `exo stop`: the emergency stop (or its release) from a terminal, on the same topic as the
+//! console's button, confirmed by what the joint stage's commands then say.
+
+use crate::server::ConsoleError;
+use exo_runtime::clock;
+use exo_runtime::domain::Domain;
+use exo_runtime::topic::{PublisherPort, Qos, SubscriberPort};
+use exo_types::topology::Topic;
+use exo_types::{Command, ControlCommand, Header, JointCommand, JointMode, Stage, flags};
+
+/// What the joint stage did about it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum StopOutcome {
+    /// Its commands say so (`flags::STOPPED` set for a stop, cleared for a release): its mode.
+    Confirmed(JointMode),
+    /// No command within the timeout said so.
+    NoAnswer,
+}
+
+/// Publishes `command` ([`Command::EmergencyStop`] or [`Command::Release`]) on the stop topic
+/// of `domain` every 100 ms until the joint stage's commands confirm it or `timeout_s` passes.
+pub fn send(domain: &str, command: Command, timeout_s: f64) -> Result<StopOutcome, ConsoleError> {
+    if !matches!(command, Command::EmergencyStop | Command::Release) {
+        return Err(ConsoleError::Invalid(format!(
+            "{}: not a stop-topic command",
+            command.name()
+        )));
+    }
+    if !(timeout_s.is_finite() && timeout_s > 0.0) {
+        return Err(ConsoleError::Invalid(format!(
+            "--timeout-s {timeout_s} (must be > 0)"
+        )));
+    }
+    let ipc = |e: &dyn std::fmt::Display| ConsoleError::Ipc(e.to_string());
+    let d = Domain::new(domain).map_err(|e| ipc(&e))?;
+    let node = d.node("exo-stop").map_err(|e| ipc(&e))?;
+    let commands =
+        SubscriberPort::<JointCommand>::new(&node, Topic::JointCommandCopy.name(), Qos::Latest)
+            .map_err(|e| ipc(&e))?;
+    let mut publisher =
+        PublisherPort::<ControlCommand>::new(&node, Topic::Stop.name()).map_err(|e| ipc(&e))?;
+    let want_stopped = command == Command::EmergencyStop;
+    let start = clock::now();
+    let deadline = start.plus_secs(timeout_s);
+    let mut next_send = start;
+    let mut seq = 0;
+    let outcome = loop {
+        let now = clock::now();
+        if now >= next_send {
+            seq += 1;
+            let mut c = ControlCommand::zeroed();
+            c.header = Header::new(Stage::Therapist, seq, now.0);
+            c.command = command as u16;
+            c.target = Stage::Joint as u16;
+            publisher.publish(c, now);
+            next_send = now.plus_secs(0.1);
+        }
+        // Only a command published after the first send answers it.
+        if let Some(c) = commands.latest()
+            && c.header.publish_ns >= start.0
+            && c.header.has(flags::STOPPED) == want_stopped
+        {
+            break StopOutcome::Confirmed(JointMode::try_from(c.mode).unwrap_or(JointMode::Fault));
+        }
+        if now >= deadline {
+            break StopOutcome::NoAnswer;
+        }
+        clock::sleep_until(now.plus_secs(0.005));
+    };
+    drop(publisher);
+    drop(commands);
+    drop(node);
+    d.remove_leftovers_if_unused();
+    Ok(outcome)
+}

@@ -1,0 +1,167 @@
+//! The therapist's console against a running chain, in a real headless browser (Debian's
+//! `chromium` and `chromedriver`, Selenium; `.ci/run` installs them), then without it: a
+//! console that dies is a console gone, not a stop lost, and the chain never notices it.
+#![allow(clippy::disallowed_methods)] // the test paces itself with the OS clock and sleeps
+mod common;
+use common::*;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn get(port: u16, path: &str) -> Option<String> {
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
+    write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").ok()?;
+    let mut out = String::new();
+    s.read_to_string(&mut out).ok()?;
+    Some(out)
+}
+
+fn browser_available() -> bool {
+    let have = |b: &str| {
+        Command::new(b)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    let ok = python_oracle(&["selenium"], "selenium==4.27.1") && have("chromedriver");
+    if !ok {
+        assert_ne!(
+            std::env::var("EXO_REQUIRE_ORACLES").as_deref(),
+            Ok("1"),
+            "EXO_REQUIRE_ORACLES=1 but chromium's chromedriver is missing"
+        );
+        eprintln!("skipped: apt-get install chromium chromium-driver to run it");
+    }
+    ok
+}
+
+#[test]
+fn the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_stop_outlives_it() {
+    if !browser_available() {
+        return;
+    }
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let port = free_port();
+    let dom = domain("console");
+    let dir = report_dir("console");
+    let mut run = exo()
+        .args(["--domain", &dom, "run", "--duration", "60", "--console"])
+        .arg(format!("127.0.0.1:{port}"))
+        .arg("--report")
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = BufReader::new(run.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let console_pid: i32 = loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(20))
+            .expect("console line");
+        if let Some(rest) = line.split("therapist's console is on ").nth(1) {
+            break rest
+                .split("(pid ")
+                .nth(1)
+                .and_then(|s| s.split(')').next())
+                .and_then(|s| s.parse().ok())
+                .expect("the console's pid");
+        }
+    };
+    let hello = get(port, "/api/hello").expect("the console answers");
+    assert!(hello.starts_with("HTTP/1.1 200"), "{hello}");
+    assert!(hello.contains("\"profile\":\"lower-limb\""), "{hello}");
+
+    let shot = dir.join("console.png");
+    std::fs::create_dir_all(&dir).unwrap();
+    let o = Command::new("python3")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../tests/oracles/console_browser.py"
+        ))
+        .arg(format!("http://127.0.0.1:{port}/"))
+        .arg(&shot)
+        .output()
+        .unwrap();
+    let said =
+        String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "the browser's steps: {said}");
+    let png = std::fs::read(&shot).expect("the screenshot");
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 20_000,
+        "{} bytes",
+        png.len()
+    );
+
+    // The console dies while the chain holds on its stop: the stop stays (the supervisor's
+    // re-enables every 0.5 s are not a release), and nothing else changes.
+    unsafe { libc::kill(console_pid, libc::SIGKILL) };
+    let killed = Instant::now();
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(get(port, "/api/hello").is_none(), "the console is gone");
+    let o = exo()
+        .args(["--domain", &dom, "stop", "--release", "--timeout-s", "3"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(killed.elapsed() >= Duration::from_millis(1500));
+    // Tracking again (the supervisor re-arms the joint within 0.5 s); then the terminal's
+    // stop, confirmed by the joint stage's commands, and the run ends.
+    std::thread::sleep(Duration::from_millis(2000));
+    let o = exo().args(["--domain", &dom, "stop"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("holds at the measured pose"));
+    // The supervisor reads the joint's commands every 20 ms: let it see the hold.
+    std::thread::sleep(Duration::from_millis(300));
+    unsafe { libc::kill(run.id() as i32, libc::SIGINT) };
+    let st = wait_with_timeout(&mut run, Duration::from_secs(20));
+    assert!(st.success(), "exit status {st}");
+    let s = summary(&dir);
+    assert_eq!(s["restarts"].as_u64(), Some(0), "{s}");
+    assert!(
+        s["faults"].as_array().unwrap().is_empty(),
+        "{}",
+        s["faults"]
+    );
+    let events: Vec<(String, f64)> = s["safety_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["mode"].as_str().unwrap().to_string(),
+                e["at_s"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    let stop = events
+        .iter()
+        .position(|(m, _)| m == "SafeHold (emergency stop)")
+        .unwrap_or_else(|| panic!("no stop in {events:?}"));
+    // After the page's stop: the Track after the release, at least 1.5 s later (the
+    // console's death in between changed nothing), then the terminal's stop.
+    let rest = &events[stop + 1..];
+    assert_eq!(rest.len(), 2, "{events:?}");
+    assert_eq!(rest[0].0, "Track", "{events:?}");
+    assert_eq!(rest[1].0, "SafeHold (emergency stop)", "{events:?}");
+    assert!(rest[0].1 - events[stop].1 >= 1.5, "{events:?}");
+    // The supervisor kept re-arming through the console's death (every 0.5 s while the joint
+    // held): none of them was a release.
+    let reenables = s["reenables"].as_u64().unwrap();
+    assert!(reenables >= 3, "{reenables} re-enables; {events:?}");
+    assert!(shm_files(&dom).is_empty(), "{:?}", shm_files(&dom));
+}
