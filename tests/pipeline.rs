@@ -400,7 +400,7 @@ fn exo_bench_measures_every_hop_and_the_raw_hop_and_writes_bench_json() {
     let rec = &b["recording"];
     assert_eq!(
         rec["channels"].as_object().map(|c| c.len()),
-        Some(20),
+        Some(21),
         "{rec}"
     );
     assert!(rec["cpu_percent"].as_f64().unwrap() > 0.0, "{rec}");

@@ -52,7 +52,9 @@ fn a_recorded_run_reads_back_with_its_counts_exports_and_survives_a_killed_recor
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let listed: Value = serde_json::from_slice(&o.stdout).unwrap();
     let listed = listed.as_array().unwrap();
-    assert_eq!(listed.len(), 20);
+    // 15 topics (the 1 kHz pair through their mirrors; the therapist's settings and stop) and 6
+    // status services.
+    assert_eq!(listed.len(), 21);
     let states = listed
         .iter()
         .find(|t| t["topic"] == "drive/joint_state_copy")
@@ -128,7 +130,7 @@ fn a_recorded_run_reads_back_with_its_counts_exports_and_survives_a_killed_recor
     let ch = r["channels"].as_object().unwrap();
     // Every topic of the profile but the 1 kHz pair's own (their mirrors carry every message),
     // and each stage's status service.
-    assert_eq!(ch.len(), 20, "{:?}", ch.keys());
+    assert_eq!(ch.len(), 21, "{:?}", ch.keys());
     assert!(!ch.contains_key("drive/joint_state") && !ch.contains_key("joint/command"));
     let cycles = |stage: &str| -> u64 {
         s["processes"]
@@ -195,7 +197,7 @@ fn a_recorded_run_reads_back_with_its_counts_exports_and_survives_a_killed_recor
             String::from_utf8_lossy(&o.stderr)
         );
         let v: Value = serde_json::from_slice(&o.stdout).unwrap();
-        assert_eq!(v["channels"], 20);
+        assert_eq!(v["channels"], 21);
     } else {
         eprintln!("skipped the Python mcap check: pip install mcap jsonschema");
     }
