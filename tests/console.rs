@@ -107,6 +107,16 @@ fn the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_
         png.len()
     );
 
+    // The session's report, as the page links it: the task table, the ZMP's margin, the stop.
+    let report = get(port, "/report").expect("the report");
+    assert!(report.starts_with("HTTP/1.1 200"), "{report}");
+    assert!(
+        report.contains("COG z") && report.contains("smallest margin"),
+        "{report}"
+    );
+    assert!(report.contains("1 emergency stops"), "{report}");
+    assert_eq!(report.matches("<svg").count(), 4);
+
     // The console dies while the chain holds on its stop: the stop stays (the supervisor's
     // re-enables every 0.5 s are not a release), and nothing else changes.
     unsafe { libc::kill(console_pid, libc::SIGKILL) };

@@ -361,6 +361,8 @@ fn exo_bench_measures_every_hop_and_the_raw_hop_and_writes_bench_json() {
         // And recorded, as `--record` measures what recording costs.
         .arg("--record")
         .arg(std::env::temp_dir().join(format!("exo-bench-{}.mcap", std::process::id())))
+        // And watched: the therapist's page served, one page streaming from it.
+        .arg("--console")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -397,6 +399,10 @@ fn exo_bench_measures_every_hop_and_the_raw_hop_and_writes_bench_json() {
     );
     assert_eq!(b["transport"], "iceoryx2");
     assert_eq!(b["load"], true);
+    // The page streamed the whole measured run: ~10 frames a second of 4 s.
+    let page = &b["console"];
+    assert!(page["error"].is_null(), "{page}");
+    assert!(page["frames"].as_u64().unwrap() >= 20, "{page}");
     let rec = &b["recording"];
     assert_eq!(
         rec["channels"].as_object().map(|c| c.len()),

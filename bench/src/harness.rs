@@ -47,6 +47,77 @@ struct Observer {
     raw: Option<Latency>,
     pings_sent: u64,
     error: Option<String>,
+    /// `--console`: the page's address, the streaming client and what it received.
+    console: Option<std::net::SocketAddr>,
+    page_stop: Arc<AtomicBool>,
+    page: Option<std::thread::JoinHandle<PageStream>>,
+    page_out: Option<PageStream>,
+}
+
+/// What the page client of `exo bench --console` received over the measured run.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct PageStream {
+    /// The console's address.
+    pub address: String,
+    /// Telemetry frames received.
+    pub frames: u64,
+    /// Their bytes.
+    pub bytes: u64,
+    /// Seconds it streamed.
+    pub seconds: f64,
+    /// Why it stopped early, if it did.
+    pub error: Option<String>,
+}
+
+/// A page's stream, as a browser reads it: the WebSocket of `addr`, every message read until
+/// `stop`.
+fn page_client(addr: std::net::SocketAddr, stop: Arc<AtomicBool>) -> PageStream {
+    let mut out = PageStream {
+        address: format!("http://{addr}/"),
+        ..Default::default()
+    };
+    let start = clock::now();
+    let stream = loop {
+        match std::net::TcpStream::connect(addr) {
+            Ok(s) => break s,
+            Err(e) if clock::now().secs_since(start) > 5.0 => {
+                out.error = Some(format!("cannot connect: {e}"));
+                return out;
+            }
+            Err(_) => {
+                clock::sleep_until(clock::now().plus_secs(0.05));
+            }
+        }
+    };
+    let _ = stream.set_read_timeout(Some(std::time::Duration::from_millis(200)));
+    let mut ws = match tungstenite::client::client(format!("ws://{addr}/ws"), stream) {
+        Ok((ws, _)) => ws,
+        Err(e) => {
+            out.error = Some(format!("no WebSocket: {e}"));
+            return out;
+        }
+    };
+    let t0 = clock::now();
+    while !stop.load(Ordering::Relaxed) {
+        match ws.read() {
+            Ok(tungstenite::Message::Text(t)) => {
+                out.frames += 1;
+                out.bytes += t.len() as u64;
+            }
+            Ok(_) => {}
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => {
+                out.error = Some(format!("the stream ended: {e}"));
+                break;
+            }
+        }
+    }
+    out.seconds = clock::now().secs_since(t0);
+    out
 }
 
 impl Observer {
@@ -150,6 +221,10 @@ impl RunObserver for Observer {
             Ok(h) => self.hogs = Some(h),
             Err(e) => self.error = Some(format!("cannot start a CPU hog: {e:#}")),
         }
+        if let Some(addr) = self.console {
+            let stop = self.page_stop.clone();
+            self.page = Some(std::thread::spawn(move || page_client(addr, stop)));
+        }
         // CPU from the end of the warm-up would be exact; from here it includes 1 s of it.
         self.wall_start = now;
         self.cpu_start = pids
@@ -170,6 +245,10 @@ impl RunObserver for Observer {
         self.ping_stop.store(true, Ordering::Relaxed);
         if let Some(h) = self.ping.take() {
             self.pings_sent = h.join().unwrap_or(0);
+        }
+        self.page_stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.page.take() {
+            self.page_out = h.join().ok();
         }
         if let Some(mut p) = self.peer.take() {
             signal(p.id(), libc::SIGTERM);
@@ -390,6 +469,14 @@ pub fn bench(cli: &Cli, args: &BenchArgs) -> Result<u8, BenchError> {
         );
         return Ok(exit::CONFIG);
     }
+    if args.console
+        && (args.compare || args.faults.is_some() || args.transport != Transport::Iceoryx2)
+    {
+        eprintln!(
+            "error: --console serves the page beside the iceoryx2 chain's run: not with --compare, --faults or another --transport"
+        );
+        return Ok(exit::CONFIG);
+    }
     if let Some(n) = args.faults {
         if !(1..=1000).contains(&n)
             || args.transport != Transport::Iceoryx2
@@ -466,6 +553,16 @@ fn bench_iceoryx2(
         raw: None,
         pings_sent: 0,
         error: None,
+        console: if args.console {
+            // A free port, chosen here so that the page client knows it.
+            let l = std::net::TcpListener::bind("127.0.0.1:0")?;
+            Some(l.local_addr()?)
+        } else {
+            None
+        },
+        page_stop: Arc::new(AtomicBool::new(false)),
+        page: None,
+        page_out: None,
     };
     eprintln!(
         "exo bench: six processes over iceoryx2, {} s{} (after {WARM_UP_S} s of warm-up), raw hop at {} Hz",
@@ -486,7 +583,7 @@ fn bench_iceoryx2(
         verbose: cli.verbose,
         calibration_note: String::new(),
         record: args.record.clone(),
-        console: None,
+        console: obs.console,
     };
     let out = exo_supervisor::run(&opts, &mut obs)?;
     let code = out.exit_code;
@@ -512,6 +609,7 @@ fn bench_iceoryx2(
         dropped: 0,
         steal_percent: summary.steal_percent,
         recording: summary.recording.clone(),
+        console: obs.page_out.take().map(|p| serde_json::json!(p)),
     };
     let (code, json) = report(cli, args, code, &obs.hops, &r, print)?;
     Ok((code, Some(json)))
@@ -660,6 +758,7 @@ fn bench_threads(
         dropped,
         steal_percent: host0.and_then(|c| c.steal_percent_since()),
         recording: None,
+        console: None,
     };
     let (code, json) = report(cli, args, exit::OK, &rec, &r, print)?;
     Ok((code, Some(json)))
@@ -904,6 +1003,7 @@ fn bench_uds(
         dropped,
         steal_percent: host0.and_then(|c| c.steal_percent_since()),
         recording: None,
+        console: None,
     };
     let (code, json) = report(cli, args, code, &rec, &r, print)?;
     Ok((code, Some(json)))
@@ -1165,6 +1265,8 @@ struct Run {
     steal_percent: Option<f64>,
     /// `--record`: the recorder's outcome.
     recording: Option<serde_json::Value>,
+    /// `--console`: what the page client received.
+    console: Option<serde_json::Value>,
 }
 
 /// The table, bench.json and the histograms.
@@ -1214,6 +1316,7 @@ fn report(
         "warm_up_s": WARM_UP_S,
         "load": args.load,
         "recording": r.recording,
+        "console": r.console,
         "wait": runtime.as_ref().map(|r| format!("{:?}", r.wait).to_lowercase()),
         "wake": runtime.as_ref().map(|r| format!("{:?}", r.wake).to_lowercase()),
         "exit_code": code,
@@ -1335,6 +1438,19 @@ fn report(
                     .collect::<Vec<_>>()
                     .join(", ")
             );
+            if let Some(c) = &r.console {
+                println!(
+                    "console: one page streamed {} frames ({} kB) over {:.1} s from {}{}",
+                    c["frames"],
+                    c["bytes"].as_u64().unwrap_or(0) / 1000,
+                    c["seconds"].as_f64().unwrap_or(0.0),
+                    c["address"].as_str().unwrap_or(""),
+                    c["error"]
+                        .as_str()
+                        .map(|e| format!(" ({e})"))
+                        .unwrap_or_default()
+                );
+            }
             let s2r = &hops[hop::SENSOR_TO_REFERENCE];
             println!(
                 "sensor -> reference against the {:.2} ms budget: {:.3} % inside, p99 {:.0} µs, p99.9 {:.0} µs",

@@ -148,4 +148,8 @@ pub struct BenchArgs {
     /// The drive side, over the configuration's `runtime.devices` (`emulated`: the drives
     /// process over SLCAN to the plant's emulated drives; iceoryx2 transport only).
     pub devices: Option<exo_types::runtime::Devices>,
+    /// Serve the therapist's page during the measured run (`exo run --console`) with one page
+    /// streaming from it (a WebSocket client in this process): what the console costs the
+    /// chain (iceoryx2 transport only; compare with a run without).
+    pub console: bool,
 }

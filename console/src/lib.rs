@@ -11,11 +11,13 @@
 //! - [`http`]: the HTTP/1.1 it speaks (bounded, pure).
 //! - [`access`]: loopback by default; another address needs a token for every change.
 //! - [`telemetry`]: the newest messages sampled into the page's series (pure).
+//! - [`report`]: the end-of-session report, one HTML file (pure).
 //! - [`server`]: the process: the domain's thread, the acceptor, one thread per connection.
 //! - [`stop`]: `exo stop`, the same stop from a terminal, confirmed by the joint stage.
 
 pub mod access;
 pub mod http;
+pub mod report;
 pub mod server;
 pub mod stop;
 pub mod telemetry;

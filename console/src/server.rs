@@ -53,6 +53,8 @@ pub struct ConsoleOptions {
     pub duration: Option<f64>,
     /// Write the page's address into this file once listening (for `exo run --console`).
     pub ready: Option<PathBuf>,
+    /// Write the end-of-session report (HTML) here when it stops.
+    pub report: Option<PathBuf>,
 }
 
 /// Why the console did not run.
@@ -102,6 +104,8 @@ pub struct ConsoleOutcome {
     pub requests_refused: u64,
     /// Emergency stops sent.
     pub stops_sent: u64,
+    /// The session report written, if one was asked for.
+    pub report: Option<String>,
 }
 
 /// A request for the domain's thread: publish this stop-topic command, answer its sequence.
@@ -124,9 +128,19 @@ struct Shared {
     next_client: AtomicU64,
     connections: AtomicUsize,
     outcome: Mutex<ConsoleOutcome>,
+    session: Mutex<crate::report::Session>,
+    support_x_m: [f64; 2],
 }
 
 impl Shared {
+    fn report(&self) -> String {
+        let title = format!("exo session report, domain {}", self.domain);
+        match self.session.lock() {
+            Ok(s) => s.html(&title, self.support_x_m),
+            Err(_) => String::from("<!doctype html><p>the session is not readable</p>"),
+        }
+    }
+
     fn count(&self, f: impl FnOnce(&mut ConsoleOutcome)) {
         if let Ok(mut o) = self.outcome.lock() {
             f(&mut o);
@@ -147,6 +161,7 @@ pub fn channels(profile: Profile, devices: exo_types::runtime::Devices) -> Vec<(
         Topic::JointReference,
         Topic::JointCommandCopy,
         Topic::Intent,
+        Topic::BodyState,
     ];
     let mut out: Vec<(String, MsgKind)> = wanted
         .iter()
@@ -220,6 +235,8 @@ pub fn serve(opts: &ConsoleOptions) -> Result<ConsoleOutcome, ConsoleError> {
             address: url.clone(),
             ..Default::default()
         }),
+        session: Mutex::new(crate::report::Session::default()),
+        support_x_m: opts.support_x_m,
     });
     {
         let shared = Arc::clone(&shared);
@@ -252,6 +269,9 @@ pub fn serve(opts: &ConsoleOptions) -> Result<ConsoleOutcome, ConsoleError> {
     let mut tel = Telemetry::new(start);
     let sample_ns = (1e9 / opts.sample_hz).round() as u64;
     let per_frame = (opts.sample_hz / opts.frame_hz).round().max(1.0) as u64;
+    let per_point = (opts.sample_hz / crate::report::HISTORY_HZ)
+        .round()
+        .max(1.0) as u64;
     let end = opts.duration.map(|d| start.plus_secs(d));
     let mut next = start;
     let mut samples = 0u64;
@@ -291,6 +311,14 @@ pub fn serve(opts: &ConsoleOptions) -> Result<ConsoleOutcome, ConsoleError> {
         }
         tel.sample(now);
         samples += 1;
+        if let Ok(mut session) = shared.session.lock() {
+            if let Some(p) = tel.phase() {
+                session.phase(p, now.secs_since(start));
+            }
+            if samples.is_multiple_of(per_point) {
+                session.push(tel.point(now));
+            }
+        }
         if samples.is_multiple_of(per_frame) {
             let counters = shared.outcome.lock().map(|o| o.clone()).unwrap_or_default();
             let frame = tel.frame(
@@ -309,6 +337,13 @@ pub fn serve(opts: &ConsoleOptions) -> Result<ConsoleOutcome, ConsoleError> {
     }
     let mut out = shared.outcome.lock().map(|o| o.clone()).unwrap_or_default();
     out.messages = tel.messages();
+    if let Some(p) = &opts.report {
+        std::fs::write(p, shared.report()).map_err(|source| ConsoleError::Io {
+            what: format!("cannot write the session report {}", p.display()),
+            source,
+        })?;
+        out.report = Some(p.display().to_string());
+    }
     // The streams end with the process; the chain never noticed any of it.
     if let Ok(mut c) = shared.clients.lock() {
         c.clear();
@@ -409,6 +444,16 @@ fn route(req: &Request, shared: &Shared, stream: TcpStream) -> (u16, Option<Valu
             (200, None)
         }
         ("GET", "/api/hello") => (200, Some(shared.hello.clone())),
+        ("GET", "/report") => {
+            let mut s = stream;
+            let _ = http::respond(
+                &mut s,
+                200,
+                "text/html; charset=utf-8",
+                shared.report().as_bytes(),
+            );
+            (200, None)
+        }
         ("GET", "/ws") if req.is_websocket() => {
             stream_to(req, shared, stream);
             (101, None)

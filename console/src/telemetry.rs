@@ -5,8 +5,8 @@
 
 use exo_types::topology::Msg;
 use exo_types::{
-    IntentSource, JointCommand, JointMode, JointReference, JointState, MonoTime, PatientIntent,
-    ProcessStatus, Stage, TaskState, drive, flags,
+    BodyState, IntentSource, JointCommand, JointMode, JointReference, JointState, MonoTime,
+    PatientIntent, ProcessStatus, Stage, StsPhase, TaskState, drive, flags,
 };
 use serde_json::{Value, json};
 
@@ -30,6 +30,7 @@ pub struct Telemetry {
     reference: Option<JointReference>,
     command: Option<JointCommand>,
     intent: Option<PatientIntent>,
+    body: Option<BodyState>,
     health: Vec<(Stage, Health)>,
     series: Series,
     messages: u64,
@@ -49,7 +50,7 @@ struct Series {
     activation: Vec<Vec<f64>>,
 }
 
-/// The scalar series, in the order of [`Series::scalar`].
+/// The scalar series of a frame, by their JSON names.
 pub const SCALAR_NAMES: [&str; SCALARS] = [
     "cog_x_m",
     "cog_x_ref_m",
@@ -75,6 +76,7 @@ impl Telemetry {
             reference: None,
             command: None,
             intent: None,
+            body: None,
             health: Vec::new(),
             series: Series::default(),
             messages: 0,
@@ -90,6 +92,7 @@ impl Telemetry {
             Msg::JointReference(m) => self.reference = Some(m),
             Msg::JointCommand(m) => self.command = Some(m),
             Msg::PatientIntent(m) => self.intent = Some(m),
+            Msg::BodyState(m) => self.body = Some(m),
             Msg::ProcessStatus(s) => self.status(s, now),
             _ => {}
         }
@@ -158,6 +161,26 @@ impl Telemetry {
         s.activation.push(i.map_or(vec![], |i| {
             i.activation[..usize::from(i.synergies).min(i.activation.len())].to_vec()
         }));
+    }
+
+    /// The newest values as one point of the session's report, at `now`.
+    pub fn point(&self, now: MonoTime) -> crate::report::Point {
+        let t = self.task.as_ref();
+        let pair = |f: fn(&TaskState) -> [f64; 2]| t.map_or([f64::NAN; 2], f);
+        crate::report::Point {
+            t_s: now.secs_since(self.start),
+            cog_x: pair(|t| [t.cog_est_m[0], t.cog_ref_m[0]]),
+            cog_z: pair(|t| [t.cog_est_m[1], t.cog_ref_m[1]]),
+            zmp_x: pair(|t| [t.zmp_est_x_m, t.zmp_ref_x_m]),
+            trunk: pair(|t| [t.trunk_est_rad, t.trunk_ref_rad]),
+            mode: self.command.map_or(255, |c| c.mode),
+            stopped: self.command.is_some_and(|c| c.header.has(flags::STOPPED)),
+        }
+    }
+
+    /// Fusion's newest sit-to-stand phase, if it reported one.
+    pub fn phase(&self) -> Option<StsPhase> {
+        self.body.and_then(|b| StsPhase::try_from(b.phase).ok())
     }
 
     /// Messages taken so far.

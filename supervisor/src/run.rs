@@ -411,7 +411,7 @@ impl Console {
     ) -> Result<Console, SupervisorError> {
         let ready = domain.root().join("console.ready");
         let _ = std::fs::remove_file(&ready);
-        let args: Vec<String> = [
+        let mut args: Vec<String> = [
             "--domain",
             domain_name,
             "--config",
@@ -427,6 +427,12 @@ impl Console {
         .iter()
         .map(|s| s.to_string())
         .collect();
+        // With --report, the session's report lands beside the run's other files.
+        if let Some(dir) = &opts.report {
+            let _ = std::fs::create_dir_all(dir);
+            args.push("--report".into());
+            args.push(dir.join("session.html").display().to_string());
+        }
         let mut child = exo_runtime::children::spawn_quiet(&opts.exe, &args)?;
         let until = clock::now().plus_secs(Self::READY_WITHIN_S);
         let url = loop {

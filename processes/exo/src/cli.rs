@@ -196,6 +196,11 @@ pub struct BenchArgs {
     /// the 1 kHz cycle over SLCAN (the drives process and the plant's emulated drives).
     #[arg(long, value_enum)]
     pub devices: Option<RunDevices>,
+    /// Serve the therapist's page during the measured run with one page streaming from it (a
+    /// WebSocket client in this process): what the console costs the chain; compare with a
+    /// run without.
+    #[arg(long)]
+    pub console: bool,
 }
 
 /// `exo console` (needs `--domain`).
@@ -223,6 +228,11 @@ pub struct ConsoleArgs {
     /// Stop after this many seconds [default: at Ctrl-C or SIGTERM].
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Write the end-of-session report (one HTML file: tracking errors, the ZMP's margin, holds
+    /// and stops, sit-to-stand transitions, the session's plots) here when it stops; the page
+    /// serves the same report at /report while it runs.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
     /// Write the page's address here once listening (for `exo run --console`).
     #[arg(long, hide = true)]
     pub ready: Option<PathBuf>,

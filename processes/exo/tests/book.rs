@@ -229,6 +229,18 @@ fn judge(m: &Mention) -> Result<Verdict, String> {
 /// running domain), and the test that runs each (with shorter durations than the book's).
 const RUN_ELSEWHERE: &[(&str, &str)] = &[
     (
+        "exo --domain domain console --report input.csv",
+        "tests/console.rs::the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_stop_outlives_it",
+    ),
+    (
+        "exo run --console --report out",
+        "tests/console.rs::the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_stop_outlives_it",
+    ),
+    (
+        "exo bench --seconds 20 --console",
+        "tests/pipeline.rs::exo_bench_measures_every_hop_and_the_raw_hop_and_writes_bench_json",
+    ),
+    (
         "exo --domain domain console",
         "tests/console.rs::the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_stop_outlives_it",
     ),

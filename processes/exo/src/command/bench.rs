@@ -27,6 +27,7 @@ pub fn bench(cli: &Cli, a: &BenchArgs) -> anyhow::Result<Outcome> {
         faults: a.faults,
         seed: a.seed,
         record: a.record.clone(),
+        console: a.console,
         devices: a.devices.map(|d| match d {
             crate::cli::RunDevices::Simulated => exo_types::runtime::Devices::Simulated,
             crate::cli::RunDevices::Emulated => exo_types::runtime::Devices::Emulated,

@@ -54,7 +54,11 @@ pub fn console(cli: &Cli, a: &ConsoleArgs) -> anyhow::Result<Outcome> {
         frame_hz: a.frame_hz,
         duration: a.duration,
         ready: a.ready.clone(),
+        report: a.report.clone(),
     })?;
+    if let Some(r) = &out.report {
+        eprintln!("exo console: session report {r}");
+    }
     eprintln!(
         "exo console: {} messages read, {} frames sent to {} pages ({} dropped as too slow), {} requests refused, {} stops sent",
         out.messages,
