@@ -4,8 +4,8 @@
 #![allow(clippy::disallowed_methods)] // the test paces itself with the OS clock and sleeps
 mod common;
 use common::*;
-use std::io::{BufRead, BufReader, Read, Write};
-use std::process::{Command, Stdio};
+use std::io::{Read, Write};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 fn free_port() -> u16 {
@@ -53,22 +53,19 @@ fn the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_
     let port = free_port();
     let dom = domain("console");
     let dir = report_dir("console");
-    let mut run = exo()
-        .args(["--domain", &dom, "run", "--duration", "60", "--console"])
-        .arg(format!("127.0.0.1:{port}"))
-        .arg("--report")
-        .arg(&dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = BufReader::new(run.stderr.take().unwrap());
-    let (tx, rx) = std::sync::mpsc::channel::<String>();
-    std::thread::spawn(move || {
-        for line in stderr.lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
+    let addr = format!("127.0.0.1:{port}");
+    let (mut run, rx) = spawn_with_lines(
+        &[
+            "--domain",
+            &dom,
+            "run",
+            "--duration",
+            "60",
+            "--console",
+            &addr,
+        ],
+        &dir,
+    );
     let console_pid: i32 = loop {
         let line = rx
             .recv_timeout(Duration::from_secs(20))

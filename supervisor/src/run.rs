@@ -294,15 +294,81 @@ pub fn run(opts: &RunOptions, obs: &mut dyn RunObserver) -> Result<RunOutcome, S
     })
 }
 
+/// A tool `exo run` starts beside the chain (`exo record`, `exo console`): spawned quietly,
+/// ready once its ready file has content, stopped with SIGINT (reaped, killed after a grace).
+struct ToolChild {
+    child: std::process::Child,
+}
+
+impl ToolChild {
+    const READY_WITHIN_S: f64 = 10.0;
+
+    /// Spawns `exe args` and waits until `ready` exists (with content when `content`); `what`
+    /// names it in the errors (`--record FILE`, `--console ADDR`).
+    fn start(
+        exe: &std::path::Path,
+        args: &[String],
+        ready: &std::path::Path,
+        content: bool,
+        what: &str,
+    ) -> Result<(ToolChild, String), SupervisorError> {
+        let _ = std::fs::remove_file(ready);
+        let mut child = exo_runtime::children::spawn_quiet(exe, args)?;
+        let until = clock::now().plus_secs(Self::READY_WITHIN_S);
+        loop {
+            if let Ok(text) = std::fs::read_to_string(ready)
+                && (!content || !text.is_empty())
+            {
+                return Ok((ToolChild { child }, text));
+            }
+            if let Ok(Some(st)) = child.try_wait() {
+                return Err(SupervisorError::Config(format!(
+                    "{what}: it exited before it was ready ({})",
+                    exo_runtime::children::describe_exit(st)
+                )));
+            }
+            if clock::now() > until {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(SupervisorError::Config(format!(
+                    "{what}: not ready within {} s",
+                    Self::READY_WITHIN_S
+                )));
+            }
+            clock::sleep_until(clock::now().plus_secs(0.01));
+        }
+    }
+
+    fn id(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// SIGINT, then up to `grace_s` for it to finish; killed after that. Its exit, if reaped.
+    fn stop(mut self, grace_s: f64) -> Option<std::process::ExitStatus> {
+        exo_runtime::children::signal(self.child.id(), libc::SIGINT);
+        let until = clock::now().plus_secs(grace_s);
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(st)) => return Some(st),
+                Ok(None) if clock::now() < until => {
+                    clock::sleep_until(clock::now().plus_secs(0.01));
+                }
+                _ => {
+                    let _ = self.child.kill();
+                    return self.child.wait().ok();
+                }
+            }
+        }
+    }
+}
+
 /// The recorder of `exo run --record`: `exo record` as a child, started before the stages.
 struct Recorder {
-    child: std::process::Child,
+    child: ToolChild,
     summary: PathBuf,
 }
 
 impl Recorder {
-    const READY_WITHIN_S: f64 = 10.0;
-
     fn start(
         opts: &RunOptions,
         domain_name: &str,
@@ -312,7 +378,6 @@ impl Recorder {
     ) -> Result<Recorder, SupervisorError> {
         let ready = domain.root().join("record.ready");
         let summary = domain.root().join("record.json");
-        let _ = std::fs::remove_file(&ready);
         let _ = std::fs::remove_file(&summary);
         // The run's effective configuration goes into the file (what a replay runs with).
         let args: Vec<String> = [
@@ -333,27 +398,8 @@ impl Recorder {
         .iter()
         .map(|s| s.to_string())
         .collect();
-        let mut child = exo_runtime::children::spawn_quiet(&opts.exe, &args)?;
-        let until = clock::now().plus_secs(Self::READY_WITHIN_S);
-        while !ready.exists() {
-            if let Ok(Some(st)) = child.try_wait() {
-                return Err(SupervisorError::Config(format!(
-                    "--record {}: the recorder exited before it was ready ({})",
-                    path.display(),
-                    exo_runtime::children::describe_exit(st)
-                )));
-            }
-            if clock::now() > until {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err(SupervisorError::Config(format!(
-                    "--record {}: the recorder was not ready within {} s",
-                    path.display(),
-                    Self::READY_WITHIN_S
-                )));
-            }
-            clock::sleep_until(clock::now().plus_secs(0.01));
-        }
+        let what = format!("--record {}: the recorder", path.display());
+        let (child, _) = ToolChild::start(&opts.exe, &args, &ready, false, &what)?;
         eprintln!(
             "exo run: recording every topic into {} (pid {})",
             path.display(),
@@ -363,21 +409,8 @@ impl Recorder {
     }
 
     /// Stops it (SIGINT: it finishes the file) and returns its outcome, or what went wrong.
-    fn stop(mut self) -> serde_json::Value {
-        exo_runtime::children::signal(self.child.id(), libc::SIGINT);
-        let until = clock::now().plus_secs(10.0);
-        let status = loop {
-            match self.child.try_wait() {
-                Ok(Some(st)) => break Some(st),
-                Ok(None) if clock::now() < until => {
-                    clock::sleep_until(clock::now().plus_secs(0.01));
-                }
-                _ => {
-                    let _ = self.child.kill();
-                    break self.child.wait().ok();
-                }
-            }
-        };
+    fn stop(self) -> serde_json::Value {
+        let status = self.child.stop(10.0);
         match std::fs::read_to_string(&self.summary)
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
@@ -396,12 +429,10 @@ impl Recorder {
 /// The therapist's page of `exo run --console`: `exo console` as a child. Its end is the
 /// page's end, never the chain's.
 struct Console {
-    child: std::process::Child,
+    child: ToolChild,
 }
 
 impl Console {
-    const READY_WITHIN_S: f64 = 10.0;
-
     fn start(
         opts: &RunOptions,
         domain_name: &str,
@@ -410,7 +441,6 @@ impl Console {
         config: &std::path::Path,
     ) -> Result<Console, SupervisorError> {
         let ready = domain.root().join("console.ready");
-        let _ = std::fs::remove_file(&ready);
         let mut args: Vec<String> = [
             "--domain",
             domain_name,
@@ -433,30 +463,10 @@ impl Console {
             args.push("--report".into());
             args.push(dir.join("session.html").display().to_string());
         }
-        let mut child = exo_runtime::children::spawn_quiet(&opts.exe, &args)?;
-        let until = clock::now().plus_secs(Self::READY_WITHIN_S);
-        let url = loop {
-            if let Ok(u) = std::fs::read_to_string(&ready)
-                && !u.is_empty()
-            {
-                break u;
-            }
-            if let Ok(Some(st)) = child.try_wait() {
-                return Err(SupervisorError::Config(format!(
-                    "--console {addr}: the console exited before it was ready ({}; `exo --domain D console --bind {addr}` says why)",
-                    exo_runtime::children::describe_exit(st)
-                )));
-            }
-            if clock::now() > until {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err(SupervisorError::Config(format!(
-                    "--console {addr}: the console was not ready within {} s",
-                    Self::READY_WITHIN_S
-                )));
-            }
-            clock::sleep_until(clock::now().plus_secs(0.01));
-        };
+        let what = format!(
+            "--console {addr}: the console (`exo --domain D console --bind {addr}` says why)"
+        );
+        let (child, url) = ToolChild::start(&opts.exe, &args, &ready, true, &what)?;
         eprintln!(
             "exo run: the therapist's console is on {url} (pid {})",
             child.id()
@@ -464,22 +474,8 @@ impl Console {
         Ok(Console { child })
     }
 
-    /// Stops it (SIGINT) and reaps it.
-    fn stop(mut self) {
-        exo_runtime::children::signal(self.child.id(), libc::SIGINT);
-        let until = clock::now().plus_secs(5.0);
-        loop {
-            match self.child.try_wait() {
-                Ok(Some(_)) => return,
-                Ok(None) if clock::now() < until => {
-                    clock::sleep_until(clock::now().plus_secs(0.01));
-                }
-                _ => {
-                    let _ = self.child.kill();
-                    let _ = self.child.wait();
-                    return;
-                }
-            }
-        }
+    /// Stops it (SIGINT: it writes its report) and reaps it.
+    fn stop(self) {
+        let _ = self.child.stop(5.0);
     }
 }

@@ -75,9 +75,11 @@ pub fn shm_files(domain: &str) -> Vec<String> {
         .collect()
 }
 
-/// Starts `exo run` with stderr piped and returns it with the pid of `stage`, read from the
-/// supervisor's "started ..." line.
-pub fn run_and_find(args: &[&str], dir: &std::path::Path, stage: &str) -> (Child, i32) {
+/// Starts `exo ARGS --report DIR` with stderr piped; its lines arrive on the receiver.
+pub fn spawn_with_lines(
+    args: &[&str],
+    dir: &std::path::Path,
+) -> (Child, std::sync::mpsc::Receiver<String>) {
     let mut child = exo()
         .args(args)
         .arg("--report")
@@ -93,6 +95,13 @@ pub fn run_and_find(args: &[&str], dir: &std::path::Path, stage: &str) -> (Child
             let _ = tx.send(line);
         }
     });
+    (child, rx)
+}
+
+/// Starts `exo run` with stderr piped and returns it with the pid of `stage`, read from the
+/// supervisor's "started ..." line.
+pub fn run_and_find(args: &[&str], dir: &std::path::Path, stage: &str) -> (Child, i32) {
+    let (child, rx) = spawn_with_lines(args, dir);
     // The supervisor's first lines name the domain, then the started stages with their pids.
     let started = loop {
         let line = rx
