@@ -144,20 +144,10 @@ fn the_page_shows_the_chain_changes_beta_refuses_a_bad_one_and_stops_it_and_the_
         "{}",
         s["faults"]
     );
-    let events: Vec<(String, f64)> = s["safety_events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| {
-            (
-                e["mode"].as_str().unwrap().to_string(),
-                e["at_s"].as_f64().unwrap(),
-            )
-        })
-        .collect();
+    let events = events(&s);
     let stop = events
         .iter()
-        .position(|(m, _)| m == "SafeHold (emergency stop)")
+        .position(|(m, _, _)| m == "SafeHold (emergency stop)")
         .unwrap_or_else(|| panic!("no stop in {events:?}"));
     // After the page's stop: the Track after the release, at least 1.5 s later (the
     // console's death in between changed nothing), then the terminal's stop.
