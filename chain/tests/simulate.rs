@@ -164,7 +164,9 @@ fn an_emergency_stop_mid_exercise_holds_the_patient_where_they_are_until_release
     use exo_chain::sim::Chain;
     use exo_types::topology::{Msg, Topic};
     use exo_types::{Command, ControlCommand, Header, Stage, flags};
-    let mut chain = Chain::new(&ExoConfig::default()).unwrap();
+    let cfg = ExoConfig::default();
+    let [heel, toe] = cfg.cartesian.support_x_m;
+    let mut chain = Chain::new(&cfg).unwrap();
     let command = |chain: &Chain, topic: Topic, code: Command, seq: u64| {
         let mut c = ControlCommand::zeroed();
         c.header = Header::new(Stage::Supervisor, seq, chain.now().0);
@@ -207,7 +209,7 @@ fn an_emergency_stop_mid_exercise_holds_the_patient_where_they_are_until_release
         assert!(c.header.has(flags::STOPPED));
         drift = drift.max((chain.plant.truth().angle - at_stop).amax());
         let zmp = chain.plant.truth().zmp_x;
-        assert!((-0.05..=0.15).contains(&zmp), "ZMP {zmp} m left the feet");
+        assert!((heel..=toe).contains(&zmp), "ZMP {zmp} m left the feet");
     }
     // The hold is eq. 2.2's position PD with the model's gravity torque (without it the knee
     // sinks ~0.2 rad here and the ZMP leaves the heel: `safe_hold_gravity_compensation`):

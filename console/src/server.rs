@@ -14,7 +14,7 @@ use exo_runtime::node::{AnyTap, open_tap};
 use exo_runtime::topic::{PublisherPort, Qos};
 use exo_runtime::{clock, signals};
 use exo_types::topology::{self, MsgKind, Profile, Topic};
-use exo_types::{Command, ControlCommand, Header, MonoTime, Stage, topics};
+use exo_types::{Command, ControlCommand, MonoTime, topics};
 use serde_json::{Value, json};
 use std::io::Write;
 use std::net::{SocketAddr, TcpListener, TcpStream};
@@ -287,10 +287,7 @@ pub fn serve(opts: &ConsoleOptions) -> Result<ConsoleOutcome, ConsoleError> {
                 Ok(req) => {
                     stop_seq += 1;
                     let now = clock::now();
-                    let mut c = ControlCommand::zeroed();
-                    c.header = Header::new(Stage::Therapist, stop_seq, now.0);
-                    c.command = req.command as u16;
-                    c.target = Stage::Joint as u16;
+                    let c = crate::stop::message(req.command, stop_seq, now);
                     if stop_pub.publish(c, now) {
                         if req.command == Command::EmergencyStop {
                             shared.count(|o| o.stops_sent += 1);

@@ -17,6 +17,16 @@ pub enum StopOutcome {
     NoAnswer,
 }
 
+/// The stop-topic message of `command`, the therapist's `seq`-th, for the joint stage: what
+/// the console's button and `exo stop` both send.
+pub fn message(command: Command, seq: u64, now: exo_types::MonoTime) -> ControlCommand {
+    let mut c = ControlCommand::zeroed();
+    c.header = Header::new(Stage::Therapist, seq, now.0);
+    c.command = command as u16;
+    c.target = Stage::Joint as u16;
+    c
+}
+
 /// Publishes `command` ([`Command::EmergencyStop`] or [`Command::Release`]) on the stop topic
 /// of `domain` every 100 ms until the joint stage's commands confirm it or `timeout_s` passes.
 pub fn send(domain: &str, command: Command, timeout_s: f64) -> Result<StopOutcome, ConsoleError> {
@@ -48,11 +58,7 @@ pub fn send(domain: &str, command: Command, timeout_s: f64) -> Result<StopOutcom
         let now = clock::now();
         if now >= next_send {
             seq += 1;
-            let mut c = ControlCommand::zeroed();
-            c.header = Header::new(Stage::Therapist, seq, now.0);
-            c.command = command as u16;
-            c.target = Stage::Joint as u16;
-            publisher.publish(c, now);
+            publisher.publish(message(command, seq, now), now);
             next_send = now.plus_secs(0.1);
         }
         // Only a command published after the first send answers it.

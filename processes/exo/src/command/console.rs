@@ -1,20 +1,12 @@
 //! `exo console` and `exo stop`: the therapist's page and the emergency stop of a running
 //! chain ([`exo_console`]).
 
-use super::record::{devices_of, profile_of};
+use super::record::{devices_of, domain_of, profile_of};
 use super::{Outcome, SUCCESS, usage};
 use crate::cli::{Cli, ConsoleArgs, StopArgs};
 use exo_console::stop::StopOutcome;
 use exo_runtime::process::exit;
 use exo_types::Command;
-
-fn domain_of(cli: &Cli, what: &str) -> anyhow::Result<String> {
-    cli.domain.clone().ok_or_else(|| {
-        usage(format!(
-            "exo {what} needs --domain (the one `exo run` prints at start)"
-        ))
-    })
-}
 
 /// `exo console`: serves until Ctrl-C, SIGTERM or `--duration`.
 pub fn console(cli: &Cli, a: &ConsoleArgs) -> anyhow::Result<Outcome> {

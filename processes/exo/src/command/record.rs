@@ -7,7 +7,7 @@ use crate::cli::{
 use exo_record::recorder::{RecordOptions, record as run_recorder};
 use exo_types::topology::Profile;
 
-fn domain_of(cli: &Cli, what: &str) -> anyhow::Result<String> {
+pub(crate) fn domain_of(cli: &Cli, what: &str) -> anyhow::Result<String> {
     cli.domain.clone().ok_or_else(|| {
         usage(format!(
             "exo {what} needs --domain (the one `exo run` prints at start)"
